@@ -1,0 +1,13 @@
+# Primary config of `python eval.py`: the test split of `data`, with the network of a checkpoint
+# (ckpt_path=..., whose stored config rebuilds it) or a parameter-free baseline (model=inpaint,
+# model=raw_depth). The groups are those of train.yaml.
+defaults:
+  - train
+  - override logger: none
+  - _self_
+
+task_name: eval
+callbacks:
+  model_checkpoint: null
+  learning_rate_monitor: null
+  validation_images: null

@@ -1,0 +1,3 @@
+# @package _global_
+# Constant learning rate: no scheduler.
+scheduler: null

@@ -1,0 +1,52 @@
+# Primary config of `python train.py`. Every group below is a folder of conf/; pick an option with
+# `GROUP=OPTION` and change a value with `KEY=VALUE` (`python train.py --cfg job` prints the result).
+defaults:
+  - _self_
+  - data: synthetic
+  - model: htmnet
+  - encoder: dual_branch
+  - fusion: bottleneck
+  - decoder: msfm
+  - loss: depth_completion
+  - optimizer: adamw
+  - scheduler: multistep
+  - trainer: default
+  - logger: csv
+  - callbacks: default
+  - hydra: default
+  # paper settings per dataset: experiment=transcg | cleargrasp | std
+  - experiment: null
+  # one file per table of the paper, in sweeps/: --multirun sweep=fusion | bfm_depth | modules | main
+  - sweep: null
+  # debug=smoke: a tiny, complete run (real checkpoints and metrics) in well under a minute
+  - debug: null
+
+task_name: train
+seed: 42
+# resume a killed run: ckpt_path=outputs/train/<run>/checkpoints/last.ckpt
+ckpt_path: null
+# evaluate the test split after fitting (best checkpoint by val/rmse) and write metrics.json
+test_after_fit: true
+
+# Settings of the Transformer-Mamba fusion block (paper eq. 4-6), shared by fusion=bottleneck
+# and fusion=layerwise. depth = number of blocks in the bottleneck stack (paper: 2, 4 or 6).
+bfm:
+  depth: 4
+  num_heads: 8
+  mlp_ratio: 4.0
+  d_state: 16         # Mamba state size N
+  d_conv: 4           # Mamba causal depthwise conv kernel
+  expand: 2           # Mamba expansion E
+  mamba_residual: false   # eq. 5 has no residual around the Mamba step; true adds X + Mamba(X)
+  dropout: 0.0
+
+# Which pixels the six metrics use: tdcnet (resize to 256x144, the lineage HTMNet builds on) or
+# transcg (official TransCG code, at the working size). See htmnet.metrics.DepthMetrics.
+metrics:
+  protocol: tdcnet
+  depth_min: ${data.depth_min}
+  depth_max: ${data.depth_max}
+
+paths:
+  root_dir: ${hydra:runtime.cwd}
+  output_dir: ${hydra:runtime.output_dir}

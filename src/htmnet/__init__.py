@@ -1,0 +1,1 @@
+"""HTMNet: depth completion for transparent and reflective objects."""

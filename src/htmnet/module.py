@@ -1,0 +1,167 @@
+"""The LightningModule: composes a depth-completion network with its loss, metrics and optimiser.
+
+The network is any ``nn.Module`` with ``forward(rgb, depth, mask=None) -> depth`` — HTMNet
+(encoder -> fusion -> decoder, see :mod:`htmnet.models`) or a parameter-free baseline. This module
+owns what training adds around it: the loss (paper eq. 9, :mod:`htmnet.losses`), the six metrics
+(:mod:`htmnet.metrics`), AdamW + MultiStepLR, and the resolved config, stored in every checkpoint
+so that :meth:`DepthCompletionModule.from_checkpoint` rebuilds the exact network without Hydra's
+config folder.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+from torch import nn
+
+from htmnet.errors import UserInputError
+from htmnet.metrics import DepthMetrics
+
+METRIC_NAMES = ("rmse", "rel", "mae", "delta_1.05", "delta_1.10", "delta_1.25")
+
+
+def count_parameters(module: nn.Module, trainable_only: bool = False) -> int:
+    """Number of parameters of ``module`` (all, or only those with ``requires_grad``)."""
+    return sum(p.numel() for p in module.parameters() if p.requires_grad or not trainable_only)
+
+
+class DepthCompletionModule(L.LightningModule):
+    """Training, validation and test of one depth-completion network.
+
+    Args:
+        net: the network, ``forward(rgb, depth, mask=None) -> (B,1,H,W)`` depth in metres.
+        loss: the training loss, ``forward(pred, gt, loss_mask, intrinsics) -> dict`` with a
+            differentiable ``loss`` entry (:class:`htmnet.losses.DepthCompletionLoss`). May be
+            ``None`` for a network that is only evaluated.
+        optimizer: a factory ``params -> torch.optim.Optimizer`` (Hydra ``_partial_``).
+        scheduler: a factory ``optimizer -> LRScheduler`` stepped once per epoch, or ``None``.
+        metrics_protocol: ``"tdcnet"`` or ``"transcg"`` (see :class:`htmnet.metrics.DepthMetrics`).
+        depth_min, depth_max: the valid ground-truth range of the metrics, metres.
+        config: the resolved run config (a plain dict); saved in checkpoints so the network can
+            be rebuilt from its ``model`` entry.
+    """
+
+    def __init__(
+        self,
+        net: nn.Module,
+        loss: nn.Module | None = None,
+        optimizer: Callable[[Iterable[nn.Parameter]], torch.optim.Optimizer] | None = None,
+        scheduler: Callable[[torch.optim.Optimizer], Any] | None = None,
+        metrics_protocol: str = "tdcnet",
+        depth_min: float = 0.3,
+        depth_max: float = 1.5,
+        config: dict | None = None,
+    ) -> None:
+        super().__init__()
+        self.net = net
+        self.loss_fn = loss
+        self.optimizer_factory = optimizer
+        self.scheduler_factory = scheduler
+        self.save_hyperparameters(ignore=["net", "loss", "optimizer", "scheduler"])
+        self.val_metrics = DepthMetrics(protocol=metrics_protocol, depth_min=depth_min, depth_max=depth_max)
+        self.test_metrics = DepthMetrics(protocol=metrics_protocol, depth_min=depth_min, depth_max=depth_max)
+        self.test_results: dict[str, float] = {}
+
+    @property
+    def has_trainable_parameters(self) -> bool:
+        return count_parameters(self.net, trainable_only=True) > 0
+
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+        return self.net(rgb, depth, mask)
+
+    def _predict(self, batch: dict[str, Any]) -> torch.Tensor:
+        return self(batch["rgb"], batch["depth"], batch["mask"])
+
+    def _loss(self, pred: torch.Tensor, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
+        if self.loss_fn is None:
+            raise UserInputError("this model was built without a loss: set `loss=` to train or validate it")
+        return self.loss_fn(pred, batch["depth_gt"], batch["loss_mask"], batch["intrinsics"])
+
+    def _log_losses(self, stage: str, parts: dict[str, torch.Tensor], batch_size: int) -> None:
+        on_step = stage == "train"
+        for name, value in parts.items():
+            self.log(f"{stage}/{name}", value, on_step=on_step, on_epoch=True, batch_size=batch_size,
+                     prog_bar=name == "loss", sync_dist=not on_step)
+
+    def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
+        pred = self._predict(batch)
+        parts = self._loss(pred, batch)
+        loss = parts["loss"]
+        if not torch.isfinite(loss):
+            raise FloatingPointError(
+                f"training loss is {loss.item()} at step {self.global_step} (batch {batch_idx}): "
+                "lower optimizer.lr, set trainer.gradient_clip_val, or check the batch's depth values"
+            )
+        self._log_losses("train", parts, batch["rgb"].shape[0])
+        return loss
+
+    def validation_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, torch.Tensor]:
+        pred = self._predict(batch)
+        if self.loss_fn is not None:
+            self._log_losses("val", self._loss(pred, batch), batch["rgb"].shape[0])
+        self.val_metrics.update(pred, batch["depth_gt"], batch["mask"])
+        return {"pred": pred.detach()}
+
+    def test_step(self, batch: dict[str, Any], batch_idx: int) -> None:
+        pred = self._predict(batch)
+        self.test_metrics.update(pred, batch["depth_gt"], batch["mask"])
+
+    def _log_metrics(self, stage: str, metrics: DepthMetrics) -> dict[str, float]:
+        values = {name: float(value) for name, value in metrics.compute().items()}
+        metrics.reset()
+        self.log_dict({f"{stage}/{name}": value for name, value in values.items()}, sync_dist=False)
+        return values
+
+    def on_validation_epoch_end(self) -> None:
+        self._log_metrics("val", self.val_metrics)
+
+    def on_test_epoch_end(self) -> None:
+        self.test_results = self._log_metrics("test", self.test_metrics)
+
+    def configure_optimizers(self):
+        if self.optimizer_factory is None:
+            raise UserInputError("no optimizer configured: set `optimizer=adamw`")
+        optimizer = self.optimizer_factory(self.net.parameters())
+        if self.scheduler_factory is None:
+            return optimizer
+        scheduler = self.scheduler_factory(optimizer)
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "epoch"}}
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path, map_location: str | torch.device = "cpu") -> "DepthCompletionModule":
+        """Rebuild the network from the config stored in a checkpoint and load its weights."""
+        from hydra.utils import instantiate
+
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"checkpoint not found: {path} (pass ckpt_path=PATH to a .ckpt written by train.py)")
+        try:
+            checkpoint = torch.load(path, map_location=map_location, weights_only=False)
+        except Exception as error:  # torch raises many types for a damaged file
+            raise UserInputError(f"cannot read checkpoint {path}: {error}") from error
+        hparams = checkpoint.get("hyper_parameters", {}) if isinstance(checkpoint, dict) else {}
+        config = hparams.get("config") or {}
+        if "model" not in config or "state_dict" not in checkpoint:
+            raise UserInputError(
+                f"{path} is not an htmnet checkpoint (no stored model config or weights); "
+                "use a checkpoint written by `python train.py`"
+            )
+        net = instantiate(config["model"])
+        module = cls(
+            net,
+            metrics_protocol=hparams.get("metrics_protocol", "tdcnet"),
+            depth_min=hparams.get("depth_min", 0.3),
+            depth_max=hparams.get("depth_max", 1.5),
+            config=config,
+        )
+        missing, unexpected = module.load_state_dict(checkpoint["state_dict"], strict=False)
+        wrong = [k for k in missing if k.startswith("net.")] + [k for k in unexpected if k.startswith("net.")]
+        if wrong:
+            raise UserInputError(
+                f"{path}: weights do not match the network its config describes ({len(wrong)} keys differ, "
+                f"e.g. {wrong[0]}); the checkpoint was written by another version or config"
+            )
+        return module.eval()

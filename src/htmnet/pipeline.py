@@ -1,0 +1,198 @@
+"""What ``train.py`` and ``eval.py`` do with a composed Hydra config.
+
+Hydra chooses and wires the components (``_target_`` nodes); this module instantiates them,
+runs Lightning, and writes ``metrics.json`` into the run's output folder:
+the six metrics, the parameter count, the command-line overrides and the checkpoint used.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+from hydra.core.hydra_config import HydraConfig
+from hydra.errors import InstantiationException
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from htmnet.errors import UserInputError
+from htmnet.module import METRIC_NAMES, DepthCompletionModule, count_parameters
+
+log = logging.getLogger("htmnet")
+
+USER_ERRORS = (UserInputError, FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError)
+
+
+def print_config_tree(cfg: DictConfig) -> None:
+    """Print the resolved config as a tree, one branch per top-level group."""
+    from rich import print as rich_print
+    from rich.syntax import Syntax
+    from rich.tree import Tree
+
+    tree = Tree("config", guide_style="dim")
+    for key, value in cfg.items():
+        text = OmegaConf.to_yaml(value, resolve=True) if isinstance(value, DictConfig) else str(value)
+        tree.add(str(key)).add(Syntax(text, "yaml", theme="ansi_dark", word_wrap=True))
+    rich_print(tree)
+
+
+def _overrides() -> list[str]:
+    return list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else []
+
+
+def _output_dir(cfg: DictConfig) -> Path:
+    return Path(cfg.paths.output_dir)
+
+
+def _instantiate_group(group: DictConfig | None) -> list[Any]:
+    """Instantiate every ``_target_`` entry of a callbacks / logger group (``null`` entries are off)."""
+    if not group:
+        return []
+    return [instantiate(node) for node in group.values() if node is not None and "_target_" in node]
+
+
+def build_trainer(cfg: DictConfig, **overrides: Any) -> L.Trainer:
+    callbacks = _instantiate_group(cfg.get("callbacks"))
+    loggers = _instantiate_group(cfg.get("logger"))
+    return instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False, **overrides)
+
+
+def build_module(cfg: DictConfig) -> DepthCompletionModule:
+    """The network of ``cfg.model`` wrapped with the configured loss, optimiser and metrics."""
+    return DepthCompletionModule(
+        net=instantiate(cfg.model),
+        loss=instantiate(cfg.loss) if cfg.get("loss") else None,
+        optimizer=instantiate(cfg.optimizer) if cfg.get("optimizer") else None,
+        scheduler=instantiate(cfg.scheduler) if cfg.get("scheduler") else None,
+        metrics_protocol=cfg.metrics.protocol,
+        depth_min=cfg.metrics.depth_min,
+        depth_max=cfg.metrics.depth_max,
+        config=OmegaConf.to_container(cfg, resolve=True),
+    )
+
+
+def write_metrics_json(cfg: DictConfig, module: DepthCompletionModule, checkpoint: str | None) -> Path:
+    """Write ``metrics.json`` (never over an existing one: a numbered name is chosen instead)."""
+    results = module.test_results
+    record = {
+        "task": cfg.task_name,
+        "model": cfg.model.get("_target_", "").rsplit(".", 1)[-1],
+        "data": cfg.data.get("_target_", "").rsplit(".", 1)[-1],
+        "metrics": {name: results[name] for name in METRIC_NAMES},
+        "extra": {name: value for name, value in results.items() if name not in METRIC_NAMES},
+        "protocol": cfg.metrics.protocol,
+        "params": count_parameters(module.net),
+        "params_m": round(count_parameters(module.net) / 1e6, 3),
+        "image_size": list(cfg.data.image_size),
+        "checkpoint": checkpoint,
+        "overrides": _overrides(),
+        "seed": cfg.get("seed"),
+    }
+    folder = _output_dir(cfg)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "metrics.json"
+    index = 1
+    while path.exists():
+        path = folder / f"metrics-{index}.json"
+        index += 1
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(record, indent=2) + "\n")
+    os.replace(tmp, path)
+    return path
+
+
+def format_table_row(metrics: dict[str, float]) -> str:
+    """The paper's table row: RMSE REL MAE (metres, 3 decimals) and the deltas (percent, 2 decimals)."""
+    head = "| RMSE | REL | MAE | d1.05 | d1.10 | d1.25 |\n|---|---|---|---|---|---|\n"
+    cells = [f"{metrics[n]:.3f}" for n in METRIC_NAMES[:3]] + [f"{metrics[n]:.2f}" for n in METRIC_NAMES[3:]]
+    return head + "| " + " | ".join(cells) + " |"
+
+
+def _seed(cfg: DictConfig) -> None:
+    if cfg.get("seed") is not None:
+        L.seed_everything(int(cfg.seed), workers=True, verbose=False)
+
+
+def train(cfg: DictConfig) -> dict[str, float]:
+    """Fit the configured model, test the best checkpoint, write ``metrics.json``; returns test metrics."""
+    print_config_tree(cfg)
+    _seed(cfg)
+    datamodule = instantiate(cfg.data)
+    module = build_module(cfg)
+    trainer = build_trainer(cfg)
+    checkpoint = None
+    if module.has_trainable_parameters:
+        if cfg.ckpt_path is not None and not Path(cfg.ckpt_path).is_file():
+            raise FileNotFoundError(f"ckpt_path={cfg.ckpt_path}: no such checkpoint to resume from")
+        trainer.fit(module, datamodule=datamodule, ckpt_path=cfg.ckpt_path)
+        if trainer.interrupted:
+            log.warning("training was interrupted; checkpoints so far are in %s", _output_dir(cfg))
+            return {}
+        callback = trainer.checkpoint_callback
+        checkpoint = callback.best_model_path if callback is not None and callback.best_model_path else None
+    else:
+        log.info("model %s has no trainable parameters: evaluating it directly", cfg.model._target_)
+    if not cfg.get("test_after_fit", True):
+        return {}
+    trainer.test(module, datamodule=datamodule, ckpt_path=checkpoint, weights_only=False)
+    path = write_metrics_json(cfg, module, checkpoint)
+    log.info("test metrics written to %s\n%s", path, format_table_row(module.test_results))
+    return module.test_results
+
+
+def evaluate(cfg: DictConfig) -> dict[str, float]:
+    """Test a checkpoint (``ckpt_path=``) or a parameter-free baseline on the configured split."""
+    _seed(cfg)
+    datamodule = instantiate(cfg.data)
+    if cfg.ckpt_path is not None:
+        module = DepthCompletionModule.from_checkpoint(cfg.ckpt_path)
+        module.test_metrics = type(module.test_metrics)(
+            protocol=cfg.metrics.protocol, depth_min=cfg.metrics.depth_min, depth_max=cfg.metrics.depth_max
+        )
+        trained_size = module.hparams.config.get("data", {}).get("image_size")
+        if trained_size is not None and list(trained_size) != list(cfg.data.image_size):
+            log.warning("the checkpoint was trained at %s; evaluating at data.image_size=%s",
+                        list(trained_size), list(cfg.data.image_size))
+    else:
+        module = build_module(cfg)
+        if module.has_trainable_parameters:
+            raise UserInputError(
+                f"model {cfg.model._target_} has trainable parameters: pass ckpt_path=PATH of a trained checkpoint "
+                "(baselines model=raw_depth and model=inpaint need none)"
+            )
+    trainer = build_trainer(cfg)
+    trainer.test(module, datamodule=datamodule)
+    path = write_metrics_json(cfg, module, None if cfg.ckpt_path is None else str(cfg.ckpt_path))
+    print(format_table_row(module.test_results))
+    log.info("metrics written to %s", path)
+    return module.test_results
+
+
+def run_cli(task: Callable[[DictConfig], dict[str, float]], cfg: DictConfig) -> float | None:
+    """Run ``task``; a user error becomes one line on stderr and exit status 2, not a traceback.
+
+    Returns the test RMSE (what a Hydra sweeper optimises), or None when there is none.
+    """
+    torch.set_float32_matmul_precision("high")
+    try:
+        results = task(cfg)
+    except InstantiationException as error:
+        cause = error.__cause__
+        if isinstance(cause, USER_ERRORS):
+            _exit_user_error(cause)
+        raise
+    except USER_ERRORS as error:
+        _exit_user_error(error)
+    return results.get("rmse") if results else None
+
+
+def _exit_user_error(error: BaseException) -> None:
+    message = error.args[0] if isinstance(error, UserInputError) and error.args else str(error)
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)

@@ -1,0 +1,73 @@
+"""Pictures of depth maps: colour-mapped depth, relative error maps and side-by-side panels.
+
+Used by the validation image logger and by ``predict.py``. The error map is the paper's
+``|d - d*| / d*`` (Sec. IV-C), shown on valid ground-truth pixels only.
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+
+def colorize_depth(depth: np.ndarray, vmin: float, vmax: float, colormap: int = cv2.COLORMAP_TURBO) -> np.ndarray:
+    """(H, W) metres -> (H, W, 3) uint8 RGB on the shared scale [vmin, vmax]; 0 (no depth) is black."""
+    span = max(vmax - vmin, 1e-6)
+    scaled = np.clip((depth - vmin) / span, 0.0, 1.0)
+    rgb = cv2.applyColorMap((scaled * 255).astype(np.uint8), colormap)[..., ::-1].copy()
+    rgb[~(depth > 0)] = 0
+    return rgb
+
+
+def relative_error_map(pred: np.ndarray, gt: np.ndarray, max_error: float = 0.1) -> np.ndarray:
+    """The paper's error picture ``|d - d*| / d*`` in (H, W, 3) uint8, saturating at ``max_error``."""
+    valid = gt > 0
+    error = np.zeros_like(gt, dtype=np.float32)
+    error[valid] = np.abs(pred[valid] - gt[valid]) / gt[valid]
+    scaled = np.clip(error / max_error, 0.0, 1.0)
+    rgb = cv2.applyColorMap((scaled * 255).astype(np.uint8), cv2.COLORMAP_INFERNO)[..., ::-1].copy()
+    rgb[~valid] = 0
+    return rgb
+
+
+def depth_range(*maps: np.ndarray) -> tuple[float, float]:
+    """A shared colour scale for several depth maps: the 1st..99th percentile of their valid pixels."""
+    values = np.concatenate([m[m > 0].ravel() for m in maps])
+    if values.size == 0:
+        return 0.0, 1.0
+    low, high = np.percentile(values, [1, 99])
+    return float(low), float(max(high, low + 1e-3))
+
+
+def label(image: np.ndarray, text: str) -> np.ndarray:
+    """Write ``text`` in the top-left corner of an RGB uint8 image (returns a copy)."""
+    out = image.copy()
+    scale = max(image.shape[0] / 400.0, 0.35)
+    thickness = max(int(round(scale * 2)), 1)
+    org = (4, int(14 * scale) + 4)
+    cv2.putText(out, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), thickness + 2, cv2.LINE_AA)
+    cv2.putText(out, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), thickness, cv2.LINE_AA)
+    return out
+
+
+def depth_panel(
+    rgb: np.ndarray,
+    raw: np.ndarray,
+    pred: np.ndarray,
+    gt: np.ndarray | None = None,
+) -> np.ndarray:
+    """One row: input RGB | raw depth | completed depth [| ground truth | relative error].
+
+    Args:
+        rgb: (H, W, 3) uint8 RGB. raw, pred, gt: (H, W) metres, 0 = no depth.
+    """
+    maps = [raw, pred] + ([gt] if gt is not None else [])
+    vmin, vmax = depth_range(*maps)
+    tiles = [
+        label(rgb, "rgb"),
+        label(colorize_depth(raw, vmin, vmax), "raw depth"),
+        label(colorize_depth(pred, vmin, vmax), "completed"),
+    ]
+    if gt is not None:
+        tiles.append(label(colorize_depth(gt, vmin, vmax), "ground truth"))
+        tiles.append(label(relative_error_map(pred, gt), "|d-d*|/d*"))
+    return np.concatenate(tiles, axis=1)

@@ -10,6 +10,7 @@ config folder.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -116,7 +117,11 @@ class DepthCompletionModule(L.LightningModule):
         return values
 
     def on_validation_epoch_end(self) -> None:
-        self._log_metrics("val", self.val_metrics)
+        try:
+            self._log_metrics("val", self.val_metrics)
+        except UserInputError as error:  # no validation frame had an object pixel with ground truth
+            self.val_metrics.reset()
+            warnings.warn(f"validation metrics not logged this epoch: {error}", stacklevel=1)
 
     def on_test_epoch_end(self) -> None:
         self.test_results = self._log_metrics("test", self.test_metrics)

@@ -1,0 +1,141 @@
+"""The training loss of the paper (eq. 9): depth MSE plus a surface-normal smoothness term.
+
+``L = L_mse + alpha * L_smooth`` where ``L_mse`` is the mean of ``(d - d*)^2`` and ``L_smooth``
+the mean of ``1 - cos(n, n*)``, ``cos`` of the angle between the surface normals of the
+predicted and ground-truth depth maps. Both means run over the loss mask (object pixels with
+valid ground truth). As in TDCNet, and as the paper's "Limits" section describes (a reduced
+weight, not none, for the other regions), the same two terms over all pixels with valid ground
+truth are added with weight ``outside_weight``.
+"""
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from htmnet.errors import UserInputError
+
+NORMAL_EPS = 1e-8
+
+
+def surface_normals(depth: torch.Tensor, intrinsics: torch.Tensor) -> torch.Tensor:
+    """Unit surface normals ``(B, 3, H, W)`` of depth maps ``(B, 1, H, W)`` in metres.
+
+    Each pixel ``(u, v)`` is back-projected with the pinhole matrix ``K`` ``(B, 3, 3)`` to
+    ``X = ((u - cx) z / fx, (v - cy) z / fy, z)``; the tangents are the forward differences of
+    ``X`` along ``u`` and ``v`` (zero in the last column and last row), and the normal is
+    ``cross(dX/du, dX/dv) / (|cross| + 1e-8)``. It points away from the camera (``+z`` for a
+    fronto-parallel plane). Where a tangent is zero (last row / column, constant zero depth)
+    the normal is the zero vector.
+    """
+    if depth.ndim != 4 or depth.shape[1] != 1:
+        raise ValueError(f"surface_normals: depth must be (B, 1, H, W), got {tuple(depth.shape)}")
+    if intrinsics.shape != (depth.shape[0], 3, 3):
+        raise ValueError(
+            f"surface_normals: intrinsics must be (B, 3, 3) = ({depth.shape[0]}, 3, 3) for a depth "
+            f"batch {tuple(depth.shape)}, got {tuple(intrinsics.shape)}"
+        )
+    _, _, height, width = depth.shape
+    intrinsics = intrinsics.to(depth.dtype)
+    fx, fy = intrinsics[:, 0, 0, None, None], intrinsics[:, 1, 1, None, None]
+    cx, cy = intrinsics[:, 0, 2, None, None], intrinsics[:, 1, 2, None, None]
+    u = torch.arange(width, dtype=depth.dtype, device=depth.device).view(1, 1, width)
+    v = torch.arange(height, dtype=depth.dtype, device=depth.device).view(1, height, 1)
+    z = depth[:, 0]
+    points = torch.stack(((u - cx) * z / fx, (v - cy) * z / fy, z), dim=1)
+    tangent_u = F.pad(points[..., :, 1:] - points[..., :, :-1], (0, 1, 0, 0))
+    tangent_v = F.pad(points[..., 1:, :] - points[..., :-1, :], (0, 0, 0, 1))
+    normals = torch.linalg.cross(tangent_u, tangent_v, dim=1)
+    return normals / (torch.linalg.vector_norm(normals, dim=1, keepdim=True) + NORMAL_EPS)
+
+
+class DepthCompletionLoss(nn.Module):
+    """Paper eq. 9 on the loss mask, plus ``outside_weight`` x the same terms on all valid pixels.
+
+    Args:
+        alpha: weight of the normal smoothness term (the paper does not give it; TODE / TDCNet
+            use 0.1, TransCG 0.001).
+        outside_weight: weight of the terms over all pixels with valid ground truth (TDCNet 0.01;
+            0 trains on the loss mask alone).
+
+    Valid ground truth is finite and ``> 0``; NaN, Inf and holes are left out of every term.
+    Each term is a mean over the batch's selected pixels, computed as the masked sum divided
+    by ``max(count, 1)``: a batch whose mask selects nothing contributes exactly 0, with zero
+    (finite) gradients. The smoothness terms leave out the last row and column, where the
+    forward difference does not exist and both normals are zero by construction (the term there
+    would be a constant 1 with no gradient). The cosine is ``F.cosine_similarity`` (eps 1e-8), so
+    the slight shortening of the normals by their +1e-8 does not bias it and a zero normal gives
+    a cosine of 0. The prediction is not checked for NaN here (that would synchronise the device
+    every step); a NaN prediction gives a NaN loss.
+    """
+
+    def __init__(self, alpha: float = 0.1, outside_weight: float = 0.01) -> None:
+        super().__init__()
+        if alpha < 0 or outside_weight < 0:
+            raise UserInputError(
+                f"DepthCompletionLoss: alpha and outside_weight must be >= 0, got alpha={alpha}, "
+                f"outside_weight={outside_weight}"
+            )
+        self.alpha = float(alpha)
+        self.outside_weight = float(outside_weight)
+
+    def forward(
+        self,
+        pred: torch.Tensor,
+        gt: torch.Tensor,
+        loss_mask: torch.Tensor,
+        intrinsics: torch.Tensor,
+    ) -> dict[str, torch.Tensor]:
+        """Loss of predicted depth ``pred`` against ``gt`` (both ``(B, 1, H, W)``, metres).
+
+        Args:
+            loss_mask: bool ``(B, 1, H, W)``, the pixels trained with full weight (the sample's
+                ``loss_mask``; pixels without valid ground truth are dropped from it here too).
+            intrinsics: ``(B, 3, 3)`` pinhole matrices for the ``(H, W)`` of the maps.
+
+        Returns:
+            ``loss`` (the differentiable total) and the detached parts ``mse``, ``smooth`` (on
+            the loss mask) and ``mse_all``, ``smooth_all`` (on all valid pixels).
+        """
+        if pred.ndim != 4 or pred.shape[1] != 1:
+            raise ValueError(
+                f"DepthCompletionLoss: pred must be (B, 1, H, W), got {tuple(pred.shape)}"
+            )
+        if gt.shape != pred.shape or loss_mask.shape != pred.shape:
+            raise ValueError(
+                f"DepthCompletionLoss: pred {tuple(pred.shape)}, gt {tuple(gt.shape)} and "
+                f"loss_mask {tuple(loss_mask.shape)} must have the same shape"
+            )
+        if loss_mask.dtype != torch.bool:
+            raise ValueError(
+                f"DepthCompletionLoss: loss_mask must be a bool tensor, got {loss_mask.dtype}"
+            )
+        valid = torch.isfinite(gt) & (gt > 0)
+        gt = torch.where(valid, gt, 0.0).to(pred.dtype)
+        object_pixels = loss_mask & valid
+        has_normal = torch.zeros_like(valid)
+        has_normal[..., :-1, :-1] = True
+
+        squared_error = (pred - gt).square()
+        pred_normals = surface_normals(pred, intrinsics)
+        gt_normals = surface_normals(gt, intrinsics)
+        cosine = F.cosine_similarity(pred_normals, gt_normals, dim=1, eps=NORMAL_EPS)
+        normal_error = 1.0 - cosine.unsqueeze(1)
+
+        mse = _masked_mean(squared_error, object_pixels)
+        smooth = _masked_mean(normal_error, object_pixels & has_normal)
+        mse_all = _masked_mean(squared_error, valid)
+        smooth_all = _masked_mean(normal_error, valid & has_normal)
+        loss = mse + self.alpha * smooth + self.outside_weight * (mse_all + self.alpha * smooth_all)
+        return {
+            "loss": loss,
+            "mse": mse.detach(),
+            "smooth": smooth.detach(),
+            "mse_all": mse_all.detach(),
+            "smooth_all": smooth_all.detach(),
+        }
+
+
+def _masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean of ``values`` over the pixels of ``mask`` in the whole batch; 0 when it is empty."""
+    return torch.where(mask, values, 0.0).sum() / mask.sum().clamp(min=1)

@@ -1,0 +1,178 @@
+"""surface_normals and DepthCompletionLoss (paper eq. 9) against planes and hand computations."""
+from __future__ import annotations
+
+import pytest
+import torch
+
+from htmnet.errors import UserInputError
+from htmnet.losses import DepthCompletionLoss, surface_normals
+
+NAN = float("nan")
+FX, FY, CX, CY = 50.0, 40.0, 4.5, 3.5
+HEIGHT, WIDTH = 8, 10
+
+
+def intrinsics(batch: int = 1, dtype: torch.dtype = torch.float64) -> torch.Tensor:
+    matrix = torch.tensor([[FX, 0.0, CX], [0.0, FY, CY], [0.0, 0.0, 1.0]], dtype=dtype)
+    return matrix.expand(batch, 3, 3).clone()
+
+
+def plane_depth(a: float, b: float, c: float) -> torch.Tensor:
+    """Depth (1, 1, H, W) of the plane Z = a X + b Y + c seen through ``intrinsics()``.
+
+    With X = (u - cx) Z / fx and Y = (v - cy) Z / fy:
+    Z = c / (1 - a (u - cx) / fx - b (v - cy) / fy).
+    """
+    v = torch.arange(HEIGHT, dtype=torch.float64)[:, None]
+    u = torch.arange(WIDTH, dtype=torch.float64)[None, :]
+    return (c / (1 - a * (u - CX) / FX - b * (v - CY) / FY))[None, None]
+
+
+def plane_normal(a: float, b: float) -> torch.Tensor:
+    """Unit normal of Z = a X + b Y + c facing away from the camera: (-a, -b, 1) / norm."""
+    normal = torch.tensor([-a, -b, 1.0], dtype=torch.float64)
+    return normal / normal.norm()
+
+
+def test_normals_of_tilted_plane_equal_the_analytic_plane_normal():
+    normals = surface_normals(plane_depth(0.3, -0.2, 1.0), intrinsics())
+    assert normals.shape == (1, 3, HEIGHT, WIDTH)
+    interior = normals[0, :, :-1, :-1]
+    # The +1e-8 of the normalisation shortens the normal by 1e-8 / |cross|, here about 2e-5.
+    length = interior.norm(dim=0)
+    torch.testing.assert_close(length, torch.ones_like(length), rtol=0, atol=1e-4)
+    expected = plane_normal(0.3, -0.2)[:, None, None].expand_as(interior)
+    torch.testing.assert_close(interior / length, expected, rtol=0, atol=1e-12)
+    assert normals[0, :, -1, :].abs().max() == 0 and normals[0, :, :, -1].abs().max() == 0
+
+
+def test_normal_of_fronto_parallel_plane_is_plus_z_in_float32():
+    normals = surface_normals(torch.full((2, 1, 4, 5), 0.8), intrinsics(2, torch.float32))
+    assert normals.dtype == torch.float32
+    torch.testing.assert_close(
+        normals[:, :, :-1, :-1],
+        torch.tensor([0.0, 0.0, 1.0])[None, :, None, None].expand(2, 3, 3, 4),
+        rtol=0,
+        atol=1e-4,
+    )
+
+
+def test_loss_is_zero_when_prediction_equals_ground_truth():
+    depth = plane_depth(0.3, -0.2, 1.0)
+    everywhere = torch.ones_like(depth, dtype=torch.bool)
+    loss = DepthCompletionLoss(alpha=0.1, outside_weight=0.01)
+    out = loss(depth, depth, everywhere, intrinsics())
+    for key in ("loss", "mse", "smooth", "mse_all", "smooth_all"):
+        assert abs(float(out[key])) < 1e-12, key
+
+
+def test_smooth_term_is_one_minus_cosine_between_plane_normals():
+    pred, gt = plane_depth(0.3, -0.2, 1.0), plane_depth(-0.4, 0.1, 1.0)
+    mask = torch.zeros_like(gt, dtype=torch.bool)
+    mask[..., 2:5, 3:7] = True
+    out = DepthCompletionLoss()(pred, gt, mask, intrinsics())
+    expected = 1 - float(plane_normal(0.3, -0.2) @ plane_normal(-0.4, 0.1))
+    assert expected > 0.05
+    assert float(out["smooth"]) == pytest.approx(expected, rel=1e-9)
+    assert float(out["smooth_all"]) == pytest.approx(expected, rel=1e-9)
+
+
+def test_mse_terms_and_total_match_hand_computation():
+    # Valid gt: all but (0,2) (a hole, 0) and (1,1) (NaN) -> 7 pixels. The loss mask marks the
+    # first row, but its hole (0,2) has no valid gt, so it trains (0,0) and (0,1) only.
+    gt = torch.tensor([[1.0, 1.0, 0.0], [1.0, NAN, 1.0], [1.0, 1.0, 1.0]], dtype=torch.float64)
+    pred = torch.tensor([[1.1, 0.8, 5.0], [1.3, 5.0, 1.0], [1.0, 1.0, 1.0]], dtype=torch.float64)
+    mask = torch.zeros(3, 3, dtype=torch.bool)
+    mask[0, :] = True
+    # errors on the mask: 0.1, 0.2 -> mse = (0.01 + 0.04) / 2 = 0.025
+    # errors on valid pixels: 0.1, 0.2, 0.3, 0, 0, 0, 0 -> mse_all = 0.14 / 7 = 0.02
+    out = DepthCompletionLoss(alpha=0.0, outside_weight=0.01)(
+        pred[None, None], gt[None, None], mask[None, None], intrinsics()
+    )
+    assert float(out["mse"]) == pytest.approx(0.025, rel=1e-9)
+    assert float(out["mse_all"]) == pytest.approx(0.02, rel=1e-9)
+    assert float(out["loss"]) == pytest.approx(0.025 + 0.01 * 0.02, rel=1e-9)
+
+    alpha, weight = 0.1, 0.5
+    out = DepthCompletionLoss(alpha=alpha, outside_weight=weight)(
+        pred[None, None], gt[None, None], mask[None, None], intrinsics()
+    )
+    assert float(out["smooth"]) > 0
+    outside = out["mse_all"] + alpha * out["smooth_all"]
+    expected = out["mse"] + alpha * out["smooth"] + weight * outside
+    assert float(out["loss"]) == pytest.approx(float(expected), rel=1e-12)
+
+
+def test_loss_mask_pixels_without_valid_gt_are_dropped_and_nan_gt_acts_as_a_hole():
+    generator = torch.Generator().manual_seed(3)
+    gt = torch.rand(2, 1, HEIGHT, WIDTH, generator=generator, dtype=torch.float64) + 0.5
+    pred = torch.rand(2, 1, HEIGHT, WIDTH, generator=generator, dtype=torch.float64) + 0.5
+    mask = torch.rand(2, 1, HEIGHT, WIDTH, generator=generator) > 0.5
+    with_nan, with_hole = gt.clone(), gt.clone()
+    with_nan[0, 0, 2, :] = NAN
+    with_nan[1, 0, 3, 4] = float("inf")
+    with_hole[0, 0, 2, :] = 0.0
+    with_hole[1, 0, 3, 4] = 0.0
+    loss = DepthCompletionLoss()
+    nan_out = loss(pred, with_nan, mask, intrinsics(2))
+    hole_out = loss(pred, with_hole, mask, intrinsics(2))
+    for key in nan_out:
+        assert torch.isfinite(nan_out[key]), key
+        assert float(nan_out[key]) == float(hole_out[key]), key
+
+
+def gradient_of(
+    pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor, **loss_args
+) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+    """The loss terms (detached) and the gradient of the total with respect to ``pred``."""
+    pred = pred.clone().requires_grad_(True)
+    out = DepthCompletionLoss(**loss_args)(pred, gt, mask, intrinsics(pred.shape[0], pred.dtype))
+    out["loss"].backward()
+    return {key: value.detach() for key, value in out.items()}, pred.grad
+
+
+def test_empty_loss_mask_contributes_zero_with_finite_gradients():
+    pred, gt = plane_depth(0.3, -0.2, 1.0), plane_depth(-0.4, 0.1, 1.2)
+    empty = torch.zeros_like(gt, dtype=torch.bool)
+    out, grad = gradient_of(pred, gt, empty, alpha=0.1, outside_weight=0.01)
+    assert float(out["mse"]) == 0.0 and float(out["smooth"]) == 0.0
+    assert float(out["mse_all"]) > 0 and float(out["smooth_all"]) > 0
+    expected = 0.01 * (out["mse_all"] + 0.1 * out["smooth_all"])
+    assert float(out["loss"]) == pytest.approx(float(expected), rel=1e-12)
+    assert torch.isfinite(grad).all() and grad.abs().sum() > 0
+
+    out, grad = gradient_of(pred, torch.zeros_like(gt), empty)  # nothing valid at all
+    assert float(out["loss"]) == 0.0
+    assert torch.isfinite(grad).all() and grad.abs().max() == 0
+
+
+def test_zero_depth_and_zero_normals_give_finite_loss_and_gradients():
+    gt = plane_depth(0.3, -0.2, 1.0)
+    gt[..., 3:5, 4:7] = 0.0  # a hole in the ground truth
+    mask = torch.ones_like(gt, dtype=torch.bool)
+    out, grad = gradient_of(torch.zeros_like(gt), gt, mask)  # zero depth -> zero normals
+    assert all(torch.isfinite(value) for value in out.values())
+    assert float(out["smooth"]) == pytest.approx(1.0)  # cos(0, n*) = 0 everywhere
+    assert torch.isfinite(grad).all() and grad.abs().sum() > 0
+
+    pred = plane_depth(0.1, 0.1, 1.0)
+    pred[..., 5, 5] = 0.0
+    out, grad = gradient_of(pred.float(), gt.float(), mask)
+    assert all(torch.isfinite(value) for value in out.values())
+    assert torch.isfinite(grad).all()
+
+
+def test_bad_inputs_raise_clear_errors():
+    depth = torch.ones(1, 1, 4, 4)
+    mask = torch.ones(1, 1, 4, 4, dtype=torch.bool)
+    with pytest.raises(ValueError, match=r"depth must be \(B, 1, H, W\)"):
+        surface_normals(torch.ones(1, 4, 4), intrinsics(1, torch.float32))
+    with pytest.raises(ValueError, match=r"intrinsics must be \(B, 3, 3\)"):
+        surface_normals(depth, intrinsics(2, torch.float32))
+    loss = DepthCompletionLoss()
+    with pytest.raises(ValueError, match="must have the same shape"):
+        loss(depth, torch.ones(1, 1, 4, 5), mask, intrinsics(1, torch.float32))
+    with pytest.raises(ValueError, match="loss_mask must be a bool tensor"):
+        loss(depth, depth, mask.float(), intrinsics(1, torch.float32))
+    with pytest.raises(UserInputError, match="must be >= 0"):
+        DepthCompletionLoss(alpha=-0.1)

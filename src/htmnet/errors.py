@@ -5,10 +5,18 @@ traceback. Messages name the file or setting and say how to fix it.
 """
 from __future__ import annotations
 
+from os import PathLike
+from pathlib import Path
+
 
 class UserInputError(ValueError):
     """Bad input: a wrong file, value, shape or setting. The message says what and how to fix it."""
 
 
 class CorruptFileError(UserInputError):
-    """A file exists but cannot be read as what it should be."""
+    """A file exists but cannot be decoded or holds the wrong kind of data."""
+
+    def __init__(self, path: str | PathLike, problem: str) -> None:
+        self.path = Path(path)
+        self.problem = problem
+        super().__init__(f"{self.path}: {problem}")

@@ -1,0 +1,24 @@
+# TransCG (Fang et al. 2022): 57,715 real RGB-D frames, 130 scenes, RealSense D435 + L515.
+# Not downloadable here: get it from graspnet.net/transcg and pass its folder,
+#   python train.py data=transcg data.root=/path/to/transcg
+# (the folder holding metadata.json, camera_intrinsics/ and scene1/ ... scene130/).
+_target_: htmnet.data.transcg.TransCGDataModule
+root: ???
+# cameras whose frames are used: D435 (depth PNG / 1000) and / or L515 (depth PNG / 4000)
+cameras: [D435, L515]
+# working size (H, W); paper: 320x240
+image_size: [240, 320]
+# valid depth range in metres, readings outside become 0 (paper-era TransCG configs: 0.3 - 1.5)
+depth_min: 0.3
+depth_max: 1.5
+# official train-time augmentation on the train split: HLS jitter + noise / blur (p 0.8), flips (p 0.5)
+augment: true
+# false: isolated scenes train on every valid pixel (official TransCG); true: object mask everywhere (TDCNet / TODE)
+treat_all_cluttered: false
+# skip frames with a missing / corrupt file (with a warning) instead of stopping
+skip_corrupt: false
+# TransCG has no validation split: validate on "test" (default) or "train"
+val_split: test
+batch_size: 8
+num_workers: 4
+pin_memory: false

@@ -1,0 +1,281 @@
+"""STD (Dai et al. 2022, released with DREDS): real RealSense D415 frames of specular,
+transparent and diffuse objects, ~27K frames in 30 scenes.
+
+Layout of the dataset root::
+
+    STD-CatKnown/<scene>/NNNN_color.png     scenes of known categories (train_* and test_* folders)
+    STD-CatNovel/<scene>/NNNN_color.png     scenes of novel categories (test only)
+
+and beside each ``NNNN_color.png``: ``NNNN_depth_415.exr`` (raw D415 depth, metres),
+``NNNN_gt_depth.exr`` (ground truth, metres), ``NNNN_mask.png`` (instance ids, 255 =
+background), ``NNNN_meta.txt`` (one line per instance: index, label, folder, name, scale,
+material, pose; material 2 = transparent, 3 = specular, 0 / 1 = diffuse) and ``NNNN_coord.png``.
+
+Frames are found by the glob ``<scene>/*_color.png``. Depth EXRs are read as their first
+channel. Each map is resized to the working size on its own, whatever its stored resolution
+(the ground truth may be stored at half size). Intrinsics: RealSense D415 at 1280x720,
+fx 918.295, fy 917.544, cx = W/2 - 0.5, cy = H/2 - 0.5, rescaled to the working size.
+
+The object mask holds the instances whose material is enabled; by default all of them, since
+the paper trains on all categories. The paper trains on STD-CatKnown and tests on the test
+scenes of STD-CatKnown and on STD-CatNovel. STD has no official list of CatKnown training
+scenes; which scenes train and which test is set by ``catknown_train_scenes`` /
+``catknown_test_scenes`` (a glob pattern on the scene folder names or a list of names;
+default: folders named ``train_*`` train, folders named ``test_*`` test).
+"""
+from __future__ import annotations
+
+import fnmatch
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from htmnet.data.datamodule import DepthDataModule, Stage
+from htmnet.data.io import (
+    CorruptFileError,
+    DatasetLayoutError,
+    read_exr_depth,
+    read_label_map,
+    read_rgb,
+)
+from htmnet.data.transforms import Augmentation, FrameDataset, transcg_augmentation
+
+SOURCE = (
+    "the DREDS / STD project page, github.com/PKU-EPIC/DREDS "
+    "(Dai et al. 2022, 'Domain Randomization-Enhanced Depth Simulation')"
+)
+EXPECTED = (
+    "STD-CatKnown/<scene>/ and STD-CatNovel/<scene>/ folders holding NNNN_color.png, NNNN_depth_415.exr, "
+    "NNNN_gt_depth.exr, NNNN_mask.png and NNNN_meta.txt per frame"
+)
+SUBSETS = {"catknown-train": "STD-CatKnown", "catknown-test": "STD-CatKnown", "catnovel-test": "STD-CatNovel"}
+SPLITS = tuple(SUBSETS)
+MATERIAL_CODES = {"transparent": (2,), "specular": (3,), "diffuse": (0, 1)}
+D415_INTRINSICS = np.array([[918.295, 0.0, 1280 / 2 - 0.5], [0.0, 917.544, 720 / 2 - 0.5], [0.0, 0.0, 1.0]])
+D415_HW = (720, 1280)
+ScenesSpec = str | Sequence[str]
+
+
+@dataclass(frozen=True)
+class STDFrame:
+    """One frame: the path prefix of its files (``<scene>/NNNN``) and its name."""
+
+    prefix: Path
+    name: str
+
+
+def _layout_error(root: Path, problem: str) -> DatasetLayoutError:
+    return DatasetLayoutError("STD", root, problem, EXPECTED, SOURCE)
+
+
+def check_root(root: str | Path) -> Path:
+    """``root`` as a Path if it is a directory holding STD-CatKnown/ or STD-CatNovel/, else a layout error."""
+    root = Path(root).expanduser()
+    if not root.is_dir():
+        raise _layout_error(root, "the folder does not exist")
+    if not any((root / subset).is_dir() for subset in set(SUBSETS.values())):
+        raise _layout_error(root, "neither STD-CatKnown/ nor STD-CatNovel/ is there")
+    return root
+
+
+def natural_key(name: str) -> list:
+    """Sort key that orders ``test_2`` before ``test_10``."""
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", name)]
+
+
+def select_scenes(available: Sequence[str], spec: ScenesSpec) -> list[str]:
+    """The scene names of ``available`` chosen by ``spec``: a glob pattern or a list of names."""
+    if isinstance(spec, str):
+        return [name for name in available if fnmatch.fnmatchcase(name, spec)]
+    wanted = [str(name) for name in spec]
+    missing = sorted(set(wanted) - set(available))
+    if missing:
+        raise ValueError(f"STD scenes {missing} are not in the subset (it has {list(available)})")
+    return sorted(wanted, key=natural_key)
+
+
+def _plain_scenes(spec: ScenesSpec) -> ScenesSpec:
+    """A pattern string as it is, a list (or Hydra ListConfig) of names as a plain list."""
+    return spec if isinstance(spec, str) else [str(name) for name in spec]
+
+
+def parse_meta(path: Path) -> list[tuple[int, int]]:
+    """``(instance index, material)`` per line of a STD ``NNNN_meta.txt``.
+
+    A full line is ``index label folder name scale material qw qx qy qz tx ty tz``; DREDS'
+    loader also accepts short lines ``index label material``, and so does this one.
+    """
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: file not found")
+    instances = []
+    for number, line in enumerate(path.read_text(encoding="utf-8", errors="replace").splitlines(), start=1):
+        words = line.split()
+        if not words:
+            continue
+        try:
+            instances.append((int(words[0]), int(words[5] if len(words) > 5 else words[2])))
+        except (IndexError, ValueError) as error:
+            problem = f"line {number} is not 'index label folder name scale material ...' ({line!r})"
+            raise CorruptFileError(path, problem) from error
+    return instances
+
+
+class STDDataset(FrameDataset):
+    """One STD split.
+
+    Args:
+        root: folder holding ``STD-CatKnown/`` and / or ``STD-CatNovel/``.
+        split: ``"catknown-train"``, ``"catknown-test"`` or ``"catnovel-test"``.
+        catknown_train_scenes, catknown_test_scenes: which STD-CatKnown scene folders form the
+            train and test splits: a glob pattern on the folder names or a list of names.
+        materials: materials whose instances form the object mask, among ``"transparent"``,
+            ``"specular"`` and ``"diffuse"`` (default all: the paper trains on all categories).
+        image_size, depth_min, depth_max, augment, skip_corrupt: see :class:`FrameDataset`.
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        split: str,
+        catknown_train_scenes: ScenesSpec = "train_*",
+        catknown_test_scenes: ScenesSpec = "test_*",
+        materials: Sequence[str] = ("transparent", "specular", "diffuse"),
+        image_size: Sequence[int] = (240, 320),
+        depth_min: float = 0.0,
+        depth_max: float = 10.0,
+        augment: Augmentation | None = None,
+        skip_corrupt: bool = False,
+    ) -> None:
+        super().__init__(image_size, depth_min, depth_max, augment, skip_corrupt)
+        if split not in SPLITS:
+            raise ValueError(f"STD split must be one of {SPLITS}, got {split!r}")
+        materials = tuple(str(material) for material in materials)
+        unknown = [material for material in materials if material not in MATERIAL_CODES]
+        if unknown or not materials:
+            raise ValueError(f"STD materials must be a non-empty subset of {tuple(MATERIAL_CODES)}, got {materials}")
+        self.root = check_root(root)
+        self.split = split
+        self.materials = materials
+        self.material_codes = frozenset(code for material in materials for code in MATERIAL_CODES[material])
+        scenes_spec = {"catknown-train": catknown_train_scenes, "catknown-test": catknown_test_scenes}.get(split, "*")
+        self.frames = self._index_frames(scenes_spec)
+
+    def _index_frames(self, scenes_spec: ScenesSpec) -> list[STDFrame]:
+        subset = SUBSETS[self.split]
+        subset_folder = self.root / subset
+        if not subset_folder.is_dir():
+            raise _layout_error(self.root, f"{subset}/ is missing (needed for split {self.split!r})")
+        available = sorted((path.name for path in subset_folder.iterdir() if path.is_dir()), key=natural_key)
+        scenes = select_scenes(available, scenes_spec)
+        if not scenes:
+            raise _layout_error(
+                self.root,
+                f"no scene folder of {subset}/ matches {scenes_spec!r} for split {self.split!r} (it has {available}); "
+                "set data.catknown_train_scenes / data.catknown_test_scenes",
+            )
+        frames = []
+        for scene in scenes:
+            colours = sorted((subset_folder / scene).glob("*_color.png"), key=lambda path: natural_key(path.name))
+            if not colours:
+                raise _layout_error(self.root, f"no NNNN_color.png frames in {subset}/{scene}/")
+            for colour in colours:
+                frame_id = colour.name.removesuffix("_color.png")
+                frames.append(STDFrame(colour.with_name(frame_id), f"{subset}/{scene}/{frame_id}"))
+        return frames
+
+    def frame_name(self, index: int) -> str:
+        return self.frames[index].name
+
+    def frame_paths(self, index: int) -> dict[str, Path]:
+        """The rgb, depth, depth_gt, mask and meta files of frame ``index``."""
+        prefix = self.frames[index].prefix
+        return {
+            key: prefix.with_name(prefix.name + suffix)
+            for key, suffix in (
+                ("rgb", "_color.png"),
+                ("depth", "_depth_415.exr"),
+                ("depth_gt", "_gt_depth.exr"),
+                ("mask", "_mask.png"),
+                ("meta", "_meta.txt"),
+            )
+        }
+
+    def object_mask(self, instance_ids: np.ndarray, meta: list[tuple[int, int]]) -> np.ndarray:
+        """Pixels of the instances whose material is enabled."""
+        enabled = [index for index, material in meta if material in self.material_codes]
+        return np.isin(instance_ids, enabled)
+
+    def load_frame(self, index: int) -> dict:
+        paths = self.frame_paths(index)
+        mask = self.object_mask(read_label_map(paths["mask"]), parse_meta(paths["meta"]))
+        return self.build_sample(
+            index,
+            read_rgb(paths["rgb"]),
+            read_exr_depth(paths["depth"]),
+            read_exr_depth(paths["depth_gt"]),
+            mask,
+            D415_INTRINSICS,
+            D415_HW,
+        )
+
+
+class STDDataModule(DepthDataModule):
+    """STD loaders: train on STD-CatKnown's train scenes, validate / test on chosen splits.
+
+    Args:
+        root: folder holding ``STD-CatKnown/`` and ``STD-CatNovel/``.
+        catknown_train_scenes, catknown_test_scenes: see :class:`STDDataset`.
+        materials: materials forming the object mask (default all).
+        val_split, test_split: ``"catknown-test"`` or ``"catnovel-test"`` (or ``"catknown-train"``).
+        depth_min, depth_max: valid depth range in metres (STD gives none; 0 - 10 as in the
+            TransCG-lineage configs for other datasets).
+        augment: use :func:`transcg_augmentation` on the train split.
+        skip_corrupt: skip frames with missing / corrupt files (see :class:`FrameDataset`).
+        image_size, batch_size, num_workers, pin_memory: see :class:`DepthDataModule`.
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        catknown_train_scenes: ScenesSpec = "train_*",
+        catknown_test_scenes: ScenesSpec = "test_*",
+        materials: Sequence[str] = ("transparent", "specular", "diffuse"),
+        val_split: str = "catknown-test",
+        test_split: str = "catknown-test",
+        depth_min: float = 0.0,
+        depth_max: float = 10.0,
+        augment: bool = True,
+        skip_corrupt: bool = False,
+        image_size: Sequence[int] = (240, 320),
+        batch_size: int = 8,
+        num_workers: int = 4,
+        pin_memory: bool = False,
+    ) -> None:
+        super().__init__(image_size, depth_min, depth_max, batch_size, num_workers, pin_memory)
+        for key, split in (("val_split", val_split), ("test_split", test_split)):
+            if split not in SPLITS:
+                raise ValueError(f"STD {key} must be one of {SPLITS}, got {split!r}")
+        self.root = check_root(root)
+        self.catknown_train_scenes = _plain_scenes(catknown_train_scenes)
+        self.catknown_test_scenes = _plain_scenes(catknown_test_scenes)
+        self.materials = tuple(str(material) for material in materials)
+        self.splits = {"train": "catknown-train", "val": val_split, "test": test_split}
+        self.augment = bool(augment)
+        self.skip_corrupt = bool(skip_corrupt)
+
+    def build_dataset(self, stage: Stage) -> STDDataset:
+        return STDDataset(
+            self.root,
+            self.splits[stage],
+            catknown_train_scenes=self.catknown_train_scenes,
+            catknown_test_scenes=self.catknown_test_scenes,
+            materials=self.materials,
+            image_size=self.image_size,
+            depth_min=self.depth_min,
+            depth_max=self.depth_max,
+            augment=transcg_augmentation() if stage == "train" and self.augment else None,
+            skip_corrupt=self.skip_corrupt,
+        )

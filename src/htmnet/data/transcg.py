@@ -1,0 +1,265 @@
+"""TransCG (Fang et al. 2022): 57,715 real RGB-D frames of 130 scenes from two cameras.
+
+Layout of the dataset root::
+
+    metadata.json                         train / test scene ids, sample counts
+    camera_intrinsics/1-camIntrinsics-D435.npy, 2-camIntrinsics-L515.npy   (3x3 at 1280x720)
+    scene{S}/metadata.json                type (cluttered / isolated), split,
+                                          D435_valid_perspective_list, L515_valid_perspective_list
+    scene{S}/{perspective}/rgb{c}.png, depth{c}.png, depth{c}-gt.png, depth{c}-gt-mask.png
+
+with camera ``c`` = 1 for the RealSense D435 (depth PNG value / 1000 = metres) and 2 for the
+L515 (value / 4000). The gt mask holds 0/1 object pixels. The loss mask follows the official
+loader: object pixels with valid ground truth in cluttered scenes, every valid ground-truth
+pixel in isolated scenes (``treat_all_cluttered=True`` uses the object mask everywhere, as
+TDCNet / TODE do).
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from htmnet.data.datamodule import DepthDataModule, Stage
+from htmnet.data.io import (
+    CorruptFileError,
+    DatasetLayoutError,
+    read_depth_png,
+    read_json,
+    read_mask,
+    read_rgb,
+)
+from htmnet.data.transforms import Augmentation, FrameDataset, transcg_augmentation
+
+SOURCE = "the TransCG project page, graspnet.net/transcg (Fang et al. 2022, 'TransCG')"
+EXPECTED = (
+    "metadata.json; camera_intrinsics/1-camIntrinsics-D435.npy and 2-camIntrinsics-L515.npy; "
+    "scene1/ ... scene130/, each with metadata.json and one folder per perspective id holding "
+    "rgb1.png, depth1.png, depth1-gt.png, depth1-gt-mask.png (camera 1, D435) and the same with 2 (L515)"
+)
+
+
+@dataclass(frozen=True)
+class TransCGCamera:
+    """One of TransCG's two cameras: its file index, depth PNG units per metre and intrinsics file."""
+
+    index: int
+    depth_scale: float
+    intrinsics_file: str
+
+
+CAMERAS = {
+    "D435": TransCGCamera(1, 1000.0, "1-camIntrinsics-D435.npy"),
+    "L515": TransCGCamera(2, 4000.0, "2-camIntrinsics-L515.npy"),
+}
+INTRINSICS_HW = (720, 1280)
+SPLITS = ("train", "test")
+
+
+@dataclass(frozen=True)
+class TransCGFrame:
+    scene: int
+    perspective: int
+    camera: str
+    isolated: bool
+
+
+def _layout_error(root: Path, problem: str) -> DatasetLayoutError:
+    return DatasetLayoutError("TransCG", root, problem, EXPECTED, SOURCE)
+
+
+def check_root(root: str | Path) -> Path:
+    """``root`` as a Path if it is a directory with TransCG's root metadata.json, else a layout error."""
+    root = Path(root).expanduser()
+    if not root.is_dir():
+        raise _layout_error(root, "the folder does not exist")
+    if not (root / "metadata.json").is_file():
+        raise _layout_error(root, "metadata.json is missing")
+    return root
+
+
+def _load_intrinsics(root: Path, camera: TransCGCamera) -> np.ndarray:
+    path = root / "camera_intrinsics" / camera.intrinsics_file
+    if not path.is_file():
+        raise _layout_error(root, f"camera_intrinsics/{camera.intrinsics_file} is missing")
+    try:
+        intrinsics = np.load(path, allow_pickle=False)
+    except (ValueError, OSError, EOFError) as error:
+        raise CorruptFileError(path, f"cannot read .npy ({error})") from error
+    if intrinsics.shape != (3, 3):
+        raise CorruptFileError(path, f"expected a 3x3 camera matrix, found shape {intrinsics.shape}")
+    return intrinsics.astype(np.float64)
+
+
+class TransCGDataset(FrameDataset):
+    """One split of TransCG, for some or both cameras.
+
+    Frames are listed from the root and scene metadata at construction (no image is opened);
+    the listing is checked against the sample counts of the root metadata.json, as the official
+    loader does.
+
+    Args:
+        root: dataset root (see the module docstring).
+        split: ``"train"`` or ``"test"`` (TransCG has no validation split).
+        cameras: which cameras' frames to use, among ``"D435"`` and ``"L515"``.
+        image_size, depth_min, depth_max, augment, skip_corrupt: see :class:`FrameDataset`.
+        treat_all_cluttered: use the object mask for the loss in isolated scenes too.
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        split: str,
+        cameras: Sequence[str] = ("D435", "L515"),
+        image_size: Sequence[int] = (240, 320),
+        depth_min: float = 0.3,
+        depth_max: float = 1.5,
+        augment: Augmentation | None = None,
+        skip_corrupt: bool = False,
+        treat_all_cluttered: bool = False,
+    ) -> None:
+        super().__init__(image_size, depth_min, depth_max, augment, skip_corrupt)
+        if split not in SPLITS:
+            raise ValueError(f"TransCG split must be one of {SPLITS}, got {split!r} (TransCG has no validation split)")
+        cameras = tuple(str(camera) for camera in cameras)
+        unknown = [camera for camera in cameras if camera not in CAMERAS]
+        if unknown or not cameras:
+            raise ValueError(f"TransCG cameras must be a non-empty subset of {tuple(CAMERAS)}, got {cameras}")
+        self.root = check_root(root)
+        self.split = split
+        self.cameras = cameras
+        self.treat_all_cluttered = bool(treat_all_cluttered)
+        self.intrinsics = {camera: _load_intrinsics(self.root, CAMERAS[camera]) for camera in cameras}
+        self.frames = self._index_frames()
+
+    def _index_frames(self) -> list[TransCGFrame]:
+        metadata_path = self.root / "metadata.json"
+        metadata = read_json(metadata_path)
+        if not isinstance(metadata, dict) or self.split not in metadata:
+            raise CorruptFileError(metadata_path, f"no {self.split!r} scene list; expected keys 'train' and 'test'")
+        scenes = metadata[self.split]
+        missing = [scene for scene in scenes if not (self.root / f"scene{scene}" / "metadata.json").is_file()]
+        if missing:
+            shown = ", ".join(f"scene{scene}" for scene in missing[:5]) + (" ..." if len(missing) > 5 else "")
+            problem = f"{len(missing)} {self.split} scene folders or their metadata.json are missing ({shown})"
+            raise _layout_error(self.root, problem)
+        frames = []
+        for scene in scenes:
+            scene_path = self.root / f"scene{scene}" / "metadata.json"
+            scene_meta = read_json(scene_path)
+            scene_type = scene_meta.get("type") if isinstance(scene_meta, dict) else None
+            if scene_type not in ("cluttered", "isolated"):
+                raise CorruptFileError(scene_path, f"'type' must be 'cluttered' or 'isolated', found {scene_type!r}")
+            if scene_meta.get("split", self.split) != self.split:
+                problem = f"scene listed as {self.split} in metadata.json but its split is {scene_meta['split']!r}"
+                raise CorruptFileError(scene_path, problem)
+            for camera in self.cameras:
+                key = f"{camera}_valid_perspective_list"
+                if key not in scene_meta:
+                    raise CorruptFileError(scene_path, f"missing {key!r}")
+                isolated = scene_type == "isolated"
+                frames += [TransCGFrame(int(scene), int(view), camera, isolated) for view in scene_meta[key]]
+        if not frames:
+            raise _layout_error(self.root, f"the {self.split} scenes list no frames for cameras {self.cameras}")
+        for camera in self.cameras:
+            expected = metadata.get(f"{self.split}_{camera}_samples")
+            found = sum(frame.camera == camera for frame in frames)
+            if expected is not None and found != expected:
+                raise _layout_error(
+                    self.root,
+                    f"the scene metadata list {found} {self.split} {camera} frames but metadata.json says {expected} "
+                    "(an incomplete or mixed-up download)",
+                )
+        return frames
+
+    def frame_name(self, index: int) -> str:
+        frame = self.frames[index]
+        return f"scene{frame.scene}/{frame.perspective}/{frame.camera}"
+
+    def frame_paths(self, index: int) -> dict[str, Path]:
+        """The rgb, depth, depth_gt and mask files of frame ``index``."""
+        frame = self.frames[index]
+        folder = self.root / f"scene{frame.scene}" / str(frame.perspective)
+        c = CAMERAS[frame.camera].index
+        return {
+            "rgb": folder / f"rgb{c}.png",
+            "depth": folder / f"depth{c}.png",
+            "depth_gt": folder / f"depth{c}-gt.png",
+            "mask": folder / f"depth{c}-gt-mask.png",
+        }
+
+    def load_frame(self, index: int) -> dict:
+        frame = self.frames[index]
+        paths = self.frame_paths(index)
+        scale = CAMERAS[frame.camera].depth_scale
+        mask = read_mask(paths["mask"])
+        loss_region = np.ones_like(mask) if frame.isolated and not self.treat_all_cluttered else None
+        return self.build_sample(
+            index,
+            read_rgb(paths["rgb"]),
+            read_depth_png(paths["depth"], scale),
+            read_depth_png(paths["depth_gt"], scale),
+            mask,
+            self.intrinsics[frame.camera],
+            INTRINSICS_HW,
+            loss_mask=loss_region,
+        )
+
+
+class TransCGDataModule(DepthDataModule):
+    """TransCG train / val / test loaders.
+
+    TransCG has no validation split: ``val`` is the test split unless ``val_split="train"``.
+    ``augment`` applies the official train-time augmentation to the train split only.
+
+    Args:
+        root: dataset root (see :mod:`htmnet.data.transcg`).
+        cameras: cameras to use, among ``"D435"`` and ``"L515"``.
+        depth_min, depth_max: valid depth range in metres (paper-era TransCG: 0.3 - 1.5).
+        augment: use :func:`transcg_augmentation` on the train split.
+        treat_all_cluttered: object-mask loss in isolated scenes too (TDCNet / TODE).
+        skip_corrupt: skip frames with missing / corrupt files (see :class:`FrameDataset`).
+        val_split: TransCG split used for validation, ``"test"`` or ``"train"``.
+        image_size, batch_size, num_workers, pin_memory: see :class:`DepthDataModule`.
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        cameras: Sequence[str] = ("D435", "L515"),
+        depth_min: float = 0.3,
+        depth_max: float = 1.5,
+        augment: bool = True,
+        treat_all_cluttered: bool = False,
+        skip_corrupt: bool = False,
+        val_split: str = "test",
+        image_size: Sequence[int] = (240, 320),
+        batch_size: int = 8,
+        num_workers: int = 4,
+        pin_memory: bool = False,
+    ) -> None:
+        super().__init__(image_size, depth_min, depth_max, batch_size, num_workers, pin_memory)
+        if val_split not in SPLITS:
+            raise ValueError(f"TransCG val_split must be one of {SPLITS}, got {val_split!r}")
+        self.root = check_root(root)
+        self.cameras = tuple(str(camera) for camera in cameras)
+        self.augment = bool(augment)
+        self.treat_all_cluttered = bool(treat_all_cluttered)
+        self.skip_corrupt = bool(skip_corrupt)
+        self.val_split = val_split
+
+    def build_dataset(self, stage: Stage) -> TransCGDataset:
+        split = {"train": "train", "val": self.val_split, "test": "test"}[stage]
+        return TransCGDataset(
+            self.root,
+            split,
+            cameras=self.cameras,
+            image_size=self.image_size,
+            depth_min=self.depth_min,
+            depth_max=self.depth_max,
+            augment=transcg_augmentation() if stage == "train" and self.augment else None,
+            skip_corrupt=self.skip_corrupt,
+            treat_all_cluttered=self.treat_all_cluttered,
+        )

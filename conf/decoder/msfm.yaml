@@ -1,0 +1,6 @@
+# Multi-scale fusion decoder (paper eq. 7-8): MSFM down-fusion cascade, then the up path.
+_target_: htmnet.models.FusionDecoder
+encoder_channels: ${encoder.channels}
+up_channels: [128, 128, 128, 64]
+use_msfm: true
+msfm_reduction: 8

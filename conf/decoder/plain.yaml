@@ -1,0 +1,6 @@
+# The same up path fed with the encoder features directly (ablation "without MSFM").
+_target_: htmnet.models.FusionDecoder
+encoder_channels: ${encoder.channels}
+up_channels: [128, 128, 128, 64]
+use_msfm: false
+msfm_reduction: 8

@@ -1,0 +1,12 @@
+# The paper's choice: addition at stages 1-3, a stack of bfm.depth Transformer-Mamba blocks
+# (the Bottleneck Fusion Module, eq. 3-6) at stage 4. Block settings come from the bfm node.
+_target_: htmnet.models.BottleneckFusion
+channels: ${encoder.channels}
+depth: ${bfm.depth}
+num_heads: ${bfm.num_heads}
+mlp_ratio: ${bfm.mlp_ratio}
+d_state: ${bfm.d_state}
+d_conv: ${bfm.d_conv}
+expand: ${bfm.expand}
+mamba_residual: ${bfm.mamba_residual}
+dropout: ${bfm.dropout}

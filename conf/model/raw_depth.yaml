@@ -1,0 +1,2 @@
+# Baseline: the raw sensor depth, unchanged.
+_target_: htmnet.models.RawDepthBaseline

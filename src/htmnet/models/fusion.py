@@ -1,0 +1,142 @@
+"""How the two encoder branches are merged, stage by stage (the ``fusion=`` config group).
+
+All three take the per-stage feature lists of :class:`~htmnet.models.encoder.DualBranchEncoder`
+(RGB-D branch, depth branch; widths ``channels``) and return one fused map per stage.
+
+- :class:`AdditionFusion` (``fusion=none``): element-wise sum at every stage (TDCNet's encoder).
+- :class:`BottleneckFusion` (``fusion=bottleneck``, the paper's choice, Fig. "fusion methods" a):
+  sum at stages 1-3, a Bottleneck Fusion Module of ``depth`` blocks at stage 4.
+- :class:`LayerwiseFusion` (``fusion=layerwise``, Fig. "fusion methods" b): a BFM at every stage
+  on that stage's width.
+
+The block settings (heads, MLP ratio, Mamba state/conv/expand, residual flag, dropout) are the
+same for the bottleneck and layer-wise variants; see :class:`~htmnet.models.bfm.TransMambaBlock`.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+from htmnet.errors import UserInputError
+from htmnet.models.bfm import BottleneckFusionModule
+
+
+def _check_features(name: str, channels: Sequence[int], rgbd: Sequence[torch.Tensor], depth: Sequence[torch.Tensor]) -> None:
+    if len(rgbd) != len(channels) or len(depth) != len(channels):
+        raise UserInputError(
+            f"{name}: expected {len(channels)} feature maps per branch (channels={list(channels)}), "
+            f"got {len(rgbd)} RGB-D and {len(depth)} depth maps"
+        )
+    for stage, (width, x_rgbd, x_depth) in enumerate(zip(channels, rgbd, depth), start=1):
+        if x_rgbd.shape != x_depth.shape or x_rgbd.shape[1] != width:
+            raise UserInputError(
+                f"{name}: stage {stage} needs two (B, {width}, H, W) maps of one shape, "
+                f"got {tuple(x_rgbd.shape)} and {tuple(x_depth.shape)}"
+            )
+
+
+class AdditionFusion(nn.Module):
+    """Element-wise sum of the two branches at every stage (no fusion module, TDCNet)."""
+
+    def __init__(self, channels: Sequence[int]) -> None:
+        super().__init__()
+        self.channels = tuple(channels)
+
+    def forward(self, rgbd_features: Sequence[torch.Tensor], depth_features: Sequence[torch.Tensor]) -> list[torch.Tensor]:
+        _check_features(type(self).__name__, self.channels, rgbd_features, depth_features)
+        return [x_rgbd + x_depth for x_rgbd, x_depth in zip(rgbd_features, depth_features)]
+
+
+class BottleneckFusion(nn.Module):
+    """Sum at stages 1..n-1, a :class:`BottleneckFusionModule` of ``depth`` blocks at the last stage.
+
+    Args:
+        channels: per-stage widths (the bottleneck is ``channels[-1]``).
+        depth: blocks in the bottleneck stack (paper: 2, 4 or 6; 4 is its best).
+        num_heads, mlp_ratio, d_state, d_conv, expand, mamba_residual, dropout: block settings.
+    """
+
+    def __init__(
+        self,
+        channels: Sequence[int],
+        depth: int = 4,
+        num_heads: int = 8,
+        mlp_ratio: float = 4.0,
+        d_state: int = 16,
+        d_conv: int = 4,
+        expand: int = 2,
+        mamba_residual: bool = False,
+        dropout: float = 0.0,
+    ) -> None:
+        super().__init__()
+        self.channels = tuple(channels)
+        self.bottleneck = BottleneckFusionModule(
+            self.channels[-1],
+            depth,
+            num_heads=num_heads,
+            mlp_ratio=mlp_ratio,
+            d_state=d_state,
+            d_conv=d_conv,
+            expand=expand,
+            mamba_residual=mamba_residual,
+            dropout=dropout,
+        )
+
+    def forward(self, rgbd_features: Sequence[torch.Tensor], depth_features: Sequence[torch.Tensor]) -> list[torch.Tensor]:
+        _check_features(type(self).__name__, self.channels, rgbd_features, depth_features)
+        shallow = [x_rgbd + x_depth for x_rgbd, x_depth in zip(rgbd_features[:-1], depth_features[:-1])]
+        return [*shallow, self.bottleneck(rgbd_features[-1], depth_features[-1])]
+
+
+class LayerwiseFusion(nn.Module):
+    """A :class:`BottleneckFusionModule` at every stage, on that stage's width.
+
+    Args:
+        channels: per-stage widths.
+        blocks_per_stage: blocks of each stage's module, one int for all stages or one per stage
+            (the paper's layer-wise fusion: one block per stage).
+        num_heads: attention heads per stage (each must divide its width).
+        mlp_ratio, d_state, d_conv, expand, mamba_residual, dropout: block settings.
+    """
+
+    def __init__(
+        self,
+        channels: Sequence[int],
+        blocks_per_stage: int | Sequence[int] = 1,
+        num_heads: Sequence[int] = (3, 6, 12, 24),
+        mlp_ratio: float = 4.0,
+        d_state: int = 16,
+        d_conv: int = 4,
+        expand: int = 2,
+        mamba_residual: bool = False,
+        dropout: float = 0.0,
+    ) -> None:
+        super().__init__()
+        self.channels = tuple(channels)
+        stages = len(self.channels)
+        blocks = [blocks_per_stage] * stages if isinstance(blocks_per_stage, int) else list(blocks_per_stage)
+        if len(blocks) != stages or len(num_heads) != stages:
+            raise UserInputError(
+                f"LayerwiseFusion: fusion.blocks_per_stage ({blocks_per_stage}) and fusion.num_heads "
+                f"({list(num_heads)}) need one entry per stage ({stages} stages, channels={list(self.channels)})"
+            )
+        self.stages = nn.ModuleList(
+            BottleneckFusionModule(
+                width,
+                depth,
+                num_heads=heads,
+                mlp_ratio=mlp_ratio,
+                d_state=d_state,
+                d_conv=d_conv,
+                expand=expand,
+                mamba_residual=mamba_residual,
+                dropout=dropout,
+            )
+            for width, depth, heads in zip(self.channels, blocks, num_heads)
+        )
+
+    def forward(self, rgbd_features: Sequence[torch.Tensor], depth_features: Sequence[torch.Tensor]) -> list[torch.Tensor]:
+        _check_features(type(self).__name__, self.channels, rgbd_features, depth_features)
+        return [stage(x_rgbd, x_depth) for stage, x_rgbd, x_depth in zip(self.stages, rgbd_features, depth_features)]

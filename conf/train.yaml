@@ -15,7 +15,7 @@ defaults:
   - callbacks: default
   - hydra: default
   # paper settings per dataset: experiment=transcg | cleargrasp | std
-  - experiment: null
+  - experiment: synthetic
   # one file per table of the paper, in sweeps/: --multirun sweep=fusion | bfm_depth | modules | main
   - sweep: null
   # debug=smoke: a tiny, complete run (real checkpoints and metrics) in well under a minute
@@ -46,6 +46,20 @@ metrics:
   protocol: tdcnet
   depth_min: ${data.depth_min}
   depth_max: ${data.depth_max}
+
+# Size and speed of the trained network, written as bench.json after the test (the fusion
+# table's Param and Throughput columns; `python bench.py` measures the same on its own).
+bench:
+  enabled: false
+  image_size: [240, 320]
+  batch_size: 8
+  warmup: 3
+  repeats: 10
+  device: auto        # auto | cpu | cuda
+  precision: fp32     # fp32 | bf16 (autocast)
+  compile: false      # torch.compile
+  channels_last: false
+  train_step: true    # also time one optimisation step
 
 paths:
   root_dir: ${hydra:runtime.cwd}

@@ -13,3 +13,8 @@ trainer:
   log_every_n_steps: 1
 callbacks:
   progress_bar: null
+bench:
+  image_size: [64, 80]
+  batch_size: 2
+  warmup: 1
+  repeats: 2

@@ -69,7 +69,8 @@ def build_module(cfg: DictConfig) -> DepthCompletionModule:
         net=instantiate(cfg.model),
         loss=instantiate(cfg.loss) if cfg.get("loss") else None,
         optimizer=instantiate(cfg.optimizer) if cfg.get("optimizer") else None,
-        scheduler=instantiate(cfg.scheduler) if cfg.get("scheduler") else None,
+        # scheduler=none leaves at most an experiment's milestones behind, without a _target_
+        scheduler=instantiate(cfg.scheduler) if cfg.get("scheduler") and "_target_" in cfg.scheduler else None,
         metrics_protocol=cfg.metrics.protocol,
         depth_min=cfg.metrics.depth_min,
         depth_max=cfg.metrics.depth_max,
@@ -140,9 +141,16 @@ def train(cfg: DictConfig) -> dict[str, float]:
         log.info("model %s has no trainable parameters: evaluating it directly", cfg.model._target_)
     if not cfg.get("test_after_fit", True):
         return {}
-    trainer.test(module, datamodule=datamodule, ckpt_path=checkpoint, weights_only=False)
+    trainer.test(module, datamodule=datamodule, ckpt_path=checkpoint)
     path = write_metrics_json(cfg, module, checkpoint)
     log.info("test metrics written to %s\n%s", path, format_table_row(module.test_results))
+    if cfg.get("bench") and cfg.bench.enabled:
+        from htmnet.benchmark import benchmark, write_bench_json
+
+        settings = OmegaConf.to_container(cfg.bench, resolve=True)
+        settings.pop("enabled")
+        bench_path = write_bench_json(_output_dir(cfg), benchmark(module.net, **settings))
+        log.info("size and speed written to %s", bench_path)
     return module.test_results
 
 

@@ -1,0 +1,26 @@
+"""Datasets and DataModules: the built-in synthetic scenes and TransCG, ClearGrasp, STD."""
+from htmnet.data.cleargrasp import ClearGraspDataModule, ClearGraspDataset
+from htmnet.data.datamodule import DepthDataModule
+from htmnet.data.io import DatasetLayoutError, read_depth_any, write_exr_depth
+from htmnet.data.sample import SAMPLE_KEYS
+from htmnet.data.std import STDDataModule, STDDataset
+from htmnet.data.transcg import TransCGDataModule, TransCGDataset
+from htmnet.data.transforms import FrameDataset, make_sample, scale_intrinsics, transcg_augmentation
+
+__all__ = [
+    "SAMPLE_KEYS",
+    "ClearGraspDataModule",
+    "ClearGraspDataset",
+    "DatasetLayoutError",
+    "DepthDataModule",
+    "FrameDataset",
+    "STDDataModule",
+    "STDDataset",
+    "TransCGDataModule",
+    "TransCGDataset",
+    "make_sample",
+    "read_depth_any",
+    "scale_intrinsics",
+    "transcg_augmentation",
+    "write_exr_depth",
+]

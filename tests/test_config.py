@@ -1,0 +1,101 @@
+"""Every option of every config group composes, resolves and (for the model groups) builds."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
+
+from conftest import REPO_ROOT
+
+CONF = REPO_ROOT / "conf"
+GROUPS = ("data", "model", "encoder", "fusion", "decoder", "loss", "optimizer", "scheduler", "trainer",
+          "logger", "callbacks", "debug", "experiment", "sweep")
+REAL_DATASETS = ("transcg", "cleargrasp", "std")
+
+
+def options(group: str) -> list[str]:
+    return sorted(p.stem for p in (CONF / group).glob("*.yaml"))
+
+
+def compose_train(overrides: list[str], config_name: str = "train"):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose(config_name=config_name, overrides=overrides)
+
+
+def resolve(cfg) -> dict:
+    # ${hydra:...} resolvers need a live HydraConfig; give the paths concrete values instead.
+    cfg.paths.root_dir = str(REPO_ROOT)
+    cfg.paths.output_dir = "/tmp/htmnet-test-output"
+    return OmegaConf.to_container(cfg, resolve=True)
+
+
+CASES = [(group, option) for group in GROUPS for option in options(group)]
+
+
+def test_every_group_has_options():
+    for group in GROUPS:
+        assert options(group), f"config group {group} is empty"
+
+
+@pytest.mark.parametrize("group,option", CASES, ids=[f"{g}={o}" for g, o in CASES])
+def test_every_option_composes_and_resolves(group: str, option: str):
+    overrides = [f"{group}={option}"]
+    cfg = compose_train(overrides)
+    if cfg.data.get("root", "") == "???":
+        cfg.data.root = "/data/does-not-matter"
+    resolved = resolve(cfg)
+    for key in ("data", "model", "trainer", "loss", "optimizer"):
+        assert key in resolved
+    if group == "experiment":
+        assert option in cfg.data._target_.lower()
+        if option != "synthetic":
+            assert list(cfg.data.image_size) == [240, 320]
+            assert cfg.trainer.max_epochs == 40
+
+
+@pytest.mark.parametrize("fusion", options("fusion"))
+@pytest.mark.parametrize("decoder", options("decoder"))
+def test_every_model_variant_builds_from_config(fusion: str, decoder: str):
+    cfg = compose_train([f"fusion={fusion}", f"decoder={decoder}", "data.image_size=[64,80]", "bfm.depth=2"])
+    net = instantiate(cfg.model)
+    out = net(torch.rand(1, 3, 64, 80), torch.rand(1, 1, 64, 80), None)
+    assert out.shape == (1, 1, 64, 80)
+
+
+@pytest.mark.parametrize("model", ["raw_depth", "inpaint"])
+def test_baselines_build_from_config(model: str):
+    net = instantiate(compose_train([f"model={model}"]).model)
+    depth = torch.rand(1, 1, 16, 16) + 0.5
+    assert net(torch.rand(1, 3, 16, 16), depth, None).shape == (1, 1, 16, 16)
+
+
+def test_paper_command_sets_depth():
+    cfg = compose_train(["fusion=layerwise", "bfm.depth=6"])
+    assert cfg.bfm.depth == 6
+    assert cfg.fusion._target_.endswith("LayerwiseFusion")
+    cfg = compose_train(["bfm.depth=6"])
+    assert cfg.fusion.depth == 6
+
+
+def test_unknown_option_and_key_fail_clearly():
+    with pytest.raises(ConfigCompositionException, match="fusion"):
+        compose_train(["fusion=does_not_exist"])
+    with pytest.raises(ConfigCompositionException, match="nonexistent_key"):
+        compose_train(["bfm.nonexistent_key=3"])
+
+
+def test_eval_config_has_no_training_callbacks():
+    cfg = compose_train(["model=inpaint"], config_name="eval")
+    assert cfg.task_name == "eval"
+    assert cfg.callbacks.model_checkpoint is None
+    assert cfg.logger is None
+
+
+def test_sweep_group_reads_sweeps_folder():
+    assert (CONF / "sweep").resolve() == (REPO_ROOT / "sweeps").resolve()
+    assert Path(REPO_ROOT / "sweeps").is_dir()

@@ -1,0 +1,104 @@
+"""End-to-end runs of train.py and eval.py on the synthetic data, as a user runs them."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from conftest import REPO_ROOT
+
+ENV = {**os.environ, "OMP_NUM_THREADS": "2", "PYTHONUNBUFFERED": "1", "WANDB_MODE": "offline"}
+
+
+def run(script: str, *overrides: str, check: bool = True, timeout: int = 300) -> subprocess.CompletedProcess:
+    result = subprocess.run(
+        [sys.executable, str(REPO_ROOT / script), *overrides],
+        cwd=REPO_ROOT, env=ENV, capture_output=True, text=True, timeout=timeout,
+    )
+    if check and result.returncode != 0:
+        raise AssertionError(f"{script} {' '.join(overrides)} failed:\n{result.stdout[-3000:]}\n{result.stderr[-3000:]}")
+    return result
+
+
+def metrics_of(run_dir: Path) -> dict:
+    return json.loads((run_dir / "metrics.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory) -> Path:
+    run_dir = tmp_path_factory.mktemp("smoke")
+    run("train.py", "debug=smoke", f"hydra.run.dir={run_dir}")
+    return run_dir
+
+
+def test_smoke_run_writes_checkpoints_metrics_and_images(smoke_run: Path):
+    record = metrics_of(smoke_run)
+    assert set(record["metrics"]) == {"rmse", "rel", "mae", "delta_1.05", "delta_1.10", "delta_1.25"}
+    assert all(isinstance(v, float) for v in record["metrics"].values())
+    assert 0 < record["metrics"]["rmse"] < 2.0
+    assert record["params"] > 5_000_000
+    assert "debug=smoke" in record["overrides"]
+    assert (smoke_run / "checkpoints" / "last.ckpt").is_file()
+    assert Path(record["checkpoint"]).is_file()
+    assert (smoke_run / "csv" / "metrics.csv").is_file()
+    assert sorted((smoke_run / "images" / "val").glob("epoch*.png"))
+
+
+def test_resume_from_checkpoint_continues_training(smoke_run: Path, tmp_path: Path):
+    last = smoke_run / "checkpoints" / "last.ckpt"
+    run("train.py", "debug=smoke", "trainer.max_epochs=3", f"ckpt_path={last}", f"hydra.run.dir={tmp_path}")
+    import torch
+
+    resumed = torch.load(tmp_path / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    original = torch.load(last, map_location="cpu", weights_only=False)
+    assert original["epoch"] == 1 and resumed["epoch"] == 2
+    assert resumed["global_step"] == original["global_step"] + 3
+
+
+def test_same_seed_gives_identical_metrics(smoke_run: Path, tmp_path: Path):
+    run("train.py", "debug=smoke", f"hydra.run.dir={tmp_path}")
+    assert metrics_of(tmp_path)["metrics"] == metrics_of(smoke_run)["metrics"]
+
+
+def test_eval_of_checkpoint_reproduces_test_metrics(smoke_run: Path, tmp_path: Path):
+    record = metrics_of(smoke_run)
+    result = run("eval.py", "debug=smoke", f"ckpt_path={record['checkpoint']}", f"hydra.run.dir={tmp_path}")
+    assert "| RMSE | REL | MAE |" in result.stdout
+    evaluated = metrics_of(tmp_path)["metrics"]
+    for name, value in record["metrics"].items():
+        assert evaluated[name] == pytest.approx(value, rel=1e-5, abs=1e-6)
+
+
+@pytest.mark.parametrize("overrides", [(), ("fusion=layerwise", "bfm.depth=6")], ids=["default", "layerwise"])
+def test_fast_dev_run(overrides, tmp_path: Path):
+    result = run("train.py", *overrides, "trainer.fast_dev_run=true", "data.image_size=[64,80]", "data.batch_size=2",
+                 "data.num_workers=0", f"hydra.run.dir={tmp_path}")
+    assert "test/rmse" in result.stdout
+
+
+@pytest.mark.parametrize("model", ["raw_depth", "inpaint"])
+def test_baselines_evaluate_without_checkpoint(model: str, tmp_path: Path):
+    result = run("eval.py", f"model={model}", "debug=smoke", f"hydra.run.dir={tmp_path}")
+    assert "| RMSE |" in result.stdout
+    assert metrics_of(tmp_path)["params"] == 0
+
+
+def test_user_errors_are_one_line(tmp_path: Path):
+    result = run("eval.py", "ckpt_path=/nonexistent/model.ckpt", "debug=smoke", f"hydra.run.dir={tmp_path}", check=False)
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines()[-1].startswith("error: checkpoint not found: /nonexistent/model.ckpt")
+    assert "Traceback" not in result.stderr
+    result = run("eval.py", "debug=smoke", f"hydra.run.dir={tmp_path}", check=False)
+    assert result.returncode == 2 and "pass ckpt_path=" in result.stderr
+
+
+def test_ddp_two_cpu_processes(tmp_path: Path):
+    run("train.py", "debug=smoke", "trainer=ddp", "trainer.accelerator=cpu", "trainer.devices=2",
+        "trainer.sync_batchnorm=false", f"hydra.run.dir={tmp_path}", timeout=600)
+    record = metrics_of(tmp_path)
+    assert record["metrics"]["rmse"] > 0
+    assert (tmp_path / "checkpoints" / "last.ckpt").is_file()

@@ -4,6 +4,7 @@ from htmnet.data.datamodule import DepthDataModule
 from htmnet.data.io import DatasetLayoutError, read_depth_any, write_exr_depth
 from htmnet.data.sample import SAMPLE_KEYS
 from htmnet.data.std import STDDataModule, STDDataset
+from htmnet.data.synthetic import SyntheticDataModule, SyntheticTabletopDataset
 from htmnet.data.transcg import TransCGDataModule, TransCGDataset
 from htmnet.data.transforms import FrameDataset, make_sample, scale_intrinsics, transcg_augmentation
 
@@ -16,6 +17,8 @@ __all__ = [
     "FrameDataset",
     "STDDataModule",
     "STDDataset",
+    "SyntheticDataModule",
+    "SyntheticTabletopDataset",
     "TransCGDataModule",
     "TransCGDataset",
     "make_sample",

@@ -1,0 +1,262 @@
+"""The built-in synthetic tabletop dataset: determinism, sample contract, sensor model, geometry."""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from htmnet.data.sample import SAMPLE_KEYS
+from htmnet.data.synthetic import SHAPES, SyntheticDataModule, SyntheticTabletopDataset, TabletopObject
+
+SIZE = (60, 80)
+
+
+@pytest.fixture(scope="module")
+def test_samples() -> list[dict]:
+    dataset = SyntheticTabletopDataset(24, SIZE, split="test", seed=0)
+    return [dataset[i] for i in range(len(dataset))]
+
+
+def _tensors_equal(a: dict, b: dict) -> bool:
+    return all(torch.equal(a[k], b[k]) for k in SAMPLE_KEYS if k != "name")
+
+
+def test_same_seed_split_and_index_give_identical_arrays():
+    first = SyntheticTabletopDataset(10, SIZE, split="train", seed=3)[7]
+    again = SyntheticTabletopDataset(10, SIZE, split="train", seed=3)[7]
+    assert _tensors_equal(first, again)
+    assert first["name"] == again["name"] == "synthetic-train-000007"
+
+
+@pytest.mark.parametrize("other", [dict(index=8), dict(split="val"), dict(seed=4)])
+def test_index_split_or_seed_change_the_scene(other):
+    base = dict(index=7, split="train", seed=3)
+    changed = {**base, **other}
+    a = SyntheticTabletopDataset(10, SIZE, split=base["split"], seed=base["seed"])[base["index"]]
+    b = SyntheticTabletopDataset(10, SIZE, split=changed["split"], seed=changed["seed"])[changed["index"]]
+    assert not torch.equal(a["depth_gt"], b["depth_gt"])
+    assert not torch.equal(a["rgb"], b["rgb"])
+
+
+def test_splits_share_no_sample():
+    fingerprints = {}
+    for split in ("train", "val", "test"):
+        dataset = SyntheticTabletopDataset(12, (24, 32), split=split)
+        fingerprints[split] = {dataset[i]["depth_gt"].numpy().tobytes() for i in range(12)}
+        assert len(fingerprints[split]) == 12
+    assert not fingerprints["train"] & fingerprints["val"]
+    assert not fingerprints["train"] & fingerprints["test"]
+    assert not fingerprints["val"] & fingerprints["test"]
+
+
+def test_sample_keys_shapes_dtypes_and_ranges(test_samples):
+    height, width = SIZE
+    for index, sample in enumerate(test_samples):
+        assert set(sample) == set(SAMPLE_KEYS)
+        assert sample["rgb"].shape == (3, height, width) and sample["rgb"].dtype == torch.float32
+        for key in ("depth", "depth_gt"):
+            depth = sample[key]
+            assert depth.shape == (1, height, width) and depth.dtype == torch.float32
+            valid = depth[depth > 0]
+            assert valid.min() >= 0.3 and valid.max() <= 1.5
+            assert (depth >= 0).all()
+        for key in ("mask", "loss_mask"):
+            assert sample[key].shape == (1, height, width) and sample[key].dtype == torch.bool
+        assert sample["intrinsics"].shape == (3, 3) and sample["intrinsics"].dtype == torch.float32
+        assert 0 <= sample["rgb"].min() and sample["rgb"].max() <= 1
+        assert sample["rgb"].std() > 0.02
+        assert torch.equal(sample["loss_mask"], sample["mask"] & (sample["depth_gt"] > 0))
+        assert sample["name"] == f"synthetic-test-{index:06d}"
+        assert (sample["depth_gt"] > 0).float().mean() > 0.5
+
+
+def test_most_samples_have_transparent_or_specular_pixels(test_samples):
+    with_mask = [s["loss_mask"].any().item() for s in test_samples]
+    assert sum(with_mask) >= 0.8 * len(with_mask)
+
+
+def test_raw_depth_on_the_mask_is_missing_or_reads_the_background(test_samples):
+    raw = torch.cat([s["depth"][s["loss_mask"]] for s in test_samples])
+    gt = torch.cat([s["depth_gt"][s["loss_mask"]] for s in test_samples])
+    missing = raw == 0
+    background = (raw - gt) > 0.01
+    assert (missing | background).float().mean() > 0.9
+    assert missing.float().mean() > 0.2
+    assert background.float().mean() > 0.1
+    # The background lies behind the object, never in front of it (beyond the noise).
+    assert ((raw - gt)[~missing] > -0.01).all()
+
+
+def test_raw_depth_matches_ground_truth_outside_the_mask(test_samples):
+    errors, hole_share = [], []
+    for s in test_samples:
+        known = ~s["mask"] & (s["depth_gt"] > 0)
+        read = known & (s["depth"] > 0)
+        errors.append((s["depth"] - s["depth_gt"])[read].abs())
+        hole_share.append(1 - read.sum().item() / known.sum().item())
+    errors = torch.cat(errors)
+    assert errors.median() < 0.003
+    assert torch.quantile(errors, 0.99) < 0.02
+    assert 0.001 < np.mean(hole_share) < 0.15
+
+
+@pytest.mark.parametrize("size", [(48, 64), (120, 160)])
+def test_intrinsics_fit_the_working_size(size):
+    height, width = size
+    dataset = SyntheticTabletopDataset(6, size, split="val")
+    for index in range(6):
+        k = dataset[index]["intrinsics"]
+        assert torch.equal(k, torch.from_numpy(dataset.scene(index).intrinsics))
+        assert 0.9 * width <= k[0, 0] <= 1.1 * width
+        assert abs(k[1, 1] / k[0, 0] - 1) <= 0.02
+        assert abs(k[0, 2] - width / 2) <= 0.02 * width and abs(k[1, 2] - height / 2) <= 0.02 * height
+        assert k[0, 1] == 0 and k[1, 0] == 0 and torch.equal(k[2], torch.tensor([0.0, 0.0, 1.0]))
+
+
+def _back_project(depth: np.ndarray, k: np.ndarray) -> np.ndarray:
+    v, u = np.mgrid[0 : depth.shape[0], 0 : depth.shape[1]]
+    return np.stack([(u - k[0, 2]) * depth / k[0, 0], (v - k[1, 2]) * depth / k[1, 1], depth], axis=-1)
+
+
+def test_table_points_lie_on_the_scene_plane():
+    dataset = SyntheticTabletopDataset(4, SIZE, split="test", min_objects=0, max_objects=0)
+    height, width = SIZE
+    for index in range(4):
+        sample, scene = dataset[index], dataset.scene(index)
+        k = sample["intrinsics"].numpy()
+        # Bottom half, central columns: always the table top.
+        region = (slice(height // 2, height), slice(width // 4, 3 * width // 4))
+        gt = sample["depth_gt"][0].numpy()[region]
+        points = _back_project(sample["depth_gt"][0].numpy(), k)[region].reshape(-1, 3)
+        assert (gt > 0).all()
+        centre = points.mean(axis=0)
+        _, singular, vt = np.linalg.svd(points - centre, full_matrices=False)
+        normal = vt[2]
+        assert singular[2] / np.sqrt(len(points)) < 5e-4
+        assert abs(normal @ scene.table_up) > 0.9999
+        assert abs(abs(normal @ centre) - scene.camera_height) < 1e-3
+        raw = _back_project(sample["depth"][0].numpy(), k)[region].reshape(-1, 3)
+        raw = raw[raw[:, 2] > 0]
+        assert np.sqrt(np.mean(((raw - centre) @ normal) ** 2)) < 0.006
+
+
+def test_sphere_depth_matches_the_closed_form_ray_intersection():
+    dataset = SyntheticTabletopDataset(5, SIZE, split="train", min_objects=1, max_objects=1, shapes=["sphere"])
+    for index in range(5):
+        sample, scene = dataset[index], dataset.scene(index)
+        (sphere,) = scene.objects
+        radius = sphere.size[0]
+        centre = sphere.origin + radius * scene.table_up
+        k = sample["intrinsics"].numpy().astype(np.float64)
+        rays = _back_project(np.ones(SIZE), k)
+        along = rays @ centre
+        disc = along**2 - (rays**2).sum(-1) * (centre @ centre - radius**2)
+        hit = disc > 1e-9
+        depth = (along - np.sqrt(np.where(hit, disc, 0))) / (rays**2).sum(-1)
+        gt = sample["depth_gt"][0].numpy()
+        assert hit.sum() > 10
+        assert np.abs(gt[hit] - depth[hit]).max() < 2e-4
+        # A transparent or specular sphere is exactly the mask (up to silhouette round-off).
+        mask = sample["mask"][0].numpy()
+        assert sphere.material != "diffuse"
+        assert (mask != hit).sum() <= 3
+
+
+def _inside(shape: str, size: tuple[float, ...], p: np.ndarray) -> np.ndarray:
+    x, y, z = p[..., 0], p[..., 1], p[..., 2]
+    if shape == "box":
+        return (np.abs(x) <= size[0]) & (np.abs(y) <= size[1]) & (z >= 0) & (z <= size[2])
+    if shape == "cylinder":
+        return (x**2 + y**2 <= size[0] ** 2) & (z >= 0) & (z <= size[1])
+    if shape == "sphere":
+        return x**2 + y**2 + (z - size[0]) ** 2 <= size[0] ** 2
+    return (np.sqrt(x**2 + y**2) <= size[0] * (1 - z / size[1])) & (z >= 0) & (z <= size[1])
+
+
+@pytest.mark.parametrize("shape", SHAPES)
+def test_primitive_intersection_matches_ray_marching(shape):
+    rng = np.random.default_rng(1)
+    size = {"box": (0.04, 0.03, 0.1), "cylinder": (0.04, 0.12), "sphere": (0.05,), "cone": (0.05, 0.12)}[shape]
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    origin = np.array([0.01, -0.02, 0.8], np.float32)
+    # Local z (table up) points to the camera's side: the base, which stands on the table and
+    # which cylinder and cone leave open, faces away.
+    axes = (q * np.sign(q[:, 2] @ -origin)).astype(np.float32)
+    obj = TabletopObject(shape, size, origin, axes, "diffuse", np.ones(3, np.float32), 10.0, 0.0, 0.0)
+    target = origin + axes[:, 2] * 0.05
+    directions = (target[:, None] + rng.uniform(-0.07, 0.07, (3, 150))).astype(np.float32)
+    directions /= directions[2]
+    t, normal = obj.intersect(np.zeros((3, 1), np.float32), directions)
+
+    steps = np.arange(0.6, 1.0, 4e-5)
+    points = steps[None, :, None] * directions.T[:, None, :] - origin
+    inside = _inside(shape, size, points @ axes)
+    marched = np.where(inside.any(axis=1), steps[inside.argmax(axis=1)], np.inf)
+    both = np.isfinite(marched) & np.isfinite(t)
+    assert (np.isfinite(marched) != np.isfinite(t)).sum() <= 2
+    assert both.sum() > 40
+    assert np.abs(marched[both] - t[both]).max() < 5e-5
+    assert np.allclose(np.linalg.norm(normal[:, both], axis=0), 1, atol=1e-4)
+    assert ((normal[:, both] * directions[:, both]).sum(axis=0) < 0).all()
+
+
+def test_inpainting_baseline_is_far_from_perfect_on_the_mask():
+    dataset = SyntheticTabletopDataset(12, (96, 128), split="test")
+    rmse, delta = [], []
+    for index in range(12):
+        s = dataset[index]
+        raw, gt = s["depth"][0].numpy(), s["depth_gt"][0].numpy()
+        mask, evaluated = s["mask"][0].numpy(), s["loss_mask"][0].numpy()
+        if not evaluated.any():
+            continue
+        holes = ((raw <= 0) | mask).astype(np.uint8)
+        # OpenCV's Telea gives garbage on float32 metres; millimetres work.
+        filled = cv2.inpaint(raw * 1000, holes, 5, cv2.INPAINT_TELEA)[evaluated] / 1000
+        truth = gt[evaluated]
+        rmse.append(np.sqrt(np.mean((filled - truth) ** 2)))
+        delta.append(np.mean(np.maximum(filled / truth, truth / np.maximum(filled, 1e-8)) < 1.05))
+    assert np.mean(rmse) > 0.03
+    assert np.mean(delta) < 0.6
+
+
+def test_datamodule_loaders_batch_the_sample_keys():
+    module = SyntheticDataModule(num_train=5, num_val=3, num_test=4, image_size=(32, 48), batch_size=2, num_workers=0)
+    module.setup("fit")
+    batch = next(iter(module.train_dataloader()))
+    assert set(batch) == set(SAMPLE_KEYS)
+    assert batch["rgb"].shape == (2, 3, 32, 48) and batch["depth"].shape == (2, 1, 32, 48)
+    assert batch["intrinsics"].shape == (2, 3, 3)
+    assert all(name.startswith("synthetic-train-") for name in batch["name"])
+    assert [len(module.dataset(split)) for split in ("train", "val", "test")] == [5, 3, 4]
+    test_batch = next(iter(module.test_dataloader()))
+    assert test_batch["name"] == ["synthetic-test-000000", "synthetic-test-000001"]
+
+
+def test_worker_processes_produce_the_same_samples():
+    module = SyntheticDataModule(num_val=4, image_size=(24, 32), batch_size=4, num_workers=2)
+    batch = next(iter(module.val_dataloader()))
+    direct = [module.dataset("val")[i] for i in range(4)]
+    assert torch.equal(batch["depth"], torch.stack([d["depth"] for d in direct]))
+    assert torch.equal(batch["rgb"], torch.stack([d["rgb"] for d in direct]))
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(split="dev"), "split must be one of"),
+        (dict(min_objects=4, max_objects=2), "min_objects <= max_objects"),
+        (dict(transparent_prob=0.8, specular_prob=0.4), "sum to at most 1"),
+        (dict(shapes=["torus"]), "shapes must be a non-empty subset"),
+        (dict(max_object=3), "unknown scene options"),
+        (dict(depth_min=2.0, depth_max=1.0), "depth_min < depth_max"),
+    ],
+)
+def test_bad_options_raise_clear_errors(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        SyntheticTabletopDataset(4, SIZE, **kwargs)
+
+
+def test_datamodule_rejects_an_empty_split():
+    with pytest.raises(ValueError, match="num_val must be >= 1"):
+        SyntheticDataModule(num_val=0)

@@ -7,6 +7,8 @@ tests that need the data skip with the reason where it is absent.
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -41,6 +43,41 @@ def transcg_meta(shared_data: Path) -> Path:
     if not (root / "metadata.json").is_file():
         pytest.skip(f"TransCG metadata not found at {root}")
     return root
+
+
+@pytest.fixture(scope="session")
+def smoke_run(tmp_path_factory) -> Path:
+    """The run folder of one ``train.py debug=smoke`` (checkpoints, metrics.json, pictures),
+    trained once per test session and shared by every test that needs a trained model."""
+    run_dir = tmp_path_factory.getbasetemp() / "smoke-train"
+    env = {**os.environ, "OMP_NUM_THREADS": "2", "PYTHONWARNINGS": "ignore"}
+    result = subprocess.run(
+        [sys.executable, "train.py", "debug=smoke", f"hydra.run.dir={run_dir}"],
+        cwd=REPO_ROOT, env=env, capture_output=True, text=True,
+    )
+    assert result.returncode == 0, f"train.py debug=smoke failed:\n{result.stdout[-2000:]}\n{result.stderr[-3000:]}"
+    return run_dir
+
+
+@pytest.fixture(scope="session")
+def smoke_checkpoint(smoke_run: Path) -> Path:
+    """``last.ckpt`` of the shared smoke run."""
+    checkpoint = smoke_run / "checkpoints" / "last.ckpt"
+    assert checkpoint.is_file(), f"the smoke run wrote no {checkpoint}"
+    return checkpoint
+
+
+@pytest.fixture(scope="session")
+def frame80(cleargrasp_sample: Path) -> dict[str, Path]:
+    """The files of the real ClearGrasp d435 frame 000000080."""
+    folder = cleargrasp_sample / "real-val" / "d435"
+    return {
+        "rgb": folder / "000000080-transparent-rgb-img.jpg",
+        "depth": folder / "000000080-transparent-depth-img.exr",
+        "gt": folder / "000000080-opaque-depth-img.exr",
+        "mask": folder / "000000080-mask.png",
+        "intrinsics": folder / "camera_intrinsics.yaml",
+    }
 
 
 @pytest.fixture(autouse=True)

@@ -28,13 +28,6 @@ def metrics_of(run_dir: Path) -> dict:
     return json.loads((run_dir / "metrics.json").read_text())
 
 
-@pytest.fixture(scope="module")
-def smoke_run(tmp_path_factory) -> Path:
-    run_dir = tmp_path_factory.mktemp("smoke")
-    run("train.py", "debug=smoke", f"hydra.run.dir={run_dir}")
-    return run_dir
-
-
 def test_smoke_run_writes_checkpoints_metrics_and_images(smoke_run: Path):
     record = metrics_of(smoke_run)
     assert set(record["metrics"]) == {"rmse", "rel", "mae", "delta_1.05", "delta_1.10", "delta_1.25"}

@@ -1,1 +1,17 @@
-"""HTMNet: depth completion for transparent and reflective objects."""
+"""HTMNet: depth completion for transparent and reflective objects.
+
+``htmnet.load(ckpt_path, device="cpu")`` returns a :class:`htmnet.inference.DepthCompleter`
+for a checkpoint written by ``train.py``. It is imported on first use, so that
+``import htmnet.<module>`` does not pull in torch and Lightning.
+"""
+from __future__ import annotations
+
+__all__ = ["load"]
+
+
+def __getattr__(name: str):
+    if name == "load":
+        from htmnet.inference import load
+
+        return load
+    raise AttributeError(f"module 'htmnet' has no attribute {name!r}")

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 import OpenEXR
 
-from htmnet.errors import CorruptFileError
+from htmnet.errors import CorruptFileError, UserInputError
 
 PathLike = str | Path
 
@@ -195,4 +195,4 @@ def read_depth_any(path: PathLike, depth_scale: float = 1000.0) -> np.ndarray:
             problem = f"depth .npy must be a numeric (H, W) array, found {array.dtype} {array.shape}"
             raise CorruptFileError(path, problem)
         return array.astype(np.float32)
-    raise ValueError(f"{path}: unsupported depth file type {suffix!r}; use .png (uint16), .exr or .npy")
+    raise UserInputError(f"{path}: unsupported depth file type {suffix!r}; use .png (uint16), .exr or .npy")

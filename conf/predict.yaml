@@ -1,0 +1,30 @@
+# Primary config of `python predict.py`: complete the depth of camera frames with a trained
+# checkpoint. rgb / depth / mask / gt are each one file, or a folder or glob of frames paired by
+# frame number (the first run of digits in the file name). See docs/inference.md.
+defaults:
+  - hydra: default
+  - override hydra/job_logging: stdout
+  - _self_
+
+task_name: predict
+ckpt_path: null        # a .ckpt written by train.py (its stored config rebuilds the network)
+rgb: null              # RGB image(s): .png / .jpg
+depth: null            # raw depth: uint16 .png (value / depth_scale), or .exr / .npy in metres
+mask: null             # optional object mask(s) .png, for networks that use one
+gt: null               # optional ground-truth depth: adds it and |d-d*|/d* to the panel
+depth_scale: 1000.0    # depth / gt PNG units per metre (1000: millimetres; TransCG L515: 4000)
+# Point clouds (<stem>.ply) are written only with intrinsics: [fx,fy,cx,cy] in pixels, a
+# ClearGrasp camera_intrinsics.yaml (rescaled from its xres/yres to the frame) or a 3x3 .npy.
+intrinsics: null
+intrinsics_size: null  # [H, W] the intrinsics belong to, when not the frame's own (e.g. TransCG .npy: [720, 1280])
+image_size: null       # [H, W] to run the network at; null = the checkpoint's data.image_size
+device: cpu            # cpu | cuda | cuda:N | auto
+batch_size: 1          # frames per forward pass
+out_dir: outputs/predict/${now:%Y-%m-%d_%H-%M-%S}
+
+# Nothing but the predictions is written: no .hydra/ folder and no log file (logs go to the
+# console), and out_dir is created only once every input has been checked.
+hydra:
+  run:
+    dir: .
+  output_subdir: null

@@ -1,0 +1,35 @@
+"""Export a trained checkpoint to ONNX and check it against PyTorch through onnxruntime.
+
+``python export.py ckpt_path=CKPT [output=MODEL.onnx] [dynamic=true] [height=H width=W]``:
+prints the largest difference in metres; see conf/export.yaml and docs/inference.md.
+"""
+import hydra
+from omegaconf import DictConfig
+
+from htmnet.inference import export_checkpoint
+from htmnet.pipeline import run_cli
+
+
+def export(cfg: DictConfig) -> dict[str, float]:
+    return export_checkpoint(
+        cfg.ckpt_path,
+        output=cfg.output,
+        height=cfg.height,
+        width=cfg.width,
+        dynamic=cfg.dynamic,
+        optimize=cfg.optimize,
+        check_rgb=cfg.check.rgb,
+        check_depth=cfg.check.depth,
+        depth_scale=cfg.check.depth_scale,
+        tolerance=cfg.check.tolerance,
+        shared_data=cfg.check.shared_data,
+    )
+
+
+@hydra.main(version_base="1.3", config_path="conf", config_name="export")
+def main(cfg: DictConfig) -> None:
+    run_cli(export, cfg)
+
+
+if __name__ == "__main__":
+    main()

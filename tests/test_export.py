@@ -1,0 +1,137 @@
+"""export.py: the trained smoke checkpoint as ONNX (Mamba scan included), checked through onnxruntime.
+
+One export per session, through export.py's real entry point in this process (dynamic batch,
+optimiser off to keep it quick); the parity is measured here again, independently of
+export.py's own check, on the real ClearGrasp frame.
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import re
+import runpy
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import onnx
+import onnxruntime
+import pytest
+import torch
+
+from htmnet.data.io import read_exr_depth, read_rgb
+from htmnet.inference import _parity_inputs, load
+from conftest import REPO_ROOT
+
+
+def _run_export(*overrides: str) -> tuple[int, str, str]:
+    """export.py's entry point in this process: (exit status, stdout, stderr)."""
+    stdout, stderr = io.StringIO(), io.StringIO()
+    argv, cwd = sys.argv, os.getcwd()
+    sys.argv = ["export.py", *overrides]
+    os.chdir(REPO_ROOT)
+    try:
+        with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+            runpy.run_path(str(REPO_ROOT / "export.py"), run_name="__main__")
+        status = 0
+    except SystemExit as exit_info:
+        status = 0 if exit_info.code is None else exit_info.code
+    finally:
+        sys.argv = argv
+        os.chdir(cwd)
+    return status, stdout.getvalue(), stderr.getvalue()
+
+
+@pytest.fixture(scope="module")
+def lifted_checkpoint(smoke_checkpoint, tmp_path_factory) -> Path:
+    """The smoke checkpoint with the network's last bias (the output conv before the final ReLU)
+    raised by 10 m: the few-step model predicts 0 on most pixels, which would make parity trivial."""
+    checkpoint = torch.load(smoke_checkpoint, map_location="cpu", weights_only=False)
+    last_bias = [key for key in checkpoint["state_dict"] if key.endswith(".bias")][-1]
+    checkpoint["state_dict"][last_bias] += 10.0
+    path = tmp_path_factory.mktemp("lifted") / "lifted.ckpt"
+    torch.save(checkpoint, path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def exported(lifted_checkpoint, frame80, tmp_path_factory) -> tuple[Path, str]:
+    """(the .onnx file, export.py's stdout) of one dynamic-batch export."""
+    output = tmp_path_factory.mktemp("onnx") / "smoke.onnx"
+    status, stdout, stderr = _run_export(
+        f"ckpt_path={lifted_checkpoint}", f"output={output}", "dynamic=true", "optimize=false",
+        f"check.rgb={frame80['rgb']}", f"check.depth={frame80['depth']}",
+    )
+    assert status == 0, stderr[-3000:]
+    return output, stdout
+
+
+def _session(path: Path) -> onnxruntime.InferenceSession:
+    options = onnxruntime.SessionOptions()
+    options.log_severity_level = 3
+    return onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+
+
+def test_export_reports_parity_in_metres(exported, frame80):
+    path, stdout = exported
+    assert sorted(p.name for p in path.parent.iterdir()) == ["smoke.onnx"]  # no temporary or external-data file
+    match = re.search(r"parity on (.+): max \|PyTorch - onnxruntime\| = (\S+) m", stdout)
+    assert match, stdout
+    assert match.group(1) == f"{frame80['rgb']} + {frame80['depth']}"
+    assert float(match.group(2)) < 1e-3
+
+
+def test_onnx_graph_matches_pytorch_on_real_frame(exported, lifted_checkpoint, frame80):
+    path, _ = exported
+    model = onnx.load(str(path))
+    shapes = {v.name: [d.dim_param or d.dim_value for d in v.type.tensor_type.shape.dim]
+              for v in list(model.graph.input) + list(model.graph.output)}
+    assert shapes == {"rgb": ["batch", 3, 64, 80], "depth": ["batch", 1, 64, 80], "depth_completed": ["batch", 1, 64, 80]}
+    completer = load(lifted_checkpoint)
+    rgb, depth = read_rgb(frame80["rgb"]), read_exr_depth(frame80["depth"])
+    rgb_t, depth_t, _ = completer.network_inputs([rgb, rgb[::-1].copy(), rgb], [depth, depth[::-1].copy(), depth * 0.9])
+    (onnx_pred,) = _session(path).run(None, {"rgb": rgb_t.numpy(), "depth": depth_t.numpy()})
+    with torch.inference_mode():
+        torch_pred = completer.net(rgb_t, depth_t).numpy()
+    assert onnx_pred.shape == (3, 1, 64, 80)
+    assert (torch_pred > 0).mean() > 0.9  # compared on (almost) every pixel, not on ReLU zeros
+    assert np.abs(onnx_pred - torch_pred).max() < 1e-3
+    assert np.abs(onnx_pred[0] - onnx_pred[2]).max() > 1e-3  # the depth input matters: not a constant graph
+    # the ONNX output, resized back as DepthCompleter does, is the API's completed depth
+    full = cv2.resize(onnx_pred[0, 0], (1280, 720), interpolation=cv2.INTER_LINEAR)
+    assert np.abs(full - completer.complete(rgb, depth)).max() < 1e-3
+
+
+def test_parity_frame_defaults_to_shared_cleargrasp_else_synthetic(smoke_checkpoint, shared_data, tmp_path):
+    completer = load(smoke_checkpoint)
+    _, _, source = _parity_inputs(completer, None, None, 1000.0, str(shared_data))
+    assert source.endswith("000000080-transparent-rgb-img.jpg + " + str(
+        shared_data.resolve() / "cleargrasp-sample/real-val/d435/000000080-transparent-depth-img.exr"))
+    rgb_t, depth_t, source = _parity_inputs(completer, None, None, 1000.0, str(tmp_path))
+    assert source.startswith("synthetic sample")
+    assert rgb_t.shape == (1, 3, 64, 80) and depth_t.shape == (1, 1, 64, 80)
+    assert 0 <= rgb_t.min() and rgb_t.max() <= 1 and (depth_t > 0).any()
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        ({"ckpt_path": "{tmp}/missing.ckpt"}, "checkpoint not found: {tmp}/missing.ckpt"),
+        ({"height": "32"}, "give both height= and width="),
+        ({"output": "{tmp}/no/such/folder/model.onnx"}, "output={tmp}/no/such/folder/model.onnx: folder"),
+        ({"check.rgb": "{tmp}/missing.jpg", "check.depth": "{tmp}/missing.exr"}, "{tmp}/missing.jpg: file not found"),
+        ({"check.rgb": "{tmp}/missing.jpg"}, "give both check.rgb= and check.depth="),
+    ],
+    ids=["missing-ckpt", "height-only", "no-folder", "missing-frame", "rgb-only"],
+)
+def test_export_bad_input_one_line_exit_2_nothing_written(overrides, message, smoke_checkpoint, tmp_path):
+    settings = {"ckpt_path": str(smoke_checkpoint), "output": f"{tmp_path}/model.onnx",
+                **{k: v.format(tmp=tmp_path) for k, v in overrides.items()}}
+    status, _, stderr = _run_export(*(f"{k}={v}" for k, v in settings.items()))
+    assert status == 2
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message.format(tmp=tmp_path) in lines[0], stderr
+    assert list(tmp_path.iterdir()) == []
+    assert not any(p.suffix == ".onnx" for p in smoke_checkpoint.parent.iterdir())

@@ -21,5 +21,8 @@ train: install
 test: install
 	$(BIN)/python -m pytest $(ARGS)
 
+bench: install
+	$(BIN)/python bench.py $(ARGS)
+
 clean-venv:
 	rm -rf $(VENV)

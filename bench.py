@@ -1,0 +1,34 @@
+"""Measure a network's size and speed: ``python bench.py [GROUP=OPTION] [bench.KEY=VALUE] [ckpt_path=CKPT]``.
+
+Prints the device and precision used, parameters, counted GFLOPs per image, inference images/s,
+the achieved GFLOP/s beside the device's dense matmul GFLOP/s, the training step and peak memory,
+and writes them as bench.json in the run folder (see conf/bench.yaml and htmnet.benchmark).
+"""
+import hydra
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from htmnet.benchmark import benchmark, format_bench_report, write_bench_json
+from htmnet.module import DepthCompletionModule
+from htmnet.pipeline import run_cli
+
+
+def measure(cfg: DictConfig) -> dict[str, float]:
+    """Benchmark the configured network (or the checkpoint's) and write bench.json."""
+    net = DepthCompletionModule.from_checkpoint(cfg.ckpt_path).net if cfg.ckpt_path else instantiate(cfg.model)
+    settings = OmegaConf.to_container(cfg.bench, resolve=True)
+    settings.pop("enabled")
+    record = benchmark(net, **settings)
+    path = write_bench_json(cfg.paths.output_dir, record)
+    print(format_bench_report(record))
+    print(f"written to {path}")
+    return {"images_per_s": record["inference"]["images_per_s"]}
+
+
+@hydra.main(version_base="1.3", config_path="conf", config_name="bench")
+def main(cfg: DictConfig) -> float | None:
+    return run_cli(measure, cfg)
+
+
+if __name__ == "__main__":
+    main()

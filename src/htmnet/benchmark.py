@@ -1,0 +1,364 @@
+"""Size and speed of a depth-completion network, measured on the machine at hand.
+
+The paper's fusion-methods table reports Param(M) and Throughput(img/s) at 320x240 on an
+RTX 4090 (LWF 8.57M / 230 img/s, BF 11.31M / 286 img/s). :func:`benchmark` measures the same
+two figures for any network ``forward(rgb, depth, mask) -> depth``, and around them what is
+needed to judge them:
+
+- FLOPs per image of one forward pass, counted by :class:`torch.utils.flop_counter.FlopCounterMode`
+  (its convention: 2 FLOPs per multiply-accumulate of convolutions, matrix multiplies and
+  attention; element-wise work such as norms, activations and the selective scan's recurrence is
+  not counted), in total and per top-level sub-module (encoder / fusion / decoder). The CPU's
+  fused attention kernel, which FlopCounterMode leaves out, is counted like the CUDA ones.
+- Inference images/s: median over ``repeats`` timed batches after ``warmup`` untimed ones.
+- The achieved GFLOP/s beside the same device's dense matrix-multiply GFLOP/s (2048x2048, in the
+  benchmark's precision), measured in the same process: the distance to the hardware's limit.
+- One training step (forward, backward, AdamW update) per batch, timed the same way.
+- Peak memory of each phase: CUDA's ``max_memory_allocated``, or on the CPU the process's peak
+  resident set size (Linux resets it per phase through ``/proc/self/clear_refs``; elsewhere the
+  figure is the peak over the process's lifetime, and the record's ``memory.scope`` says which).
+
+The network passed in is never modified: the benchmark works on copies.
+"""
+from __future__ import annotations
+
+import copy
+import functools
+import json
+import os
+import platform
+import resource
+import statistics
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+from torch.utils.flop_counter import FlopCounterMode, flop_registry, register_flop_formula
+
+PRECISIONS = {"fp32": torch.float32, "bf16": torch.bfloat16}
+DEVICES = ("auto", "cpu", "cuda")
+MATMUL_SIZE = 2048
+MATMUL_REPEATS = 5
+BENCH_FILE = "bench.json"
+
+# FlopCounterMode has formulas for the CUDA attention kernels only; the CPU's fused kernel, which
+# F.scaled_dot_product_attention runs on the CPU (timm's Swin and Attention use it), would count
+# 0 FLOPs. It computes the same two matrix products: count it with the same formula.
+_CPU_ATTENTION = torch.ops.aten._scaled_dot_product_flash_attention_for_cpu
+if _CPU_ATTENTION not in flop_registry:
+    register_flop_formula(_CPU_ATTENTION, get_raw=True)(flop_registry[torch.ops.aten._scaled_dot_product_flash_attention])
+
+
+def resolve_device(name: str) -> torch.device:
+    """``auto`` -> the GPU when there is one, else the CPU; ``cuda`` must be available."""
+    if name not in DEVICES:
+        raise ValueError(f"device={name!r} (bench.device): choose one of {', '.join(DEVICES)}")
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device='cuda' (bench.device) but torch.cuda.is_available() is False: use bench.device=cpu or auto")
+    return torch.device(name)
+
+
+def device_name(device: torch.device) -> str:
+    """A readable name of the device: the GPU's name, or the CPU's model with the threads used."""
+    if device.type == "cuda":
+        return torch.cuda.get_device_name(device)
+    model = platform.processor() or platform.machine()
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.is_file():
+        for line in cpuinfo.read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    return f"{model} ({torch.get_num_threads()} threads)"
+
+
+def synthetic_inputs(batch_size: int, image_size: Sequence[int], device: torch.device) -> tuple[torch.Tensor, ...]:
+    """Inputs of the tensor contract: rgb in [0,1], depth in metres with 30 % holes, an object mask."""
+    height, width = image_size
+    generator = torch.Generator().manual_seed(0)
+    rgb = torch.rand(batch_size, 3, height, width, generator=generator)
+    depth = 0.3 + 1.2 * torch.rand(batch_size, 1, height, width, generator=generator)
+    depth = depth * (torch.rand(batch_size, 1, height, width, generator=generator) > 0.3)
+    mask = torch.rand(batch_size, 1, height, width, generator=generator) < 0.2
+    return rgb.to(device), depth.to(device), mask.to(device)
+
+
+def count_forward_flops(net: nn.Module, inputs: Sequence[torch.Tensor]) -> tuple[int, dict[str, int]]:
+    """FLOPs of one forward pass of ``net`` on ``inputs``: the total and per top-level sub-module."""
+    counter = FlopCounterMode(display=False, depth=2)
+    with torch.no_grad(), counter:
+        net(*inputs)
+    counts = counter.get_flop_counts()  # keyed "<root class>.<child name>"
+    root = type(net).__name__
+    by_module = {name: sum(counts.get(f"{root}.{name}", {}).values()) for name, _ in net.named_children()}
+    return counter.get_total_flops(), by_module
+
+
+def _synchronize(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def time_calls(fn: Callable[[], Any], warmup: int, repeats: int, device: torch.device) -> list[float]:
+    """Seconds of each of ``repeats`` calls of ``fn`` after ``warmup`` untimed calls."""
+    for _ in range(warmup):
+        fn()
+    _synchronize(device)
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        _synchronize(device)
+        times.append(time.perf_counter() - start)
+    return times
+
+
+@functools.lru_cache(maxsize=None)
+def matmul_gflops_per_s(device: torch.device, dtype: torch.dtype, size: int = MATMUL_SIZE) -> float:
+    """Dense ``size`` x ``size`` matrix-multiply GFLOP/s of ``device`` in ``dtype`` (median of 5).
+
+    Measured once per process for each device and dtype (a sweep's jobs share the figure).
+    """
+    generator = torch.Generator().manual_seed(0)
+    a = torch.rand(size, size, generator=generator).to(device=device, dtype=dtype)
+    b = torch.rand(size, size, generator=generator).to(device=device, dtype=dtype)
+    times = time_calls(lambda: torch.mm(a, b), warmup=2, repeats=MATMUL_REPEATS, device=device)
+    return 2 * size**3 / statistics.median(times) / 1e9
+
+
+def _rss_bytes(field: str) -> int | None:
+    status = Path("/proc/self/status")
+    if not status.is_file():
+        return None
+    for line in status.read_text().splitlines():
+        if line.startswith(field + ":"):
+            return int(line.split()[1]) * 1024
+    return None
+
+
+class PeakMemory:
+    """Peak memory of the work inside ``with PeakMemory(device) as peak:`` (``peak.record`` after).
+
+    CUDA: the caching allocator's ``max_memory_allocated``. CPU: the peak resident set size; on
+    Linux it is reset on entry (``/proc/self/clear_refs``) so the figure covers the block only,
+    elsewhere it is the process's lifetime peak (``scope`` tells which).
+    """
+
+    def __init__(self, device: torch.device) -> None:
+        self.device = device
+        self.record: dict[str, Any] = {}
+
+    def __enter__(self) -> "PeakMemory":
+        if self.device.type == "cuda":
+            torch.cuda.reset_peak_memory_stats(self.device)
+            self.record = {"scope": "cuda_max_memory_allocated", "before_bytes": torch.cuda.memory_allocated(self.device)}
+            return self
+        try:
+            Path("/proc/self/clear_refs").write_text("5")
+            scope = "cpu_peak_rss_of_phase"
+        except OSError:
+            scope = "cpu_peak_rss_of_process"
+        self.record = {"scope": scope, "before_bytes": _rss_bytes("VmRSS")}
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        if self.device.type == "cuda":
+            peak = torch.cuda.max_memory_allocated(self.device)
+        else:
+            peak = _rss_bytes("VmHWM")
+            if peak is None:
+                scale = 1 if platform.system() == "Darwin" else 1024  # ru_maxrss: bytes on macOS, KiB on Linux
+                peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * scale
+        self.record["peak_bytes"] = peak
+
+
+def _check_settings(image_size: Sequence[int], batch_size: int, warmup: int, repeats: int,
+                    precision: str, compile: bool) -> None:
+    if len(image_size) != 2 or any(int(side) <= 0 for side in image_size):
+        raise ValueError(f"image_size={list(image_size)} (bench.image_size): give [height, width], both positive")
+    if batch_size < 1:
+        raise ValueError(f"batch_size={batch_size} (bench.batch_size): must be at least 1")
+    if warmup < 0 or repeats < 1:
+        raise ValueError(f"warmup={warmup}, repeats={repeats} (bench.warmup, bench.repeats): need warmup >= 0 and repeats >= 1")
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision={precision!r} (bench.precision): choose one of {', '.join(PRECISIONS)}")
+    if compile and warmup < 1:
+        raise ValueError("compile=true (bench.compile) needs warmup >= 1: the first call compiles the network")
+
+
+def _prepare(net: nn.Module, device: torch.device, compile: bool, channels_last: bool) -> tuple[nn.Module, nn.Module]:
+    """A copy of ``net`` on ``device`` (and its compiled form, or the copy itself)."""
+    model = copy.deepcopy(net).to(device)
+    if channels_last:
+        model = model.to(memory_format=torch.channels_last)
+    return model, torch.compile(model) if compile else model
+
+
+def _timing_record(times: list[float], batch_size: int, memory: dict[str, Any]) -> dict[str, Any]:
+    seconds = statistics.median(times)
+    return {"seconds_per_batch": seconds, "images_per_s": batch_size / seconds, "times_s": times, "memory": memory}
+
+
+def benchmark(
+    net: nn.Module,
+    image_size: Sequence[int] = (240, 320),
+    batch_size: int = 8,
+    warmup: int = 3,
+    repeats: int = 10,
+    device: str = "auto",
+    precision: str = "fp32",
+    compile: bool = False,
+    channels_last: bool = False,
+    train_step: bool = True,
+) -> dict[str, Any]:
+    """Measure ``net``'s size, counted FLOPs, inference throughput, training step and peak memory.
+
+    Args:
+        net: ``forward(rgb (B,3,H,W), depth (B,1,H,W), mask (B,1,H,W)) -> (B,1,H,W)``; not modified.
+        image_size: ``[height, width]`` of the inputs (the paper's 240x320).
+        batch_size: images per timed call.
+        warmup: untimed calls before timing (at least 1 with ``compile``).
+        repeats: timed calls; the figures are their median.
+        device: ``auto`` (GPU if any), ``cpu`` or ``cuda``.
+        precision: ``fp32``, or ``bf16`` autocast.
+        compile: run the network through ``torch.compile``.
+        channels_last: network and inputs in channels-last memory format.
+        train_step: also time forward + backward + AdamW step (skipped for a parameter-free net).
+
+    Returns:
+        The record written as ``bench.json`` (see :func:`write_bench_json`).
+    """
+    _check_settings(image_size, batch_size, warmup, repeats, precision, compile)
+    image_size = [int(side) for side in image_size]
+    target = resolve_device(device)
+    dtype = PRECISIONS[precision]
+    memory_format = torch.channels_last if channels_last else torch.contiguous_format
+    rgb, depth, mask = (t.contiguous(memory_format=memory_format) for t in synthetic_inputs(batch_size, image_size, target))
+
+    def autocast():
+        return torch.autocast(target.type, dtype=dtype, enabled=dtype != torch.float32)
+
+    model, runner = _prepare(net, target, compile, channels_last)
+    model.eval()
+    flops, flops_by_module = count_forward_flops(model, (rgb[:1], depth[:1], mask[:1]))
+
+    def infer() -> None:
+        with torch.inference_mode(), autocast():
+            runner(rgb, depth, mask)
+
+    with PeakMemory(target) as peak:
+        inference_times = time_calls(infer, warmup, repeats, target)
+    inference = _timing_record(inference_times, batch_size, peak.record)
+    del model, runner
+
+    trainable = sum(p.numel() for p in net.parameters() if p.requires_grad)
+    training = None
+    if train_step and trainable > 0:
+        model, runner = _prepare(net, target, compile, channels_last)
+        model.train()
+        optimizer = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-3)
+        depth_gt = 0.3 + 1.2 * torch.rand_like(depth)
+
+        def step() -> None:
+            with autocast():
+                loss = nn.functional.mse_loss(runner(rgb, depth, mask).float(), depth_gt)
+            loss.backward()
+            optimizer.step()
+            optimizer.zero_grad(set_to_none=True)
+
+        with PeakMemory(target) as peak:
+            training = _timing_record(time_calls(step, warmup, repeats, target), batch_size, peak.record)
+        del model, runner, optimizer
+
+    gflops_per_image = flops / 1e9
+    achieved = gflops_per_image * inference["images_per_s"]
+    matmul = matmul_gflops_per_s(target, dtype)
+    params = sum(p.numel() for p in net.parameters())
+    return {
+        "model": type(net).__name__,
+        "params": params,
+        "params_m": round(params / 1e6, 3),
+        "trainable_params": trainable,
+        "image_size": image_size,
+        "batch_size": batch_size,
+        "warmup": warmup,
+        "repeats": repeats,
+        "device": target.type,
+        "device_name": device_name(target),
+        "precision": precision,
+        "compile": bool(compile),
+        "channels_last": bool(channels_last),
+        "torch_version": torch.__version__,
+        "gflops_per_image": gflops_per_image,
+        "gflops_by_module": {name: value / 1e9 for name, value in flops_by_module.items()},
+        "inference": inference,
+        "achieved_gflops_per_s": achieved,
+        "matmul": {"size": MATMUL_SIZE, "dtype": str(dtype).removeprefix("torch."), "gflops_per_s": matmul},
+        "fraction_of_matmul": achieved / matmul,
+        "train_step": training,
+    }
+
+
+def write_bench_json(folder: str | Path, record: dict[str, Any]) -> Path:
+    """Write ``record`` as ``folder/bench.json`` (never over an existing one: a numbered name instead)."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / BENCH_FILE
+    index = 1
+    while path.exists():
+        path = folder / f"bench-{index}.json"
+        index += 1
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(record, indent=2) + "\n")
+    os.replace(tmp, path)
+    return path
+
+
+def read_bench_json(path: str | Path) -> dict[str, Any]:
+    """Read a ``bench.json`` written by :func:`write_bench_json`, checking the fields the tables use."""
+    path = Path(path)
+    try:
+        record = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path}: not valid JSON ({error}); delete it and rerun `python bench.py`") from error
+    missing = [key for key in ("params_m", "inference", "device_name", "precision") if key not in record]
+    if missing or "images_per_s" not in record.get("inference", {}):
+        raise ValueError(f"{path}: not a bench.json of htmnet.benchmark (missing {missing or ['inference.images_per_s']})")
+    return record
+
+
+def _megabytes(memory: dict[str, Any]) -> str:
+    return f"{memory['peak_bytes'] / 2**20:.0f} MiB ({memory['scope']})"
+
+
+def format_bench_report(record: dict[str, Any]) -> str:
+    """The record as a few readable lines: device, size, FLOPs, throughput against the matmul peak."""
+    height, width = record["image_size"]
+    inference = record["inference"]
+    matmul = record["matmul"]
+    lines = [
+        f"device:      {record['device_name']} [{record['device']}], precision {record['precision']}, "
+        f"compile={record['compile']}, channels_last={record['channels_last']}, torch {record['torch_version']}",
+        f"model:       {record['model']}, {record['params_m']:.3f} M parameters ({record['trainable_params']:,} trainable)",
+        f"input:       {width}x{height}, batch {record['batch_size']}, median of {record['repeats']} after {record['warmup']} warm-up",
+        f"forward:     {record['gflops_per_image']:.2f} GFLOPs/image (FlopCounterMode)"
+        + "".join(f", {name} {value:.2f}" for name, value in record["gflops_by_module"].items()),
+        f"inference:   {inference['images_per_s']:.2f} img/s ({inference['seconds_per_batch'] * 1e3:.1f} ms/batch), "
+        f"peak memory {_megabytes(inference['memory'])}",
+        f"arithmetic:  {record['achieved_gflops_per_s']:.1f} GFLOP/s achieved vs {matmul['gflops_per_s']:.1f} GFLOP/s "
+        f"dense {matmul['size']}x{matmul['size']} {matmul['dtype']} matmul ({100 * record['fraction_of_matmul']:.1f} %)",
+    ]
+    training = record["train_step"]
+    if training is None:
+        lines.append("training:    not measured (train_step=false or no trainable parameters)")
+    else:
+        lines.append(
+            f"training:    {training['images_per_s']:.2f} img/s ({training['seconds_per_batch'] * 1e3:.1f} ms/step, "
+            f"forward+backward+AdamW), peak memory {_megabytes(training['memory'])}"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,183 @@
+"""htmnet.benchmark and bench.py: parameter and FLOP counts against hand counts, the record, bench.json."""
+from __future__ import annotations
+
+import importlib.util
+import json
+import statistics
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
+from torch import nn
+
+from htmnet.benchmark import benchmark, count_forward_flops, format_bench_report, read_bench_json, write_bench_json
+from conftest import REPO_ROOT
+
+
+class TinyDepthNet(nn.Module):
+    """A 3x3 conv (4 -> 8 channels) on rgb+depth, then a per-pixel linear layer (8 -> 1)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.conv = nn.Conv2d(4, 8, kernel_size=3, padding=1)
+        self.head = nn.Linear(8, 1)
+
+    def forward(self, rgb, depth, mask=None):
+        features = torch.relu(self.conv(torch.cat([rgb, depth], dim=1)))
+        return torch.relu(self.head(features.permute(0, 2, 3, 1))).permute(0, 3, 1, 2)
+
+
+class ParameterFree(nn.Module):
+    def forward(self, rgb, depth, mask=None):
+        return depth.clone()
+
+
+HEIGHT, WIDTH = 16, 24
+# conv: 8*4*3*3 weights + 8 biases; linear: 8 weights + 1 bias
+HAND_PARAMS = 8 * 4 * 9 + 8 + 8 + 1
+# FlopCounterMode counts 2 FLOPs per multiply-accumulate (biases are not counted):
+# conv 8 out x 4 in x 9 taps per pixel, linear 8 x 1 per pixel
+HAND_CONV_FLOPS = 2 * 8 * 4 * 9 * HEIGHT * WIDTH
+HAND_LINEAR_FLOPS = 2 * 8 * 1 * HEIGHT * WIDTH
+
+
+def _run(net: nn.Module, **overrides) -> dict:
+    settings = dict(image_size=(HEIGHT, WIDTH), batch_size=2, warmup=1, repeats=3, device="cpu")
+    settings.update(overrides)
+    return benchmark(net, **settings)
+
+
+def test_params_and_flops_match_hand_counts():
+    record = _run(TinyDepthNet())
+    assert record["params"] == HAND_PARAMS == 305
+    assert record["trainable_params"] == HAND_PARAMS
+    assert record["params_m"] == round(HAND_PARAMS / 1e6, 3)
+    assert record["gflops_per_image"] == pytest.approx((HAND_CONV_FLOPS + HAND_LINEAR_FLOPS) / 1e9, rel=1e-12)
+    assert record["gflops_by_module"] == pytest.approx({"conv": HAND_CONV_FLOPS / 1e9, "head": HAND_LINEAR_FLOPS / 1e9})
+
+
+class TokenAttention(nn.Module):
+    """Self-attention of the depth pixels as tokens: F.scaled_dot_product_attention, 2 heads of 4 channels."""
+
+    def forward(self, rgb, depth, mask=None):
+        tokens = depth.flatten(2).transpose(1, 2).expand(-1, -1, 8).reshape(depth.shape[0], -1, 2, 4).transpose(1, 2)
+        return nn.functional.scaled_dot_product_attention(tokens, tokens, tokens).mean((1, 3)).view_as(depth)
+
+
+def test_cpu_attention_flops_are_counted():
+    # two matrix products per head, Q K^T and A V: 2 x (L x L x D) multiply-accumulates, 2 FLOPs each
+    tokens = HEIGHT * WIDTH
+    record = _run(TokenAttention(), repeats=1)
+    assert record["gflops_per_image"] == pytest.approx(2 * 2 * 2 * tokens * tokens * 4 / 1e9, rel=1e-12)
+
+
+def test_flops_are_per_image_whatever_the_batch():
+    net = TinyDepthNet()
+    one = torch.rand(1, 3, HEIGHT, WIDTH), torch.rand(1, 1, HEIGHT, WIDTH)
+    four = torch.rand(4, 3, HEIGHT, WIDTH), torch.rand(4, 1, HEIGHT, WIDTH)
+    assert count_forward_flops(net, four)[0] == 4 * count_forward_flops(net, one)[0]
+    assert _run(net, batch_size=3)["gflops_per_image"] == pytest.approx((HAND_CONV_FLOPS + HAND_LINEAR_FLOPS) / 1e9)
+
+
+def test_record_figures_are_consistent():
+    record = _run(TinyDepthNet(), batch_size=2, repeats=3)
+    inference = record["inference"]
+    assert len(inference["times_s"]) == 3
+    assert inference["seconds_per_batch"] == statistics.median(inference["times_s"])
+    assert inference["images_per_s"] == pytest.approx(2 / inference["seconds_per_batch"])
+    assert record["achieved_gflops_per_s"] == pytest.approx(record["gflops_per_image"] * inference["images_per_s"])
+    assert record["fraction_of_matmul"] == pytest.approx(record["achieved_gflops_per_s"] / record["matmul"]["gflops_per_s"])
+    assert record["matmul"] == {"size": 2048, "dtype": "float32", "gflops_per_s": pytest.approx(record["matmul"]["gflops_per_s"])}
+    assert record["matmul"]["gflops_per_s"] > 1.0
+    assert record["device"] == "cpu" and record["device_name"]
+    assert record["image_size"] == [HEIGHT, WIDTH] and record["batch_size"] == 2
+    assert record["train_step"]["images_per_s"] == pytest.approx(2 / record["train_step"]["seconds_per_batch"])
+    assert inference["memory"]["peak_bytes"] > 0 and inference["memory"]["scope"].startswith("cpu_peak_rss")
+
+
+def test_benchmark_leaves_the_network_untouched():
+    net = TinyDepthNet()
+    before = {name: value.clone() for name, value in net.state_dict().items()}
+    _run(net, train_step=True)
+    assert net.training
+    for name, value in net.state_dict().items():
+        assert torch.equal(value, before[name]), name
+
+
+def test_parameter_free_network_has_no_training_step():
+    record = _run(ParameterFree())
+    assert record["params"] == 0 and record["gflops_per_image"] == 0.0
+    assert record["train_step"] is None
+    assert "not measured" in format_bench_report(record)
+
+
+def test_bf16_channels_last():
+    record = _run(TinyDepthNet(), precision="bf16", channels_last=True, repeats=1)
+    assert record["precision"] == "bf16" and record["channels_last"] is True
+    assert record["matmul"]["dtype"] == "bfloat16"
+    assert record["gflops_per_image"] == pytest.approx((HAND_CONV_FLOPS + HAND_LINEAR_FLOPS) / 1e9)
+
+
+@pytest.mark.parametrize(
+    ("setting", "message"),
+    [
+        ({"precision": "fp16"}, "bench.precision"),
+        ({"device": "tpu"}, "bench.device"),
+        ({"repeats": 0}, "bench.repeats"),
+        ({"image_size": (16,)}, "bench.image_size"),
+        ({"batch_size": 0}, "bench.batch_size"),
+        ({"compile": True, "warmup": 0}, "bench.compile"),
+    ],
+)
+def test_bad_settings_name_the_key(setting, message):
+    with pytest.raises(ValueError, match=message.replace(".", r"\.")):
+        _run(TinyDepthNet(), **setting)
+
+
+def test_bench_json_round_trip(tmp_path):
+    record = _run(TinyDepthNet(), repeats=1)
+    path = write_bench_json(tmp_path / "run", record)
+    assert path == tmp_path / "run" / "bench.json"
+    assert read_bench_json(path) == json.loads(json.dumps(record))
+    assert read_bench_json(path)["inference"]["images_per_s"] == record["inference"]["images_per_s"]
+    assert write_bench_json(tmp_path / "run", record).name == "bench-1.json"
+    assert not list((tmp_path / "run").glob("*.tmp"))
+
+
+def test_read_bench_json_rejects_other_files(tmp_path):
+    broken = tmp_path / "broken.json"
+    broken.write_text("{not json")
+    with pytest.raises(ValueError, match="not valid JSON"):
+        read_bench_json(broken)
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({"params_m": 1.0}))
+    with pytest.raises(ValueError, match="not a bench.json"):
+        read_bench_json(other)
+
+
+def test_report_names_device_precision_and_matmul():
+    record = _run(TinyDepthNet(), repeats=1)
+    report = format_bench_report(record)
+    assert record["device_name"] in report and "precision fp32" in report
+    assert f"{record['matmul']['gflops_per_s']:.1f} GFLOP/s dense 2048x2048 float32 matmul" in report
+    assert "0.000 M parameters (305 trainable)" in report
+
+
+def test_bench_py_measures_the_configured_network(tmp_path, capsys):
+    spec = importlib.util.spec_from_file_location("bench_cli", REPO_ROOT / "bench.py")
+    bench_cli = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench_cli)
+    overrides = ["debug=smoke", "fusion=none", "bench.image_size=[16,16]", "bench.batch_size=1", "bench.repeats=1",
+                 "bench.train_step=false", f"paths.output_dir={tmp_path}"]
+    with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
+        cfg = compose("bench", overrides=overrides)
+    assert cfg.task_name == "bench" and cfg.model.encoder.img_size == [16, 16]  # built at the measured size
+    result = bench_cli.measure(cfg)
+    record = read_bench_json(tmp_path / "bench.json")
+    assert result == {"images_per_s": record["inference"]["images_per_s"]}
+    assert record["model"] == "HTMNet" and record["image_size"] == [16, 16] and record["batch_size"] == 1
+    assert record["params"] == sum(p.numel() for p in instantiate(cfg.model).parameters())
+    assert record["gflops_per_image"] > 0 and set(record["gflops_by_module"]) == {"encoder", "fusion", "decoder"}
+    printed = capsys.readouterr().out
+    assert "GFLOP/s dense 2048x2048 float32 matmul" in printed and record["device_name"] in printed

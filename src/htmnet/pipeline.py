@@ -17,6 +17,7 @@ from typing import Any
 import lightning as L
 import torch
 from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from lightning.pytorch.callbacks import LearningRateMonitor
@@ -145,6 +146,8 @@ def train(cfg: DictConfig) -> dict[str, float]:
     if not cfg.get("test_after_fit", True):
         return {}
     trainer.test(module, datamodule=datamodule, ckpt_path=checkpoint)
+    if not trainer.is_global_zero:  # the other DDP ranks hold the same, synced metrics
+        return module.test_results
     path = write_metrics_json(cfg, module, checkpoint)
     log.info("test metrics written to %s\n%s", path, format_table_row(module.test_results))
     if cfg.get("bench") and cfg.bench.enabled:
@@ -179,6 +182,8 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
             )
     trainer = build_trainer(cfg)
     trainer.test(module, datamodule=datamodule)
+    if not trainer.is_global_zero:
+        return module.test_results
     path = write_metrics_json(cfg, module, None if cfg.ckpt_path is None else str(cfg.ckpt_path))
     print(format_table_row(module.test_results))
     log.info("metrics written to %s", path)
@@ -188,17 +193,22 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
 def run_cli(task: Callable[[DictConfig], dict[str, float]], cfg: DictConfig) -> float | None:
     """Run ``task``; a user error becomes one line on stderr and exit status 2, not a traceback.
 
-    Returns the test RMSE (what a Hydra sweeper optimises), or None when there is none.
+    In a multirun the error is raised instead, so that Hydra records the job as failed (the
+    sweep's table marks it) and goes on with the other jobs. Returns the test RMSE (what a
+    Hydra sweeper optimises), or None when there is none.
     """
     torch.set_float32_matmul_precision("high")
+    in_multirun = HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
     try:
         results = task(cfg)
     except InstantiationException as error:
         cause = error.__cause__
-        if isinstance(cause, USER_ERRORS):
+        if isinstance(cause, USER_ERRORS) and not in_multirun:
             _exit_user_error(cause)
         raise
     except USER_ERRORS as error:
+        if in_multirun:
+            raise
         _exit_user_error(error)
     return results.get("rmse") if results else None
 

@@ -9,5 +9,6 @@ defaults:
 task_name: eval
 callbacks:
   model_checkpoint: null
+  last_checkpoint: null
   learning_rate_monitor: null
   validation_images: null

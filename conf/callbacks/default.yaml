@@ -6,7 +6,15 @@ model_checkpoint:
   monitor: val/rmse
   mode: min
   save_top_k: 1
-  save_last: true
+  save_last: false
+# last.ckpt: the state after every epoch (what ckpt_path= resumes from)
+last_checkpoint:
+  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  dirpath: ${paths.output_dir}/checkpoints
+  filename: last
+  monitor: null
+  save_top_k: 1
+  enable_version_counter: false
 learning_rate_monitor:
   _target_: lightning.pytorch.callbacks.LearningRateMonitor
   logging_interval: epoch

@@ -4,3 +4,4 @@ encoder_channels: ${encoder.channels}
 up_channels: [128, 128, 128, 64]
 use_msfm: true
 msfm_reduction: 8
+output_init_depth: 1.0   # metres predicted everywhere before training (head bias)

@@ -54,6 +54,9 @@ class FusionDecoder(nn.Module):
         up_channels: output widths of up1..up4 (TDCNet: 128, 128, 128, 64).
         use_msfm: run the MSFM down-fusion cascade (False: the "without MSFM" ablation).
         msfm_reduction: MSFM channel-attention reduction.
+        output_init_depth: depth in metres the untrained network predicts everywhere: the head's
+            last convolution starts with zero weights and this bias. (TDCNet's He-normal start
+            leaves most pixels below zero, where the final ReLU passes no gradient; our choice.)
     """
 
     def __init__(
@@ -62,6 +65,7 @@ class FusionDecoder(nn.Module):
         up_channels: Sequence[int] = (128, 128, 128, 64),
         use_msfm: bool = True,
         msfm_reduction: int = 8,
+        output_init_depth: float = 1.0,
     ) -> None:
         super().__init__()
         self.encoder_channels = tuple(encoder_channels)
@@ -93,6 +97,8 @@ class FusionDecoder(nn.Module):
             elif isinstance(module, nn.BatchNorm2d):
                 nn.init.ones_(module.weight)
                 nn.init.zeros_(module.bias)
+        nn.init.zeros_(self.head[-2].weight)
+        nn.init.constant_(self.head[-2].bias, output_init_depth)
 
     def forward(self, features: Sequence[torch.Tensor]) -> torch.Tensor:
         if len(features) != 4 or any(f.shape[1] != c for f, c in zip(features, self.encoder_channels)):

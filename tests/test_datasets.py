@@ -340,7 +340,7 @@ def test_cleargrasp_root_layouts(cleargrasp_sample, tmp_path):
 
 def test_cleargrasp_datamodule_batches(cleargrasp_sample):
     module = ClearGraspDataModule(
-        cleargrasp_sample, val_split="real-val", test_split="synthetic-val", num_workers=0, batch_size=2)
+        cleargrasp_sample, val_split="real-val", split="synthetic-val", num_workers=0, batch_size=2)
     batch = next(iter(module.val_dataloader()))
     assert batch["rgb"].shape == (2, 3, 240, 320) and batch["depth"].shape == (2, 1, 240, 320)
     assert batch["intrinsics"].shape == (2, 3, 3)

@@ -95,3 +95,19 @@ def test_ddp_two_cpu_processes(tmp_path: Path):
     record = metrics_of(tmp_path)
     assert record["metrics"]["rmse"] > 0
     assert (tmp_path / "checkpoints" / "last.ckpt").is_file()
+
+
+def test_eval_on_real_cleargrasp_frames(smoke_checkpoint: Path, cleargrasp_sample: Path, tmp_path: Path):
+    data = ["data=cleargrasp", f"data.root={cleargrasp_sample}", "data.split=real-val", "data.num_workers=0",
+            "data.image_size=[96,128]"]
+    result = run("eval.py", *data, f"ckpt_path={smoke_checkpoint}", f"hydra.run.dir={tmp_path / 'htmnet'}")
+    assert "| RMSE | REL | MAE |" in result.stdout
+    record = metrics_of(tmp_path / "htmnet")
+    assert record["extra"]["num_images"] == 3 and record["extra"]["skipped"] == 0
+    assert record["checkpoint"] == str(smoke_checkpoint)
+    run("eval.py", *data, "model=raw_depth", f"hydra.run.dir={tmp_path / 'raw'}")
+    raw = metrics_of(tmp_path / "raw")["metrics"]
+    # raw sensor depth on the real transparent objects is mostly holes or background (ClearGrasp)
+    assert raw["rmse"] > 0.1 and raw["delta_1.05"] < 50
+    run("eval.py", *data, "model=inpaint", f"hydra.run.dir={tmp_path / 'inpaint'}")
+    assert metrics_of(tmp_path / "inpaint")["metrics"]["rmse"] < raw["rmse"]

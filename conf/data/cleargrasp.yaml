@@ -5,10 +5,10 @@
 #   python train.py data=cleargrasp data.root=/path/to/cleargrasp
 _target_: htmnet.data.cleargrasp.ClearGraspDataModule
 root: ???
-# splits for validation and test: real-test (d415 + d435), real-val (d435), synthetic-val, synthetic-test;
+# val_split: the validation split; split: the evaluation (test) split, one of real-test (d415 + d435), real-val (d435), synthetic-val, synthetic-test;
 # the paper tests on real-test and real-val. Training always uses cleargrasp-dataset-train/.
 val_split: real-val
-test_split: real-test
+split: real-test
 # working size (H, W); paper: 320x240
 image_size: [240, 320]
 # valid depth range in metres, readings outside become 0 (TransCG's ClearGrasp configs: 0 - 10)

@@ -12,9 +12,9 @@ catknown_test_scenes: "test_*"
 # specular, diffuse; all by default, as the paper trains on all categories
 materials: [transparent, specular, diffuse]
 # splits for validation and test: catknown-test or catnovel-test (the paper reports both:
-# data.test_split=catnovel-test for the second)
+# data.split=catnovel-test for the second)
 val_split: catknown-test
-test_split: catknown-test
+split: catknown-test
 # working size (H, W); paper: 320x240
 image_size: [240, 320]
 # valid depth range in metres, readings outside become 0 (STD gives none; 0 - 10 as TransCG's

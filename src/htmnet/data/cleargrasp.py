@@ -36,6 +36,7 @@ import numpy as np
 import yaml
 
 from htmnet.data.datamodule import DepthDataModule, Stage
+from htmnet.errors import UserInputError
 from htmnet.data.io import (
     CorruptFileError,
     DatasetLayoutError,
@@ -231,7 +232,7 @@ class ClearGraspDataModule(DepthDataModule):
 
     Args:
         root: dataset root (see :mod:`htmnet.data.cleargrasp`).
-        val_split, test_split: ClearGrasp splits for validation and test (``"real-test"``,
+        val_split, split: the ClearGrasp splits for validation and test (``"real-test"``,
             ``"real-val"``, ``"synthetic-val"``, ``"synthetic-test"``).
         depth_min, depth_max: valid depth range in metres (TransCG's ClearGrasp configs: 0 - 10).
         augment: use :func:`transcg_augmentation` on the train split.
@@ -243,7 +244,7 @@ class ClearGraspDataModule(DepthDataModule):
         self,
         root: str | Path,
         val_split: str = "real-val",
-        test_split: str = "real-test",
+        split: str = "real-test",
         depth_min: float = 0.0,
         depth_max: float = 10.0,
         augment: bool = True,
@@ -254,11 +255,11 @@ class ClearGraspDataModule(DepthDataModule):
         pin_memory: bool = False,
     ) -> None:
         super().__init__(image_size, depth_min, depth_max, batch_size, num_workers, pin_memory)
-        for key, split in (("val_split", val_split), ("test_split", test_split)):
-            if split not in SPLITS[1:]:
-                raise ValueError(f"ClearGrasp {key} must be one of {SPLITS[1:]}, got {split!r}")
+        for key, value in (("val_split", val_split), ("split", split)):
+            if value not in SPLITS[1:]:
+                raise UserInputError(f"data.{key}: ClearGrasp splits are {SPLITS[1:]}, got {value!r}")
         self.root = check_root(root)
-        self.splits = {"train": "train", "val": val_split, "test": test_split}
+        self.splits = {"train": "train", "val": val_split, "test": split}
         self.augment = bool(augment)
         self.skip_corrupt = bool(skip_corrupt)
 

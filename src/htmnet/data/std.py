@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from htmnet.data.datamodule import DepthDataModule, Stage
+from htmnet.errors import UserInputError
 from htmnet.data.io import (
     CorruptFileError,
     DatasetLayoutError,
@@ -229,7 +230,7 @@ class STDDataModule(DepthDataModule):
         root: folder holding ``STD-CatKnown/`` and ``STD-CatNovel/``.
         catknown_train_scenes, catknown_test_scenes: see :class:`STDDataset`.
         materials: materials forming the object mask (default all).
-        val_split, test_split: ``"catknown-test"`` or ``"catnovel-test"`` (or ``"catknown-train"``).
+        val_split, split: the ``"catknown-test"`` or ``"catnovel-test"`` (or ``"catknown-train"``).
         depth_min, depth_max: valid depth range in metres (STD gives none; 0 - 10 as in the
             TransCG-lineage configs for other datasets).
         augment: use :func:`transcg_augmentation` on the train split.
@@ -244,7 +245,7 @@ class STDDataModule(DepthDataModule):
         catknown_test_scenes: ScenesSpec = "test_*",
         materials: Sequence[str] = ("transparent", "specular", "diffuse"),
         val_split: str = "catknown-test",
-        test_split: str = "catknown-test",
+        split: str = "catknown-test",
         depth_min: float = 0.0,
         depth_max: float = 10.0,
         augment: bool = True,
@@ -255,14 +256,14 @@ class STDDataModule(DepthDataModule):
         pin_memory: bool = False,
     ) -> None:
         super().__init__(image_size, depth_min, depth_max, batch_size, num_workers, pin_memory)
-        for key, split in (("val_split", val_split), ("test_split", test_split)):
-            if split not in SPLITS:
-                raise ValueError(f"STD {key} must be one of {SPLITS}, got {split!r}")
+        for key, value in (("val_split", val_split), ("split", split)):
+            if value not in SPLITS:
+                raise UserInputError(f"data.{key}: STD splits are {SPLITS}, got {value!r}")
         self.root = check_root(root)
         self.catknown_train_scenes = _plain_scenes(catknown_train_scenes)
         self.catknown_test_scenes = _plain_scenes(catknown_test_scenes)
         self.materials = tuple(str(material) for material in materials)
-        self.splits = {"train": "catknown-train", "val": val_split, "test": test_split}
+        self.splits = {"train": "catknown-train", "val": val_split, "test": split}
         self.augment = bool(augment)
         self.skip_corrupt = bool(skip_corrupt)
 

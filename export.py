@@ -1,7 +1,7 @@
 """Export a trained checkpoint to ONNX and check it against PyTorch through onnxruntime.
 
 ``python export.py ckpt_path=CKPT [output=MODEL.onnx] [dynamic=true] [height=H width=W]``:
-prints the largest difference in metres; see conf/export.yaml and docs/inference.md.
+prints the largest difference in metres; see conf/export.yaml and the README ("Using a trained model").
 """
 import hydra
 from omegaconf import DictConfig

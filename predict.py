@@ -2,7 +2,7 @@
 
 ``python predict.py ckpt_path=CKPT rgb=RGB depth=DEPTH [mask=MASK] [gt=GT] [intrinsics=...] out_dir=DIR``:
 one frame (files) or many (folders / globs, paired by frame number); see conf/predict.yaml
-and docs/inference.md.
+and the README ("Using a trained model").
 """
 import hydra
 from omegaconf import DictConfig, OmegaConf

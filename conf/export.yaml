@@ -1,6 +1,6 @@
 # Primary config of `python export.py`: a checkpoint's network as ONNX (inputs rgb (B,3,H,W) in
 # [0,1] and depth (B,1,H,W) metres, output depth_completed (B,1,H,W) metres), then a parity check
-# of onnxruntime against PyTorch on one frame. See docs/inference.md.
+# of onnxruntime against PyTorch on one frame. See the README ("Using a trained model").
 defaults:
   - hydra: default
   - override hydra/job_logging: stdout

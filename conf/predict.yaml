@@ -1,6 +1,6 @@
 # Primary config of `python predict.py`: complete the depth of camera frames with a trained
 # checkpoint. rgb / depth / mask / gt are each one file, or a folder or glob of frames paired by
-# frame number (the first run of digits in the file name). See docs/inference.md.
+# frame number (the first run of digits in the file name). See the README ("Using a trained model").
 defaults:
   - hydra: default
   - override hydra/job_logging: stdout

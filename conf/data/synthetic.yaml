@@ -2,7 +2,7 @@
 # deterministic per (seed, split, index), so no files are needed and splits never overlap.
 _target_: htmnet.data.synthetic.SyntheticDataModule
 image_size: [96, 128]     # (H, W) the scenes are ray-cast at
-num_train: 2000           # samples per split
+num_train: 400            # samples per split
 num_val: 64
 num_test: 128
 seed: 0

@@ -1,9 +1,10 @@
 # @package _global_
-# The default job: HTMNet on the built-in synthetic scenes, sized to finish within 15 minutes on a
-# 2-core CPU (see the README for the measured time and figures). The paper presets are
+# The default job: HTMNet on the built-in synthetic scenes (data=synthetic: 400 training scenes at
+# 96x128) for 8 epochs, the lr decayed x0.1 after epochs 5 and 7; sized to finish within 15 minutes
+# on a 2-core CPU (the README gives the measured time and figures). The paper presets are
 # experiment=transcg | cleargrasp | std.
 task_name: train
 trainer:
-  max_epochs: 12
+  max_epochs: 8
 scheduler:
-  milestones: [8, 11]
+  milestones: [5, 7]

@@ -193,7 +193,7 @@ def test_predict_one_frame_writes_every_output(smoke_checkpoint, frame80, comple
     assert panel.shape == (720, 5 * 1280, 3)  # rgb | raw | completed | gt | |d-d*|/d*
     header, vertices = _read_ply(out_dir / f"{stem}.ply")
     assert f"element vertex {int((pred > 0).sum())}" in header and "property uchar red" in header
-    assert 0 < len(vertices) < pred.size  # the smoke model predicts 0 somewhere: those pixels have no point
+    assert len(vertices) == int((pred > 0).sum()) > 0  # one point per pixel with depth (invalid ones: see above)
     k = parse_intrinsics(frame80["intrinsics"]).for_size((720, 1280))
     rows, cols = np.nonzero(pred > 0)  # vertices follow the valid pixels in row-major order
     for i in (0, len(rows) // 2, len(rows) - 1):

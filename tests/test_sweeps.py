@@ -406,3 +406,23 @@ def test_main_sweep_end_to_end_with_failed_jobs(tmp_path):
     assert number(rows[0]["MAE ↓"]) == pytest.approx(raw["metrics"]["mae"], abs=5e-4)
     assert "jobs: 4 completed, 4 failed, 0 unfinished" in (sweep / "table.md").read_text()
     assert (sweep / "table.tex").read_text().count(r"\multicolumn{6}{l}{\emph{failed") == 4
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name,labels", [
+    ("bfm_depth", {"Num.": ["2", "4", "6"]}),
+    ("modules", {"MSFM": ["", "✓", "✓"], "BFM": ["", "", "✓"]}),
+])
+def test_ablation_sweep_end_to_end(name, labels, tmp_path):
+    sweep = tmp_path / name
+    result = run_sweep(name, sweep)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    rows = read_markdown_table(sweep / "table.md")
+    for header, expected in labels.items():
+        assert [row[header] for row in rows] == expected
+    for num, row in enumerate(rows):
+        metrics = json.loads((sweep / str(num) / "metrics.json").read_text())["metrics"]
+        assert row["Status"] == ""
+        assert number(row["RMSE ↓"]) == pytest.approx(metrics["rmse"], abs=5e-4)
+        assert number(row["δ1.05 ↑"]) == pytest.approx(metrics["delta_1.05"], abs=5e-3)
+    assert "jobs: 3 completed, 0 failed, 0 unfinished." in (sweep / "table.md").read_text()

@@ -25,7 +25,6 @@ from __future__ import annotations
 import copy
 import functools
 import json
-import os
 import platform
 import resource
 import statistics
@@ -37,6 +36,8 @@ from typing import Any
 import torch
 from torch import nn
 from torch.utils.flop_counter import FlopCounterMode, flop_registry, register_flop_formula
+
+from htmnet.records import write_new_json
 
 PRECISIONS = {"fp32": torch.float32, "bf16": torch.bfloat16}
 DEVICES = ("auto", "cpu", "cuda")
@@ -306,17 +307,7 @@ def benchmark(
 
 def write_bench_json(folder: str | Path, record: dict[str, Any]) -> Path:
     """Write ``record`` as ``folder/bench.json`` (never over an existing one: a numbered name instead)."""
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / BENCH_FILE
-    index = 1
-    while path.exists():
-        path = folder / f"bench-{index}.json"
-        index += 1
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(record, indent=2) + "\n")
-    os.replace(tmp, path)
-    return path
+    return write_new_json(folder, Path(BENCH_FILE).stem, record)
 
 
 def read_bench_json(path: str | Path) -> dict[str, Any]:

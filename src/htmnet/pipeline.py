@@ -6,9 +6,7 @@ the six metrics, the parameter count, the command-line overrides and the checkpo
 """
 from __future__ import annotations
 
-import json
 import logging
-import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -17,14 +15,15 @@ from typing import Any
 import lightning as L
 import torch
 from hydra.core.hydra_config import HydraConfig
-from hydra.types import RunMode
 from hydra.errors import InstantiationException
+from hydra.types import RunMode
 from hydra.utils import instantiate
 from lightning.pytorch.callbacks import LearningRateMonitor
 from omegaconf import DictConfig, OmegaConf
 
 from htmnet.errors import UserInputError
 from htmnet.module import METRIC_NAMES, DepthCompletionModule, count_parameters
+from htmnet.records import write_new_json
 
 log = logging.getLogger("htmnet")
 
@@ -59,12 +58,13 @@ def _instantiate_group(group: DictConfig | None) -> list[Any]:
     return [instantiate(node) for node in group.values() if node is not None and "_target_" in node]
 
 
-def build_trainer(cfg: DictConfig, **overrides: Any) -> L.Trainer:
+def build_trainer(cfg: DictConfig) -> L.Trainer:
+    """The configured Trainer with its callbacks and loggers."""
     loggers = _instantiate_group(cfg.get("logger"))
     callbacks = _instantiate_group(cfg.get("callbacks"))
     if not loggers:  # a learning-rate monitor has nowhere to write without a logger
         callbacks = [c for c in callbacks if not isinstance(c, LearningRateMonitor)]
-    return instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False, **overrides)
+    return instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
 
 
 def build_module(cfg: DictConfig) -> DepthCompletionModule:
@@ -87,7 +87,7 @@ def write_metrics_json(cfg: DictConfig, module: DepthCompletionModule, checkpoin
     results = module.test_results
     record = {
         "task": cfg.task_name,
-        "model": cfg.model.get("_target_", "").rsplit(".", 1)[-1],
+        "model": type(module.net).__name__,
         "data": cfg.data.get("_target_", "").rsplit(".", 1)[-1],
         "metrics": {name: results[name] for name in METRIC_NAMES},
         "extra": {name: value for name, value in results.items() if name not in METRIC_NAMES},
@@ -99,17 +99,7 @@ def write_metrics_json(cfg: DictConfig, module: DepthCompletionModule, checkpoin
         "overrides": _overrides(),
         "seed": cfg.get("seed"),
     }
-    folder = _output_dir(cfg)
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / "metrics.json"
-    index = 1
-    while path.exists():
-        path = folder / f"metrics-{index}.json"
-        index += 1
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(record, indent=2) + "\n")
-    os.replace(tmp, path)
-    return path
+    return write_new_json(_output_dir(cfg), "metrics", record)
 
 
 def format_table_row(metrics: dict[str, float]) -> str:

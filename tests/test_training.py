@@ -111,3 +111,18 @@ def test_eval_on_real_cleargrasp_frames(smoke_checkpoint: Path, cleargrasp_sampl
     assert raw["rmse"] > 0.1 and raw["delta_1.05"] < 50
     run("eval.py", *data, "model=inpaint", f"hydra.run.dir={tmp_path / 'inpaint'}")
     assert metrics_of(tmp_path / "inpaint")["metrics"]["rmse"] < raw["rmse"]
+
+
+def test_tensorboard_logger_records_scalars_and_pictures(tmp_path: Path):
+    run("train.py", "debug=smoke", "logger=tensorboard", f"hydra.run.dir={tmp_path}")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(tmp_path / "tensorboard"), size_guidance={"images": 0}).Reload()
+    for tag in ("train/loss_step", "val/rmse", "val/delta_1.05", "test/rmse"):
+        assert tag in events.Tags()["scalars"], tag
+    assert "val/prediction" in events.Tags()["images"]
+
+
+def test_wandb_logger_runs_offline(tmp_path: Path):
+    run("train.py", "debug=smoke", "logger=wandb", f"hydra.run.dir={tmp_path}")
+    assert list((tmp_path / "wandb").glob("offline-run-*/run-*.wandb"))

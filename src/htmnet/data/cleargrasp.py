@@ -36,16 +36,16 @@ import numpy as np
 import yaml
 
 from htmnet.data.datamodule import DepthDataModule, Stage
-from htmnet.errors import UserInputError
 from htmnet.data.io import (
     CorruptFileError,
-    DatasetLayoutError,
+    DatasetLayout,
     read_exr_depth,
     read_json,
     read_mask,
     read_rgb,
 )
 from htmnet.data.transforms import Augmentation, FrameDataset, transcg_augmentation
+from htmnet.errors import UserInputError
 
 SOURCE = "the ClearGrasp project page, sites.google.com/view/cleargrasp (Sajjan et al. 2020, 'ClearGrasp')"
 EXPECTED = (
@@ -72,15 +72,12 @@ class ClearGraspFrame:
     name: str
 
 
-def _layout_error(root: Path, problem: str) -> DatasetLayoutError:
-    return DatasetLayoutError("ClearGrasp", root, problem, EXPECTED, SOURCE)
+LAYOUT = DatasetLayout("ClearGrasp", EXPECTED, SOURCE)
 
 
 def check_root(root: str | Path) -> Path:
     """``root`` as a Path if it is an existing directory, else a layout error."""
-    root = Path(root).expanduser()
-    if not root.is_dir():
-        raise _layout_error(root, "the folder does not exist")
+    root = LAYOUT.existing_root(root)
     return root
 
 
@@ -92,11 +89,11 @@ def split_folder(root: Path, split: str) -> Path:
             if folder.is_dir() and any(path.is_dir() for path in folder.glob("*-train")):
                 return folder
         problem = f"no <object>-train/ folders in {TRAIN_FOLDER}/ or in the root itself (split 'train')"
-        raise _layout_error(root, problem)
+        raise LAYOUT.error(root, problem)
     for folder in (root / TEST_VAL_FOLDER / split, root / split):
         if folder.is_dir():
             return folder
-    raise _layout_error(root, f"no {split}/ folder in {TEST_VAL_FOLDER}/ or in the root itself")
+    raise LAYOUT.error(root, f"no {split}/ folder in {TEST_VAL_FOLDER}/ or in the root itself")
 
 
 def read_camera_yaml(path: Path) -> tuple[np.ndarray, tuple[int, int]]:
@@ -162,14 +159,14 @@ class ClearGraspDataset(FrameDataset):
             camera_folder = folder / camera
             if not camera_folder.is_dir():
                 problem = f"{self.split}/ has no {camera}/ camera folder (expected {REAL_CAMERAS[self.split]})"
-                raise _layout_error(self.root, problem)
+                raise LAYOUT.error(self.root, problem)
             if not (camera_folder / "camera_intrinsics.yaml").is_file():
-                raise _layout_error(self.root, f"{camera_folder} has no camera_intrinsics.yaml")
+                raise LAYOUT.error(self.root, f"{camera_folder} has no camera_intrinsics.yaml")
             self.camera_intrinsics[camera_folder] = read_camera_yaml(camera_folder / "camera_intrinsics.yaml")
             suffix = "-transparent-rgb-img.jpg"
             stems = sorted(path.name.removesuffix(suffix) for path in camera_folder.glob(f"*{suffix}"))
             if not stems:
-                raise _layout_error(self.root, f"no NNNNNNNNN-transparent-rgb-img.jpg frames in {camera_folder}")
+                raise LAYOUT.error(self.root, f"no NNNNNNNNN-transparent-rgb-img.jpg frames in {camera_folder}")
             frames += [ClearGraspFrame(camera_folder, stem, False, f"{self.split}/{camera}/{stem}") for stem in stems]
         return frames
 
@@ -177,12 +174,12 @@ class ClearGraspDataset(FrameDataset):
         suffix = SYNTHETIC_SUFFIX[self.split]
         objects = sorted(path for path in folder.glob(f"*-{suffix}") if path.is_dir())
         if not objects:
-            raise _layout_error(self.root, f"no <object>-{suffix}/ folders in {folder}")
+            raise LAYOUT.error(self.root, f"no <object>-{suffix}/ folders in {folder}")
         frames = []
         for object_folder in objects:
             stems = sorted(path.name.removesuffix("-rgb.jpg") for path in object_folder.glob("rgb-imgs/*-rgb.jpg"))
             if not stems:
-                raise _layout_error(self.root, f"no rgb-imgs/NNNNNNNNN-rgb.jpg frames in {object_folder}")
+                raise LAYOUT.error(self.root, f"no rgb-imgs/NNNNNNNNN-rgb.jpg frames in {object_folder}")
             name = f"{self.split}/{object_folder.name}"
             frames += [ClearGraspFrame(object_folder, stem, True, f"{name}/{stem}") for stem in stems]
         return frames

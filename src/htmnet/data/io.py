@@ -13,6 +13,7 @@ file that exists but cannot be decoded, or holds the wrong kind of data, raises
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -37,6 +38,25 @@ class DatasetLayoutError(FileNotFoundError):
             f"{dataset} root {self.root}: {problem}.\nExpected there: {expected}\n"
             f"{dataset} is not downloaded automatically; get it from {source} and pass its folder as data.root=PATH."
         )
+
+
+@dataclass(frozen=True)
+class DatasetLayout:
+    """What a dataset's root must hold and where the dataset comes from: its layout errors' text."""
+
+    name: str
+    expected: str
+    source: str
+
+    def error(self, root: PathLike, problem: str) -> DatasetLayoutError:
+        return DatasetLayoutError(self.name, root, problem, self.expected, self.source)
+
+    def existing_root(self, root: PathLike) -> Path:
+        """``root`` as a Path if it is a directory, else a layout error."""
+        root = Path(root).expanduser()
+        if not root.is_dir():
+            raise self.error(root, "the folder does not exist")
+        return root
 
 
 def _existing(path: PathLike) -> Path:

@@ -34,15 +34,15 @@ from pathlib import Path
 import numpy as np
 
 from htmnet.data.datamodule import DepthDataModule, Stage
-from htmnet.errors import UserInputError
 from htmnet.data.io import (
     CorruptFileError,
-    DatasetLayoutError,
+    DatasetLayout,
     read_exr_depth,
     read_label_map,
     read_rgb,
 )
 from htmnet.data.transforms import Augmentation, FrameDataset, transcg_augmentation
+from htmnet.errors import UserInputError
 
 SOURCE = (
     "the DREDS / STD project page, github.com/PKU-EPIC/DREDS "
@@ -68,17 +68,14 @@ class STDFrame:
     name: str
 
 
-def _layout_error(root: Path, problem: str) -> DatasetLayoutError:
-    return DatasetLayoutError("STD", root, problem, EXPECTED, SOURCE)
+LAYOUT = DatasetLayout("STD", EXPECTED, SOURCE)
 
 
 def check_root(root: str | Path) -> Path:
     """``root`` as a Path if it is a directory holding STD-CatKnown/ or STD-CatNovel/, else a layout error."""
-    root = Path(root).expanduser()
-    if not root.is_dir():
-        raise _layout_error(root, "the folder does not exist")
+    root = LAYOUT.existing_root(root)
     if not any((root / subset).is_dir() for subset in set(SUBSETS.values())):
-        raise _layout_error(root, "neither STD-CatKnown/ nor STD-CatNovel/ is there")
+        raise LAYOUT.error(root, "neither STD-CatKnown/ nor STD-CatNovel/ is there")
     return root
 
 
@@ -168,11 +165,11 @@ class STDDataset(FrameDataset):
         subset = SUBSETS[self.split]
         subset_folder = self.root / subset
         if not subset_folder.is_dir():
-            raise _layout_error(self.root, f"{subset}/ is missing (needed for split {self.split!r})")
+            raise LAYOUT.error(self.root, f"{subset}/ is missing (needed for split {self.split!r})")
         available = sorted((path.name for path in subset_folder.iterdir() if path.is_dir()), key=natural_key)
         scenes = select_scenes(available, scenes_spec)
         if not scenes:
-            raise _layout_error(
+            raise LAYOUT.error(
                 self.root,
                 f"no scene folder of {subset}/ matches {scenes_spec!r} for split {self.split!r} (it has {available}); "
                 "set data.catknown_train_scenes / data.catknown_test_scenes",
@@ -181,7 +178,7 @@ class STDDataset(FrameDataset):
         for scene in scenes:
             colours = sorted((subset_folder / scene).glob("*_color.png"), key=lambda path: natural_key(path.name))
             if not colours:
-                raise _layout_error(self.root, f"no NNNN_color.png frames in {subset}/{scene}/")
+                raise LAYOUT.error(self.root, f"no NNNN_color.png frames in {subset}/{scene}/")
             for colour in colours:
                 frame_id = colour.name.removesuffix("_color.png")
                 frames.append(STDFrame(colour.with_name(frame_id), f"{subset}/{scene}/{frame_id}"))

@@ -25,7 +25,7 @@ import numpy as np
 from htmnet.data.datamodule import DepthDataModule, Stage
 from htmnet.data.io import (
     CorruptFileError,
-    DatasetLayoutError,
+    DatasetLayout,
     read_depth_png,
     read_json,
     read_mask,
@@ -66,24 +66,21 @@ class TransCGFrame:
     isolated: bool
 
 
-def _layout_error(root: Path, problem: str) -> DatasetLayoutError:
-    return DatasetLayoutError("TransCG", root, problem, EXPECTED, SOURCE)
+LAYOUT = DatasetLayout("TransCG", EXPECTED, SOURCE)
 
 
 def check_root(root: str | Path) -> Path:
     """``root`` as a Path if it is a directory with TransCG's root metadata.json, else a layout error."""
-    root = Path(root).expanduser()
-    if not root.is_dir():
-        raise _layout_error(root, "the folder does not exist")
+    root = LAYOUT.existing_root(root)
     if not (root / "metadata.json").is_file():
-        raise _layout_error(root, "metadata.json is missing")
+        raise LAYOUT.error(root, "metadata.json is missing")
     return root
 
 
 def _load_intrinsics(root: Path, camera: TransCGCamera) -> np.ndarray:
     path = root / "camera_intrinsics" / camera.intrinsics_file
     if not path.is_file():
-        raise _layout_error(root, f"camera_intrinsics/{camera.intrinsics_file} is missing")
+        raise LAYOUT.error(root, f"camera_intrinsics/{camera.intrinsics_file} is missing")
     try:
         intrinsics = np.load(path, allow_pickle=False)
     except (ValueError, OSError, EOFError) as error:
@@ -144,7 +141,7 @@ class TransCGDataset(FrameDataset):
         if missing:
             shown = ", ".join(f"scene{scene}" for scene in missing[:5]) + (" ..." if len(missing) > 5 else "")
             problem = f"{len(missing)} {self.split} scene folders or their metadata.json are missing ({shown})"
-            raise _layout_error(self.root, problem)
+            raise LAYOUT.error(self.root, problem)
         frames = []
         for scene in scenes:
             scene_path = self.root / f"scene{scene}" / "metadata.json"
@@ -162,12 +159,12 @@ class TransCGDataset(FrameDataset):
                 isolated = scene_type == "isolated"
                 frames += [TransCGFrame(int(scene), int(view), camera, isolated) for view in scene_meta[key]]
         if not frames:
-            raise _layout_error(self.root, f"the {self.split} scenes list no frames for cameras {self.cameras}")
+            raise LAYOUT.error(self.root, f"the {self.split} scenes list no frames for cameras {self.cameras}")
         for camera in self.cameras:
             expected = metadata.get(f"{self.split}_{camera}_samples")
             found = sum(frame.camera == camera for frame in frames)
             if expected is not None and found != expected:
-                raise _layout_error(
+                raise LAYOUT.error(
                     self.root,
                     f"the scene metadata list {found} {self.split} {camera} frames but metadata.json says {expected} "
                     "(an incomplete or mixed-up download)",

@@ -37,6 +37,7 @@ import torch
 from torch import nn
 from torch.utils.flop_counter import FlopCounterMode, flop_registry, register_flop_formula
 
+from htmnet.errors import UserInputError
 from htmnet.records import write_new_json
 
 PRECISIONS = {"fp32": torch.float32, "bf16": torch.bfloat16}
@@ -56,11 +57,11 @@ if _CPU_ATTENTION not in flop_registry:
 def resolve_device(name: str) -> torch.device:
     """``auto`` -> the GPU when there is one, else the CPU; ``cuda`` must be available."""
     if name not in DEVICES:
-        raise ValueError(f"device={name!r} (bench.device): choose one of {', '.join(DEVICES)}")
+        raise UserInputError(f"device={name!r} (bench.device): choose one of {', '.join(DEVICES)}")
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if name == "cuda" and not torch.cuda.is_available():
-        raise ValueError("device='cuda' (bench.device) but torch.cuda.is_available() is False: use bench.device=cpu or auto")
+        raise UserInputError("device='cuda' (bench.device) but torch.cuda.is_available() is False: use bench.device=cpu or auto")
     return torch.device(name)
 
 
@@ -181,15 +182,15 @@ class PeakMemory:
 def _check_settings(image_size: Sequence[int], batch_size: int, warmup: int, repeats: int,
                     precision: str, compile: bool) -> None:
     if len(image_size) != 2 or any(int(side) <= 0 for side in image_size):
-        raise ValueError(f"image_size={list(image_size)} (bench.image_size): give [height, width], both positive")
+        raise UserInputError(f"image_size={list(image_size)} (bench.image_size): give [height, width], both positive")
     if batch_size < 1:
-        raise ValueError(f"batch_size={batch_size} (bench.batch_size): must be at least 1")
+        raise UserInputError(f"batch_size={batch_size} (bench.batch_size): must be at least 1")
     if warmup < 0 or repeats < 1:
-        raise ValueError(f"warmup={warmup}, repeats={repeats} (bench.warmup, bench.repeats): need warmup >= 0 and repeats >= 1")
+        raise UserInputError(f"warmup={warmup}, repeats={repeats} (bench.warmup, bench.repeats): need warmup >= 0 and repeats >= 1")
     if precision not in PRECISIONS:
-        raise ValueError(f"precision={precision!r} (bench.precision): choose one of {', '.join(PRECISIONS)}")
+        raise UserInputError(f"precision={precision!r} (bench.precision): choose one of {', '.join(PRECISIONS)}")
     if compile and warmup < 1:
-        raise ValueError("compile=true (bench.compile) needs warmup >= 1: the first call compiles the network")
+        raise UserInputError("compile=true (bench.compile) needs warmup >= 1: the first call compiles the network")
 
 
 def _prepare(net: nn.Module, device: torch.device, compile: bool, channels_last: bool) -> tuple[nn.Module, nn.Module]:
@@ -316,10 +317,10 @@ def read_bench_json(path: str | Path) -> dict[str, Any]:
     try:
         record = json.loads(path.read_text())
     except json.JSONDecodeError as error:
-        raise ValueError(f"{path}: not valid JSON ({error}); delete it and rerun `python bench.py`") from error
+        raise UserInputError(f"{path}: not valid JSON ({error}); delete it and rerun `python bench.py`") from error
     missing = [key for key in ("params_m", "inference", "device_name", "precision") if key not in record]
     if missing or "images_per_s" not in record.get("inference", {}):
-        raise ValueError(f"{path}: not a bench.json of htmnet.benchmark (missing {missing or ['inference.images_per_s']})")
+        raise UserInputError(f"{path}: not a bench.json of htmnet.benchmark (missing {missing or ['inference.images_per_s']})")
     return record
 
 

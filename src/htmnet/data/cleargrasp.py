@@ -146,7 +146,7 @@ class ClearGraspDataset(FrameDataset):
     ) -> None:
         super().__init__(image_size, depth_min, depth_max, augment, skip_corrupt)
         if split not in SPLITS:
-            raise ValueError(f"ClearGrasp split must be one of {SPLITS}, got {split!r}")
+            raise UserInputError(f"ClearGrasp split must be one of {SPLITS}, got {split!r}")
         self.root = check_root(root)
         self.split = split
         self.camera_intrinsics: dict[Path, tuple[np.ndarray, tuple[int, int]]] = {}

@@ -91,7 +91,7 @@ def select_scenes(available: Sequence[str], spec: ScenesSpec) -> list[str]:
     wanted = [str(name) for name in spec]
     missing = sorted(set(wanted) - set(available))
     if missing:
-        raise ValueError(f"STD scenes {missing} are not in the subset (it has {list(available)})")
+        raise UserInputError(f"STD scenes {missing} are not in the subset (it has {list(available)})")
     return sorted(wanted, key=natural_key)
 
 
@@ -149,11 +149,11 @@ class STDDataset(FrameDataset):
     ) -> None:
         super().__init__(image_size, depth_min, depth_max, augment, skip_corrupt)
         if split not in SPLITS:
-            raise ValueError(f"STD split must be one of {SPLITS}, got {split!r}")
+            raise UserInputError(f"STD split must be one of {SPLITS}, got {split!r}")
         materials = tuple(str(material) for material in materials)
         unknown = [material for material in materials if material not in MATERIAL_CODES]
         if unknown or not materials:
-            raise ValueError(f"STD materials must be a non-empty subset of {tuple(MATERIAL_CODES)}, got {materials}")
+            raise UserInputError(f"STD materials must be a non-empty subset of {tuple(MATERIAL_CODES)}, got {materials}")
         self.root = check_root(root)
         self.split = split
         self.materials = materials

@@ -37,6 +37,7 @@ import torch
 from torch.utils.data import Dataset
 
 from htmnet.data.datamodule import DepthDataModule, Stage
+from htmnet.errors import UserInputError
 
 SPLIT_IDS = {"train": 0, "val": 1, "test": 2}
 SHAPES = ("box", "cylinder", "sphere", "cone")
@@ -222,25 +223,25 @@ class SceneOptions:
     def __post_init__(self) -> None:
         where = "SyntheticTabletopDataset / conf/data/synthetic.yaml"
         if not 0 <= self.min_objects <= self.max_objects:
-            raise ValueError(
+            raise UserInputError(
                 f"{where}: need 0 <= min_objects <= max_objects, got {self.min_objects} and "
                 f"{self.max_objects}"
             )
         if not (0 <= self.transparent_prob <= 1 and 0 <= self.specular_prob <= 1
                 and self.transparent_prob + self.specular_prob <= 1):
-            raise ValueError(
+            raise UserInputError(
                 f"{where}: transparent_prob ({self.transparent_prob}) and specular_prob "
                 f"({self.specular_prob}) must lie in [0, 1] and sum to at most 1"
             )
         unknown = [s for s in self.shapes if s not in SHAPES]
         if unknown or not self.shapes:
-            raise ValueError(f"{where}: shapes must be a non-empty subset of {SHAPES}, got {self.shapes}")
+            raise UserInputError(f"{where}: shapes must be a non-empty subset of {SHAPES}, got {self.shapes}")
         for key in ("camera_distance", "camera_tilt_deg", "depth_noise_mm"):
             lo, hi = getattr(self, key)
             if not 0 <= lo <= hi:
-                raise ValueError(f"{where}: {key} must be a range [low, high] with 0 <= low <= high")
+                raise UserInputError(f"{where}: {key} must be a range [low, high] with 0 <= low <= high")
         if self.hole_blobs < 0:
-            raise ValueError(f"{where}: hole_blobs must be >= 0, got {self.hole_blobs}")
+            raise UserInputError(f"{where}: hole_blobs must be >= 0, got {self.hole_blobs}")
 
 
 @dataclass(frozen=True)
@@ -812,19 +813,19 @@ class SyntheticTabletopDataset(Dataset):
         **scene_options,
     ) -> None:
         if split not in SPLIT_IDS:
-            raise ValueError(f"SyntheticTabletopDataset: split must be one of {tuple(SPLIT_IDS)}, got {split!r}")
+            raise UserInputError(f"SyntheticTabletopDataset: split must be one of {tuple(SPLIT_IDS)}, got {split!r}")
         if int(num_samples) < 1:
-            raise ValueError(f"SyntheticTabletopDataset: num_samples must be >= 1, got {num_samples}")
+            raise UserInputError(f"SyntheticTabletopDataset: num_samples must be >= 1, got {num_samples}")
         height, width = (int(s) for s in image_size)
         if height < 8 or width < 8:
-            raise ValueError(f"SyntheticTabletopDataset: image_size must be at least 8x8, got {image_size}")
+            raise UserInputError(f"SyntheticTabletopDataset: image_size must be at least 8x8, got {image_size}")
         if not 0 < depth_min < depth_max:
-            raise ValueError(
+            raise UserInputError(
                 f"SyntheticTabletopDataset: need 0 < depth_min < depth_max, got {depth_min} and {depth_max}"
             )
         unknown = set(scene_options) - set(SceneOptions.__dataclass_fields__)
         if unknown:
-            raise ValueError(
+            raise UserInputError(
                 f"SyntheticTabletopDataset: unknown scene options {sorted(unknown)}; "
                 f"valid ones are {sorted(SceneOptions.__dataclass_fields__)}"
             )
@@ -897,7 +898,7 @@ class SyntheticDataModule(DepthDataModule):
         self.num_samples = {"train": int(num_train), "val": int(num_val), "test": int(num_test)}
         for split, count in self.num_samples.items():
             if count < 1:
-                raise ValueError(
+                raise UserInputError(
                     f"SyntheticDataModule: num_{split} must be >= 1 (conf/data/synthetic.yaml), got {count}"
                 )
         self.seed = int(seed)

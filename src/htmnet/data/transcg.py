@@ -32,6 +32,7 @@ from htmnet.data.io import (
     read_rgb,
 )
 from htmnet.data.transforms import Augmentation, FrameDataset, transcg_augmentation
+from htmnet.errors import UserInputError
 
 SOURCE = "the TransCG project page, graspnet.net/transcg (Fang et al. 2022, 'TransCG')"
 EXPECTED = (
@@ -119,11 +120,11 @@ class TransCGDataset(FrameDataset):
     ) -> None:
         super().__init__(image_size, depth_min, depth_max, augment, skip_corrupt)
         if split not in SPLITS:
-            raise ValueError(f"TransCG split must be one of {SPLITS}, got {split!r} (TransCG has no validation split)")
+            raise UserInputError(f"TransCG split must be one of {SPLITS}, got {split!r} (TransCG has no validation split)")
         cameras = tuple(str(camera) for camera in cameras)
         unknown = [camera for camera in cameras if camera not in CAMERAS]
         if unknown or not cameras:
-            raise ValueError(f"TransCG cameras must be a non-empty subset of {tuple(CAMERAS)}, got {cameras}")
+            raise UserInputError(f"TransCG cameras must be a non-empty subset of {tuple(CAMERAS)}, got {cameras}")
         self.root = check_root(root)
         self.split = split
         self.cameras = cameras
@@ -239,7 +240,7 @@ class TransCGDataModule(DepthDataModule):
     ) -> None:
         super().__init__(image_size, depth_min, depth_max, batch_size, num_workers, pin_memory)
         if val_split not in SPLITS:
-            raise ValueError(f"TransCG val_split must be one of {SPLITS}, got {val_split!r}")
+            raise UserInputError(f"TransCG val_split must be one of {SPLITS}, got {val_split!r}")
         self.root = check_root(root)
         self.cameras = tuple(str(camera) for camera in cameras)
         self.augment = bool(augment)

@@ -27,6 +27,7 @@ import torch
 from torch.utils.data import Dataset
 
 from htmnet.data.io import CorruptFileError
+from htmnet.errors import UserInputError
 
 HW = tuple[int, int]
 
@@ -62,7 +63,7 @@ def scale_intrinsics(intrinsics: np.ndarray, from_hw: Sequence[int], to_hw: Sequ
     """
     intrinsics = np.asarray(intrinsics, dtype=np.float64)
     if intrinsics.shape != (3, 3):
-        raise ValueError(f"intrinsics must be a 3x3 matrix, got shape {intrinsics.shape}")
+        raise UserInputError(f"intrinsics must be a 3x3 matrix, got shape {intrinsics.shape}")
     scaled = intrinsics.copy()
     scaled[0, [0, 2]] *= to_hw[1] / from_hw[1]
     scaled[1, [1, 2]] *= to_hw[0] / from_hw[0]
@@ -88,7 +89,7 @@ def _resize(array: np.ndarray, size_hw: HW, interpolation: int) -> np.ndarray:
 
 def _check_map(name: str, key: str, array: np.ndarray, ndim: int) -> None:
     if array.ndim != ndim:
-        raise ValueError(f"frame {name!r}: {key} must have {ndim} dimensions, got shape {array.shape}")
+        raise UserInputError(f"frame {name!r}: {key} must have {ndim} dimensions, got shape {array.shape}")
 
 
 def make_sample(
@@ -125,7 +126,7 @@ def make_sample(
     """
     _check_map(name, "rgb", rgb_u8, 3)
     if rgb_u8.shape[2] != 3 or rgb_u8.dtype != np.uint8:
-        raise ValueError(f"frame {name!r}: rgb must be (H, W, 3) uint8, got {rgb_u8.dtype} {rgb_u8.shape}")
+        raise UserInputError(f"frame {name!r}: rgb must be (H, W, 3) uint8, got {rgb_u8.dtype} {rgb_u8.shape}")
     for key, array in (("depth", depth), ("depth_gt", depth_gt), ("mask", mask)):
         _check_map(name, key, array, 2)
     if augment is not None and rng is None:
@@ -339,7 +340,7 @@ class FrameDataset(Dataset):
         self.depth_min = float(depth_min)
         self.depth_max = float(depth_max)
         if not self.depth_max > self.depth_min:
-            raise ValueError(f"depth_max ({depth_max}) must be greater than depth_min ({depth_min})")
+            raise UserInputError(f"depth_max ({depth_max}) must be greater than depth_min ({depth_min})")
         self.augment = augment
         self.skip_corrupt = bool(skip_corrupt)
         self.bad_frames: set[int] = set()

@@ -203,3 +203,31 @@ def test_mixer_rejects_bad_settings_and_inputs():
         Mamba(16, scan_backend="fast")
     with pytest.raises(UserInputError, match=r"\(batch, L, 16\)"):
         Mamba(16)(torch.randn(2, 5, 8))
+
+
+def test_mixer_trains_under_bf16_autocast_close_to_fp32():
+    """bf16 autocast (CPU here, the same code on CUDA without mamba_ssm): the projections run in
+    bf16, the scan's recurrence stays fp32 inside, and the gradients stay within a few percent of
+    fp32's (bf16 keeps 8 mantissa bits: ~0.4% per rounding)."""
+    torch.manual_seed(0)
+    mixer = Mamba(d_model=32, d_state=8)
+    x = torch.randn(2, 40, 32)
+    target = torch.randn(2, 40, 32)
+
+    def loss_and_grads(autocast: bool):
+        mixer.zero_grad()
+        leaf = x.clone().requires_grad_()
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast):
+            out = mixer(leaf)
+        ((out.float() - target) ** 2).mean().backward()
+        grads = {"x": leaf.grad}
+        grads.update({name: p.grad.clone() for name, p in mixer.named_parameters()})
+        return out, grads
+
+    out_fp32, grads_fp32 = loss_and_grads(autocast=False)
+    out_bf16, grads_bf16 = loss_and_grads(autocast=True)
+    assert out_bf16.dtype == torch.bfloat16
+    assert relative_error(out_bf16.float(), out_fp32) < 2e-2
+    for name, grad in grads_fp32.items():
+        assert torch.isfinite(grads_bf16[name]).all(), name
+        assert relative_error(grads_bf16[name], grad) < 5e-2, name

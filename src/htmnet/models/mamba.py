@@ -135,9 +135,11 @@ def _contract_channels(x: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
 class _SelectiveScan(torch.autograd.Function):
     """y_t = <h_t, C_t>, h_t = exp(delta_t A) h_{t-1} + delta_t u_t B_t, time-first layout.
 
-    Inputs delta, u: (L, batch, channels); A: (channels, N); B, C: (L, batch, N). Returns y
-    (L, batch, channels) and the last state (batch, channels, N). Only the states h are kept for
-    backward; the decays are recomputed. Backward runs the reverse scan
+    Inputs delta, u: (L, batch, channels); A: (channels, N); B, C: (L, batch, N), all fp32.
+    Returns y (L, batch, channels) and the last state (batch, channels, N), fp32. Only the states
+    h are kept for backward; the decays are recomputed. The whole recurrence runs in fp32 with
+    autocast off (its products decay over hundreds of steps: bf16's 8-bit mantissa would lose
+    them); gradients arriving in a lower precision are promoted. Backward runs the reverse scan
     ``g_t = dL/dh_t + a_{t+1} g_{t+1}`` and reduces ``g`` (= dL/db_t) and ``g_t h_{t-1} a_t``
     (= dL/d(delta_t A)) onto the inputs with batched matrix products.
     """
@@ -154,7 +156,9 @@ class _SelectiveScan(torch.autograd.Function):
     @once_differentiable
     def backward(ctx, grad_y, grad_last_state):
         delta, A, u, B, C, states = ctx.saved_tensors
-        grad_y = grad_y.contiguous()  # arrives as a view of the (batch, channels, L) gradient
+        # arrives as a view of the (batch, channels, L) gradient, in bf16/fp16 under autocast
+        grad_y = grad_y.float().contiguous()
+        grad_last_state = grad_last_state.float()
         grad_C = _contract_channels(states, grad_y)
         grad_states = grad_y.unsqueeze(-1) * C.unsqueeze(2)
         grad_states[-1] += grad_last_state
@@ -187,7 +191,10 @@ def selective_scan_parallel(
     def time_first(x):
         return x.float().permute(2, 0, 1).contiguous()
 
-    y, last_state = _SelectiveScan.apply(time_first(delta), A.float(), time_first(u), time_first(B), time_first(C))
+    with torch.autocast(device_type=u.device.type, enabled=False):
+        y, last_state = _SelectiveScan.apply(
+            time_first(delta), A.float(), time_first(u), time_first(B), time_first(C)
+        )
     out = _scan_output(y.permute(1, 2, 0), u, D, z, dtype_in)
     return (out, last_state) if return_last_state else out
 

@@ -8,7 +8,7 @@ import hydra
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from htmnet.benchmark import benchmark, format_bench_report, write_bench_json
+from htmnet.benchmark import format_bench_report, measure as measure_network, write_bench_json
 from htmnet.module import DepthCompletionModule
 from htmnet.pipeline import run_cli
 
@@ -16,9 +16,7 @@ from htmnet.pipeline import run_cli
 def measure(cfg: DictConfig) -> dict[str, float]:
     """Benchmark the configured network (or the checkpoint's) and write bench.json."""
     net = DepthCompletionModule.from_checkpoint(cfg.ckpt_path).net if cfg.ckpt_path else instantiate(cfg.model)
-    settings = OmegaConf.to_container(cfg.bench, resolve=True)
-    settings.pop("enabled")
-    record = benchmark(net, **settings)
+    record = measure_network(net, **OmegaConf.to_container(cfg.bench, resolve=True))
     path = write_bench_json(cfg.paths.output_dir, record)
     print(format_bench_report(record))
     print(f"written to {path}")

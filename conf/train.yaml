@@ -60,6 +60,8 @@ bench:
   compile: false      # torch.compile
   channels_last: false
   train_step: true    # also time one optimisation step
+  scan_backend: auto  # auto | parallel | cuda: the Mamba scan (parallel = pure PyTorch even where mamba_ssm imports)
+  levers: false       # true: one row per speed lever (channels_last, compile, bf16, ...), bench.json keeps the fastest
 
 paths:
   root_dir: ${hydra:runtime.cwd}

@@ -4,6 +4,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import statistics
+import sys
 
 import pytest
 import torch
@@ -11,7 +12,18 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 from torch import nn
 
-from htmnet.benchmark import benchmark, count_forward_flops, format_bench_report, read_bench_json, write_bench_json
+from htmnet.benchmark import (
+    LEVERS,
+    benchmark,
+    benchmark_levers,
+    count_forward_flops,
+    format_bench_report,
+    measure,
+    read_bench_json,
+    write_bench_json,
+)
+from htmnet.errors import UserInputError
+from htmnet.models import Mamba
 from conftest import REPO_ROOT
 
 
@@ -135,6 +147,54 @@ def test_bad_settings_name_the_key(setting, message):
         _run(TinyDepthNet(), **setting)
 
 
+def test_levers_are_rows_against_the_first():
+    rows = benchmark_levers(TinyDepthNet(), levers=["fp32 eager", "fp32 channels_last", "bf16 eager"],
+                            image_size=(HEIGHT, WIDTH), batch_size=2, warmup=1, repeats=2, device="cpu")
+    assert [row["lever"] for row in rows] == ["fp32 eager", "fp32 channels_last", "bf16 eager"]
+    assert [(row["precision"], row["channels_last"]) for row in rows] == [("fp32", False), ("fp32", True), ("bf16", False)]
+    assert rows[0]["speedup"] == {"inference": 1.0, "train_step": 1.0}
+    for row in rows[1:]:
+        assert row["speedup"]["inference"] == pytest.approx(
+            row["inference"]["images_per_s"] / rows[0]["inference"]["images_per_s"])
+        assert row["speedup"]["train_step"] == pytest.approx(
+            row["train_step"]["images_per_s"] / rows[0]["train_step"]["images_per_s"])
+    with pytest.raises(UserInputError, match="bench.levers"):
+        benchmark_levers(TinyDepthNet(), levers=["fp64 eager"], image_size=(HEIGHT, WIDTH), device="cpu")
+
+
+def test_measure_with_levers_keeps_the_fastest_row(monkeypatch):
+    monkeypatch.setattr("htmnet.benchmark.LEVERS", {name: LEVERS[name] for name in ("fp32 eager", "bf16 eager")})
+    record = measure(TinyDepthNet(), enabled=False, levers=True, image_size=(HEIGHT, WIDTH), batch_size=2,
+                     warmup=1, repeats=2, device="cpu")
+    fastest = max(record["levers"], key=lambda row: row["inference"]["images_per_s"])
+    assert record["lever"] == fastest["lever"] and record["inference"] == fastest["inference"]
+    assert "| bf16 eager |" in format_bench_report(record)
+    assert "levers" not in measure(TinyDepthNet(), image_size=(HEIGHT, WIDTH), batch_size=1, repeats=1, device="cpu")
+
+
+class TinyMambaNet(nn.Module):
+    """The depth pixels as tokens through one Mamba mixer (d_model 4)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.mixer = Mamba(d_model=4, d_state=2)
+
+    def forward(self, rgb, depth, mask=None):
+        tokens = depth.flatten(2).transpose(1, 2).expand(-1, -1, 4)
+        return self.mixer(tokens).mean(-1).view_as(depth)
+
+
+def test_scan_backend_reaches_every_mixer_of_the_copy():
+    net = TinyMambaNet()
+    record = _run(net, scan_backend="parallel", repeats=1)
+    assert record["scan_backend"] == "parallel" and net.mixer.scan_backend == "auto"  # the copy, not the net
+    if not torch.cuda.is_available():  # the kernel cannot run on CPU tensors: the mixer's own error says so
+        with pytest.raises(UserInputError, match="backend='cuda'"):
+            _run(net, scan_backend="cuda", repeats=1)
+    with pytest.raises(UserInputError, match="bench.scan_backend"):
+        _run(net, scan_backend="triton")
+
+
 def test_bench_json_round_trip(tmp_path):
     record = _run(TinyDepthNet(), repeats=1)
     path = write_bench_json(tmp_path / "run", record)
@@ -181,3 +241,26 @@ def test_bench_py_measures_the_configured_network(tmp_path, capsys):
     assert record["gflops_per_image"] > 0 and set(record["gflops_by_module"]) == {"encoder", "fusion", "decoder"}
     printed = capsys.readouterr().out
     assert "GFLOP/s dense 2048x2048 float32 matmul" in printed and record["device_name"] in printed
+
+
+def test_gpu_check_script_runs_on_the_cpu(tmp_path, monkeypatch, capsys):
+    """scripts/gpu_check.py's own code path at a tiny size on the CPU: every planned row measured,
+    one JSON written, the table printed (on a GPU machine the same script adds compile rows and
+    mamba_ssm's kernel where it imports)."""
+    spec = importlib.util.spec_from_file_location("gpu_check", REPO_ROOT / "scripts" / "gpu_check.py")
+    gpu_check = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gpu_check)
+    monkeypatch.setattr(sys, "argv", ["gpu_check.py", "--device", "cpu", "--quick", "--out", str(tmp_path)])
+    gpu_check.main()
+    summary = json.loads((tmp_path / "gpu_check.json").read_text())
+    rows = [(r["variant"], r["batch_size"], r["lever"], r["scan_backend"]) for r in summary["records"]]
+    assert rows == [(variant, 1, lever, "parallel") for variant in ("BF-4", "LWF") for lever in ("fp32 eager", "bf16 eager")]
+    assert summary["mamba_ssm_kernel"] is False and summary["image_size"] == [32, 48]
+    params = {r["variant"]: r["params_m"] for r in summary["records"]}
+    assert params["BF-4"] > params["LWF"]  # four 192-wide blocks against one per stage
+    printed = capsys.readouterr().out
+    assert printed.count("| BF-4 |") == 2 and printed.count("| LWF |") == 2
+    full = gpu_check.plan(quick=False, kernel_available=True)
+    compiled = [run for run in full if "compile" in run["lever"]]
+    # 2 variants x (3 rows at batch 8 + 2 uncompiled rows at batch 1) x 2 scan backends
+    assert len(full) == 2 * (3 + 2) * 2 and len(compiled) == 4 and {run["batch_size"] for run in compiled} == {8}

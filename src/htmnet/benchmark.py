@@ -42,6 +42,18 @@ from htmnet.records import write_new_json
 
 PRECISIONS = {"fp32": torch.float32, "bf16": torch.bfloat16}
 DEVICES = ("auto", "cpu", "cuda")
+SCAN_BACKENDS = ("auto", "parallel", "cuda")
+# The speed levers `bench.levers=true` measures one by one, each row against the first: which
+# memory format, compilation and precision a network runs fastest with on the device at hand.
+LEVERS = {
+    "fp32 eager": {},
+    "fp32 channels_last": {"channels_last": True},
+    "fp32 compile": {"compile": True},
+    "fp32 channels_last + compile": {"channels_last": True, "compile": True},
+    "bf16 eager": {"precision": "bf16"},
+    "bf16 channels_last": {"precision": "bf16", "channels_last": True},
+    "bf16 channels_last + compile": {"precision": "bf16", "channels_last": True, "compile": True},
+}
 MATMUL_SIZE = 2048
 MATMUL_REPEATS = 5
 BENCH_FILE = "bench.json"
@@ -180,7 +192,7 @@ class PeakMemory:
 
 
 def _check_settings(image_size: Sequence[int], batch_size: int, warmup: int, repeats: int,
-                    precision: str, compile: bool) -> None:
+                    precision: str, compile: bool, scan_backend: str) -> None:
     if len(image_size) != 2 or any(int(side) <= 0 for side in image_size):
         raise UserInputError(f"image_size={list(image_size)} (bench.image_size): give [height, width], both positive")
     if batch_size < 1:
@@ -191,11 +203,23 @@ def _check_settings(image_size: Sequence[int], batch_size: int, warmup: int, rep
         raise UserInputError(f"precision={precision!r} (bench.precision): choose one of {', '.join(PRECISIONS)}")
     if compile and warmup < 1:
         raise UserInputError("compile=true (bench.compile) needs warmup >= 1: the first call compiles the network")
+    if scan_backend not in SCAN_BACKENDS:
+        raise UserInputError(f"scan_backend={scan_backend!r} (bench.scan_backend): choose one of {', '.join(SCAN_BACKENDS)}")
 
 
-def _prepare(net: nn.Module, device: torch.device, compile: bool, channels_last: bool) -> tuple[nn.Module, nn.Module]:
-    """A copy of ``net`` on ``device`` (and its compiled form, or the copy itself)."""
+def _prepare(net: nn.Module, device: torch.device, compile: bool, channels_last: bool,
+             scan_backend: str) -> tuple[nn.Module, nn.Module]:
+    """A copy of ``net`` on ``device`` (and its compiled form, or the copy itself).
+
+    ``scan_backend`` other than ``auto`` is set on every module of the copy that has a
+    ``scan_backend`` (the Mamba mixers): ``parallel`` times the pure-PyTorch scan where
+    mamba_ssm's kernel would be used, ``cuda`` insists on the kernel.
+    """
     model = copy.deepcopy(net).to(device)
+    if scan_backend != "auto":
+        for module in model.modules():
+            if hasattr(module, "scan_backend"):
+                module.scan_backend = scan_backend
     if channels_last:
         model = model.to(memory_format=torch.channels_last)
     return model, torch.compile(model) if compile else model
@@ -217,6 +241,7 @@ def benchmark(
     compile: bool = False,
     channels_last: bool = False,
     train_step: bool = True,
+    scan_backend: str = "auto",
 ) -> dict[str, Any]:
     """Measure ``net``'s size, counted FLOPs, inference throughput, training step and peak memory.
 
@@ -231,11 +256,12 @@ def benchmark(
         compile: run the network through ``torch.compile``.
         channels_last: network and inputs in channels-last memory format.
         train_step: also time forward + backward + AdamW step (skipped for a parameter-free net).
+        scan_backend: the Mamba mixers' selective scan, ``auto`` (as built), ``parallel`` or ``cuda``.
 
     Returns:
         The record written as ``bench.json`` (see :func:`write_bench_json`).
     """
-    _check_settings(image_size, batch_size, warmup, repeats, precision, compile)
+    _check_settings(image_size, batch_size, warmup, repeats, precision, compile, scan_backend)
     image_size = [int(side) for side in image_size]
     target = resolve_device(device)
     dtype = PRECISIONS[precision]
@@ -245,7 +271,7 @@ def benchmark(
     def autocast():
         return torch.autocast(target.type, dtype=dtype, enabled=dtype != torch.float32)
 
-    model, runner = _prepare(net, target, compile, channels_last)
+    model, runner = _prepare(net, target, compile, channels_last, scan_backend)
     model.eval()
     flops, flops_by_module = count_forward_flops(model, (rgb[:1], depth[:1], mask[:1]))
 
@@ -261,7 +287,7 @@ def benchmark(
     trainable = sum(p.numel() for p in net.parameters() if p.requires_grad)
     training = None
     if train_step and trainable > 0:
-        model, runner = _prepare(net, target, compile, channels_last)
+        model, runner = _prepare(net, target, compile, channels_last, scan_backend)
         model.train()
         optimizer = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-3)
         depth_gt = 0.3 + 1.2 * torch.rand_like(depth)
@@ -295,6 +321,7 @@ def benchmark(
         "precision": precision,
         "compile": bool(compile),
         "channels_last": bool(channels_last),
+        "scan_backend": scan_backend,
         "torch_version": torch.__version__,
         "gflops_per_image": gflops_per_image,
         "gflops_by_module": {name: value / 1e9 for name, value in flops_by_module.items()},
@@ -304,6 +331,62 @@ def benchmark(
         "fraction_of_matmul": achieved / matmul,
         "train_step": training,
     }
+
+
+def benchmark_levers(net: nn.Module, levers: Sequence[str] | None = None, **settings: Any) -> list[dict[str, Any]]:
+    """:func:`benchmark` once per lever of :data:`LEVERS` (all by default), in one process.
+
+    ``settings`` are :func:`benchmark`'s other arguments, shared by every row; a lever overrides
+    its own keys. Each record gets ``lever`` and ``speedup`` (inference and training images/s over
+    the first row's), so the gain of every lever is measured on the same machine in the same run.
+    """
+    names = list(LEVERS) if levers is None else list(levers)
+    unknown = [name for name in names if name not in LEVERS]
+    if unknown or not names:
+        raise UserInputError(f"levers={names} (bench.levers): choose among {', '.join(repr(n) for n in LEVERS)}")
+    records = []
+    for name in names:
+        record = benchmark(net, **{**settings, **LEVERS[name]})
+        record["lever"] = name
+        records.append(record)
+    base = records[0]
+    for record in records:
+        record["speedup"] = {
+            "inference": record["inference"]["images_per_s"] / base["inference"]["images_per_s"],
+            "train_step": (record["train_step"]["images_per_s"] / base["train_step"]["images_per_s"]
+                           if record["train_step"] and base["train_step"] else None),
+        }
+    return records
+
+
+def measure(net: nn.Module, enabled: bool = True, levers: bool = False, **settings: Any) -> dict[str, Any]:
+    """What the ``bench`` config node asks for: one :func:`benchmark` record, or with ``levers``
+    the fastest row of :func:`benchmark_levers` with every row under ``"levers"``.
+
+    ``enabled`` only says whether a training run benchmarks its network afterwards; it is
+    accepted so that the node's keys pass through unchanged.
+    """
+    if not levers:
+        return benchmark(net, **settings)
+    rows = benchmark_levers(net, **settings)
+    fastest = max(rows, key=lambda row: row["inference"]["images_per_s"])
+    return {**fastest, "levers": rows}
+
+
+def format_levers_table(records: Sequence[dict[str, Any]]) -> str:
+    """The rows of :func:`benchmark_levers` as a Markdown table (gain of each lever visible)."""
+    lines = [
+        "| lever | inference img/s | x first row | % of matmul bound | train img/s | x first row |",
+        "| --- | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for record in records:
+        training, speedup = record["train_step"], record["speedup"]
+        train = f"{training['images_per_s']:.2f} | {speedup['train_step']:.2f}" if training else "- | -"
+        lines.append(
+            f"| {record['lever']} | {record['inference']['images_per_s']:.2f} | {speedup['inference']:.2f} | "
+            f"{100 * record['fraction_of_matmul']:.1f} | {train} |"
+        )
+    return "\n".join(lines)
 
 
 def write_bench_json(folder: str | Path, record: dict[str, Any]) -> Path:
@@ -353,4 +436,6 @@ def format_bench_report(record: dict[str, Any]) -> str:
             f"training:    {training['images_per_s']:.2f} img/s ({training['seconds_per_batch'] * 1e3:.1f} ms/step, "
             f"forward+backward+AdamW), peak memory {_megabytes(training['memory'])}"
         )
+    if "levers" in record:
+        lines += [f"levers (the lines above are the fastest, {record['lever']!r}):", format_levers_table(record["levers"])]
     return "\n".join(lines)

@@ -141,11 +141,9 @@ def train(cfg: DictConfig) -> dict[str, float]:
     path = write_metrics_json(cfg, module, checkpoint)
     log.info("test metrics written to %s\n%s", path, format_table_row(module.test_results))
     if cfg.get("bench") and cfg.bench.enabled:
-        from htmnet.benchmark import benchmark, write_bench_json
+        from htmnet.benchmark import measure, write_bench_json
 
-        settings = OmegaConf.to_container(cfg.bench, resolve=True)
-        settings.pop("enabled")
-        bench_path = write_bench_json(_output_dir(cfg), benchmark(module.net, **settings))
+        bench_path = write_bench_json(_output_dir(cfg), measure(module.net, **OmegaConf.to_container(cfg.bench, resolve=True)))
         log.info("size and speed written to %s", bench_path)
     return module.test_results
 

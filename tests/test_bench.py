@@ -264,3 +264,21 @@ def test_gpu_check_script_runs_on_the_cpu(tmp_path, monkeypatch, capsys):
     compiled = [run for run in full if "compile" in run["lever"]]
     # 2 variants x (3 rows at batch 8 + 2 uncompiled rows at batch 1) x 2 scan backends
     assert len(full) == 2 * (3 + 2) * 2 and len(compiled) == 4 and {run["batch_size"] for run in compiled} == {8}
+
+
+def test_profile_train_step_attributes_the_step_to_components(monkeypatch, capsys):
+    spec = importlib.util.spec_from_file_location("profile_train_step", REPO_ROOT / "scripts" / "profile_train_step.py")
+    profiler_script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(profiler_script)
+    monkeypatch.setattr(sys, "argv", ["profile_train_step.py", "--steps", "1", "--warmup", "1", "debug=smoke"])
+    profiler_script.main()
+    rows = {}
+    for line in capsys.readouterr().out.splitlines():
+        cells = [cell.strip() for cell in line.strip("|").split("|")]
+        if len(cells) == 3 and cells[2].endswith("%"):
+            rows[cells[0]] = float(cells[2].rstrip(" %"))
+    for part in ("encoder", "fusion", "decoder"):
+        assert rows[f"{part} forward"] > 0 and rows[f"{part} backward"] > 0, part
+    assert rows["optimizer"] > 0 and "loss forward" in rows
+    assert sum(rows.values()) == pytest.approx(100.0, abs=0.5)
+    assert rows.get("unattributed backward", 0.0) < 5.0

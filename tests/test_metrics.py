@@ -135,16 +135,83 @@ def test_valid_depth_range_is_inclusive_and_excludes_non_finite(protocol):
     assert float(metric.compute()["mae"]) == pytest.approx((0.002 + 0.004) / 2, rel=1e-5)
 
 
-def test_tdcnet_divides_by_gt_plus_1e8_and_transcg_by_gt():
-    # With depth_min = 0 a ground truth of 1e-8 m is valid: tdcnet divides by 2e-8, transcg by 1e-8.
-    gt = torch.full((1, 144, 256), 1e-8, dtype=torch.float64)
-    pred = 3 * gt
+@pytest.mark.parametrize("protocol", ["tdcnet", "transcg"])
+def test_relative_error_and_ratio_divide_by_gt_plus_1e8(protocol):
+    # gt 0.01 m (the smallest valid value), pred 0.03: |e| / gt = 2, slightly less with gt + 1e-8.
+    # pred 0.010500001 passes delta_1.05 only because the ratio divides by gt + 1e-8.
+    gt = torch.full((1, 144, 256), 0.01, dtype=torch.float64)
     mask = torch.ones(1, 144, 256, dtype=torch.bool)
-    tdcnet, transcg = DepthMetrics("tdcnet", depth_min=0.0), DepthMetrics("transcg", depth_min=0.0)
-    tdcnet.update(pred, gt, mask)
-    transcg.update(pred, gt, mask)
-    assert float(tdcnet.compute()["rel"]) == pytest.approx(1.0, rel=1e-6)
-    assert float(transcg.compute()["rel"]) == pytest.approx(2.0, rel=1e-6)
+    metric = DepthMetrics(protocol, depth_min=0.0)
+    metric.update(3 * gt, gt, mask)
+    assert float(metric.compute()["rel"]) == pytest.approx(0.02 / (0.01 + 1e-8), rel=1e-7)
+    assert float(metric.compute()["rel"]) != pytest.approx(2.0, rel=1e-7)
+    metric = DepthMetrics(protocol, depth_min=0.0)
+    metric.update(torch.full_like(gt, 0.010500001), gt, mask)
+    assert float(metric.compute()["delta_1.05"]) == 100.0
+
+
+# One 2x3 image with ground-truth holes, everything masked, depth range [0, 10] m (ClearGrasp's):
+#   gt   1.0   0.0 (hole)   0.5          pred 1.04  0.7  0.45
+#   gt   0.005 (< 0.01)  NaN   2.0       pred 0.3   0.5  2.6
+# M_b = {(0,0) e 0.04 rel 0.04 ratio 1.04; (0,2) e 0.05 rel 0.1 ratio 1.111; (1,2) e 0.6 rel 0.3
+# ratio 1.3}: the hole and the 5 mm reading are left out (before the fix REL was inf).
+HOLES_GT = torch.tensor([[1.0, 0.0, 0.5], [0.005, NAN, 2.0]], dtype=torch.float64)
+HOLES_PRED = torch.tensor([[1.04, 0.7, 0.45], [0.3, 0.5, 2.6]], dtype=torch.float64)
+
+
+@pytest.mark.parametrize("protocol", ["tdcnet", "transcg"])
+def test_ground_truth_holes_are_never_evaluated_whatever_depth_min(protocol):
+    metric = DepthMetrics(protocol, depth_min=0.0, depth_max=10.0)
+    metric.update(batch(HOLES_PRED), batch(HOLES_GT), batch(torch.ones(2, 3, dtype=torch.bool)))
+    got = figures(metric)
+    # tdcnet: the nearest resize to 144x256 copies input column 0 to 86 output columns and
+    # columns 1, 2 to 85 each, every row to 72 rows.
+    weights = np.array([1, 1, 1]) if protocol == "transcg" else np.array([72 * 86, 72 * 85, 72 * 85])
+    errors, rels = np.array([0.04, 0.05, 0.6]), np.array([0.04, 0.1, 0.3])
+    assert got["num_pixels"] == weights.sum()
+    assert got["mae"] == pytest.approx(np.average(errors, weights=weights), rel=1e-6)
+    assert got["rmse"] == pytest.approx(math.sqrt(np.average(errors**2, weights=weights)), rel=1e-6)
+    assert got["rel"] == pytest.approx(np.average(rels, weights=weights), rel=1e-6)
+    assert got["delta_1.05"] == pytest.approx(100 * weights[0] / weights.sum(), rel=1e-6)
+    assert got["delta_1.10"] == pytest.approx(100 * weights[0] / weights.sum(), rel=1e-6)
+    assert got["delta_1.25"] == pytest.approx(100 * weights[:2].sum() / weights.sum(), rel=1e-6)
+
+
+def official_masked_metrics(pred: np.ndarray, gt: np.ndarray, gt_mask: np.ndarray, eps: float) -> dict:
+    """TransCG / TDCNet ``utils/metrics.py`` written out independently: zero mask gt >= 0.01
+    (``data_preparation.py``), ``mask = gt_mask & zero_mask``, ratios over gt + 1e-8, per-image
+    sums over the count (+ ``eps``: 1e-8 in TDCNet, none in TransCG), the mean over images."""
+    valid = gt_mask & (gt >= 0.01)
+    count = valid.sum(axis=(1, 2)) + eps
+    error = np.abs(pred - gt)
+    ratio = np.maximum(pred / (gt + 1e-8), gt / pred)
+    out = {
+        "rmse": np.sqrt((error**2 * valid).sum(axis=(1, 2)) / count).mean(),
+        "mae": (error * valid).sum(axis=(1, 2)).__truediv__(count).mean(),
+        "rel": ((error / (gt + 1e-8)) * valid).sum(axis=(1, 2)).__truediv__(count).mean(),
+    }
+    for t in (1.05, 1.10, 1.25):
+        out[f"delta_{t:.2f}"] = 100 * (((ratio < t) & valid).sum(axis=(1, 2)) / count).mean()
+    return out
+
+
+@pytest.mark.parametrize("protocol", ["tdcnet", "transcg"])
+def test_random_batch_with_holes_matches_the_official_code(protocol):
+    generator = np.random.default_rng(3)
+    gt = generator.uniform(0.3, 1.5, (4, 240, 320))
+    gt[generator.random(gt.shape) < 0.15] = 0.0  # 15% holes
+    pred = gt * (1 + 0.08 * generator.standard_normal(gt.shape)) + 0.5 * (gt == 0)
+    mask = generator.random(gt.shape) > 0.3
+    metric = DepthMetrics(protocol, depth_min=0.0, depth_max=10.0)
+    metric.update(torch.from_numpy(pred), torch.from_numpy(gt), torch.from_numpy(mask))
+    got = figures(metric)
+    if protocol == "tdcnet":
+        resize = lambda x: np.stack([cv2.resize(im, (256, 144), interpolation=cv2.INTER_NEAREST) for im in x])
+        pred, gt, mask = resize(pred), resize(gt), resize(mask.astype(np.uint8)) > 0
+    expected = official_masked_metrics(pred, gt, mask, 1e-8 if protocol == "tdcnet" else 0.0)
+    for key, value in expected.items():
+        assert got[key] == pytest.approx(value, rel=1e-5), key
+    assert got["delta_1.25"] > 95.0  # with the 15% holes counted as failures it would be about 84
 
 
 def test_non_positive_prediction_never_passes_a_threshold():
@@ -226,3 +293,33 @@ def test_raw_depth_of_real_cleargrasp_frame_has_real_error(cleargrasp_sample):
         perfect.update(torch.nan_to_num(gt, nan=1.0), gt, mask)
         assert figures(perfect)["rmse"] == 0.0
         assert figures(perfect)["delta_1.05"] == pytest.approx(100.0)
+
+
+@pytest.mark.parametrize("protocol", ["tdcnet", "transcg"])
+def test_raw_depth_of_real_cleargrasp_frames_with_cleargrasp_range(cleargrasp_sample, protocol):
+    # data=cleargrasp evaluates with depth_min 0: the raw D435 depth has holes (0) on the glass and
+    # the ground truth has holes (0 or NaN). REL must stay finite and the figures must equal the
+    # official formula computed here independently in numpy.
+    folder = cleargrasp_sample / "real-val" / "d435"
+    stems = sorted(path.name[: -len("mask.png")] for path in folder.glob("*-mask.png"))
+    assert len(stems) >= 2
+
+    def read_depth(stem: str, suffix: str) -> np.ndarray:
+        return OpenEXR.File(str(folder / (stem + suffix))).channels()["RGB"].pixels[..., 0].astype(np.float64)
+
+    raw = np.stack([read_depth(stem, "transparent-depth-img.exr") for stem in stems])
+    gt = np.stack([read_depth(stem, "opaque-depth-img.exr") for stem in stems])
+    mask = np.stack([cv2.imread(str(folder / (stem + "mask.png")), cv2.IMREAD_GRAYSCALE) > 0 for stem in stems])
+    assert ((gt < 0.01) & mask).any(), "the real frames are expected to hold ground-truth holes on the mask"
+    metric = DepthMetrics(protocol, depth_min=0.0, depth_max=10.0)
+    metric.update(torch.from_numpy(raw), torch.from_numpy(gt), torch.from_numpy(mask))
+    got = figures(metric)
+    assert math.isfinite(got["rel"]) and got["num_images"] == len(stems)
+    gt = np.nan_to_num(gt, nan=0.0)
+    if protocol == "tdcnet":
+        resize = lambda x: np.stack([cv2.resize(im, (256, 144), interpolation=cv2.INTER_NEAREST) for im in x])
+        raw, gt, mask = resize(raw), resize(gt), resize(mask.astype(np.uint8)) > 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        expected = official_masked_metrics(raw, gt, mask, 1e-8 if protocol == "tdcnet" else 0.0)
+    for key, value in expected.items():
+        assert got[key] == pytest.approx(value, rel=1e-5), key

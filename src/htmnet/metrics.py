@@ -20,12 +20,20 @@ Which pixels form ``M_b`` is a named protocol:
     ``torch.nn.functional.interpolate(mode="nearest")``: output pixel ``(i, j)`` copies input
     pixel ``(floor(i * H_in / 144), floor(j * W_in / 256))``. This is the convention of OpenCV's
     ``cv2.INTER_NEAREST`` (not ``INTER_NEAREST_EXACT`` / torch ``"nearest-exact"``, which sample
-    at pixel centres). Then ``M_b = mask & valid & (d* > 0)``; the per-image denominators carry
-    +1e-8, and ``d / d*`` and ``|d - d*| / d*`` divide by ``d* + 1e-8``.
+    at pixel centres). Then ``M_b = mask & valid``; the per-image pixel counts carry +1e-8.
 ``transcg`` (official TransCG code, used for DFNet's numbers)
-    At the resolution given, ``M_b = mask & valid``.
+    At the resolution given, ``M_b = mask & valid``; the pixel counts carry nothing.
 
-Valid ground truth, in both: ``d*`` finite and inside ``[depth_min, depth_max]``.
+In both, ``d / d*`` and ``|d - d*| / d*`` divide by ``d* + 1e-8`` (``epsilon`` of both codes'
+``Metrics``), and ``d* / d`` by ``d``.
+
+Valid ground truth, in both: ``d*`` finite, ``d* >= 0.01`` m and inside
+``[depth_min, depth_max]``. The 0.01 m floor is the official "zero mask" of TransCG's, TODE's and
+TDCNet's ``utils/data_preparation.py`` (``np.where(depth_gt < 0.01, invalid, valid)``, in metres
+with their ``depth_norm: 1.0``); TDCNet's ``MetricsRecorder.evaluate_batch`` also ands
+``gt > 0`` after the resize. A hole in the ground truth (0) is therefore never evaluated, whatever
+``depth_min`` is: with ``depth_min = 0`` (the ClearGrasp and STD configs) it would otherwise give
+an infinite REL and pull the deltas down.
 
 Images whose ``M_b`` is empty are skipped (not counted with a neutral value, as the official
 TransCG code ends up doing) and counted under ``skipped``. A non-positive prediction never passes
@@ -43,7 +51,9 @@ PROTOCOLS = ("tdcnet", "transcg")
 THRESHOLDS = (1.05, 1.10, 1.25)
 TDCNET_SIZE = (144, 256)
 """Evaluation size ``(H, W)`` of the ``tdcnet`` protocol (256 x 144, width x height)."""
-TDCNET_EPS = 1e-8
+EPS = 1e-8
+GT_MIN_VALID = 0.01
+"""Ground truth below this (metres) is a hole, whatever ``depth_min`` is (the official zero mask)."""
 
 _DELTA_KEYS = tuple(f"delta_{t:.2f}" for t in THRESHOLDS)
 
@@ -57,7 +67,8 @@ class DepthMetrics(Metric):
     Args:
         protocol: ``"tdcnet"`` (resize to 256 x 144 with nearest, then evaluate) or
             ``"transcg"`` (evaluate at the resolution given); see the module docstring.
-        depth_min, depth_max: ground truth inside ``[depth_min, depth_max]`` (metres) is valid.
+        depth_min, depth_max: ground truth inside ``[depth_min, depth_max]`` (metres) is valid;
+            ground truth below :data:`GT_MIN_VALID` never is.
 
     :meth:`compute` returns 0-dim tensors: ``rmse``, ``rel``, ``mae``, ``delta_1.05``,
     ``delta_1.10``, ``delta_1.25`` (means over images; deltas in percent), the same figures
@@ -90,7 +101,8 @@ class DepthMetrics(Metric):
         self.protocol = protocol
         self.depth_min = float(depth_min)
         self.depth_max = float(depth_max)
-        self.eps = TDCNET_EPS if protocol == "tdcnet" else 0.0
+        self.gt_min = max(self.depth_min, GT_MIN_VALID)
+        self.count_eps = EPS if protocol == "tdcnet" else 0.0
 
         def add_sum(name: str, shape: tuple[int, ...], dtype: torch.dtype) -> None:
             self.add_state(name, default=torch.zeros(shape, dtype=dtype), dist_reduce_fx="sum")
@@ -118,9 +130,7 @@ class DepthMetrics(Metric):
             )
             pred, gt, mask = resized[:, 0], resized[:, 1], resized[:, 2] > 0.5
 
-        evaluated = mask & torch.isfinite(gt) & (gt >= self.depth_min) & (gt <= self.depth_max)
-        if self.protocol == "tdcnet":
-            evaluated &= gt > 0
+        evaluated = mask & torch.isfinite(gt) & (gt >= self.gt_min) & (gt <= self.depth_max)
         # Outside M_b both maps become 1: the errors there are 0, and holes, NaN and zeros
         # never reach a division.
         gt = torch.where(evaluated, gt, 1.0)
@@ -128,8 +138,8 @@ class DepthMetrics(Metric):
 
         abs_error = (pred - gt).abs()
         squared_error = abs_error.square()
-        rel_error = abs_error / (gt + self.eps)
-        ratio = torch.maximum(pred / (gt + self.eps), gt / pred)
+        rel_error = abs_error / (gt + EPS)
+        ratio = torch.maximum(pred / (gt + EPS), gt / pred)
         thresholds = torch.tensor(THRESHOLDS, dtype=ratio.dtype, device=ratio.device)
         passed = (ratio.unsqueeze(-1) < thresholds) & (evaluated & (pred > 0)).unsqueeze(-1)
 
@@ -141,7 +151,7 @@ class DepthMetrics(Metric):
         delta_count = passed.sum(dim=(1, 2))
 
         # An empty image gives 0 / 1 = 0 here, and torch.where keeps it out of the sums below.
-        denominator = count.clamp(min=1).double() + self.eps
+        denominator = count.clamp(min=1).double() + self.count_eps
         image_rmse = (squared_sum / denominator).sqrt()
         image_rel = rel_sum / denominator
         image_mae = abs_sum / denominator
@@ -165,7 +175,7 @@ class DepthMetrics(Metric):
             raise UserInputError(
                 f"DepthMetrics.compute: no image had an evaluated pixel ({int(self.skipped)} "
                 f"skipped): check that the masks select pixels with ground truth inside "
-                f"[{self.depth_min}, {self.depth_max}] m (depth_min / depth_max)"
+                f"[{self.gt_min}, {self.depth_max}] m (depth_min / depth_max)"
             )
         images = self.num_images.double()
         pixels = self.num_pixels.double()

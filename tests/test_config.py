@@ -99,3 +99,11 @@ def test_eval_config_has_no_training_callbacks():
 def test_sweep_group_reads_sweeps_folder():
     assert (CONF / "sweep").resolve() == (REPO_ROOT / "sweeps").resolve()
     assert Path(REPO_ROOT / "sweeps").is_dir()
+
+
+def test_transcg_experiment_uses_tdcnets_depth_range_and_keeps_the_old_one_reachable():
+    cfg = compose_train(["experiment=transcg", "data.root=/data/transcg"])
+    assert (cfg.data.depth_min, cfg.data.depth_max) == (0.0, 10.0)
+    assert (cfg.metrics.depth_min, cfg.metrics.depth_max) == (0.0, 10.0)
+    cfg = compose_train(["experiment=transcg", "data.root=/data/transcg", "data.depth_min=0.3", "data.depth_max=1.5"])
+    assert (cfg.metrics.depth_min, cfg.metrics.depth_max) == (0.3, 1.5)

@@ -430,6 +430,19 @@ def test_transcg_frames_value_by_value(transcg_fixture):
     assert dataset[2]["intrinsics"][0, 0].item() == pytest.approx(902.403 / 4)
 
 
+def test_transcg_default_depth_range_is_tdcnets(transcg_fixture):
+    # TDCNet's configs/train_transcg_val_transcg.yaml: depth_min 0.0, depth_max 10.0. The fixture's
+    # ground truth spans 0.2 - 1.7 m: nothing is cut by default, 0.3 - 1.5 cuts both ends.
+    fixture, _ = transcg_fixture
+    stored = fixture.frames[(1, 0, "D435")]
+    gt = stored.gt_u16[nearest_rows_cols((720, 1280))].astype(np.float32) / np.float32(1000.0)
+    sample = TransCGDataset(fixture.root, "train", cameras=["D435"], image_size=SIZE)[0]
+    np.testing.assert_array_equal(sample["depth_gt"][0].numpy(), gt)
+    assert (gt > 1.5).any() and (gt < 0.3).any()
+    module = TransCGDataModule(fixture.root, num_workers=0)
+    assert (module.depth_min, module.depth_max) == (0.0, 10.0)
+
+
 def test_transcg_cameras_cluttered_option_and_datamodule(transcg_fixture):
     fixture, _ = transcg_fixture
     assert len(TransCGDataset(fixture.root, "train", cameras=["L515"])) == 2

@@ -8,9 +8,12 @@ root: ???
 cameras: [D435, L515]
 # working size (H, W); paper: 320x240
 image_size: [240, 320]
-# valid depth range in metres, readings outside become 0 (paper-era TransCG configs: 0.3 - 1.5)
-depth_min: 0.3
-depth_max: 1.5
+# valid depth range in metres, readings outside become 0 (raw input and ground truth). 0.0 - 10.0
+# is TDCNet's configs/train_transcg_val_transcg.yaml (and TODE's, and TransCG's own 320x240
+# configs), so metrics.protocol=tdcnet is TDCNet's protocol on TransCG. The narrower range of
+# TransCG's early default config: data.depth_min=0.3 data.depth_max=1.5
+depth_min: 0.0
+depth_max: 10.0
 # official train-time augmentation on the train split: HLS jitter + noise / blur (p 0.8), flips (p 0.5)
 augment: true
 # false: isolated scenes train on every valid pixel (official TransCG); true: object mask everywhere (TDCNet / TODE)

@@ -12,7 +12,8 @@ with camera ``c`` = 1 for the RealSense D435 (depth PNG value / 1000 = metres) a
 L515 (value / 4000). The gt mask holds 0/1 object pixels. The loss mask follows the official
 loader: object pixels with valid ground truth in cluttered scenes, every valid ground-truth
 pixel in isolated scenes (``treat_all_cluttered=True`` uses the object mask everywhere, as
-TDCNet / TODE do).
+TDCNet / TODE do). The default depth range 0 - 10 m is TDCNet's TransCG config
+(``configs/train_transcg_val_transcg.yaml``).
 """
 from __future__ import annotations
 
@@ -112,8 +113,8 @@ class TransCGDataset(FrameDataset):
         split: str,
         cameras: Sequence[str] = ("D435", "L515"),
         image_size: Sequence[int] = (240, 320),
-        depth_min: float = 0.3,
-        depth_max: float = 1.5,
+        depth_min: float = 0.0,
+        depth_max: float = 10.0,
         augment: Augmentation | None = None,
         skip_corrupt: bool = False,
         treat_all_cluttered: bool = False,
@@ -215,7 +216,8 @@ class TransCGDataModule(DepthDataModule):
     Args:
         root: dataset root (see :mod:`htmnet.data.transcg`).
         cameras: cameras to use, among ``"D435"`` and ``"L515"``.
-        depth_min, depth_max: valid depth range in metres (paper-era TransCG: 0.3 - 1.5).
+        depth_min, depth_max: valid depth range in metres (TDCNet's TransCG config: 0 - 10;
+            TransCG's early default config: 0.3 - 1.5).
         augment: use :func:`transcg_augmentation` on the train split.
         treat_all_cluttered: object-mask loss in isolated scenes too (TDCNet / TODE).
         skip_corrupt: skip frames with missing / corrupt files (see :class:`FrameDataset`).
@@ -227,8 +229,8 @@ class TransCGDataModule(DepthDataModule):
         self,
         root: str | Path,
         cameras: Sequence[str] = ("D435", "L515"),
-        depth_min: float = 0.3,
-        depth_max: float = 1.5,
+        depth_min: float = 0.0,
+        depth_max: float = 10.0,
         augment: bool = True,
         treat_all_cluttered: bool = False,
         skip_corrupt: bool = False,

@@ -105,5 +105,6 @@ def test_transcg_experiment_uses_tdcnets_depth_range_and_keeps_the_old_one_reach
     cfg = compose_train(["experiment=transcg", "data.root=/data/transcg"])
     assert (cfg.data.depth_min, cfg.data.depth_max) == (0.0, 10.0)
     assert (cfg.metrics.depth_min, cfg.metrics.depth_max) == (0.0, 10.0)
+    assert cfg.data.treat_all_cluttered is True  # TDCNet and TODE treat every scene as cluttered
     cfg = compose_train(["experiment=transcg", "data.root=/data/transcg", "data.depth_min=0.3", "data.depth_max=1.5"])
     assert (cfg.metrics.depth_min, cfg.metrics.depth_max) == (0.3, 1.5)

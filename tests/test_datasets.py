@@ -404,7 +404,9 @@ def transcg_fixture(tmp_path_factory, request):
 
 def test_transcg_frames_value_by_value(transcg_fixture):
     fixture, intrinsics = transcg_fixture
-    dataset = TransCGDataset(fixture.root, "train", image_size=SIZE, depth_min=0.3, depth_max=1.5)
+    dataset = TransCGDataset(
+        fixture.root, "train", image_size=SIZE, depth_min=0.3, depth_max=1.5, treat_all_cluttered=False
+    )
     names = [dataset.frame_name(i) for i in range(len(dataset))]
     assert names == ["scene1/0/D435", "scene1/3/D435", "scene1/0/L515", "scene2/5/D435", "scene2/1/L515"]
     at = nearest_rows_cols((720, 1280))
@@ -446,8 +448,13 @@ def test_transcg_default_depth_range_is_tdcnets(transcg_fixture):
 def test_transcg_cameras_cluttered_option_and_datamodule(transcg_fixture):
     fixture, _ = transcg_fixture
     assert len(TransCGDataset(fixture.root, "train", cameras=["L515"])) == 2
-    isolated = TransCGDataset(fixture.root, "train", cameras=["D435"], treat_all_cluttered=True)[2]
+    # scene2 is isolated: by default (TDCNet / TODE) its loss mask is the object mask too.
+    isolated = TransCGDataset(fixture.root, "train", cameras=["D435"])[2]
     assert torch.equal(isolated["loss_mask"], isolated["mask"] & (isolated["depth_gt"] > 0))
+    official = TransCGDataset(fixture.root, "train", cameras=["D435"], treat_all_cluttered=False)[2]
+    assert torch.equal(official["loss_mask"], official["depth_gt"] > 0)
+    assert not torch.equal(official["loss_mask"], isolated["loss_mask"])
+    assert TransCGDataModule(fixture.root).treat_all_cluttered
     module = TransCGDataModule(fixture.root, num_workers=0, batch_size=3)
     assert module.dataset("val").split == "test" and len(module.dataset("val")) == 2
     assert module.dataset("train").augment is not None and module.dataset("test").augment is None

@@ -16,8 +16,9 @@ depth_min: 0.0
 depth_max: 10.0
 # official train-time augmentation on the train split: HLS jitter + noise / blur (p 0.8), flips (p 0.5)
 augment: true
-# false: isolated scenes train on every valid pixel (official TransCG); true: object mask everywhere (TDCNet / TODE)
-treat_all_cluttered: false
+# true: object mask everywhere (TDCNet / TODE hard-code scene_type "cluttered" in datasets/transcg.py);
+# false: isolated scenes train on every valid pixel (official TransCG loader)
+treat_all_cluttered: true
 # skip frames with a missing / corrupt file (with a warning) instead of stopping
 skip_corrupt: false
 # TransCG has no validation split: validate on "test" (default) or "train"

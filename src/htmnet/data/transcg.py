@@ -9,11 +9,12 @@ Layout of the dataset root::
     scene{S}/{perspective}/rgb{c}.png, depth{c}.png, depth{c}-gt.png, depth{c}-gt-mask.png
 
 with camera ``c`` = 1 for the RealSense D435 (depth PNG value / 1000 = metres) and 2 for the
-L515 (value / 4000). The gt mask holds 0/1 object pixels. The loss mask follows the official
-loader: object pixels with valid ground truth in cluttered scenes, every valid ground-truth
-pixel in isolated scenes (``treat_all_cluttered=True`` uses the object mask everywhere, as
-TDCNet / TODE do). The default depth range 0 - 10 m is TDCNet's TransCG config
-(``configs/train_transcg_val_transcg.yaml``).
+L515 (value / 4000). The gt mask holds 0/1 object pixels. The loss mask is the object pixels
+with valid ground truth in every scene (``treat_all_cluttered=True``, the default: TDCNet and
+TODE hard-code ``scene_type = "cluttered"`` in ``datasets/transcg.py``); with
+``treat_all_cluttered=False`` it follows the official TransCG loader, which trains isolated
+scenes on every valid ground-truth pixel. The default depth range 0 - 10 m is TDCNet's TransCG
+config (``configs/train_transcg_val_transcg.yaml``).
 """
 from __future__ import annotations
 
@@ -104,7 +105,8 @@ class TransCGDataset(FrameDataset):
         split: ``"train"`` or ``"test"`` (TransCG has no validation split).
         cameras: which cameras' frames to use, among ``"D435"`` and ``"L515"``.
         image_size, depth_min, depth_max, augment, skip_corrupt: see :class:`FrameDataset`.
-        treat_all_cluttered: use the object mask for the loss in isolated scenes too.
+        treat_all_cluttered: use the object mask for the loss in isolated scenes too (TDCNet /
+            TODE, default); False follows the official TransCG loader.
     """
 
     def __init__(
@@ -117,7 +119,7 @@ class TransCGDataset(FrameDataset):
         depth_max: float = 10.0,
         augment: Augmentation | None = None,
         skip_corrupt: bool = False,
-        treat_all_cluttered: bool = False,
+        treat_all_cluttered: bool = True,
     ) -> None:
         super().__init__(image_size, depth_min, depth_max, augment, skip_corrupt)
         if split not in SPLITS:
@@ -219,7 +221,8 @@ class TransCGDataModule(DepthDataModule):
         depth_min, depth_max: valid depth range in metres (TDCNet's TransCG config: 0 - 10;
             TransCG's early default config: 0.3 - 1.5).
         augment: use :func:`transcg_augmentation` on the train split.
-        treat_all_cluttered: object-mask loss in isolated scenes too (TDCNet / TODE).
+        treat_all_cluttered: object-mask loss in isolated scenes too (TDCNet / TODE, default);
+            False: every valid pixel of isolated scenes (official TransCG).
         skip_corrupt: skip frames with missing / corrupt files (see :class:`FrameDataset`).
         val_split: TransCG split used for validation, ``"test"`` or ``"train"``.
         image_size, batch_size, num_workers, pin_memory: see :class:`DepthDataModule`.
@@ -232,7 +235,7 @@ class TransCGDataModule(DepthDataModule):
         depth_min: float = 0.0,
         depth_max: float = 10.0,
         augment: bool = True,
-        treat_all_cluttered: bool = False,
+        treat_all_cluttered: bool = True,
         skip_corrupt: bool = False,
         val_split: str = "test",
         image_size: Sequence[int] = (240, 320),

@@ -307,3 +307,14 @@ def test_inpaint_baseline_fills_holes_and_mask(method):
 def test_inpaint_baseline_rejects_unknown_method():
     with pytest.raises(UserInputError, match="model.method"):
         InpaintBaseline(method="biharmonic")
+
+
+def test_resnet_branch_starts_every_batchnorm_at_one():
+    # TDCNet fills every BN weight with 1 (models/model.py); timm's zero_init_last would start
+    # bn2 of each BasicBlock at 0, so that each block began as the identity.
+    encoder = DualBranchEncoder(img_size=(32, 48), channels=(8, 16, 32, 64), swin_num_heads=(1, 2, 4, 8))
+    norms = [m for m in encoder.resnet.modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    assert len(norms) == 1 + 4 * 2 * 2 + 4  # stem, two per block, a downsample BN per stage (64-wide stem)
+    for norm in norms:
+        assert torch.equal(norm.weight, torch.ones_like(norm.weight))
+        assert torch.equal(norm.bias, torch.zeros_like(norm.bias))

@@ -6,7 +6,9 @@
   returns NHWC maps; they are permuted to NCHW. timm's Swin MLP uses GELU (TDCNet's: ReLU).
 - CNN branch on depth (1 channel): timm's ResNet-18 layout (BasicBlock, 2-2-2-2) with stage
   widths ``channels`` and the stem max-pool replaced by identity, so its stage outputs have the
-  Swin branch's strides.
+  Swin branch's strides. Every BN starts at weight 1, bias 0, as TDCNet's ``models/model.py``
+  sets them (``m.weight.data.fill_(1)`` over all modules); timm's default ``zero_init_last=True``
+  would start the last BN of every block at 0, so it is turned off.
 
 Both branches train from scratch (no pretrained weights, as in the lineage). The encoder exposes
 the timm feature contract, ``channels`` and ``reductions``, so another encoder with the same
@@ -75,7 +77,8 @@ class DualBranchEncoder(nn.Module):
             strict_img_size=False,
         )
         self.resnet = timm.create_model(
-            self.resnet_variant, pretrained=False, in_chans=1, channels=channels, num_classes=0
+            self.resnet_variant, pretrained=False, in_chans=1, channels=channels, num_classes=0,
+            zero_init_last=False,
         )
         self.resnet.maxpool = nn.Identity()
         self.channels = channels

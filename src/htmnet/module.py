@@ -3,7 +3,8 @@
 The network is any ``nn.Module`` with ``forward(rgb, depth, mask=None) -> depth`` — HTMNet
 (encoder -> fusion -> decoder, see :mod:`htmnet.models`) or a parameter-free baseline. This module
 owns what training adds around it: the loss (paper eq. 9, :mod:`htmnet.losses`), the six metrics
-(:mod:`htmnet.metrics`), AdamW + MultiStepLR, and the resolved config, stored in every checkpoint
+(:mod:`htmnet.metrics`), AdamW + MultiStepLR (parameter groups: :func:`parameter_groups`), and
+the resolved config, stored in every checkpoint
 so that :meth:`DepthCompletionModule.from_checkpoint` rebuilds the exact network without Hydra's
 config folder.
 """
@@ -27,6 +28,22 @@ METRIC_NAMES = ("rmse", "rel", "mae", "delta_1.05", "delta_1.10", "delta_1.25")
 def count_parameters(module: nn.Module, trainable_only: bool = False) -> int:
     """Number of parameters of ``module`` (all, or only those with ``requires_grad``)."""
     return sum(p.numel() for p in module.parameters() if p.requires_grad or not trainable_only)
+
+
+def parameter_groups(module: nn.Module) -> list[dict[str, Any]]:
+    """The optimiser's parameter groups: parameters flagged ``_no_weight_decay`` get none.
+
+    mamba_ssm's convention (``mamba_simple.Mamba`` flags ``A_log`` and ``D``; its users build
+    the optimiser so that flagged parameters are not decayed): decaying ``A_log`` pulls every
+    state's decay rate ``A = -exp(A_log)`` towards -1 and ``D`` towards 0. The other parameters
+    keep the optimiser's own ``weight_decay``, as TDCNet's ``AdamW(model.parameters())``.
+    Parameters without ``requires_grad`` are left out; an empty group is not returned.
+    """
+    trainable = [p for p in module.parameters() if p.requires_grad]
+    decay = [p for p in trainable if not getattr(p, "_no_weight_decay", False)]
+    no_decay = [p for p in trainable if getattr(p, "_no_weight_decay", False)]
+    groups = [{"params": decay}] if decay else []
+    return groups + ([{"params": no_decay, "weight_decay": 0.0}] if no_decay else [])
 
 
 class DepthCompletionModule(L.LightningModule):
@@ -129,7 +146,7 @@ class DepthCompletionModule(L.LightningModule):
     def configure_optimizers(self):
         if self.optimizer_factory is None:
             raise UserInputError("no optimizer configured: set `optimizer=adamw`")
-        optimizer = self.optimizer_factory(self.net.parameters())
+        optimizer = self.optimizer_factory(parameter_groups(self.net))
         if self.scheduler_factory is None:
             return optimizer
         scheduler = self.scheduler_factory(optimizer)

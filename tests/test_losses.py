@@ -1,11 +1,13 @@
 """surface_normals and DepthCompletionLoss (paper eq. 9) against planes and hand computations."""
 from __future__ import annotations
 
+import cv2
+import numpy as np
 import pytest
 import torch
 
 from htmnet.errors import UserInputError
-from htmnet.losses import DepthCompletionLoss, surface_normals
+from htmnet.losses import DepthCompletionLoss, away_from_holes, surface_normals
 
 NAN = float("nan")
 FX, FY, CX, CY = 50.0, 40.0, 4.5, 3.5
@@ -93,14 +95,32 @@ def test_mse_terms_and_total_match_hand_computation():
     assert float(out["mse_all"]) == pytest.approx(0.02, rel=1e-9)
     assert float(out["loss"]) == pytest.approx(0.025 + 0.01 * 0.02, rel=1e-9)
 
+
+def test_normal_term_leaves_out_pixels_next_to_ground_truth_holes():
+    # Two planes with different normals: every normal built from valid points has the error e.
+    # A hole at (3, 4) spoils the gt normals at (3, 4), (3, 3) (u-difference into the hole) and
+    # (2, 4) (v-difference); the dilated mask drops its whole 3 x 3 neighbourhood (TransCG / TODE
+    # loss_mask_dilated), so both smooth terms are exactly e. With the raw mask they were not.
+    pred, gt = plane_depth(0.3, -0.2, 1.0), plane_depth(-0.4, 0.1, 1.0)
+    gt[..., 3, 4] = 0.0
+    everywhere = torch.ones_like(gt, dtype=torch.bool)
     alpha, weight = 0.1, 0.5
-    out = DepthCompletionLoss(alpha=alpha, outside_weight=weight)(
-        pred[None, None], gt[None, None], mask[None, None], intrinsics()
-    )
-    assert float(out["smooth"]) > 0
+    out = DepthCompletionLoss(alpha=alpha, outside_weight=weight)(pred, gt, everywhere, intrinsics())
+    expected = 1 - float(plane_normal(0.3, -0.2) @ plane_normal(-0.4, 0.1))
+    assert float(out["smooth"]) == pytest.approx(expected, rel=1e-9)
+    assert float(out["smooth_all"]) == pytest.approx(expected, rel=1e-9)
     outside = out["mse_all"] + alpha * out["smooth_all"]
-    expected = out["mse"] + alpha * out["smooth"] + weight * outside
-    assert float(out["loss"]) == pytest.approx(float(expected), rel=1e-12)
+    total = out["mse"] + alpha * out["smooth"] + weight * outside
+    assert float(out["loss"]) == pytest.approx(float(total), rel=1e-12)
+
+
+def test_away_from_holes_equals_cv2_dilation_of_the_holes():
+    generator = np.random.default_rng(4)
+    valid = generator.random((3, 1, 17, 23)) > 0.08
+    valid[0, 0, 0, :] = False  # holes on the border, whose dilation stops at the image edge
+    expected = [~cv2.dilate((~v[0]).astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) for v in valid]
+    got = away_from_holes(torch.from_numpy(valid))
+    np.testing.assert_array_equal(got[:, 0].numpy(), np.stack(expected))
 
 
 def test_loss_mask_pixels_without_valid_gt_are_dropped_and_nan_gt_acts_as_a_hole():

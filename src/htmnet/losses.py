@@ -6,6 +6,12 @@ predicted and ground-truth depth maps. Both means run over the loss mask (object
 valid ground truth). As in TDCNet, and as the paper's "Limits" section describes (a reduced
 weight, not none, for the other regions), the same two terms over all pixels with valid ground
 truth are added with weight ``outside_weight``.
+
+Valid ground truth is the official zero mask (``gt >= 0.01`` m, TransCG / TODE / TDCNet
+``utils/data_preparation.py``). The normal term runs on masks *dilated away from the holes*, as
+their ``smooth_loss`` does (``loss_mask_dilated`` / ``zero_mask_dilated``: the hole mask
+``gt < 0.01`` dilated by a 3 x 3 kernel with ``cv2.dilate``): a normal next to a hole is built
+from a forward difference across the hole's border and is not trained on.
 """
 from __future__ import annotations
 
@@ -14,8 +20,11 @@ import torch.nn.functional as F
 from torch import nn
 
 from htmnet.errors import UserInputError
+from htmnet.metrics import GT_MIN_VALID
 
 NORMAL_EPS = 1e-8
+HOLE_DILATION = 3
+"""Side of the square kernel the holes are dilated by for the normal term (``DILATION_KERNEL``)."""
 
 
 def surface_normals(depth: torch.Tensor, intrinsics: torch.Tensor) -> torch.Tensor:
@@ -58,7 +67,9 @@ class DepthCompletionLoss(nn.Module):
         outside_weight: weight of the terms over all pixels with valid ground truth (TDCNet 0.01;
             0 trains on the loss mask alone).
 
-    Valid ground truth is finite and ``> 0``; NaN, Inf and holes are left out of every term.
+    Valid ground truth is finite and ``>= 0.01`` m; NaN, Inf and holes are left out of every
+    term, and the smoothness terms also leave out the pixels within one pixel of a hole
+    (:func:`away_from_holes`).
     Each term is a mean over the batch's selected pixels, computed as the masked sum divided
     by ``max(count, 1)``: a batch whose mask selects nothing contributes exactly 0, with zero
     (finite) gradients. The smoothness terms leave out the last row and column, where the
@@ -110,11 +121,12 @@ class DepthCompletionLoss(nn.Module):
             raise ValueError(
                 f"DepthCompletionLoss: loss_mask must be a bool tensor, got {loss_mask.dtype}"
             )
-        valid = torch.isfinite(gt) & (gt > 0)
+        valid = torch.isfinite(gt) & (gt >= GT_MIN_VALID)
         gt = torch.where(valid, gt, 0.0).to(pred.dtype)
         object_pixels = loss_mask & valid
         has_normal = torch.zeros_like(valid)
         has_normal[..., :-1, :-1] = True
+        normal_valid = away_from_holes(valid) & has_normal
 
         squared_error = (pred - gt).square()
         pred_normals = surface_normals(pred, intrinsics)
@@ -123,9 +135,9 @@ class DepthCompletionLoss(nn.Module):
         normal_error = 1.0 - cosine.unsqueeze(1)
 
         mse = _masked_mean(squared_error, object_pixels)
-        smooth = _masked_mean(normal_error, object_pixels & has_normal)
+        smooth = _masked_mean(normal_error, object_pixels & normal_valid)
         mse_all = _masked_mean(squared_error, valid)
-        smooth_all = _masked_mean(normal_error, valid & has_normal)
+        smooth_all = _masked_mean(normal_error, normal_valid)
         loss = mse + self.alpha * smooth + self.outside_weight * (mse_all + self.alpha * smooth_all)
         return {
             "loss": loss,
@@ -134,6 +146,18 @@ class DepthCompletionLoss(nn.Module):
             "mse_all": mse_all.detach(),
             "smooth_all": smooth_all.detach(),
         }
+
+
+def away_from_holes(valid: torch.Tensor) -> torch.Tensor:
+    """``valid`` (bool ``(B, 1, H, W)``) less every pixel whose 3 x 3 neighbourhood holds a hole.
+
+    The official ``zero_mask_dilated``: ``not cv2.dilate(hole, ones((3, 3)))``. Outside the image
+    counts as no hole (OpenCV's dilation border), which max-pooling's implicit ``-inf`` padding
+    reproduces.
+    """
+    holes = (~valid).to(torch.float32)
+    dilated = F.max_pool2d(holes, HOLE_DILATION, stride=1, padding=HOLE_DILATION // 2)
+    return dilated == 0
 
 
 def _masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:

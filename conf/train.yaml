@@ -32,7 +32,7 @@ test_after_fit: true
 # and fusion=layerwise. depth = number of blocks in the bottleneck stack (paper: 2, 4 or 6).
 bfm:
   depth: 4
-  num_heads: 8
+  head_dim: 24        # width of one attention head; a block of width C has C / head_dim heads
   mlp_ratio: 4.0
   d_state: 16         # Mamba state size N
   d_conv: 4           # Mamba causal depthwise conv kernel

@@ -105,7 +105,7 @@ def narrow_net() -> HTMNet:
     """The same architecture at a third of the widths: the size handling at a fraction of the cost."""
     channels = (8, 16, 32, 64)
     encoder = DualBranchEncoder(img_size=(240, 320), channels=channels, swin_num_heads=(1, 2, 4, 8))
-    fusion = BottleneckFusion(channels, depth=1, num_heads=4)
+    fusion = BottleneckFusion(channels, depth=1, head_dim=16)
     return HTMNet(encoder, fusion, FusionDecoder(channels, up_channels=(32, 32, 32, 16))).eval()
 
 
@@ -250,8 +250,10 @@ def test_decoder_without_msfm_feeds_encoder_maps_directly():
 def test_bad_configurations_fail_with_clear_errors():
     with pytest.raises(UserInputError, match=r"encoder.channels must be \(c, 2c, 4c, 8c\)"):
         DualBranchEncoder(channels=(24, 48, 96, 100))
-    with pytest.raises(UserInputError, match="need one entry per stage"):
-        LayerwiseFusion((24, 48, 96, 192), num_heads=(3, 6, 12))
+    with pytest.raises(UserInputError, match="needs one entry per stage"):
+        LayerwiseFusion((24, 48, 96, 192), blocks_per_stage=(1, 1, 1))
+    with pytest.raises(UserInputError, match=r"bfm.head_dim=16 must divide every fused width \(here 24\)"):
+        LayerwiseFusion((24, 48, 96, 192), head_dim=16)
     with pytest.raises(UserInputError, match="must divide dim"):
         TransMambaBlock(20, num_heads=8)
     with pytest.raises(UserInputError, match="bfm.depth"):
@@ -318,3 +320,23 @@ def test_resnet_branch_starts_every_batchnorm_at_one():
     for norm in norms:
         assert torch.equal(norm.weight, torch.ones_like(norm.weight))
         assert torch.equal(norm.bias, torch.zeros_like(norm.bias))
+
+
+@pytest.mark.parametrize("head_dim", [24, 8])
+def test_both_fusions_build_the_same_block_from_the_same_settings(head_dim):
+    # One head width everywhere: heads = C / bfm.head_dim at every stage of both variants, so the
+    # C = 192 block of fusion=bottleneck is the block of fusion=layerwise's stage 4.
+    nets = {}
+    for fusion in ("bottleneck", "layerwise"):
+        overrides = [f"fusion={fusion}", f"bfm.head_dim={head_dim}", "data.image_size=[32,48]"]
+        with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
+            nets[fusion] = instantiate(compose(config_name="train", overrides=overrides).model).fusion
+    bottleneck_block = nets["bottleneck"].bottleneck.blocks[0]
+    layerwise_blocks = [stage.blocks[0] for stage in nets["layerwise"].stages]
+    assert bottleneck_block.attn.num_heads == layerwise_blocks[-1].attn.num_heads == 192 // head_dim
+    assert [block.attn.num_heads for block in layerwise_blocks] == [c // head_dim for c in (24, 48, 96, 192)]
+    assert bottleneck_block.attn.head_dim == head_dim
+    layerwise_blocks[-1].load_state_dict(bottleneck_block.state_dict())
+    tokens = torch.randn(2, 12, 192)
+    with torch.no_grad():
+        torch.testing.assert_close(layerwise_blocks[-1].eval()(tokens), bottleneck_block.eval()(tokens))

@@ -3,7 +3,7 @@
 _target_: htmnet.models.BottleneckFusion
 channels: ${encoder.channels}
 depth: ${bfm.depth}
-num_heads: ${bfm.num_heads}
+head_dim: ${bfm.head_dim}
 mlp_ratio: ${bfm.mlp_ratio}
 d_state: ${bfm.d_state}
 d_conv: ${bfm.d_conv}

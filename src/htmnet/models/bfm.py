@@ -48,7 +48,7 @@ class TransMambaBlock(nn.Module):
         super().__init__()
         if dim % num_heads:
             raise UserInputError(
-                f"TransMambaBlock: num_heads={num_heads} must divide dim={dim} (bfm.num_heads / fusion.num_heads)"
+                f"TransMambaBlock: num_heads={num_heads} must divide dim={dim} (heads = width / bfm.head_dim)"
             )
         self.mamba_residual = mamba_residual
         self.attn = Attention(dim, num_heads=num_heads, qkv_bias=True, attn_drop=dropout, proj_drop=dropout)

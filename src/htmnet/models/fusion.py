@@ -9,8 +9,11 @@ All three take the per-stage feature lists of :class:`~htmnet.models.encoder.Dua
 - :class:`LayerwiseFusion` (``fusion=layerwise``, Fig. "fusion methods" b): a BFM at every stage
   on that stage's width.
 
-The block settings (heads, MLP ratio, Mamba state/conv/expand, residual flag, dropout) are the
-same for the bottleneck and layer-wise variants; see :class:`~htmnet.models.bfm.TransMambaBlock`.
+The block settings (head width, MLP ratio, Mamba state/conv/expand, residual flag, dropout) are
+the same for the bottleneck and layer-wise variants, so that the same settings give the same
+block at the same width: every block has ``C / head_dim`` attention heads of width ``head_dim``
+(default 24: 8 heads at C = 192, 1/2/4/8 at the four stages); see
+:class:`~htmnet.models.bfm.TransMambaBlock`.
 """
 from __future__ import annotations
 
@@ -21,6 +24,16 @@ from torch import nn
 
 from htmnet.errors import UserInputError
 from htmnet.models.bfm import BottleneckFusionModule
+
+
+def heads_for(width: int, head_dim: int) -> int:
+    """Attention heads of a block of ``width`` channels: ``width / head_dim`` (``bfm.head_dim``)."""
+    if head_dim < 1 or width % head_dim:
+        raise UserInputError(
+            f"bfm.head_dim={head_dim} must divide every fused width (here {width}); "
+            "choose a divisor of the encoder's first width, e.g. 24, 12 or 8"
+        )
+    return width // head_dim
 
 
 def _check_features(name: str, channels: Sequence[int], rgbd: Sequence[torch.Tensor], depth: Sequence[torch.Tensor]) -> None:
@@ -55,14 +68,15 @@ class BottleneckFusion(nn.Module):
     Args:
         channels: per-stage widths (the bottleneck is ``channels[-1]``).
         depth: blocks in the bottleneck stack (paper: 2, 4 or 6; 4 is its best).
-        num_heads, mlp_ratio, d_state, d_conv, expand, mamba_residual, dropout: block settings.
+        head_dim: width of each attention head (heads = ``channels[-1] / head_dim``).
+        mlp_ratio, d_state, d_conv, expand, mamba_residual, dropout: block settings.
     """
 
     def __init__(
         self,
         channels: Sequence[int],
         depth: int = 4,
-        num_heads: int = 8,
+        head_dim: int = 24,
         mlp_ratio: float = 4.0,
         d_state: int = 16,
         d_conv: int = 4,
@@ -75,7 +89,7 @@ class BottleneckFusion(nn.Module):
         self.bottleneck = BottleneckFusionModule(
             self.channels[-1],
             depth,
-            num_heads=num_heads,
+            num_heads=heads_for(self.channels[-1], head_dim),
             mlp_ratio=mlp_ratio,
             d_state=d_state,
             d_conv=d_conv,
@@ -97,7 +111,7 @@ class LayerwiseFusion(nn.Module):
         channels: per-stage widths.
         blocks_per_stage: blocks of each stage's module, one int for all stages or one per stage
             (the paper's layer-wise fusion: one block per stage).
-        num_heads: attention heads per stage (each must divide its width).
+        head_dim: width of each attention head (heads = stage width / head_dim).
         mlp_ratio, d_state, d_conv, expand, mamba_residual, dropout: block settings.
     """
 
@@ -105,7 +119,7 @@ class LayerwiseFusion(nn.Module):
         self,
         channels: Sequence[int],
         blocks_per_stage: int | Sequence[int] = 1,
-        num_heads: Sequence[int] = (3, 6, 12, 24),
+        head_dim: int = 24,
         mlp_ratio: float = 4.0,
         d_state: int = 16,
         d_conv: int = 4,
@@ -117,16 +131,16 @@ class LayerwiseFusion(nn.Module):
         self.channels = tuple(channels)
         stages = len(self.channels)
         blocks = [blocks_per_stage] * stages if isinstance(blocks_per_stage, int) else list(blocks_per_stage)
-        if len(blocks) != stages or len(num_heads) != stages:
+        if len(blocks) != stages:
             raise UserInputError(
-                f"LayerwiseFusion: fusion.blocks_per_stage ({blocks_per_stage}) and fusion.num_heads "
-                f"({list(num_heads)}) need one entry per stage ({stages} stages, channels={list(self.channels)})"
+                f"LayerwiseFusion: fusion.blocks_per_stage ({blocks_per_stage}) needs one entry per stage "
+                f"({stages} stages, channels={list(self.channels)})"
             )
         self.stages = nn.ModuleList(
             BottleneckFusionModule(
                 width,
                 depth,
-                num_heads=heads,
+                num_heads=heads_for(width, head_dim),
                 mlp_ratio=mlp_ratio,
                 d_state=d_state,
                 d_conv=d_conv,
@@ -134,7 +148,7 @@ class LayerwiseFusion(nn.Module):
                 mamba_residual=mamba_residual,
                 dropout=dropout,
             )
-            for width, depth, heads in zip(self.channels, blocks, num_heads)
+            for width, depth in zip(self.channels, blocks)
         )
 
     def forward(self, rgbd_features: Sequence[torch.Tensor], depth_features: Sequence[torch.Tensor]) -> list[torch.Tensor]:

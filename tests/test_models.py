@@ -340,3 +340,22 @@ def test_both_fusions_build_the_same_block_from_the_same_settings(head_dim):
     tokens = torch.randn(2, 12, 192)
     with torch.no_grad():
         torch.testing.assert_close(layerwise_blocks[-1].eval()(tokens), bottleneck_block.eval()(tokens))
+
+
+@pytest.mark.parametrize("decoder", ["msfm", "plain"])
+def test_decoder_tdcnet_bn_eps_setting(decoder):
+    def eps_of(overrides: list[str]) -> dict[str, float]:
+        with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
+            net = instantiate(compose(config_name="train", overrides=[f"decoder={decoder}", *overrides]).decoder)
+        return {name: m.eps for name, m in net.named_modules() if isinstance(m, torch.nn.BatchNorm2d)}
+
+    standard, tdcnet = eps_of([]), eps_of(["decoder.tdcnet_bn_eps=true"])
+    assert set(standard.values()) == {1e-5}
+    # TDCNet's BatchNorm2d(c, c): eps = c after each ConvTranspose2d (128, 128, 128, 64) and in the head.
+    changed = {name: eps for name, eps in tdcnet.items() if eps != 1e-5}
+    assert changed == {"up1.upsample.1": 128.0, "up2.upsample.1": 128.0, "up3.upsample.1": 128.0,
+                       "up4.upsample.1": 64.0, "head.1": 64.0}
+    # With eps = c a unit-variance input leaves the BN scaled by 1 / sqrt(1 + c).
+    norm = UpsampleBlock(16, 8, tdcnet_bn_eps=True).upsample[1].train()
+    x = torch.randn(64, 8, 4, 4)
+    torch.testing.assert_close(norm(x).std(), x.std() / (1 + 8) ** 0.5, rtol=2e-2, atol=0)

@@ -11,6 +11,12 @@ With encoder maps F1..F4 (strides 2/4/8/16, widths 24/48/96/192; F4 the fused bo
 
 Convolutions keep their biases in front of BN (as TDCNet, whose parameter count this matches) and
 take TDCNet's He-normal fan-out initialisation; BN starts at weight 1, bias 0.
+
+``tdcnet_bn_eps``: TDCNet's ``models/model.py`` builds the BN after each up-sampling
+ConvTranspose2d and the head's BN as ``nn.BatchNorm2d(c, c)``, whose second argument is ``eps``:
+those BNs divide by ``sqrt(var + c)`` (eps 128 in up1-up3, 64 in up4 and the head), which damps
+their outputs strongly. HTMNet's authors trained on that code; ``tdcnet_bn_eps=True`` reproduces
+it. The default is PyTorch's eps 1e-5 (what the code meant).
 """
 from __future__ import annotations
 
@@ -23,10 +29,19 @@ from htmnet.errors import UserInputError
 from htmnet.models.msfm import MultiScaleFusionModule
 
 
-class UpsampleBlock(nn.Module):
-    """[Conv3x3-BN-LeakyReLU] x2 + residual at ``in_channels``, then 2x ConvTranspose-BN-ReLU."""
+def _bn_eps(channels: int, tdcnet_bn_eps: bool) -> float:
+    """BN eps: ``channels`` as TDCNet's ``BatchNorm2d(c, c)``, or PyTorch's default 1e-5."""
+    return float(channels) if tdcnet_bn_eps else 1e-5
 
-    def __init__(self, in_channels: int, out_channels: int) -> None:
+
+class UpsampleBlock(nn.Module):
+    """[Conv3x3-BN-LeakyReLU] x2 + residual at ``in_channels``, then 2x ConvTranspose-BN-ReLU.
+
+    ``tdcnet_bn_eps``: the up-sampling BN takes ``eps = out_channels`` (TDCNet's
+    ``BatchNorm2d(c, c)``) instead of 1e-5.
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, tdcnet_bn_eps: bool = False) -> None:
         super().__init__()
         self.refine = nn.Sequential(
             nn.Conv2d(in_channels, in_channels, kernel_size=3, padding=1),
@@ -38,7 +53,7 @@ class UpsampleBlock(nn.Module):
         )
         self.upsample = nn.Sequential(
             nn.ConvTranspose2d(in_channels, out_channels, kernel_size=2, stride=2),
-            nn.BatchNorm2d(out_channels),
+            nn.BatchNorm2d(out_channels, eps=_bn_eps(out_channels, tdcnet_bn_eps)),
             nn.ReLU(inplace=True),
         )
 
@@ -57,6 +72,8 @@ class FusionDecoder(nn.Module):
         output_init_depth: depth in metres the untrained network predicts everywhere: the head's
             last convolution starts with zero weights and this bias. (TDCNet's He-normal start
             leaves most pixels below zero, where the final ReLU passes no gradient; our choice.)
+        tdcnet_bn_eps: the up-sampling and head BNs use eps = their width, as TDCNet's
+            ``BatchNorm2d(c, c)`` (see the module docstring); False: eps 1e-5.
     """
 
     def __init__(
@@ -66,6 +83,7 @@ class FusionDecoder(nn.Module):
         use_msfm: bool = True,
         msfm_reduction: int = 8,
         output_init_depth: float = 1.0,
+        tdcnet_bn_eps: bool = False,
     ) -> None:
         super().__init__()
         self.encoder_channels = tuple(encoder_channels)
@@ -80,13 +98,13 @@ class FusionDecoder(nn.Module):
             for prev_width, width in zip(self.encoder_channels[:-1], self.encoder_channels[1:])
         ) if use_msfm else None
         f1, f2, f3, f4 = self.encoder_channels
-        self.up1 = UpsampleBlock(f4, up_channels[0])
-        self.up2 = UpsampleBlock(up_channels[0] + f3, up_channels[1])
-        self.up3 = UpsampleBlock(up_channels[1] + f2, up_channels[2])
-        self.up4 = UpsampleBlock(up_channels[2] + f1, up_channels[3])
+        self.up1 = UpsampleBlock(f4, up_channels[0], tdcnet_bn_eps)
+        self.up2 = UpsampleBlock(up_channels[0] + f3, up_channels[1], tdcnet_bn_eps)
+        self.up3 = UpsampleBlock(up_channels[1] + f2, up_channels[2], tdcnet_bn_eps)
+        self.up4 = UpsampleBlock(up_channels[2] + f1, up_channels[3], tdcnet_bn_eps)
         self.head = nn.Sequential(
             nn.Conv2d(up_channels[3], up_channels[3], kernel_size=3, padding=1),
-            nn.BatchNorm2d(up_channels[3]),
+            nn.BatchNorm2d(up_channels[3], eps=_bn_eps(up_channels[3], tdcnet_bn_eps)),
             nn.ReLU(inplace=True),
             nn.Conv2d(up_channels[3], 1, kernel_size=3, padding=1),
             nn.ReLU(inplace=True),

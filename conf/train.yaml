@@ -29,7 +29,8 @@ ckpt_path: null
 test_after_fit: true
 
 # Settings of the Transformer-Mamba fusion block (paper eq. 4-6), shared by fusion=bottleneck
-# and fusion=layerwise. depth = number of blocks in the bottleneck stack (paper: 2, 4 or 6).
+# and fusion=layerwise. depth = number of blocks in the network: stacked at the bottleneck
+# (paper: 2, 4 or 6) or spread over the stages deepest-first (layerwise: 4 = one per stage).
 bfm:
   depth: 4
   head_dim: 24        # width of one attention head; a block of width C has C / head_dim heads

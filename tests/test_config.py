@@ -76,7 +76,7 @@ def test_baselines_build_from_config(model: str):
 
 def test_paper_command_sets_depth():
     cfg = compose_train(["fusion=layerwise", "bfm.depth=6"])
-    assert cfg.bfm.depth == 6
+    assert cfg.bfm.depth == 6 and cfg.fusion.depth == 6  # the layer-wise fusion reads it too
     assert cfg.fusion._target_.endswith("LayerwiseFusion")
     cfg = compose_train(["bfm.depth=6"])
     assert cfg.fusion.depth == 6

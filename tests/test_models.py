@@ -21,11 +21,13 @@ from htmnet.models import (
     TransMambaBlock,
 )
 from htmnet.models.decoder import UpsampleBlock
+from htmnet.models.fusion import layerwise_placement
 from htmnet.models.msfm import interleave_channels
 
-VARIANTS = [  # (fusion, bfm.depth or None where the fusion has no bottleneck stack, decoder)
+VARIANTS = [  # (fusion, bfm.depth or None where the fusion has no blocks, decoder)
     (fusion, depth, decoder)
-    for fusion, depth in (("none", None), ("bottleneck", 2), ("bottleneck", 4), ("bottleneck", 6), ("layerwise", None))
+    for fusion, depth in (("none", None), ("bottleneck", 2), ("bottleneck", 4), ("bottleneck", 6), ("layerwise", 4),
+                          ("layerwise", 6))
     for decoder in ("msfm", "plain")
 ]
 
@@ -68,7 +70,7 @@ def test_every_variant_composes_and_trains_one_step(fusion, depth, decoder):
     if fusion == "bottleneck":
         assert len(net.fusion.bottleneck.blocks) == depth
     if fusion == "layerwise":
-        assert [len(stage.blocks) for stage in net.fusion.stages] == [1, 1, 1, 1]
+        assert [len(stage.blocks) for stage in net.fusion.stages] == {4: [1, 1, 1, 1], 6: [1, 1, 2, 2]}[depth]
     assert (net.decoder.msfm is not None) == (decoder == "msfm")
     rgb, depth_map = torch.rand(2, 3, 32, 48), torch.rand(2, 1, 32, 48) + 0.3
     out = net(rgb, depth_map)
@@ -143,9 +145,6 @@ def test_fusion_and_decoder_parameter_counts_by_hand():
     for depth in (2, 4, 6):
         assert n_params(BottleneckFusion(channels, depth=depth)) == depth * transmamba_block_params(192)
     assert n_params(LayerwiseFusion(channels)) == sum(transmamba_block_params(c) for c in channels)
-    assert n_params(LayerwiseFusion(channels, blocks_per_stage=[1, 1, 2, 1])) == sum(
-        transmamba_block_params(c) * k for c, k in zip(channels, (1, 1, 2, 1))
-    )
     assert n_params(MultiScaleFusionModule(48, 24)) == msfm_params(48)
     assert n_params(UpsampleBlock(224, 128)) == upsample_block_params(224, 128)
     up_path = (
@@ -250,8 +249,8 @@ def test_decoder_without_msfm_feeds_encoder_maps_directly():
 def test_bad_configurations_fail_with_clear_errors():
     with pytest.raises(UserInputError, match=r"encoder.channels must be \(c, 2c, 4c, 8c\)"):
         DualBranchEncoder(channels=(24, 48, 96, 100))
-    with pytest.raises(UserInputError, match="needs one entry per stage"):
-        LayerwiseFusion((24, 48, 96, 192), blocks_per_stage=(1, 1, 1))
+    with pytest.raises(UserInputError, match=r"bfm.depth must be >= 1"):
+        LayerwiseFusion((24, 48, 96, 192), depth=0)
     with pytest.raises(UserInputError, match=r"bfm.head_dim=16 must divide every fused width \(here 24\)"):
         LayerwiseFusion((24, 48, 96, 192), head_dim=16)
     with pytest.raises(UserInputError, match="must divide dim"):
@@ -359,3 +358,27 @@ def test_decoder_tdcnet_bn_eps_setting(decoder):
     norm = UpsampleBlock(16, 8, tdcnet_bn_eps=True).upsample[1].train()
     x = torch.randn(64, 8, 4, 4)
     torch.testing.assert_close(norm(x).std(), x.std() / (1 + 8) ** 0.5, rtol=2e-2, atol=0)
+
+
+def test_bfm_depth_counts_the_blocks_of_both_fusions():
+    # `python train.py fusion=layerwise bfm.depth=N`: N blocks spread over the stages deepest-first.
+    block = {c: transmamba_block_params(c) for c in (24, 48, 96, 192)}
+    expected_layerwise = {
+        2: block[96] + block[192],  # stages 1-2 add their maps
+        4: sum(block.values()),  # the paper's LWF, one block per stage
+        6: block[24] + block[48] + 2 * block[96] + 2 * block[192],
+    }
+    for depth, expected in expected_layerwise.items():
+        with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
+            layerwise = compose(config_name="train", overrides=["fusion=layerwise", f"bfm.depth={depth}"]).fusion
+            bottleneck = compose(config_name="train", overrides=["fusion=bottleneck", f"bfm.depth={depth}"]).fusion
+        assert n_params(instantiate(layerwise)) == expected, depth
+        assert n_params(instantiate(bottleneck)) == depth * block[192], depth
+    with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
+        default = instantiate(compose(config_name="train", overrides=["fusion=layerwise"]).fusion)
+    assert default.blocks_per_stage == (1, 1, 1, 1)
+    two = LayerwiseFusion((24, 48, 96, 192), depth=2)
+    features = [torch.randn(1, c, 4, 4) for c in (24, 48, 96, 192)]
+    out = two(features, features)
+    assert torch.equal(out[0], 2 * features[0]) and torch.equal(out[1], 2 * features[1])
+    assert layerwise_placement(9, 4) == (2, 2, 2, 3) and layerwise_placement(1, 4) == (0, 0, 0, 1)

@@ -81,14 +81,18 @@ def test_fusion_sweep_jobs():
     assert all(cfg.data.image_size == [64, 80] for cfg in jobs)  # debug=smoke applies on top of the sweep
 
 
-def test_bfm_depth_sweep_jobs_build_2_4_6_blocks():
+def test_bfm_depth_sweep_crosses_fusion_and_depth_with_a_no_fusion_row():
     jobs = [compose_job(o) for o in sweep_jobs("bfm_depth")]
-    assert [cfg.fusion.depth for cfg in jobs] == [2, 4, 6]
-    assert all(cfg.fusion._target_.endswith("BottleneckFusion") for cfg in jobs)
+    built = [(cfg.fusion._target_.rsplit(".", 1)[-1], cfg.fusion.get("depth")) for cfg in jobs]
+    assert built == [("AdditionFusion", None)] + [("BottleneckFusion", d) for d in (2, 4, 6)] + [
+        ("LayerwiseFusion", d) for d in (2, 4, 6)]
     sizes = [count_parameters(instantiate(cfg.model)) for cfg in jobs]
-    # each extra pair of Transformer-Mamba blocks at C=192 adds the same number of parameters
-    assert sizes[0] < sizes[1] < sizes[2]
-    assert sizes[2] - sizes[1] == sizes[1] - sizes[0]
+    # BF: each extra pair of Transformer-Mamba blocks at C=192 adds the same number of parameters
+    assert sizes[0] < sizes[1] < sizes[2] < sizes[3]
+    assert sizes[3] - sizes[2] == sizes[2] - sizes[1]
+    # LWF: 2 blocks at stages 3-4, one per stage, then a second one at stages 3-4
+    assert sizes[0] < sizes[4] < sizes[5] < sizes[6]
+    assert sizes[6] - sizes[5] == sizes[4] - sizes[0]
 
 
 def test_modules_sweep_jobs_pair_decoder_and_fusion():
@@ -221,12 +225,15 @@ def test_expected_overrides_follow_the_basic_sweeper(tmp_path):
 
 
 def test_rows_that_share_a_label_are_told_apart(tmp_path):
-    sweep = fake_sweep(tmp_path / "sweep", "bfm_depth", {"bfm.depth": "2,4"}, ["sweep=bfm_depth", "optimizer.lr=0.001,0.0001"])
-    for num, (depth, lr) in enumerate([(2, "0.001"), (2, "0.0001"), (4, "0.001"), (4, "0.0001")]):
-        fake_job(sweep, num, [f"bfm.depth={depth}", "sweep=bfm_depth", f"optimizer.lr={lr}"], {"rmse": 0.01 * (num + 1)})
+    sweep = fake_sweep(tmp_path / "sweep", "bfm_depth", {"sweep/bfm_depth_variant": "bf2,bf4"},
+                       ["sweep=bfm_depth", "optimizer.lr=0.001,0.0001"])
+    for num, (variant, lr) in enumerate([("bf2", "0.001"), ("bf2", "0.0001"), ("bf4", "0.001"), ("bf4", "0.0001")]):
+        fake_job(sweep, num, [f"sweep/bfm_depth_variant={variant}", "sweep=bfm_depth", f"optimizer.lr={lr}"],
+                 {"rmse": 0.01 * (num + 1)})
     rows = read_markdown_table(write_tables(sweep)[1]["markdown"])
-    assert [row["Num."] for row in rows] == ["2 (optimizer.lr=0.0001)", "2 (optimizer.lr=0.001)",
-                                             "4 (optimizer.lr=0.0001)", "4 (optimizer.lr=0.001)"]
+    assert [(row["Fusion"], row["Num."]) for row in rows] == [
+        ("BF (optimizer.lr=0.0001)", "2"), ("BF (optimizer.lr=0.001)", "2"),
+        ("BF (optimizer.lr=0.0001)", "4"), ("BF (optimizer.lr=0.001)", "4")]
     assert rows[1]["RMSE ↓"] == "**0.010**"
 
 
@@ -270,10 +277,10 @@ def test_paper_numbers_follow_the_dataset(tmp_path):
 def test_sweep_name_is_detected_or_asked_for(tmp_path):
     assert detect_sweep(fake_sweep(tmp_path / "a", "modules", {}, ["sweep=modules"])) == "modules"
     bare = tmp_path / "b"
-    fake_job(bare, 0, ["bfm.depth=2"], {"rmse": 0.1})
+    fake_job(bare, 0, ["sweep/bfm_depth_variant=lwf2"], {"rmse": 0.1})
     with pytest.raises(ValueError, match="--sweep NAME"):
         detect_sweep(bare)
-    assert build_table(bare, sweep="bfm_depth").rows[0].label == ("2",)
+    assert build_table(bare, sweep="bfm_depth").rows[0].label == ("LWF", "2")
     with pytest.raises(ValueError, match="no table layout for sweep 'other'"):
         build_table(bare, sweep="other")
     with pytest.raises(FileNotFoundError, match="sweep folder not found"):
@@ -293,7 +300,7 @@ def test_tables_cli(tmp_path, capsys):
     assert cli.main([str(tmp_path / "none")]) == 2
     assert "sweep folder not found" in capsys.readouterr().err
     assert cli.main([str(sweep), "--sweep", "bfm_depth"]) == 0
-    assert "# Number of bottleneck fusion modules" in capsys.readouterr().out
+    assert "# Number of fusion blocks (bfm.depth), bottleneck and layer-wise" in capsys.readouterr().out
 
 
 def test_latex_escape():
@@ -323,10 +330,10 @@ def job_config(sweep_dir: Path, num: int, overrides: list[str]):
 
 
 def test_callback_records_each_job_and_renders_the_tables(tmp_path):
-    sweep = fake_sweep(tmp_path / "sweep", "bfm_depth", {"bfm.depth": "2,4"}, ["sweep=bfm_depth"])
+    sweep = fake_sweep(tmp_path / "sweep", "bfm_depth", {"sweep/bfm_depth_variant": "bf2,bf4"}, ["sweep=bfm_depth"])
     callback = SweepTables(sweep="bfm_depth")
-    first = job_config(sweep, 0, ["bfm.depth=2", "sweep=bfm_depth"])
-    fake_job(sweep, 0, ["bfm.depth=2", "sweep=bfm_depth"], {"rmse": 0.3}, status=None)
+    first = job_config(sweep, 0, ["sweep/bfm_depth_variant=bf2", "sweep=bfm_depth"])
+    fake_job(sweep, 0, ["sweep/bfm_depth_variant=bf2", "sweep=bfm_depth"], {"rmse": 0.3}, status=None)
     callback.on_job_start(first, task_function=None)
     assert json.loads((sweep / "0" / "status.json").read_text())["status"] == "RUNNING"
     callback.on_job_end(first, JobReturn(status=JobStatus.COMPLETED, _return_value=0.3))
@@ -334,8 +341,8 @@ def test_callback_records_each_job_and_renders_the_tables(tmp_path):
     rows = read_markdown_table(sweep / "table.md")
     assert [(r["Num."], r["RMSE ↓"], r["Status"]) for r in rows] == [("2", "0.300", ""), ("4", "—", "unfinished: not started")]
 
-    second = job_config(sweep, 1, ["bfm.depth=4", "sweep=bfm_depth"])
-    fake_job(sweep, 1, ["bfm.depth=4", "sweep=bfm_depth"], status=None)
+    second = job_config(sweep, 1, ["sweep/bfm_depth_variant=bf4", "sweep=bfm_depth"])
+    fake_job(sweep, 1, ["sweep/bfm_depth_variant=bf4", "sweep=bfm_depth"], status=None)
     callback.on_job_start(second, task_function=None)
     callback.on_job_end(second, JobReturn(status=JobStatus.FAILED, _return_value=MemoryError("out of memory")))
     status = json.loads((sweep / "1" / "status.json").read_text())
@@ -409,13 +416,14 @@ def test_main_sweep_end_to_end_with_failed_jobs(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name,labels", [
-    ("bfm_depth", {"Num.": ["2", "4", "6"]}),
-    ("modules", {"MSFM": ["", "✓", "✓"], "BFM": ["", "", "✓"]}),
+@pytest.mark.parametrize("name,overrides,labels", [
+    # three of the seven rows, one of each kind, to keep the test short
+    ("bfm_depth", ["sweep/bfm_depth_variant=none,bf2,lwf6"], {"Fusion": ["no fusion", "BF", "LWF"], "Num.": ["0", "2", "6"]}),
+    ("modules", [], {"MSFM": ["", "✓", "✓"], "BFM": ["", "", "✓"]}),
 ])
-def test_ablation_sweep_end_to_end(name, labels, tmp_path):
+def test_ablation_sweep_end_to_end(name, overrides, labels, tmp_path):
     sweep = tmp_path / name
-    result = run_sweep(name, sweep)
+    result = run_sweep(name, sweep, *overrides)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     rows = read_markdown_table(sweep / "table.md")
     for header, expected in labels.items():

@@ -1,5 +1,6 @@
 # The paper's choice: addition at stages 1-3, a stack of bfm.depth Transformer-Mamba blocks
-# (the Bottleneck Fusion Module, eq. 3-6) at stage 4. Block settings come from the bfm node.
+# (the Bottleneck Fusion Module, eq. 3-6) at stage 4 (paper: 2, 4 or 6; 4 is its best). bfm.depth
+# is the number of blocks in the network in fusion=layerwise too. Block settings: the bfm node.
 _target_: htmnet.models.BottleneckFusion
 channels: ${encoder.channels}
 depth: ${bfm.depth}

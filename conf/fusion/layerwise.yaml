@@ -1,10 +1,11 @@
-# Layer-wise fusion (ablation): Transformer-Mamba blocks at every stage, on that stage's width.
-# blocks_per_stage is an int or a list of four (default one block per stage, as the paper's
-# LWF). bfm.depth is the bottleneck stack's length and is not used here; the other bfm settings
-# are (bfm.head_dim: every block has width / head_dim heads, as in the bottleneck).
+# Layer-wise fusion (ablation): Transformer-Mamba blocks at the stages, each on its stage's width.
+# bfm.depth is the number of blocks in the network, as in fusion=bottleneck, spread over the
+# stages deepest-first: 4 (default) = one per stage, the paper's LWF; 6 = two at stages 3 and 4,
+# one at stages 1 and 2; 2 = one at stages 3 and 4, stages 1 and 2 add their branches.
+# The other bfm settings are shared with the bottleneck (bfm.head_dim: C / head_dim heads).
 _target_: htmnet.models.LayerwiseFusion
 channels: ${encoder.channels}
-blocks_per_stage: 1
+depth: ${bfm.depth}
 head_dim: ${bfm.head_dim}
 mlp_ratio: ${bfm.mlp_ratio}
 d_state: ${bfm.d_state}

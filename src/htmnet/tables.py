@@ -163,17 +163,29 @@ LAYOUTS: dict[str, TableLayout] = {
     ),
     "bfm_depth": TableLayout(
         sweep="bfm_depth",
-        title="Number of bottleneck fusion modules",
-        row_key="bfm.depth",
-        label_headers=("Num.",),
-        labels={"2": ("2",), "4": ("4",), "6": ("6",)},
+        title="Number of fusion blocks (bfm.depth), bottleneck and layer-wise",
+        row_key="sweep/bfm_depth_variant",
+        label_headers=("Fusion", "Num."),
+        labels={
+            "none": ("no fusion", "0"),
+            "bf2": ("BF", "2"),
+            "bf4": ("BF", "4"),
+            "bf6": ("BF", "6"),
+            "lwf2": ("LWF", "2"),
+            "lwf4": ("LWF", "4"),
+            "lwf6": ("LWF", "6"),
+        },
         columns=METRIC_COLUMNS,
         paper={"transcg": PaperTable(
-            'ablation table "Performance comparison of different number of bottleneck fusion modules on TransCG dataset"',
+            'ablation table "Performance comparison of different number of bottleneck fusion modules on TransCG dataset"; '
+            "LWF (one block per stage) and no fusion from the fusion-methods and modules tables; the paper has no "
+            "LWF with 2 or 6 blocks",
             (
-                (("2",), (0.012, 0.018, 0.008, 92.21, 97.85, 99.89)),
-                (("4",), (0.012, 0.018, 0.008, 92.40, 98.17, 99.87)),
-                (("6",), (0.012, 0.018, 0.008, 92.34, 98.04, 99.89)),
+                (("no fusion", "0"), (0.012, 0.018, 0.008, 92.35, 98.14, 99.89)),
+                (("BF", "2"), (0.012, 0.018, 0.008, 92.21, 97.85, 99.89)),
+                (("BF", "4"), (0.012, 0.018, 0.008, 92.40, 98.17, 99.87)),
+                (("BF", "6"), (0.012, 0.018, 0.008, 92.34, 98.04, 99.89)),
+                (("LWF", "4"), (0.012, 0.018, 0.008, 92.51, 97.94, 99.85)),
             ),
         )},
     ),

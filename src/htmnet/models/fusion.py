@@ -6,8 +6,14 @@ All three take the per-stage feature lists of :class:`~htmnet.models.encoder.Dua
 - :class:`AdditionFusion` (``fusion=none``): element-wise sum at every stage (TDCNet's encoder).
 - :class:`BottleneckFusion` (``fusion=bottleneck``, the paper's choice, Fig. "fusion methods" a):
   sum at stages 1-3, a Bottleneck Fusion Module of ``depth`` blocks at stage 4.
-- :class:`LayerwiseFusion` (``fusion=layerwise``, Fig. "fusion methods" b): a BFM at every stage
-  on that stage's width.
+- :class:`LayerwiseFusion` (``fusion=layerwise``, Fig. "fusion methods" b): BFMs at the stages,
+  each on its stage's width.
+
+``depth`` (``bfm.depth``) has one meaning in both: the number of Transformer-Mamba blocks in the
+network. The bottleneck fusion stacks them at stage 4; the layer-wise fusion spreads them over the
+stages deepest-first (:func:`layerwise_placement`): 4 is one block per stage (the paper's LWF),
+6 adds a second block at the two deepest stages, 2 puts one block at each of stages 3 and 4
+(stages 1-2 then add their branches, as the bottleneck fusion's shallow stages do).
 
 The block settings (head width, MLP ratio, Mamba state/conv/expand, residual flag, dropout) are
 the same for the bottleneck and layer-wise variants, so that the same settings give the same
@@ -34,6 +40,25 @@ def heads_for(width: int, head_dim: int) -> int:
             "choose a divisor of the encoder's first width, e.g. 24, 12 or 8"
         )
     return width // head_dim
+
+
+def layerwise_placement(depth: int, stages: int) -> tuple[int, ...]:
+    """Blocks per stage (shallowest first) for ``depth`` blocks spread deepest-first over ``stages``.
+
+    Every stage gets ``depth // stages`` blocks and the ``depth % stages`` deepest stages one more:
+    (2, 4 stages) -> (0, 0, 1, 1); 4 -> (1, 1, 1, 1); 6 -> (1, 1, 2, 2); 9 -> (2, 2, 2, 3).
+    """
+    if depth < 1:
+        raise UserInputError(f"bfm.depth must be >= 1 (the number of fusion blocks), got {depth}")
+    base, extra = divmod(depth, stages)
+    return tuple(base + (stage >= stages - extra) for stage in range(stages))
+
+
+class StageSum(nn.Module):
+    """Element-wise sum of the two branches' maps: a stage that has no fusion block."""
+
+    def forward(self, rgbd: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        return rgbd + depth
 
 
 def _check_features(name: str, channels: Sequence[int], rgbd: Sequence[torch.Tensor], depth: Sequence[torch.Tensor]) -> None:
@@ -105,20 +130,24 @@ class BottleneckFusion(nn.Module):
 
 
 class LayerwiseFusion(nn.Module):
-    """A :class:`BottleneckFusionModule` at every stage, on that stage's width.
+    """``depth`` Transformer-Mamba blocks spread over the stages deepest-first, each stage's on its width.
 
     Args:
         channels: per-stage widths.
-        blocks_per_stage: blocks of each stage's module, one int for all stages or one per stage
-            (the paper's layer-wise fusion: one block per stage).
+        depth: blocks in the network (``bfm.depth``), placed by :func:`layerwise_placement`:
+            4 (default) is the paper's layer-wise fusion, one block per stage. A stage that gets
+            none adds its two maps.
         head_dim: width of each attention head (heads = stage width / head_dim).
         mlp_ratio, d_state, d_conv, expand, mamba_residual, dropout: block settings.
+
+    ``blocks_per_stage`` holds the placement; ``stages[i]`` is stage ``i + 1``'s
+    :class:`BottleneckFusionModule` or :class:`StageSum`.
     """
 
     def __init__(
         self,
         channels: Sequence[int],
-        blocks_per_stage: int | Sequence[int] = 1,
+        depth: int = 4,
         head_dim: int = 24,
         mlp_ratio: float = 4.0,
         d_state: int = 16,
@@ -129,17 +158,11 @@ class LayerwiseFusion(nn.Module):
     ) -> None:
         super().__init__()
         self.channels = tuple(channels)
-        stages = len(self.channels)
-        blocks = [blocks_per_stage] * stages if isinstance(blocks_per_stage, int) else list(blocks_per_stage)
-        if len(blocks) != stages:
-            raise UserInputError(
-                f"LayerwiseFusion: fusion.blocks_per_stage ({blocks_per_stage}) needs one entry per stage "
-                f"({stages} stages, channels={list(self.channels)})"
-            )
+        self.blocks_per_stage = layerwise_placement(depth, len(self.channels))
         self.stages = nn.ModuleList(
             BottleneckFusionModule(
                 width,
-                depth,
+                blocks,
                 num_heads=heads_for(width, head_dim),
                 mlp_ratio=mlp_ratio,
                 d_state=d_state,
@@ -148,7 +171,9 @@ class LayerwiseFusion(nn.Module):
                 mamba_residual=mamba_residual,
                 dropout=dropout,
             )
-            for width, depth in zip(self.channels, blocks)
+            if blocks
+            else StageSum()
+            for width, blocks in zip(self.channels, self.blocks_per_stage)
         )
 
     def forward(self, rgbd_features: Sequence[torch.Tensor], depth_features: Sequence[torch.Tensor]) -> list[torch.Tensor]:

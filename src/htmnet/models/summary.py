@@ -1,7 +1,7 @@
 """Parameter count of every HTMNet variant, in millions, as a markdown table.
 
 ``python -m htmnet.models.summary`` composes the run config (conf/train.yaml) with Hydra for each
-fusion (none, bottleneck with bfm.depth 2/4/6, layerwise) and decoder (msfm, plain) at
+fusion (none; bottleneck and layerwise, each with bfm.depth 2/4/6) and decoder (msfm, plain) at
 ``data.image_size`` = the paper's 240x320 (the Swin's window sizes, and so its relative-position
 tables, depend on the size it is built for), instantiates ``model`` and counts the parameters of
 the whole network and of its encoder, fusion and decoder. The paper's figures stand beside the two
@@ -19,9 +19,9 @@ from hydra.utils import instantiate
 from htmnet.module import count_parameters
 
 CONF_DIR = Path(__file__).resolve().parents[3] / "conf"
-FUSIONS = (("none", None), ("bottleneck", 2), ("bottleneck", 4), ("bottleneck", 6), ("layerwise", None))
+FUSIONS = (("none", None), *((fusion, depth) for fusion in ("bottleneck", "layerwise") for depth in (2, 4, 6)))
 DECODERS = ("msfm", "plain")
-PAPER_MILLIONS = {("bottleneck", 4, "msfm"): 11.31, ("layerwise", None, "msfm"): 8.57}
+PAPER_MILLIONS = {("bottleneck", 4, "msfm"): 11.31, ("layerwise", 4, "msfm"): 8.57}
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,6 @@
+# @package _global_
+# BFM-depth ablation: 6 blocks stacked at the bottleneck (BF).
+defaults:
+  - override /fusion: bottleneck
+bfm:
+  depth: 6

@@ -1,6 +1,6 @@
 """Shared test fixtures.
 
-The real sample data (ClearGrasp frames, TransCG metadata and intrinsics) live outside the
+The real sample data (ClearGrasp frames, a ClearPose frame, TransCG metadata and intrinsics) live outside the
 repository, in ``../shared/data`` beside the checkout. ``HTMNET_SHARED_DATA`` points elsewhere;
 tests that need the data skip with the reason where it is absent.
 """
@@ -34,6 +34,15 @@ def cleargrasp_sample(shared_data: Path) -> Path:
     root = shared_data / "cleargrasp-sample"
     if not root.is_dir():
         pytest.skip(f"ClearGrasp sample frames not found at {root}")
+    return root
+
+
+@pytest.fixture(scope="session")
+def clearpose_sample(shared_data: Path) -> Path:
+    """The real ClearPose frame 010000 (set1, placed under scene1/; no metadata.mat)."""
+    root = shared_data / "clearpose-sample"
+    if not (root / "set1" / "scene1" / "010000-color.png").is_file():
+        pytest.skip(f"ClearPose sample frame not found under {root}")
     return root
 
 

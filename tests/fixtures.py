@@ -224,3 +224,76 @@ def write_std(
                 frame_id = f"{index:04d}"
                 stored[f"{subset}/{scene}/{frame_id}"] = write_std_frame(folder / frame_id, rng, hw, gt_hw)
     return stored
+
+
+def write_clearpose_metadata(path: Path, cameras: dict[str, tuple[np.ndarray, float, list[int]]]) -> Path:
+    """Write a ClearPose ``metadata.mat`` in the dataset's format with ``scipy.io.savemat``: one
+    struct per frame, keyed by its 6-digit number, with ``cls_indexes`` (n x 1),
+    ``camera_intrinsics`` (3x3), ``rotation_translation_matrix`` (3x4), ``center`` (n x 2) and
+    ``factor_depth``. ``cameras`` maps frame numbers to (intrinsics, factor_depth, object ids)."""
+    import scipy.io
+
+    content = {
+        frame_id: {
+            "cls_indexes": np.asarray(ids, dtype=np.float64).reshape(-1, 1),
+            "camera_intrinsics": np.asarray(intrinsics, dtype=np.float64),
+            "rotation_translation_matrix": np.hstack([np.eye(3), np.zeros((3, 1))]),
+            "center": np.zeros((len(ids), 2)),
+            "factor_depth": np.array([[factor]]),
+        }
+        for frame_id, (intrinsics, factor, ids) in cameras.items()
+    }
+    scipy.io.savemat(str(path), content)
+    return path
+
+
+@dataclass
+class ClearPoseStored:
+    """What was written for one ClearPose frame: rgb (RGB order), uint16 depths, uint8 labels."""
+
+    rgb: np.ndarray
+    depth_u16: np.ndarray
+    gt_u16: np.ndarray
+    labels: np.ndarray
+    intrinsics: np.ndarray
+    factor_depth: float
+
+
+def write_clearpose(
+    root: Path,
+    scenes: dict[tuple[int, int], list[str]],
+    hw: tuple[int, int] = (48, 64),
+    factors: dict[str, float] | None = None,
+    seed: int = 0,
+) -> dict[str, ClearPoseStored]:
+    """Write a ClearPose root: ``{(set, scene): [frame numbers]}`` in ``set{N}/scene{M}/``.
+
+    Labels: object id ``k + 1`` is a vertical band (ids 1..4), 0 background. ``factors`` gives a
+    frame number its own ``factor_depth`` (default 1000). Returns the stored frames keyed by
+    their loader name ``set{N}/scene{M}/{NNNNNN}``.
+    """
+    rng = np.random.default_rng(seed)
+    factors = factors or {}
+    stored = {}
+    for (set_id, scene), frame_ids in scenes.items():
+        folder = Path(root) / f"set{set_id}" / f"scene{scene}"
+        folder.mkdir(parents=True, exist_ok=True)
+        cameras = {}
+        for frame_id in frame_ids:
+            factor = factors.get(frame_id, 1000.0)
+            rgb = random_rgb(rng, hw)
+            gt_u16 = np.round(smooth_depth(rng, hw, 0.4, 1.6) * factor).astype(np.uint16)
+            depth_u16 = gt_u16.copy()
+            depth_u16[rng.random(hw) < 0.1] = 0
+            labels = np.zeros(hw, np.uint8)
+            for k, columns in enumerate(np.array_split(np.arange(hw[1] // 8, hw[1] - hw[1] // 8), 4)):
+                labels[hw[0] // 4 : 3 * hw[0] // 4, columns] = k + 1
+            intrinsics = np.array([[600.0 + set_id, 0, hw[1] / 2 + scene], [0, 605.0, hw[0] / 2], [0, 0, 1]])
+            cv2.imwrite(str(folder / f"{frame_id}-color.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), FAST_PNG)
+            cv2.imwrite(str(folder / f"{frame_id}-depth.png"), depth_u16, FAST_PNG)
+            cv2.imwrite(str(folder / f"{frame_id}-depth_true.png"), gt_u16, FAST_PNG)
+            cv2.imwrite(str(folder / f"{frame_id}-label.png"), labels, FAST_PNG)
+            cameras[frame_id] = (intrinsics, factor, [1, 2, 3, 4])
+            stored[f"set{set_id}/scene{scene}/{frame_id}"] = ClearPoseStored(rgb, depth_u16, gt_u16, labels, intrinsics, factor)
+        write_clearpose_metadata(folder / "metadata.mat", cameras)
+    return stored

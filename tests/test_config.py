@@ -15,7 +15,7 @@ from conftest import REPO_ROOT
 CONF = REPO_ROOT / "conf"
 GROUPS = ("data", "model", "encoder", "fusion", "decoder", "loss", "optimizer", "scheduler", "trainer",
           "logger", "callbacks", "debug", "experiment", "sweep")
-REAL_DATASETS = ("transcg", "cleargrasp", "std")
+REAL_DATASETS = ("transcg", "cleargrasp", "std", "clearpose")
 
 
 def options(group: str) -> list[str]:

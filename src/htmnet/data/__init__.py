@@ -1,5 +1,6 @@
-"""Datasets and DataModules: the built-in synthetic scenes and TransCG, ClearGrasp, STD."""
+"""Datasets and DataModules: the built-in synthetic scenes and TransCG, ClearGrasp, STD, ClearPose."""
 from htmnet.data.cleargrasp import ClearGraspDataModule, ClearGraspDataset
+from htmnet.data.clearpose import ClearPoseDataModule, ClearPoseDataset
 from htmnet.data.datamodule import DepthDataModule
 from htmnet.data.io import DatasetLayoutError, read_depth_any, write_exr_depth
 from htmnet.data.sample import SAMPLE_KEYS
@@ -12,6 +13,8 @@ __all__ = [
     "SAMPLE_KEYS",
     "ClearGraspDataModule",
     "ClearGraspDataset",
+    "ClearPoseDataModule",
+    "ClearPoseDataset",
     "DatasetLayoutError",
     "DepthDataModule",
     "FrameDataset",

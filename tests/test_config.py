@@ -108,3 +108,22 @@ def test_transcg_experiment_uses_tdcnets_depth_range_and_keeps_the_old_one_reach
     assert cfg.data.treat_all_cluttered is True  # TDCNet and TODE treat every scene as cluttered
     cfg = compose_train(["experiment=transcg", "data.root=/data/transcg", "data.depth_min=0.3", "data.depth_max=1.5"])
     assert (cfg.metrics.depth_min, cfg.metrics.depth_max) == (0.3, 1.5)
+
+
+def test_bfm_overrides_that_change_nothing_are_refused():
+    from htmnet.errors import UserInputError
+    from htmnet.pipeline import check_bfm_overrides
+
+    for fusion in ("bottleneck", "layerwise"):
+        overrides = [f"fusion={fusion}", "bfm.depth=6"]
+        check_bfm_overrides(compose_train(overrides), overrides)  # both build bfm.depth blocks
+    overrides = ["fusion=none", "bfm.depth=6"]
+    with pytest.raises(UserInputError, match=r"bfm.depth: AdditionFusion builds no Transformer-Mamba block"):
+        check_bfm_overrides(compose_train(overrides), overrides)
+    overrides = ["model=inpaint", "bfm.head_dim=8"]
+    with pytest.raises(UserInputError, match=r"bfm.head_dim: .*InpaintBaseline builds no Transformer-Mamba block"):
+        check_bfm_overrides(compose_train(overrides), overrides)
+    overrides = ["ckpt_path=/runs/last.ckpt", "bfm.depth=2"]
+    with pytest.raises(UserInputError, match=r"eval.py takes the network from ckpt_path"):
+        check_bfm_overrides(compose_train(overrides, config_name="eval"), overrides)
+    check_bfm_overrides(compose_train(["fusion=none"]), ["fusion=none"])

@@ -126,3 +126,36 @@ def test_tensorboard_logger_records_scalars_and_pictures(tmp_path: Path):
 def test_wandb_logger_runs_offline(tmp_path: Path):
     run("train.py", "debug=smoke", "logger=wandb", f"hydra.run.dir={tmp_path}")
     assert list((tmp_path / "wandb").glob("offline-run-*/run-*.wandb"))
+
+
+def test_cross_dataset_eval_uses_the_evaluated_datasets_range_and_mask(smoke_checkpoint: Path, tmp_path: Path):
+    # The smoke checkpoint was trained on the synthetic scenes (depth range 0.3 - 1.5 m). Evaluated
+    # on ClearPose's new-background split it must use ClearPose's range (0 - 10 m) and its
+    # transparent-object mask (here: label ids other than the opaque id 2).
+    import torch
+    from fixtures import write_clearpose
+
+    from htmnet.data.clearpose import ClearPoseDataset
+    from htmnet.metrics import DepthMetrics
+    from htmnet.module import DepthCompletionModule
+
+    root = tmp_path / "clearpose"
+    write_clearpose(root, {(1, 5): ["000000"], **{(n, 6): ["000000"] for n in (4, 5, 6, 7)}})
+    run("eval.py", "data=clearpose", f"data.root={root}", "data.split=new-background", "data.opaque_ids=[2]",
+        "data.image_size=[48,64]", "data.num_workers=0", f"ckpt_path={smoke_checkpoint}", f"hydra.run.dir={tmp_path / 'eval'}")
+    record = metrics_of(tmp_path / "eval")
+    assert (record["data"], record["split"], record["trained_on"]) == ("ClearPoseDataModule", "new-background",
+                                                                       "SyntheticDataModule")
+    assert record["depth_range"] == [0.0, 10.0] and record["extra"]["num_images"] == 5
+
+    net = DepthCompletionModule.from_checkpoint(smoke_checkpoint).net
+    dataset = ClearPoseDataset(root, "new-background", opaque_ids=[2], image_size=(48, 64))
+    batch = {key: torch.stack([dataset[i][key] for i in range(len(dataset))]) for key in ("rgb", "depth", "depth_gt", "mask")}
+    with torch.no_grad():
+        pred = net(batch["rgb"], batch["depth"], batch["mask"])
+    expected = DepthMetrics("tdcnet", 0.0, 10.0)
+    expected.update(pred, batch["depth_gt"], batch["mask"])
+    for name, value in expected.compute().items():
+        if name in record["metrics"]:
+            assert record["metrics"][name] == pytest.approx(float(value), rel=1e-5, abs=1e-6), name
+    assert record["extra"]["num_pixels"] == int(expected.compute()["num_pixels"])

@@ -47,6 +47,30 @@ def _overrides() -> list[str]:
     return list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else []
 
 
+FUSIONS_WITH_BLOCKS = ("BottleneckFusion", "LayerwiseFusion")
+
+
+def check_bfm_overrides(cfg: DictConfig, overrides: list[str]) -> None:
+    """Refuse ``bfm.*`` overrides that would change nothing (a key the user set is never a no-op).
+
+    They shape the Transformer-Mamba blocks, which only ``fusion=bottleneck`` and
+    ``fusion=layerwise`` of ``model=htmnet`` build; and ``eval.py ckpt_path=`` takes the network,
+    blocks included, from the checkpoint.
+    """
+    keys = [o.lstrip("+~").split("=", 1)[0] for o in overrides if o.lstrip("+~").startswith("bfm.")]
+    if not keys:
+        return
+    if cfg.get("ckpt_path") is not None and cfg.get("task_name") == "eval":
+        raise UserInputError(f"{', '.join(keys)}: eval.py takes the network from ckpt_path, so this has no effect; drop it")
+    fusion = str(cfg.get("fusion", {}).get("_target_", "")).rsplit(".", 1)[-1]
+    if "fusion" not in cfg.model or fusion not in FUSIONS_WITH_BLOCKS:
+        built = fusion if "fusion" in cfg.model else cfg.model.get("_target_", "this model")
+        raise UserInputError(
+            f"{', '.join(keys)}: {built} builds no Transformer-Mamba block, so this has no effect; "
+            "drop it, or choose fusion=bottleneck or fusion=layerwise"
+        )
+
+
 def _output_dir(cfg: DictConfig) -> Path:
     return Path(cfg.paths.output_dir)
 
@@ -82,13 +106,27 @@ def build_module(cfg: DictConfig) -> DepthCompletionModule:
     )
 
 
-def write_metrics_json(cfg: DictConfig, module: DepthCompletionModule, checkpoint: str | None) -> Path:
-    """Write ``metrics.json`` (never over an existing one: a numbered name is chosen instead)."""
+def _data_name(data: Any) -> str:
+    """The DataModule class a data config builds (``ClearPoseDataModule``), or ``""``."""
+    return str(data.get("_target_", "")).rsplit(".", 1)[-1] if data else ""
+
+
+def write_metrics_json(
+    cfg: DictConfig, module: DepthCompletionModule, checkpoint: str | None, trained_on: str | None = None
+) -> Path:
+    """Write ``metrics.json`` (never over an existing one: a numbered name is chosen instead).
+
+    It records the evaluated data (DataModule, ``split`` where the dataset has one, the metrics'
+    depth range) and, for a checkpoint evaluated by ``eval.py``, the DataModule it was trained on.
+    """
     results = module.test_results
     record = {
         "task": cfg.task_name,
         "model": type(module.net).__name__,
-        "data": cfg.data.get("_target_", "").rsplit(".", 1)[-1],
+        "data": _data_name(cfg.data),
+        "split": cfg.data.get("split"),
+        "depth_range": [cfg.metrics.depth_min, cfg.metrics.depth_max],
+        "trained_on": trained_on,
         "metrics": {name: results[name] for name in METRIC_NAMES},
         "extra": {name: value for name, value in results.items() if name not in METRIC_NAMES},
         "protocol": cfg.metrics.protocol,
@@ -117,6 +155,7 @@ def _seed(cfg: DictConfig) -> None:
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit the configured model, test the best checkpoint, write ``metrics.json``; returns test metrics."""
     print_config_tree(cfg)
+    check_bfm_overrides(cfg, _overrides())
     _seed(cfg)
     datamodule = instantiate(cfg.data)
     module = build_module(cfg)
@@ -151,15 +190,30 @@ def train(cfg: DictConfig) -> dict[str, float]:
 
 
 def evaluate(cfg: DictConfig) -> dict[str, float]:
-    """Test a checkpoint (``ckpt_path=``) or a parameter-free baseline on the configured split."""
+    """Test a checkpoint (``ckpt_path=``) or a parameter-free baseline on the configured split.
+
+    Cross-dataset evaluation: the split, its object mask and the metrics' depth range are those of
+    the ``data`` given here (``metrics.depth_min`` / ``depth_max`` follow ``data``), whatever
+    dataset the checkpoint was trained on; only the network comes from the checkpoint.
+    """
+    check_bfm_overrides(cfg, _overrides())
     _seed(cfg)
     datamodule = instantiate(cfg.data)
+    trained_on = None
     if cfg.ckpt_path is not None:
         module = DepthCompletionModule.from_checkpoint(cfg.ckpt_path)
         module.test_metrics = type(module.test_metrics)(
             protocol=cfg.metrics.protocol, depth_min=cfg.metrics.depth_min, depth_max=cfg.metrics.depth_max
         )
-        trained_size = module.hparams.config.get("data", {}).get("image_size")
+        trained_data = module.hparams.config.get("data", {})
+        trained_on = _data_name(trained_data) or None
+        if trained_on and trained_on != _data_name(cfg.data):
+            log.info(
+                "cross-dataset evaluation: the checkpoint was trained on %s; evaluating on %s split %s with its "
+                "mask and depth range [%s, %s] m", trained_on, _data_name(cfg.data), cfg.data.get("split", "test"),
+                cfg.metrics.depth_min, cfg.metrics.depth_max,
+            )
+        trained_size = trained_data.get("image_size")
         if trained_size is not None and list(trained_size) != list(cfg.data.image_size):
             log.warning("the checkpoint was trained at %s; evaluating at data.image_size=%s",
                         list(trained_size), list(cfg.data.image_size))
@@ -174,7 +228,7 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
     trainer.test(module, datamodule=datamodule)
     if not trainer.is_global_zero:
         return module.test_results
-    path = write_metrics_json(cfg, module, None if cfg.ckpt_path is None else str(cfg.ckpt_path))
+    path = write_metrics_json(cfg, module, None if cfg.ckpt_path is None else str(cfg.ckpt_path), trained_on)
     print(format_table_row(module.test_results))
     log.info("metrics written to %s", path)
     return module.test_results

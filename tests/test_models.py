@@ -21,11 +21,13 @@ from htmnet.models import (
     TransMambaBlock,
 )
 from htmnet.models.decoder import UpsampleBlock
+from htmnet.models.fusion import layerwise_placement
 from htmnet.models.msfm import interleave_channels
 
-VARIANTS = [  # (fusion, bfm.depth or None where the fusion has no bottleneck stack, decoder)
+VARIANTS = [  # (fusion, bfm.depth or None where the fusion has no blocks, decoder)
     (fusion, depth, decoder)
-    for fusion, depth in (("none", None), ("bottleneck", 2), ("bottleneck", 4), ("bottleneck", 6), ("layerwise", None))
+    for fusion, depth in (("none", None), ("bottleneck", 2), ("bottleneck", 4), ("bottleneck", 6), ("layerwise", 4),
+                          ("layerwise", 6))
     for decoder in ("msfm", "plain")
 ]
 
@@ -68,7 +70,7 @@ def test_every_variant_composes_and_trains_one_step(fusion, depth, decoder):
     if fusion == "bottleneck":
         assert len(net.fusion.bottleneck.blocks) == depth
     if fusion == "layerwise":
-        assert [len(stage.blocks) for stage in net.fusion.stages] == [1, 1, 1, 1]
+        assert [len(stage.blocks) for stage in net.fusion.stages] == {4: [1, 1, 1, 1], 6: [1, 1, 2, 2]}[depth]
     assert (net.decoder.msfm is not None) == (decoder == "msfm")
     rgb, depth_map = torch.rand(2, 3, 32, 48), torch.rand(2, 1, 32, 48) + 0.3
     out = net(rgb, depth_map)
@@ -105,7 +107,7 @@ def narrow_net() -> HTMNet:
     """The same architecture at a third of the widths: the size handling at a fraction of the cost."""
     channels = (8, 16, 32, 64)
     encoder = DualBranchEncoder(img_size=(240, 320), channels=channels, swin_num_heads=(1, 2, 4, 8))
-    fusion = BottleneckFusion(channels, depth=1, num_heads=4)
+    fusion = BottleneckFusion(channels, depth=1, head_dim=16)
     return HTMNet(encoder, fusion, FusionDecoder(channels, up_channels=(32, 32, 32, 16))).eval()
 
 
@@ -143,9 +145,6 @@ def test_fusion_and_decoder_parameter_counts_by_hand():
     for depth in (2, 4, 6):
         assert n_params(BottleneckFusion(channels, depth=depth)) == depth * transmamba_block_params(192)
     assert n_params(LayerwiseFusion(channels)) == sum(transmamba_block_params(c) for c in channels)
-    assert n_params(LayerwiseFusion(channels, blocks_per_stage=[1, 1, 2, 1])) == sum(
-        transmamba_block_params(c) * k for c, k in zip(channels, (1, 1, 2, 1))
-    )
     assert n_params(MultiScaleFusionModule(48, 24)) == msfm_params(48)
     assert n_params(UpsampleBlock(224, 128)) == upsample_block_params(224, 128)
     up_path = (
@@ -250,8 +249,10 @@ def test_decoder_without_msfm_feeds_encoder_maps_directly():
 def test_bad_configurations_fail_with_clear_errors():
     with pytest.raises(UserInputError, match=r"encoder.channels must be \(c, 2c, 4c, 8c\)"):
         DualBranchEncoder(channels=(24, 48, 96, 100))
-    with pytest.raises(UserInputError, match="need one entry per stage"):
-        LayerwiseFusion((24, 48, 96, 192), num_heads=(3, 6, 12))
+    with pytest.raises(UserInputError, match=r"bfm.depth must be >= 1"):
+        LayerwiseFusion((24, 48, 96, 192), depth=0)
+    with pytest.raises(UserInputError, match=r"bfm.head_dim=16 must divide every fused width \(here 24\)"):
+        LayerwiseFusion((24, 48, 96, 192), head_dim=16)
     with pytest.raises(UserInputError, match="must divide dim"):
         TransMambaBlock(20, num_heads=8)
     with pytest.raises(UserInputError, match="bfm.depth"):
@@ -307,3 +308,77 @@ def test_inpaint_baseline_fills_holes_and_mask(method):
 def test_inpaint_baseline_rejects_unknown_method():
     with pytest.raises(UserInputError, match="model.method"):
         InpaintBaseline(method="biharmonic")
+
+
+def test_resnet_branch_starts_every_batchnorm_at_one():
+    # TDCNet fills every BN weight with 1 (models/model.py); timm's zero_init_last would start
+    # bn2 of each BasicBlock at 0, so that each block began as the identity.
+    encoder = DualBranchEncoder(img_size=(32, 48), channels=(8, 16, 32, 64), swin_num_heads=(1, 2, 4, 8))
+    norms = [m for m in encoder.resnet.modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    assert len(norms) == 1 + 4 * 2 * 2 + 4  # stem, two per block, a downsample BN per stage (64-wide stem)
+    for norm in norms:
+        assert torch.equal(norm.weight, torch.ones_like(norm.weight))
+        assert torch.equal(norm.bias, torch.zeros_like(norm.bias))
+
+
+@pytest.mark.parametrize("head_dim", [24, 8])
+def test_both_fusions_build_the_same_block_from_the_same_settings(head_dim):
+    # One head width everywhere: heads = C / bfm.head_dim at every stage of both variants, so the
+    # C = 192 block of fusion=bottleneck is the block of fusion=layerwise's stage 4.
+    nets = {}
+    for fusion in ("bottleneck", "layerwise"):
+        overrides = [f"fusion={fusion}", f"bfm.head_dim={head_dim}", "data.image_size=[32,48]"]
+        with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
+            nets[fusion] = instantiate(compose(config_name="train", overrides=overrides).model).fusion
+    bottleneck_block = nets["bottleneck"].bottleneck.blocks[0]
+    layerwise_blocks = [stage.blocks[0] for stage in nets["layerwise"].stages]
+    assert bottleneck_block.attn.num_heads == layerwise_blocks[-1].attn.num_heads == 192 // head_dim
+    assert [block.attn.num_heads for block in layerwise_blocks] == [c // head_dim for c in (24, 48, 96, 192)]
+    assert bottleneck_block.attn.head_dim == head_dim
+    layerwise_blocks[-1].load_state_dict(bottleneck_block.state_dict())
+    tokens = torch.randn(2, 12, 192)
+    with torch.no_grad():
+        torch.testing.assert_close(layerwise_blocks[-1].eval()(tokens), bottleneck_block.eval()(tokens))
+
+
+@pytest.mark.parametrize("decoder", ["msfm", "plain"])
+def test_decoder_tdcnet_bn_eps_setting(decoder):
+    def eps_of(overrides: list[str]) -> dict[str, float]:
+        with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
+            net = instantiate(compose(config_name="train", overrides=[f"decoder={decoder}", *overrides]).decoder)
+        return {name: m.eps for name, m in net.named_modules() if isinstance(m, torch.nn.BatchNorm2d)}
+
+    standard, tdcnet = eps_of([]), eps_of(["decoder.tdcnet_bn_eps=true"])
+    assert set(standard.values()) == {1e-5}
+    # TDCNet's BatchNorm2d(c, c): eps = c after each ConvTranspose2d (128, 128, 128, 64) and in the head.
+    changed = {name: eps for name, eps in tdcnet.items() if eps != 1e-5}
+    assert changed == {"up1.upsample.1": 128.0, "up2.upsample.1": 128.0, "up3.upsample.1": 128.0,
+                       "up4.upsample.1": 64.0, "head.1": 64.0}
+    # With eps = c a unit-variance input leaves the BN scaled by 1 / sqrt(1 + c).
+    norm = UpsampleBlock(16, 8, tdcnet_bn_eps=True).upsample[1].train()
+    x = torch.randn(64, 8, 4, 4)
+    torch.testing.assert_close(norm(x).std(), x.std() / (1 + 8) ** 0.5, rtol=2e-2, atol=0)
+
+
+def test_bfm_depth_counts_the_blocks_of_both_fusions():
+    # `python train.py fusion=layerwise bfm.depth=N`: N blocks spread over the stages deepest-first.
+    block = {c: transmamba_block_params(c) for c in (24, 48, 96, 192)}
+    expected_layerwise = {
+        2: block[96] + block[192],  # stages 1-2 add their maps
+        4: sum(block.values()),  # the paper's LWF, one block per stage
+        6: block[24] + block[48] + 2 * block[96] + 2 * block[192],
+    }
+    for depth, expected in expected_layerwise.items():
+        with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
+            layerwise = compose(config_name="train", overrides=["fusion=layerwise", f"bfm.depth={depth}"]).fusion
+            bottleneck = compose(config_name="train", overrides=["fusion=bottleneck", f"bfm.depth={depth}"]).fusion
+        assert n_params(instantiate(layerwise)) == expected, depth
+        assert n_params(instantiate(bottleneck)) == depth * block[192], depth
+    with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
+        default = instantiate(compose(config_name="train", overrides=["fusion=layerwise"]).fusion)
+    assert default.blocks_per_stage == (1, 1, 1, 1)
+    two = LayerwiseFusion((24, 48, 96, 192), depth=2)
+    features = [torch.randn(1, c, 4, 4) for c in (24, 48, 96, 192)]
+    out = two(features, features)
+    assert torch.equal(out[0], 2 * features[0]) and torch.equal(out[1], 2 * features[1])
+    assert layerwise_placement(9, 4) == (2, 2, 2, 3) and layerwise_placement(1, 4) == (0, 0, 0, 1)

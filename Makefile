@@ -5,7 +5,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: install train test bench clean-venv
+.PHONY: install libusb train test bench clean-venv
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -13,7 +13,15 @@ $(BIN)/.installed: pyproject.toml
 	$(BIN)/pip install -e ".[dev]"
 	touch $@
 
-install: $(BIN)/.installed
+install: libusb $(BIN)/.installed
+
+# pyrealsense2 (the camera extra, which dev includes) loads the system library libusb-1.0:
+# install the Debian package when it is missing (as root, else through sudo); quick when present.
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+libusb:
+	@{ ldconfig -p 2>/dev/null || /sbin/ldconfig -p; } | grep -q 'libusb-1\.0\.so\.0' || { \
+		echo "installing libusb-1.0-0 (the system library pyrealsense2 needs)"; \
+		$(SUDO) apt-get update -qq && $(SUDO) apt-get install -y -qq libusb-1.0-0; }
 
 train: install
 	$(BIN)/python train.py $(ARGS)

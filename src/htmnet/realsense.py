@@ -1,0 +1,358 @@
+"""Intel RealSense frames through pyrealsense2: a live camera or a recording (``.db3`` / ``.bag``).
+
+:class:`RealSenseCamera` and :class:`RealSenseRecording` are iterables of
+:class:`htmnet.frames.CameraFrame`, opened with ``with``. They do once the four things that
+hand-written capture code gets wrong:
+
+* depth in metres is the z16 value times the device's own depth units
+  (``depth_frame.get_units()``: 0.001 m on the D400 series, 0.00025 m on the L515), never a
+  hard-coded 1000;
+* depth is registered to the colour image with ``rs.align(rs.stream.color)``, so that
+  ``frame.depth[v, u]`` is the depth of ``frame.rgb[v, u]``;
+* the intrinsics are the colour stream's, the pixel grid the aligned depth lies on (the depth
+  stream's own intrinsics belong to the unaligned image);
+* a recording is played back not in real time (set before the pipeline starts), so that no
+  frame is dropped however slow the network is.
+
+pyrealsense2 is the ``camera`` extra (``pip install -e ".[camera]"``) and needs the system
+library libusb-1.0 (Debian package ``libusb-1.0-0``); it is imported when a source is opened,
+and its absence is one :class:`~htmnet.errors.UserInputError` line saying what to install.
+librealsense 2.59's recorder writes rosbag2 ``.db3`` files; older versions wrote ROS1 ``.bag``
+files, which 2.59 still plays.
+"""
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from htmnet.errors import UserInputError
+from htmnet.frames import CameraFrame
+from htmnet.intrinsics import camera_matrix
+
+log = logging.getLogger("htmnet")
+
+CAMERA_EXTRA = 'pip install -e ".[camera]"'
+LIBUSB_PACKAGE = "libusb-1.0-0"
+COLOR_TO_RGB = {
+    "rgb8": None,
+    "bgr8": cv2.COLOR_BGR2RGB,
+    "rgba8": cv2.COLOR_RGBA2RGB,
+    "bgra8": cv2.COLOR_BGRA2RGB,
+    "yuyv": cv2.COLOR_YUV2RGB_YUYV,
+}
+"""Colour formats a source reads (the ``rs.format`` name) and their OpenCV conversion to RGB."""
+
+
+class CameraStoppedError(UserInputError):
+    """A live camera stopped delivering frames (unplugged, or its USB link failed)."""
+
+
+def import_pyrealsense2():
+    """``pyrealsense2``, or one line naming what to install: the extra, or the libusb package."""
+    try:
+        import pyrealsense2
+    except ImportError as error:
+        if "libusb" in str(error):
+            raise UserInputError(
+                f"pyrealsense2 cannot load the system library libusb-1.0 ({error}); install the Debian package "
+                f"{LIBUSB_PACKAGE}: apt-get install -y {LIBUSB_PACKAGE} (`make install` does it)"
+            ) from error
+        raise UserInputError(
+            f"RealSense cameras and recordings need pyrealsense2, the camera extra: {CAMERA_EXTRA}"
+        ) from error
+    return pyrealsense2
+
+
+def _reason(error: RuntimeError) -> str:
+    """The useful part of a librealsense error ("... was invalid, Reason: <this>")."""
+    text = str(error)
+    return text.split("Reason: ", 1)[-1]
+
+
+class RealSenseSource:
+    """A running RealSense pipeline with depth and colour, aligned to colour (see the module).
+
+    Subclasses say which device to open (:meth:`_configure`) and how the stream ends
+    (:meth:`_next_frameset`). Use as ``with source: for frame in source: ...``.
+
+    Attributes (once open):
+        description: the device or file, for messages.
+        fps: the colour stream's frame rate.
+        depth_units: metres per z16 step of the depth stream.
+    """
+
+    def __init__(self, timeout_s: float = 5.0) -> None:
+        if not timeout_s > 0:
+            raise UserInputError(f"timeout_s must be > 0 seconds, got {timeout_s}")
+        self.timeout_s = float(timeout_s)
+        self.description = type(self).__name__
+        self.fps = 0
+        self.depth_units = 0.0
+        self._rs = None
+        self._pipeline = None
+        self._align = None
+
+    def _configure(self, rs, pipeline, config) -> None:
+        raise NotImplementedError
+
+    def _next_frameset(self):
+        """The next frameset, or ``None`` at the end of the stream."""
+        raise NotImplementedError
+
+    def __enter__(self) -> "RealSenseSource":
+        self.open()
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.close()
+
+    def open(self) -> None:
+        """Start the pipeline; refuses a device or file without a z16 depth and a readable colour stream."""
+        rs = self._rs = import_pyrealsense2()
+        pipeline, config = rs.pipeline(), rs.config()
+        self._configure(rs, pipeline, config)
+        try:
+            profile = pipeline.start(config)
+        except RuntimeError as error:
+            raise UserInputError(f"{self.description}: cannot start streaming: {_reason(error)}") from error
+        self._pipeline = pipeline
+        try:
+            self._check_streams(rs, profile)
+        except UserInputError:
+            self.close()
+            raise
+        self._align = rs.align(rs.stream.color)
+        self._started(profile)
+
+    def _check_streams(self, rs, profile) -> None:
+        streams = {s.stream_type(): s.as_video_stream_profile() for s in profile.get_streams() if s.is_video_stream_profile()}
+        held = ", ".join(sorted(str(kind).split(".")[-1] for kind in streams)) or "no video stream"
+        for kind, name in ((rs.stream.depth, "depth"), (rs.stream.color, "colour")):
+            if kind not in streams:
+                raise UserInputError(
+                    f"{self.description}: no {name} stream (it holds: {held}); record / stream depth and colour together"
+                )
+        depth, color = streams[rs.stream.depth], streams[rs.stream.color]
+        if depth.format() != rs.format.z16:
+            raise UserInputError(f"{self.description}: depth stream is {depth.format()}, expected z16")
+        color_format = str(color.format()).split(".")[-1]
+        if color_format not in COLOR_TO_RGB:
+            raise UserInputError(
+                f"{self.description}: colour stream is {color_format}; readable: {', '.join(COLOR_TO_RGB)}"
+            )
+        self.fps = color.fps()
+        self.depth_units = profile.get_device().first_depth_sensor().get_depth_scale()
+        log.info(
+            "%s: depth %dx%d z16 x %.6g m, colour %dx%d %s at %d fps; depth aligned to colour",
+            self.description, depth.width(), depth.height(), self.depth_units, color.width(), color.height(),
+            color_format, self.fps,
+        )
+
+    def _started(self, profile) -> None:
+        """Hook run once the pipeline streams (a recording switches off real-time playback)."""
+
+    def close(self) -> None:
+        if self._pipeline is not None:
+            pipeline, self._pipeline = self._pipeline, None
+            pipeline.stop()
+
+    def __iter__(self) -> Iterator[CameraFrame]:
+        if self._pipeline is None:
+            raise RuntimeError(f"{self.description} is not open: iterate inside `with source:`")
+        return self._frames()
+
+    def _frames(self) -> Iterator[CameraFrame]:
+        """Wait for each frameset, align it to colour and copy it out of librealsense's buffers."""
+        while (frameset := self._next_frameset()) is not None:
+            aligned = self._align.process(frameset)
+            depth_frame, color_frame = aligned.get_depth_frame(), aligned.get_color_frame()
+            if depth_frame and color_frame:  # a frameset can lack one stream while the other starts
+                yield self._camera_frame(depth_frame, color_frame, frameset.get_timestamp())
+
+    def _camera_frame(self, depth_frame, color_frame, timestamp_ms: float) -> CameraFrame:
+        depth = np.asanyarray(depth_frame.get_data()).astype(np.float32) * np.float32(depth_frame.get_units())
+        color = np.asanyarray(color_frame.get_data())
+        conversion = COLOR_TO_RGB[str(color_frame.get_profile().format()).split(".")[-1]]
+        rgb = color.copy() if conversion is None else cv2.cvtColor(color, conversion)
+        k = color_frame.get_profile().as_video_stream_profile().get_intrinsics()
+        return CameraFrame(
+            rgb=rgb,
+            depth=depth,
+            intrinsics=camera_matrix(k.fx, k.fy, k.ppx, k.ppy),
+            timestamp_ms=float(timestamp_ms),
+            number=int(depth_frame.get_frame_number()),
+        )
+
+
+class RealSenseCamera(RealSenseSource):
+    """A live RealSense camera (D400 series, L515), depth z16 and colour rgb8.
+
+    Args:
+        serial: the camera's serial number (``rs-enumerate-devices`` lists it); ``None``: the
+            first camera connected.
+        color_size, depth_size: ``(H, W)`` of each stream; ``None``: the camera's default mode.
+        fps: frames per second of both streams.
+        timeout_s: a camera that sends no frame for this long has stopped (unplugged).
+    """
+
+    def __init__(
+        self,
+        serial: str | None = None,
+        color_size: Sequence[int] | None = None,
+        depth_size: Sequence[int] | None = None,
+        fps: int = 30,
+        timeout_s: float = 5.0,
+    ) -> None:
+        super().__init__(timeout_s)
+        for key, size in (("color_size", color_size), ("depth_size", depth_size)):
+            if size is not None and (len(size) != 2 or min(int(s) for s in size) < 1):
+                raise UserInputError(f"camera.{key} must be [H, W] in pixels or null, got {list(size)}")
+        self.serial = None if serial is None else str(serial)
+        self.color_size = color_size
+        self.depth_size = depth_size
+        self.fps_wanted = int(fps)
+        self.description = "RealSense camera"
+
+    def _configure(self, rs, pipeline, config) -> None:
+        devices = {d.get_info(rs.camera_info.serial_number): d for d in rs.context().query_devices()}
+        if not devices:
+            raise UserInputError(
+                "no RealSense camera connected: plug a D400-series or L515 camera into a USB 3 port "
+                "(`rs-enumerate-devices` lists what librealsense sees), or play a recording with recording=FILE.db3"
+            )
+        if self.serial is not None and self.serial not in devices:
+            raise UserInputError(f"camera.serial={self.serial}: no such camera connected; connected: {', '.join(devices)}")
+        serial = self.serial or next(iter(devices))
+        self.description = f"RealSense {devices[serial].get_info(rs.camera_info.name)} (serial {serial})"
+        config.enable_device(serial)
+        for stream, fmt, size in (
+            (rs.stream.depth, rs.format.z16, self.depth_size),
+            (rs.stream.color, rs.format.rgb8, self.color_size),
+        ):
+            if size is None:
+                config.enable_stream(stream, fmt, self.fps_wanted)
+            else:
+                config.enable_stream(stream, int(size[1]), int(size[0]), fmt, self.fps_wanted)
+        if not config.can_resolve(rs.pipeline_wrapper(pipeline)):
+            raise UserInputError(
+                f"{self.description} has no mode with depth {self.depth_size or 'default'} and colour "
+                f"{self.color_size or 'default'} ([H, W]) at {self.fps_wanted} fps; `rs-enumerate-devices` lists its modes"
+            )
+
+    def _next_frameset(self):
+        try:
+            ok, frameset = self._pipeline.try_wait_for_frames(int(self.timeout_s * 1000))
+        except RuntimeError as error:
+            raise CameraStoppedError(f"{self.description} stopped streaming: {_reason(error)}") from error
+        if not ok:
+            raise CameraStoppedError(
+                f"{self.description} sent no frame for {self.timeout_s:g} s: unplugged, or its USB link failed"
+            )
+        return frameset
+
+
+class RealSenseRecording(RealSenseSource):
+    """A RealSense recording played back frame by frame, none dropped: a ``.db3`` or ``.bag`` file.
+
+    librealsense 2.59's non-real-time playback still reads ahead of a slow consumer, and the
+    framesets waiting in the pipeline then lose their content (measured here: four framesets
+    that all held the last frame). So a reader thread takes each frameset the moment it
+    arrives, aligns and copies it, and pauses the playback while :attr:`READ_AHEAD` copied
+    frames wait for the consumer.
+
+    Args:
+        path: the recording.
+        timeout_s: playback that delivers no frame for this long, without reaching the end, is
+            an error.
+    """
+
+    POLL_S = 0.05
+    READ_AHEAD = 4
+
+    def __init__(self, path: str | Path, timeout_s: float = 5.0) -> None:
+        super().__init__(timeout_s)
+        self.path = Path(path)
+        self.description = f"recording {self.path}"
+        self._playback = None
+        self._queue: queue.Queue = queue.Queue()
+        self._reader: threading.Thread | None = None
+        self._closing = threading.Event()
+
+    def _configure(self, rs, pipeline, config) -> None:
+        if not self.path.is_file():
+            raise FileNotFoundError(f"recording={self.path}: file not found")
+        config.enable_device_from_file(str(self.path), repeat_playback=False)
+        try:
+            resolved = config.resolve(rs.pipeline_wrapper(pipeline))
+        except RuntimeError as error:
+            raise UserInputError(
+                f"recording={self.path}: not a RealSense recording that librealsense {rs.__version__} reads "
+                f"(a .db3 from its recorder, or an older .bag): {_reason(error)}"
+            ) from error
+        resolved.get_device().as_playback().set_real_time(False)  # before start: the first frames too
+
+    def _started(self, profile) -> None:
+        self._playback = profile.get_device().as_playback()
+        self._playback.set_real_time(False)
+        self._closing.clear()
+        self._reader = threading.Thread(target=self._read, name=f"htmnet-{self.path.name}", daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        """The reader thread: every frame into the queue, then ``None``; an error is queued too."""
+        try:
+            for frame in self._frames():
+                self._queue.put(frame)
+                if self._queue.qsize() >= self.READ_AHEAD:
+                    self._playback.pause()
+                if self._closing.is_set():
+                    break
+        except Exception as error:  # handed to the consumer, raised there
+            self._queue.put(error)
+        self._queue.put(None)
+
+    def __iter__(self) -> Iterator[CameraFrame]:
+        if self._reader is None:
+            raise RuntimeError(f"{self.description} is not open: iterate inside `with source:`")
+        return self._consume()
+
+    def _consume(self) -> Iterator[CameraFrame]:
+        while (item := self._queue.get()) is not None:
+            if self._queue.qsize() < self.READ_AHEAD and self._playback.current_status() == self._rs.playback_status.paused:
+                self._playback.resume()
+            if isinstance(item, Exception):
+                raise item
+            yield item
+
+    def _next_frameset(self):
+        rs = self._rs
+        waited = 0.0
+        while waited < self.timeout_s and not self._closing.is_set():
+            ok, frameset = self._pipeline.try_wait_for_frames(int(self.POLL_S * 1000))
+            if ok:
+                return frameset
+            status = self._playback.current_status()
+            if status == rs.playback_status.stopped:
+                ok, frameset = self._pipeline.try_wait_for_frames(int(self.POLL_S * 1000))  # the last one in flight
+                return frameset if ok else None
+            if status != rs.playback_status.paused:  # paused: waiting for the consumer, not stalled
+                waited += self.POLL_S
+        if self._closing.is_set():
+            return None
+        raise UserInputError(f"{self.description}: playback delivered no frame for {self.timeout_s:g} s before its end")
+
+    def close(self) -> None:
+        if self._reader is not None:
+            self._closing.set()
+            if self._playback.current_status() == self._rs.playback_status.paused:
+                self._playback.resume()
+            self._reader.join()
+            self._reader = None
+            self._queue = queue.Queue()
+        super().close()

@@ -1,19 +1,33 @@
 """Complete the depth of camera frames with a trained checkpoint.
 
 ``python predict.py ckpt_path=CKPT rgb=RGB depth=DEPTH [mask=MASK] [gt=GT] [intrinsics=...] out_dir=DIR``:
-one frame (files) or many (folders / globs, paired by frame number); see conf/predict.yaml
-and the README ("Using a trained model").
+one frame (files) or many (folders / globs, paired by frame number);
+``python predict.py ckpt_path=CKPT camera=realsense`` or ``recording=FILE.db3``: a RealSense
+stream. See conf/predict.yaml and the README ("Using a trained model").
 """
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
+from htmnet.errors import UserInputError
 from htmnet.inference import predict_files
 from htmnet.pipeline import run_cli
+
+STREAM_SETTINGS = {"camera": None, "recording": None, "skip_frames": None, "every": 1, "max_frames": None,
+                   "duration": None, "video": True}
+"""The settings of a RealSense stream, at their defaults."""
 
 
 def predict(cfg: DictConfig) -> dict[str, int]:
     options = OmegaConf.to_container(cfg, resolve=True)
     del options["task_name"]
+    stream = {key: options.pop(key, default) for key, default in STREAM_SETTINGS.items()}
+    if stream["camera"] is not None or stream["recording"] is not None:
+        from htmnet.stream import predict_stream
+
+        return predict_stream(**stream, **options)
+    changed = [key for key, default in STREAM_SETTINGS.items() if stream[key] != default]
+    if changed:
+        raise UserInputError(f"{changed[0]}= applies to a RealSense stream: add camera=realsense or recording=FILE")
     return predict_files(**options)
 
 

@@ -3,6 +3,7 @@
 # frame number (the first run of digits in the file name). See the README ("Using a trained model").
 defaults:
   - hydra: default
+  - camera: null       # camera=realsense: a live RealSense camera (conf/camera/realsense.yaml)
   - override hydra/job_logging: stdout
   - _self_
 
@@ -20,6 +21,17 @@ intrinsics_size: null  # [H, W] the intrinsics belong to, when not the frame's o
 image_size: null       # [H, W] to run the network at; null = the checkpoint's data.image_size
 device: cpu            # cpu | cuda | cuda:N | auto
 batch_size: 1          # frames per forward pass
+keep_valid: false      # true: the sensor's reading where it has one (outside the mask, when given), the network's elsewhere
+
+# A RealSense stream instead of files: camera=realsense (live) or recording=FILE (.db3 / .bag).
+# Depth units, alignment to colour and the colour intrinsics (.ply) come from the device; mask=
+# is then one mask for every frame. Outputs: per frame as above, frames.csv and completed.mp4.
+recording: null        # a RealSense recording: .db3 (librealsense 2.59's recorder) or .bag (older versions)
+skip_frames: null      # frames dropped at the start (auto-exposure settling); null = 30 from a camera, 0 from a recording
+every: 1               # complete one frame in every N
+max_frames: null       # stop after this many completed frames
+duration: null         # stop after this many seconds of the stream
+video: true            # write completed.mp4 of the panels rgb | raw | completed | change
 out_dir: outputs/predict/${now:%Y-%m-%d_%H-%M-%S}
 
 # Nothing but the predictions is written: no .hydra/ folder and no log file (logs go to the

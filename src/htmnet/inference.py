@@ -31,7 +31,7 @@ import logging
 import os
 import re
 import warnings
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 
 import cv2
@@ -41,7 +41,9 @@ from torch import nn
 
 from htmnet.data.io import read_depth_any, read_mask, read_rgb
 from htmnet.data.transforms import valid_depth
+from htmnet.domain import DomainWatch, TrainingDomain
 from htmnet.errors import UserInputError
+from htmnet.frames import CameraFrame, CompletedFrame
 from htmnet.intrinsics import parse_intrinsics
 from htmnet.module import DepthCompletionModule
 from htmnet.pointcloud import depth_to_points, write_ply
@@ -104,6 +106,7 @@ class DepthCompleter:
         self.image_size = (int(image_size[0]), int(image_size[1]))
         self.depth_min = float(depth_min)
         self.depth_max = float(depth_max)
+        self.domain = TrainingDomain(self.image_size, self.depth_min, self.depth_max)
 
     @classmethod
     def from_checkpoint(
@@ -211,6 +214,7 @@ class DepthCompleter:
         rgbs: Sequence[np.ndarray],
         depths: Sequence[np.ndarray],
         masks: Sequence[np.ndarray] | None = None,
+        keep_valid: bool = False,
     ) -> list[np.ndarray]:
         """Complete several frames in one forward pass; each may have its own resolution.
 
@@ -218,6 +222,8 @@ class DepthCompleter:
             rgbs: ``(H_i, W_i, 3)`` uint8 RGB images.
             depths: ``(H_i, W_i)`` float depth in metres (0 / NaN = no reading).
             masks: optional ``(H_i, W_i)`` object masks (bool or 0/1), one per frame.
+            keep_valid: return the sensor's reading where it has one and (with masks) outside
+                the object mask, the network's depth elsewhere (:func:`keep_valid_readings`).
 
         Returns:
             one ``(H_i, W_i)`` float32 completed depth in metres per frame.
@@ -240,15 +246,52 @@ class DepthCompleter:
             [c[0] for c in checked], [c[1] for c in checked], None if masks is None else [c[2] for c in checked]
         )
         pred = self.net(rgb_t, depth_t, mask_t)[:, 0].float().cpu().numpy()
-        return [
+        completed = [
             cv2.resize(p, (depth.shape[1], depth.shape[0]), interpolation=cv2.INTER_LINEAR)
             if p.shape != depth.shape else p
             for p, depth in zip(pred, depths)
         ]
+        if not keep_valid:
+            return completed
+        return [keep_valid_readings(c[1], p, c[2]) for c, p in zip(checked, completed)]
 
-    def complete(self, rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+    def complete(
+        self, rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray | None = None, keep_valid: bool = False
+    ) -> np.ndarray:
         """Complete one frame: ``(H, W, 3)`` uint8 RGB + ``(H, W)`` metres -> ``(H, W)`` float32 metres."""
-        return self.complete_batch([rgb], [depth], None if mask is None else [mask])[0]
+        return self.complete_batch([rgb], [depth], None if mask is None else [mask], keep_valid)[0]
+
+    def complete_frame(
+        self, frame: CameraFrame, mask: np.ndarray | None = None, keep_valid: bool = False
+    ) -> CompletedFrame:
+        """Complete one :class:`~htmnet.frames.CameraFrame` (``mask``: an object mask of its size)."""
+        completed = self.complete(frame.rgb, frame.depth, mask, keep_valid)
+        return CompletedFrame(
+            rgb=frame.rgb,
+            raw=np.where(np.isfinite(frame.depth), frame.depth, 0).astype(np.float32),
+            completed=completed,
+            intrinsics=frame.intrinsics,
+            timestamp_ms=frame.timestamp_ms,
+            number=frame.number,
+        )
+
+    def stream(
+        self, frames: Iterable[CameraFrame], mask: np.ndarray | None = None, keep_valid: bool = False
+    ) -> Iterator[CompletedFrame]:
+        """Complete a stream of frames as they come: a RealSense camera or recording
+        (:mod:`htmnet.realsense`) or any iterable of :class:`~htmnet.frames.CameraFrame`.
+
+        ``mask`` is one object mask applied to every frame. Frames unlike the training data are
+        warned about once per kind (:class:`htmnet.domain.DomainWatch`)::
+
+            with RealSenseCamera() as camera:
+                for frame in htmnet.load("last.ckpt").stream(camera):
+                    frame.completed, frame.intrinsics, frame.timestamp_ms
+        """
+        watch = DomainWatch(self.domain)
+        for frame in frames:
+            watch.check(frame.depth, f"frame {frame.number}")
+            yield self.complete_frame(frame, mask, keep_valid)
 
     def export_onnx(self, path: str | Path, dynamic_batch: bool = False, optimize: bool = True) -> Path:
         """Export the network at the working size to ONNX: inputs ``rgb``, ``depth``; output ``depth_completed``.
@@ -300,6 +343,15 @@ class DepthCompleter:
         (onnx_pred,) = session.run(None, {"rgb": rgb.cpu().numpy(), "depth": depth.cpu().numpy()})
         torch_pred = self.net(rgb.to(self.device), depth.to(self.device)).float().cpu().numpy()
         return float(np.abs(onnx_pred - torch_pred).max())
+
+
+def keep_valid_readings(raw: np.ndarray, completed: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+    """The sensor's ``raw`` depth where it has a reading (> 0) and lies outside the object ``mask``
+    (when given), ``completed`` elsewhere: completion only fills holes and the objects."""
+    keep = raw > 0
+    if mask is not None:
+        keep &= ~mask.astype(bool)
+    return np.where(keep, raw, completed).astype(np.float32)
 
 
 def load(ckpt_path: str | Path, device: str | torch.device = "cpu", image_size: Sequence[int] | None = None) -> DepthCompleter:
@@ -479,19 +531,20 @@ def depth_to_png_mm(depth: np.ndarray) -> np.ndarray:
     return np.clip(np.round(depth * PNG_DEPTH_SCALE), 0, np.iinfo(np.uint16).max).astype(np.uint16)
 
 
-def write_frame_outputs(out_dir: Path, frame: FrameData, pred: np.ndarray, intrinsics: np.ndarray | None) -> list[Path]:
+def write_frame_outputs(
+    out_dir: Path, stem: str, rgb: np.ndarray, pred: np.ndarray, panel: np.ndarray, intrinsics: np.ndarray | None
+) -> list[Path]:
     """Write ``<stem>_depth.png`` (uint16 mm), ``<stem>_depth.npy`` (float32 m), ``<stem>_panel.png``
-    and, with intrinsics, ``<stem>.ply``; each under a temporary name, then moved into place."""
-    stem = frame.files.stem
+    (the RGB ``panel``) and, with intrinsics, ``<stem>.ply`` (coloured by ``rgb``); each under a
+    temporary name, then moved into place."""
     written = [out_dir / f"{stem}_depth.png", out_dir / f"{stem}_depth.npy", out_dir / f"{stem}_panel.png"]
     _replace_with(written[0], _png_bytes(depth_to_png_mm(pred)))
     buffer = io.BytesIO()
     np.save(buffer, pred.astype(np.float32))
     _replace_with(written[1], buffer.getvalue())
-    panel = depth_panel(frame.rgb, frame.depth, pred, frame.gt)
     _replace_with(written[2], _png_bytes(cv2.cvtColor(panel, cv2.COLOR_RGB2BGR)))
     if intrinsics is not None:
-        points, colors = depth_to_points(pred, intrinsics, frame.rgb)
+        points, colors = depth_to_points(pred, intrinsics, rgb)
         written.append(write_ply(out_dir / f"{stem}.ply", points, colors))
     return written
 
@@ -509,13 +562,15 @@ def predict_files(
     image_size: Sequence[int] | None = None,
     device: str = "cpu",
     batch_size: int = 1,
+    keep_valid: bool = False,
 ) -> dict[str, int]:
     """``predict.py``: complete every frame named by ``rgb``/``depth`` and write its outputs to ``out_dir``.
 
     Everything is checked first — the settings, the checkpoint, every frame's files and, with
     intrinsics, their fit to every frame — so that a bad input stops the run before anything is
-    written. See :func:`pair_frame_files` for folders / globs and :func:`write_frame_outputs` for
-    the files. Returns ``{"frames": count}``.
+    written; frames unlike the training data are warned about then (:class:`DomainWatch`). See
+    :func:`pair_frame_files` for folders / globs, :meth:`DepthCompleter.complete_batch` for
+    ``keep_valid`` and :func:`write_frame_outputs` for the files. Returns ``{"frames": count}``.
     """
     for key, value in (("ckpt_path", ckpt_path), ("rgb", rgb), ("depth", depth)):
         if value is None:
@@ -531,8 +586,10 @@ def predict_files(
         duplicate = next(stem for stem in stems if stems.count(stem) > 1)
         raise UserInputError(f"rgb={rgb}: two frames are named {duplicate!r}; their outputs would overwrite each other")
     completer = DepthCompleter.from_checkpoint(ckpt_path, device=device, image_size=image_size)
+    watch = DomainWatch(completer.domain)
     for files in frames:
         frame = read_frame(completer, files, depth_scale)
+        watch.check(frame.depth, str(files.depth))
         if camera is not None:
             camera.for_size(frame.depth.shape)
 
@@ -545,10 +602,11 @@ def predict_files(
         for start in range(0, len(frames), int(batch_size)):
             batch = [read_frame(completer, files, depth_scale) for files in frames[start : start + int(batch_size)]]
             masks = None if batch[0].mask is None else [f.mask for f in batch]
-            preds = completer.complete_batch([f.rgb for f in batch], [f.depth for f in batch], masks)
+            preds = completer.complete_batch([f.rgb for f in batch], [f.depth for f in batch], masks, keep_valid)
             for frame, pred in zip(batch, preds):
                 matrix = None if camera is None else camera.for_size(pred.shape)
-                write_frame_outputs(out, frame, pred, matrix)
+                panel = depth_panel(frame.rgb, frame.depth, pred, frame.gt)
+                write_frame_outputs(out, frame.files.stem, frame.rgb, pred, panel, matrix)
             progress.advance(task, len(batch))
     log.info("completed %d frame(s) at %dx%d; outputs in %s", len(frames), *completer.image_size[::-1], out)
     return {"frames": len(frames)}

@@ -1,7 +1,9 @@
 """Pictures of depth maps: colour-mapped depth, relative error maps and side-by-side panels.
 
 Used by the validation image logger and by ``predict.py``. The error map is the paper's
-``|d - d*| / d*`` (Sec. IV-C), shown on valid ground-truth pixels only.
+``|d - d*| / d*`` (Sec. IV-C), shown on valid ground-truth pixels only. The change map shows
+what the network did to the sensor's depth: the same relative difference, to the raw reading,
+where there was one, and the filled holes in one flat colour.
 """
 from __future__ import annotations
 
@@ -29,6 +31,18 @@ def relative_error_map(pred: np.ndarray, gt: np.ndarray, max_error: float = 0.1)
     return rgb
 
 
+FILLED_COLOR = (0, 255, 255)
+"""Colour of the change map's pixels where the sensor had no reading and the network filled one (cyan)."""
+
+
+def change_map(raw: np.ndarray, pred: np.ndarray, max_change: float = 0.1) -> np.ndarray:
+    """What completion changed, (H, W, 3) uint8: ``|d - raw| / raw`` where the sensor had a reading
+    (saturating at ``max_change``), :data:`FILLED_COLOR` where it had none and ``pred`` > 0."""
+    out = relative_error_map(pred, raw, max_error=max_change)
+    out[~(raw > 0) & (pred > 0)] = FILLED_COLOR
+    return out
+
+
 def depth_range(*maps: np.ndarray) -> tuple[float, float]:
     """A shared colour scale for several depth maps: the 1st..99th percentile of their valid pixels."""
     values = np.concatenate([m[m > 0].ravel() for m in maps])
@@ -54,11 +68,13 @@ def depth_panel(
     raw: np.ndarray,
     pred: np.ndarray,
     gt: np.ndarray | None = None,
+    change: bool = False,
 ) -> np.ndarray:
-    """One row: input RGB | raw depth | completed depth [| ground truth | relative error].
+    """One row: input RGB | raw depth | completed depth [| ground truth | relative error] [| change].
 
     Args:
         rgb: (H, W, 3) uint8 RGB. raw, pred, gt: (H, W) metres, 0 = no depth.
+        change: add the :func:`change_map` of ``pred`` against ``raw``.
     """
     maps = [raw, pred] + ([gt] if gt is not None else [])
     vmin, vmax = depth_range(*maps)
@@ -70,4 +86,6 @@ def depth_panel(
     if gt is not None:
         tiles.append(label(colorize_depth(gt, vmin, vmax), "ground truth"))
         tiles.append(label(relative_error_map(pred, gt), "|d-d*|/d*"))
+    if change:
+        tiles.append(label(change_map(raw, pred), "change"))
     return np.concatenate(tiles, axis=1)

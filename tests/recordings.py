@@ -37,9 +37,9 @@ class RecordingSpec:
         return 0.5 + 0.125 * n
 
     def rgb(self, n: int) -> np.ndarray:
-        """Frame ``n``'s colour image: solid (20 n, 255 - 20 n, 128), with a white square at the centre."""
+        """Frame ``n``'s colour image: solid (20 n, 255 - 20 n, 128) mod 256, with a white square at the centre."""
         image = np.empty(self.color_size + (3,), np.uint8)
-        image[:] = (20 * n, 255 - 20 * n, 128)
+        image[:] = ((20 * n) % 256, (255 - 20 * n) % 256, 128)
         h, w = self.color_size
         image[h // 3 : 2 * h // 3, w // 3 : 2 * w // 3] = 255
         return image

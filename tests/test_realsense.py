@@ -370,3 +370,22 @@ def test_panel_video_pads_odd_sizes_and_counts_frames(tmp_path):
         assert read[1].shape == (16, 22, 3)
         means.append(read[1][:15, :21].mean())
     assert means == pytest.approx([0, 120, 240], abs=6)
+
+
+def test_predict_ctrl_c_ends_a_stream_with_its_summary(recordings, smoke_checkpoint, tmp_path, monkeypatch, capsys,
+                                                       htmnet_log):
+    import htmnet.stream
+
+    real_select = htmnet.stream.select_frames
+
+    def interrupted_after_one(*args, **kwargs):
+        frames = real_select(*args, **kwargs)
+        yield next(frames)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(htmnet.stream, "select_frames", interrupted_after_one)
+    status, stderr = _run_predict(monkeypatch, capsys, f"ckpt_path={smoke_checkpoint}",
+                                  f"recording={recordings['d435'][0]}", f"out_dir={tmp_path / 'out'}")
+    assert status == 0, stderr
+    assert any(r.getMessage().startswith("completed 1 frame(s) of recording") for r in htmnet_log.records)
+    assert cv2.VideoCapture(str(tmp_path / "out" / "completed.mp4")).get(cv2.CAP_PROP_FRAME_COUNT) == 1

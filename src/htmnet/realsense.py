@@ -323,12 +323,23 @@ class RealSenseRecording(RealSenseSource):
         return self._consume()
 
     def _consume(self) -> Iterator[CameraFrame]:
-        while (item := self._queue.get()) is not None:
-            if self._queue.qsize() < self.READ_AHEAD and self._playback.current_status() == self._rs.playback_status.paused:
-                self._playback.resume()
+        while True:
+            try:
+                item = self._queue.get(timeout=self.POLL_S)
+            except queue.Empty:  # the reader may have paused just after the queue was emptied
+                self._resume()
+                continue
+            if item is None:
+                return
+            if self._queue.qsize() < self.READ_AHEAD:
+                self._resume()
             if isinstance(item, Exception):
                 raise item
             yield item
+
+    def _resume(self) -> None:
+        if self._playback.current_status() == self._rs.playback_status.paused:
+            self._playback.resume()
 
     def _next_frameset(self):
         rs = self._rs
@@ -350,8 +361,7 @@ class RealSenseRecording(RealSenseSource):
     def close(self) -> None:
         if self._reader is not None:
             self._closing.set()
-            if self._playback.current_status() == self._rs.playback_status.paused:
-                self._playback.resume()
+            self._resume()
             self._reader.join()
             self._reader = None
             self._queue = queue.Queue()

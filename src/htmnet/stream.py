@@ -10,7 +10,8 @@ summary line: frames, frames/s end to end, and where the time went (capture, net
 Before anything is written the settings, the checkpoint, the mask and the device or file are
 checked. A frame the network cannot use (no depth reading at all, e.g. a covered lens) is
 skipped with a warning. A camera that stops mid-run ends it with one line; everything written
-until then stays, the video finished.
+until then stays, the video finished. Ctrl-C ends a run as its last frame would: with the
+summary line.
 """
 from __future__ import annotations
 
@@ -185,6 +186,8 @@ def predict_stream(
                     continue
                 with timer("writing"):
                     writer.write(done, depth_panel(done.rgb, done.raw, done.completed, change=True))
+        except KeyboardInterrupt:  # how a live run without max_frames / duration is ended
+            log.info("stopped with Ctrl-C")
         except UserInputError as error:
             kept = f"the {writer.frames} frame(s) completed before it are in {writer.out_dir}" if writer.frames else "nothing was written"
             raise type(error)(f"{error.args[0]}; {kept}") from error

@@ -3,6 +3,9 @@
 * :class:`DepthCompleter` (``htmnet.load(ckpt_path)``) takes one frame as numpy arrays —
   ``(H, W, 3)`` uint8 RGB and ``(H, W)`` float depth in metres, any resolution — and returns the
   completed ``(H, W)`` float32 depth in metres at that same resolution.
+* :meth:`DepthCompleter.stream` completes an iterable of :class:`htmnet.frames.CameraFrame`
+  (a RealSense camera or recording, :mod:`htmnet.realsense`) frame by frame, as it comes;
+  ``predict.py camera=`` / ``recording=`` is :func:`htmnet.stream.predict_stream`.
 * :func:`pair_frame_files`, :func:`read_frame` and :func:`predict_files` are what
   ``predict.py`` does with files; :meth:`DepthCompleter.export_onnx` and
   :meth:`DepthCompleter.onnx_max_abs_difference` are ``export.py``.

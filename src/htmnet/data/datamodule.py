@@ -18,7 +18,8 @@ class DepthDataModule(L.LightningDataModule):
     """Loaders for the train / val / test splits of one depth-completion dataset.
 
     Args:
-        image_size: working size ``(H, W)``; every map of a sample is resized to it.
+        image_size: working size ``(H, W)``; every map of a sample is resized to it. ``None``
+            (file datasets only) keeps each frame at its native size, for ``eval.py native=true``.
         depth_min, depth_max: valid depth range in metres; readings outside become 0.
         batch_size: samples per batch.
         num_workers: loader worker processes (0 loads in the main process).
@@ -35,7 +36,7 @@ class DepthDataModule(L.LightningDataModule):
         pin_memory: bool = False,
     ) -> None:
         super().__init__()
-        self.image_size = (int(image_size[0]), int(image_size[1]))
+        self.image_size = None if image_size is None else (int(image_size[0]), int(image_size[1]))
         self.depth_min = float(depth_min)
         self.depth_max = float(depth_max)
         self.batch_size = int(batch_size)

@@ -115,7 +115,8 @@ def make_sample(
         depth, depth_gt: raw and ground-truth depth in metres, any 2-D size each.
         mask: object pixels (bool or 0/1), any 2-D size.
         intrinsics: camera matrix at ``intrinsics_hw`` (default: the rgb's size).
-        image_size: working size ``(H, W)``.
+        image_size: working size ``(H, W)``; ``None`` keeps the RGB image's native size (the
+            other maps are resized to it), as the real-frame evaluation reads frames.
         depth_min, depth_max: valid depth range in metres.
         loss_mask: pixels the loss may use before the valid-ground-truth test, any 2-D size
             (default: ``mask``); the sample's ``loss_mask`` is this AND valid ground truth.
@@ -131,7 +132,7 @@ def make_sample(
         _check_map(name, key, array, 2)
     if augment is not None and rng is None:
         raise ValueError(f"frame {name!r}: an augmentation needs a numpy Generator (rng=...)")
-    size = (int(image_size[0]), int(image_size[1]))
+    size = rgb_u8.shape[:2] if image_size is None else (int(image_size[0]), int(image_size[1]))
     from_hw = tuple(intrinsics_hw) if intrinsics_hw is not None else rgb_u8.shape[:2]
 
     rgb = _resize(rgb_u8, size, cv2.INTER_LINEAR)
@@ -317,7 +318,7 @@ class FrameDataset(Dataset):
     each worker process keeps its own count.
 
     Args:
-        image_size: working size ``(H, W)``.
+        image_size: working size ``(H, W)``, or ``None`` for every frame at its native size.
         depth_min, depth_max: valid depth range in metres.
         augment: train-time augmentation (see :func:`transcg_augmentation`) or None. Its random
             generator is seeded from torch's RNG per call, so ``torch.manual_seed`` / Lightning's
@@ -336,7 +337,7 @@ class FrameDataset(Dataset):
         skip_corrupt: bool = False,
     ) -> None:
         super().__init__()
-        self.image_size = (int(image_size[0]), int(image_size[1]))
+        self.image_size = None if image_size is None else (int(image_size[0]), int(image_size[1]))
         self.depth_min = float(depth_min)
         self.depth_max = float(depth_max)
         if not self.depth_max > self.depth_min:

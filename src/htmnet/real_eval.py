@@ -1,0 +1,134 @@
+"""Evaluation on real frames at their native resolution: ``python eval.py ... native=true``.
+
+``eval.py`` on its own tests a network the way it was trained, on maps resized to the working
+size. A user's camera frame is not resized: :class:`htmnet.inference.DepthCompleter` (what
+``predict.py`` runs) prepares it, completes it and brings the result back to the frame's own
+resolution. This module scores exactly that output, frame by frame, beside the two references
+every real frame has:
+
+* ``raw``: the sensor reading as it is (holes stay 0 and count as errors);
+* ``inpaint``: OpenCV inpainting (Telea, radius 5, in millimetres) of the holes and of the
+  ground-truth object mask (:class:`htmnet.models.InpaintBaseline`), given both;
+* ``model``: the checkpoint's completion, given the RGB and the raw reading only.
+
+The figures (:func:`frame_figures`) are RMSE, MAE and REL over the object-mask pixels with valid
+ground truth, and ``kept_rmse``: the RMSE over the pixels off the objects where the sensor has a
+valid reading (the readings a completion should leave as they are). Each is computed per frame
+at native resolution; the ``mean`` row averages the frames.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from pathlib import Path
+
+import numpy as np
+from hydra.utils import instantiate
+from omegaconf import DictConfig, open_dict
+
+from htmnet.errors import UserInputError
+from htmnet.models.baselines import InpaintBaseline
+from htmnet.records import write_new_json
+
+log = logging.getLogger("htmnet")
+
+FIGURES = ("rmse", "mae", "rel", "kept_rmse")
+METHODS = ("raw", "inpaint", "model")
+
+
+def frame_figures(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray, raw: np.ndarray) -> dict[str, float]:
+    """RMSE / MAE / REL of ``pred`` on ``mask`` pixels with ``gt > 0``, and ``kept_rmse`` on the
+    pixels off ``mask`` where ``raw > 0`` and ``gt > 0`` (NaN when a region is empty); metres."""
+    on_object = mask & (gt > 0)
+    kept = ~mask & (raw > 0) & (gt > 0)
+    error = pred.astype(np.float64) - gt
+    figures = {"rmse": math.nan, "mae": math.nan, "rel": math.nan, "kept_rmse": math.nan}
+    if on_object.any():
+        figures["rmse"] = float(np.sqrt(np.mean(error[on_object] ** 2)))
+        figures["mae"] = float(np.mean(np.abs(error[on_object])))
+        figures["rel"] = float(np.mean(np.abs(error[on_object]) / gt[on_object]))
+    if kept.any():
+        figures["kept_rmse"] = float(np.sqrt(np.mean(error[kept] ** 2)))
+    return figures
+
+
+def _as_numpy(sample: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    rgb = (sample["rgb"].permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
+    return rgb, sample["depth"][0].numpy(), sample["depth_gt"][0].numpy(), sample["mask"][0].numpy()
+
+
+def evaluate_frames(completer, dataset, inpaint: InpaintBaseline | None = None) -> list[dict]:
+    """One record per frame of ``dataset`` (native-size samples): name, size and the figures of
+    each method (``model`` only with a ``completer``)."""
+    inpaint = inpaint or InpaintBaseline("telea", 5)
+    records = []
+    for index in range(len(dataset)):
+        sample = dataset[index]
+        rgb, raw, gt, mask = _as_numpy(sample)
+        outputs = {
+            "raw": raw,
+            "inpaint": inpaint(sample["rgb"][None], sample["depth"][None], sample["mask"][None])[0, 0].numpy(),
+        }
+        if completer is not None:
+            outputs["model"] = completer.complete(rgb, raw)
+        records.append({
+            "name": sample["name"],
+            "size": list(raw.shape),
+            "figures": {method: frame_figures(pred, gt, mask, raw) for method, pred in outputs.items()},
+        })
+    return records
+
+
+def mean_figures(records: list[dict]) -> dict[str, dict[str, float]]:
+    """The per-frame figures averaged over the frames (NaN entries left out)."""
+    methods = records[0]["figures"].keys()
+    means = {}
+    for method in methods:
+        values = {name: [r["figures"][method][name] for r in records] for name in FIGURES}
+        means[method] = {name: float(np.nanmean(v)) if not all(map(math.isnan, v)) else math.nan
+                         for name, v in values.items()}
+    return means
+
+
+def format_table(records: list[dict]) -> str:
+    """Markdown table: one row per frame and method, then the means; figures in metres."""
+    lines = ["| frame | method | RMSE | MAE | REL | kept RMSE |", "|---|---|---|---|---|---|"]
+    rows = [(r["name"], r["figures"]) for r in records] + [("mean", mean_figures(records))]
+    for name, figures in rows:
+        for method, values in figures.items():
+            cells = " | ".join(f"{values[f]:.4f}" for f in FIGURES)
+            lines.append(f"| {name} | {method} | {cells} |")
+    return "\n".join(lines)
+
+
+def evaluate_native(cfg: DictConfig) -> dict[str, float]:
+    """``eval.py native=true``: the rows above for ``data``'s test split; writes ``real_frames.json``.
+
+    File datasets are read at each frame's native size (``data.image_size`` is ignored); the
+    built-in scenes at their rendered size. Without ``ckpt_path`` only raw and inpaint are scored.
+    """
+    from htmnet.inference import DepthCompleter
+
+    if "root" in cfg.data:  # a dataset of files: read every frame at its own size
+        with open_dict(cfg):
+            cfg.data.image_size = None
+    dataset = instantiate(cfg.data).dataset("test")
+    if len(dataset) == 0:
+        raise UserInputError("data: the test split has no frame; check data.root and data.split")
+    completer = None
+    if cfg.ckpt_path is not None:
+        completer = DepthCompleter.from_checkpoint(cfg.ckpt_path, device=cfg.get("device", "cpu"))
+    records = evaluate_frames(completer, dataset)
+    print(format_table(records))
+    means = mean_figures(records)
+    record = {
+        "task": cfg.task_name,
+        "data": cfg.data.get("_target_", "").rsplit(".", 1)[-1],
+        "split": cfg.data.get("split"),
+        "checkpoint": None if cfg.ckpt_path is None else str(cfg.ckpt_path),
+        "frames": records,
+        "mean": means,
+    }
+    path = write_new_json(Path(cfg.paths.output_dir), "real_frames", record)
+    log.info("native-resolution figures written to %s", path)
+    return means["model" if completer is not None else "inpaint"]

@@ -1,0 +1,63 @@
+"""Real-frame evaluation at native resolution (``eval.py native=true``)."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from htmnet.data.io import read_exr_depth, read_mask
+from htmnet.real_eval import frame_figures
+from test_training import run
+
+
+def test_frame_figures_by_hand():
+    gt = np.array([[1.0, 2.0, 0.0], [1.0, 1.0, 1.0]], np.float32)
+    mask = np.array([[True, True, True], [False, False, False]])
+    raw = np.array([[0.0, 2.5, 1.0], [1.0, 0.0, 1.2]], np.float32)
+    pred = np.array([[1.1, 1.8, 5.0], [1.0, 3.0, 1.1]], np.float32)
+    figures = frame_figures(pred, gt, mask, raw)
+    # on the mask with gt > 0: errors 0.1 and -0.2 (the third pixel has no ground truth)
+    assert figures["rmse"] == pytest.approx(np.sqrt((0.01 + 0.04) / 2))
+    assert figures["mae"] == pytest.approx(0.15)
+    assert figures["rel"] == pytest.approx((0.1 / 1 + 0.2 / 2) / 2)
+    # off the mask where the sensor read: pixels (1, 0) and (1, 2), errors 0 and 0.1
+    assert figures["kept_rmse"] == pytest.approx(np.sqrt(0.01 / 2))
+    empty = frame_figures(pred, gt, np.zeros_like(mask), raw)
+    assert np.isnan(empty["rmse"]) and not np.isnan(empty["kept_rmse"])
+
+
+def test_native_eval_on_the_real_cleargrasp_frames(smoke_checkpoint: Path, cleargrasp_sample: Path, tmp_path: Path):
+    result = run("eval.py", "data=cleargrasp", f"data.root={cleargrasp_sample}", "data.split=real-val",
+                 "data.val_split=real-val", f"ckpt_path={smoke_checkpoint}", "native=true", f"hydra.run.dir={tmp_path}")
+    assert "| frame | method | RMSE | MAE | REL | kept RMSE |" in result.stdout
+    record = json.loads((tmp_path / "real_frames.json").read_text())
+    assert [f["name"] for f in record["frames"]] == [f"real-val/d435/{n:09d}" for n in (80, 123, 130)]
+    folder = cleargrasp_sample / "real-val" / "d435"
+    for frame in record["frames"]:
+        stem = folder / frame["name"].rsplit("/", 1)[1]
+        raw = read_exr_depth(f"{stem}-transparent-depth-img.exr")
+        gt = read_exr_depth(f"{stem}-opaque-depth-img.exr")
+        mask = read_mask(f"{stem}-mask.png")
+        assert frame["size"] == [720, 1280] == list(raw.shape)
+        raw = np.where(np.isfinite(raw) & (raw > 0), raw, 0).astype(np.float32)
+        gt = np.where(np.isfinite(gt) & (gt > 0), gt, 0)
+        scored = mask & (gt > 0)
+        holes = ((raw == 0) | mask).astype(np.uint8)
+        inpainted = cv2.inpaint(raw * 1000, holes, 5, cv2.INPAINT_TELEA) / 1000
+        inpainted = np.where(holes > 0, inpainted, raw)
+        for method, pred in (("raw", raw), ("inpaint", inpainted)):
+            error = (pred - gt)[scored].astype(np.float64)
+            figures = frame["figures"][method]
+            assert figures["rmse"] == pytest.approx(np.sqrt(np.mean(error**2)), rel=1e-5)
+            assert figures["mae"] == pytest.approx(np.mean(np.abs(error)), rel=1e-5)
+        kept = ~mask & (raw > 0) & (gt > 0)
+        assert frame["figures"]["raw"]["kept_rmse"] == pytest.approx(np.sqrt(np.mean((raw - gt)[kept] ** 2)), rel=1e-5)
+        # the model's completion is scored on the same pixels at the same (native) size
+        assert np.isfinite(frame["figures"]["model"]["rmse"]) and np.isfinite(frame["figures"]["model"]["kept_rmse"])
+    means = record["mean"]
+    assert means["raw"]["rmse"] == pytest.approx(np.mean([f["figures"]["raw"]["rmse"] for f in record["frames"]]))
+    # ClearGrasp's raw depth on glass is mostly holes: inpainting beats it by far
+    assert means["inpaint"]["rmse"] < 0.5 * means["raw"]["rmse"]

@@ -1,8 +1,12 @@
 # @package _global_
-# The default job: HTMNet on the built-in synthetic scenes (data=synthetic: 400 training scenes at
-# 96x128) for 8 epochs, the lr decayed x0.1 after epochs 5 and 7; sized to finish within 15 minutes
-# on a 2-core CPU (the README gives the measured time and figures). The paper presets are
+# The default job: on the built-in synthetic scenes (data=synthetic: 400 training scenes at
+# 96x128), HTMNet inside the sensor-merge output design (model=sensor_merge: scale-free residual
+# completion that keeps the trustworthy readings; model=htmnet is the paper's network alone),
+# 8 epochs, the lr decayed x0.1 after epochs 5 and 7; sized to finish within 15 minutes on a
+# 2-core CPU (the README gives the measured time and figures). The paper presets are
 # experiment=transcg | cleargrasp | std.
+defaults:
+  - override /model: sensor_merge
 task_name: train
 trainer:
   max_epochs: 8

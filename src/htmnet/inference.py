@@ -7,14 +7,23 @@
   ``predict.py`` does with files; :meth:`DepthCompleter.export_onnx` and
   :meth:`DepthCompleter.onnx_max_abs_difference` are ``export.py``.
 
-The network runs at one working size, the checkpoint's ``data.image_size`` (overridable), and
-sees its input prepared as in training (:func:`htmnet.data.transforms.make_sample`): RGB resized
+The network runs at the checkpoint's working size ``data.image_size`` (overridable) and sees its
+input prepared as in training (:func:`htmnet.data.transforms.make_sample`): RGB resized
 bilinearly, depth and mask by nearest neighbour, and depth that is NaN, Inf, <= 0 or outside the
-training range ``[data.depth_min, data.depth_max]`` set to 0, "no reading". A frame of another
-aspect ratio is stretched to the working size, as the datasets are in training. The completed
-depth is resized back to the input size bilinearly (the network's output is dense, so there
-are no holes to blur into; at depth edges this gives intermediate values between the two
-surfaces).
+training range ``[data.depth_min, data.depth_max]`` set to 0, "no reading". How a frame of
+another aspect ratio reaches the working size follows the checkpoint's ``data.aspect``:
+
+* ``stretch`` (the file datasets, whose loaders stretch every frame to ``image_size`` in
+  training): the frame is stretched to ``image_size``.
+* ``keep`` (the built-in scenes, rendered unstretched with a focal length of about one image
+  width): the frame is resized by its short side to the short side of ``image_size``, the long
+  side rounded to a multiple of 16 (:func:`working_size`). Objects keep their shape and their
+  size in pixels per metre: a 1280x720 frame runs at 96x176 and a 640x480 one at 96x128 for a
+  96x128 model.
+
+The completed depth is resized back to the input size bilinearly. A network with a
+``merge_reading(completed, depth)`` method (:class:`htmnet.models.SensorMergeNet`, the default
+job's) then merges the frame's own readings back at the native resolution.
 
 Bad input is refused with :class:`htmnet.errors.UserInputError` naming the array or file:
 a wrong shape or dtype (an integer depth map is raw sensor units, not metres), RGB and depth of
@@ -52,6 +61,9 @@ log = logging.getLogger("htmnet")
 RGB_SUFFIXES = (".png", ".jpg", ".jpeg")
 DEPTH_SUFFIXES = (".png", ".exr", ".npy")
 MASK_SUFFIXES = (".png",)
+ASPECTS = ("stretch", "keep")
+INPUT_MULTIPLE = 16
+"""Side lengths of a kept-aspect working size are multiples of this (HTMNet's largest stride)."""
 PNG_DEPTH_SCALE = 1000.0
 """Units per metre of the ``<stem>_depth.png`` files predict writes (millimetres)."""
 
@@ -63,6 +75,18 @@ def _resolve_device(device: str | torch.device) -> torch.device:
         return torch.device(device)
     except RuntimeError as error:
         raise UserInputError(f"device={device!r} is not a torch device; use cpu, cuda, cuda:N or auto") from error
+
+
+def working_size(frame_hw: Sequence[int], image_size: Sequence[int], aspect: str) -> tuple[int, int]:
+    """The ``(h, w)`` a ``frame_hw`` frame runs at, for a network trained at ``image_size``.
+
+    ``stretch``: ``image_size`` itself. ``keep``: scaled by ``min(image_size) / min(frame_hw)``,
+    each side rounded to the nearest multiple of :data:`INPUT_MULTIPLE` (at least one).
+    """
+    if aspect == "stretch":
+        return int(image_size[0]), int(image_size[1])
+    scale = min(image_size) / min(frame_hw)
+    return tuple(max(INPUT_MULTIPLE, INPUT_MULTIPLE * round(side * scale / INPUT_MULTIPLE)) for side in frame_hw)
 
 
 class _RgbDepthGraph(nn.Module):
@@ -85,6 +109,8 @@ class DepthCompleter:
         depth_min, depth_max: the depth range the network was trained on, metres; readings
             outside it are given to the network as 0 (no reading), as in training.
         device: ``"cpu"``, ``"cuda"``, ``"cuda:N"`` or ``"auto"``.
+        aspect: ``"stretch"`` or ``"keep"``, how a frame is brought to the working size (see
+            :func:`working_size`).
     """
 
     def __init__(
@@ -94,7 +120,10 @@ class DepthCompleter:
         depth_min: float,
         depth_max: float,
         device: str | torch.device = "cpu",
+        aspect: str = "stretch",
     ) -> None:
+        if aspect not in ASPECTS:
+            raise UserInputError(f"aspect must be one of {ASPECTS}, got {aspect!r}")
         if len(image_size) != 2 or min(int(s) for s in image_size) < 1:
             raise UserInputError(f"image_size must be [H, W] in pixels, got {list(image_size)}")
         if not 0 <= depth_min < depth_max:
@@ -104,6 +133,7 @@ class DepthCompleter:
         self.image_size = (int(image_size[0]), int(image_size[1]))
         self.depth_min = float(depth_min)
         self.depth_max = float(depth_max)
+        self.aspect = aspect
 
     @classmethod
     def from_checkpoint(
@@ -132,6 +162,7 @@ class DepthCompleter:
             depth_min=data["depth_min"],
             depth_max=data["depth_max"],
             device=device,
+            aspect=data.get("aspect", "stretch"),
         )
 
     def check_frame(
@@ -191,8 +222,8 @@ class DepthCompleter:
         depths: Sequence[np.ndarray],
         masks: Sequence[np.ndarray] | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
-        """Checked frames -> the network's ``(rgb, depth, mask)`` batch at the working size, on the device."""
-        height, width = self.image_size
+        """Checked frames of one size -> the network's ``(rgb, depth, mask)`` batch at their working size."""
+        height, width = working_size(depths[0].shape, self.image_size, self.aspect)
         size = (width, height)
         rgb = np.stack([cv2.resize(image, size, interpolation=cv2.INTER_LINEAR) for image in rgbs])
         depth = np.stack([cv2.resize(d, size, interpolation=cv2.INTER_NEAREST) for d in depths])
@@ -229,6 +260,9 @@ class DepthCompleter:
             )
         if not rgbs:
             return []
+        if len({depth.shape for depth in depths}) > 1 and self.aspect == "keep":
+            # frames of several sizes have several working sizes: one forward pass each
+            return [self.complete(*frame) for frame in zip(rgbs, depths, masks or [None] * len(rgbs))]
         checked = [
             self.check_frame(
                 rgb, depth, None if masks is None else masks[i],
@@ -240,11 +274,16 @@ class DepthCompleter:
             [c[0] for c in checked], [c[1] for c in checked], None if masks is None else [c[2] for c in checked]
         )
         pred = self.net(rgb_t, depth_t, mask_t)[:, 0].float().cpu().numpy()
-        return [
-            cv2.resize(p, (depth.shape[1], depth.shape[0]), interpolation=cv2.INTER_LINEAR)
-            if p.shape != depth.shape else p
-            for p, depth in zip(pred, depths)
+        native = [
+            cv2.resize(p, (c[1].shape[1], c[1].shape[0]), interpolation=cv2.INTER_LINEAR)
+            if p.shape != c[1].shape else p
+            for p, c in zip(pred, checked)
         ]
+        merge = getattr(self.net, "merge_reading", None)
+        if merge is None:
+            return native
+        readings = [np.where(valid_depth(c[1], self.depth_min, self.depth_max), c[1], np.float32(0)) for c in checked]
+        return [merge(torch.from_numpy(p), torch.from_numpy(r)).numpy() for p, r in zip(native, readings)]
 
     def complete(self, rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
         """Complete one frame: ``(H, W, 3)`` uint8 RGB + ``(H, W)`` metres -> ``(H, W)`` float32 metres."""

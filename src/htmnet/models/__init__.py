@@ -12,9 +12,11 @@ from htmnet.models.fusion import AdditionFusion, BottleneckFusion, LayerwiseFusi
 from htmnet.models.htmnet import HTMNet
 from htmnet.models.mamba import Mamba
 from htmnet.models.msfm import MultiScaleFusionModule
+from htmnet.models.sensor_merge import SensorMergeNet
 
 __all__ = [
     "HTMNet",
+    "SensorMergeNet",
     "DualBranchEncoder",
     "AdditionFusion",
     "BottleneckFusion",

@@ -7,7 +7,16 @@ import pytest
 import torch
 
 from htmnet.data.sample import SAMPLE_KEYS
-from htmnet.data.synthetic import SHAPES, SyntheticDataModule, SyntheticTabletopDataset, TabletopObject
+from htmnet.data.synthetic import (
+    SHAPES,
+    LatheProfile,
+    SyntheticDataModule,
+    SyntheticTabletopDataset,
+    TabletopObject,
+    _camera_rays,
+    _cast_scene,
+    _lathe_profile,
+)
 
 SIZE = (60, 80)
 
@@ -76,16 +85,66 @@ def test_most_samples_have_transparent_or_specular_pixels(test_samples):
     assert sum(with_mask) >= 0.8 * len(with_mask)
 
 
-def test_raw_depth_on_the_mask_is_missing_or_reads_the_background(test_samples):
+def test_raw_depth_on_the_mask_is_missing_or_reads_behind_the_surface(test_samples):
     raw = torch.cat([s["depth"][s["loss_mask"]] for s in test_samples])
     gt = torch.cat([s["depth_gt"][s["loss_mask"]] for s in test_samples])
     missing = raw == 0
-    background = (raw - gt) > 0.01
-    assert (missing | background).float().mean() > 0.9
+    behind = (raw - gt) > 0.005
+    assert (missing | behind).float().mean() > 0.8
     assert missing.float().mean() > 0.2
-    assert background.float().mean() > 0.1
-    # The background lies behind the object, never in front of it (beyond the noise).
+    assert behind.float().mean() > 0.2
+    # The reading lies behind the object, never in front of it (beyond the noise).
     assert ((raw - gt)[~missing] > -0.01).all()
+
+
+def _object_readings(dataset, index):
+    """Per non-diffuse object of a scene: (object, missing share, mean read-through fraction)."""
+    sample, scene = dataset[index], dataset.scene(index)
+    height, width = dataset.image_size
+    depth_opaque, _, _, depth_front, ids_front, _, _, _ = _cast_scene(scene, _camera_rays(scene.intrinsics, height, width))
+    raw = sample["depth"][0].numpy()
+    rows = []
+    for k, obj in enumerate(scene.objects):
+        pixels = (ids_front == 4 + k) & (depth_front < depth_opaque) & np.isfinite(depth_opaque)
+        if obj.material == "diffuse" or pixels.sum() < 30:
+            continue
+        read = pixels & (raw > 0)
+        gap = depth_opaque[read] - depth_front[read]
+        deep = gap > 0.03  # enough room behind the surface to measure the fraction over the noise
+        fraction = np.mean((raw[read][deep] - depth_front[read][deep]) / gap[deep]) if deep.sum() > 10 else np.nan
+        rows.append((obj, 1 - read.sum() / pixels.sum(), fraction))
+    return rows
+
+
+@pytest.mark.parametrize("lidar_prob", [0.0, 1.0])
+def test_glass_failure_modes_occur_at_their_configured_rates(lidar_prob):
+    dataset = SyntheticTabletopDataset(30, (96, 128), split="val", lidar_prob=lidar_prob, transparent_prob=1.0,
+                                       specular_prob=0.0)
+    rows = [row for index in range(30) for row in _object_readings(dataset, index)]
+    assert all(dataset.scene(i).sensor == ("lidar" if lidar_prob else "stereo") for i in range(30))
+    configured = np.array([obj.missing_fraction for obj, _, _ in rows])
+    missing = np.array([share for _, share, _ in rows])
+    # Missing readings: the configured share per object (a smooth field thresholded at it),
+    # plus the few edge / blob holes every surface gets.
+    assert len(rows) > 40
+    assert configured.max() <= (0.15 if lidar_prob else 0.9)
+    assert abs(np.mean(missing - configured)) < 0.08
+    if not lidar_prob:  # the stereo shares span 0.1-0.9: each object follows its own
+        assert np.corrcoef(configured, missing)[0, 1] > 0.6
+    # Read-through: the sensor reads the configured fraction of the way to the surface behind.
+    through = np.array([(obj.read_through, fraction) for obj, _, fraction in rows if np.isfinite(fraction)])
+    assert len(through) > 20
+    assert abs(np.mean(through[:, 1] - through[:, 0])) < 0.08
+    assert np.corrcoef(through[:, 0], through[:, 1])[0, 1] > 0.6
+
+
+def test_sensor_and_shape_shares_follow_the_options():
+    dataset = SyntheticTabletopDataset(200, (24, 32), split="train", lidar_prob=0.3,
+                                       shapes=["box", "lathe"], shape_weights=[1, 3])
+    scenes = [dataset.scene(i) for i in range(200)]
+    assert abs(np.mean([s.sensor == "lidar" for s in scenes]) - 0.3) < 0.08
+    shapes = [obj.shape for s in scenes for obj in s.objects]
+    assert abs(np.mean([shape == "lathe" for shape in shapes]) - 0.75) < 0.06
 
 
 def test_raw_depth_matches_ground_truth_outside_the_mask(test_samples):
@@ -174,7 +233,7 @@ def _inside(shape: str, size: tuple[float, ...], p: np.ndarray) -> np.ndarray:
     return (np.sqrt(x**2 + y**2) <= size[0] * (1 - z / size[1])) & (z >= 0) & (z <= size[1])
 
 
-@pytest.mark.parametrize("shape", SHAPES)
+@pytest.mark.parametrize("shape", [shape for shape in SHAPES if shape != "lathe"])
 def test_primitive_intersection_matches_ray_marching(shape):
     rng = np.random.default_rng(1)
     size = {"box": (0.04, 0.03, 0.1), "cylinder": (0.04, 0.12), "sphere": (0.05,), "cone": (0.05, 0.12)}[shape]
@@ -199,6 +258,50 @@ def test_primitive_intersection_matches_ray_marching(shape):
     assert np.abs(marched[both] - t[both]).max() < 5e-5
     assert np.allclose(np.linalg.norm(normal[:, both], axis=0), 1, atol=1e-4)
     assert ((normal[:, both] * directions[:, both]).sum(axis=0) < 0).all()
+
+
+def test_lathe_shapes_ray_cast_exactly_against_a_brute_force_march():
+    rng = np.random.default_rng(3)
+    profiles = [_lathe_profile(rng) for _ in range(8)]
+    # An open container (rim, inner wall and inner bottom) and a closed one are both covered.
+    assert {p.open for p in profiles} == {True, False}
+    tilt = 0.6
+    up = np.array([0.0, -np.sin(tilt), -np.cos(tilt)], np.float32)
+    x_axis = np.array([1.0, 0.0, 0.0], np.float32)
+    axes = np.stack([x_axis, np.cross(up, x_axis), up], axis=1).astype(np.float32)
+    origin = np.array([0.0, 0.0, 0.5], np.float32)
+    steps = np.arange(0.25, 0.8, 2e-5)
+    for profile in profiles:
+        obj = TabletopObject("lathe", (max(profile.r), profile.height), origin, axes, "transparent",
+                             np.ones(3, np.float32), 10.0, 0.0, 0.0, 1.0, profile)
+        centre, radius = obj.bounding_sphere
+        # a small image (12 x 12 rays) over the object's screen box
+        v, u = np.mgrid[-1:1:12j, -1:1:12j]
+        directions = np.stack([centre[0] / centre[2] + u * radius / centre[2],
+                               centre[1] / centre[2] + v * radius / centre[2], np.ones_like(u)]).reshape(3, -1)
+        directions = directions.astype(np.float32)
+        t, normal = obj.intersect(np.zeros((3, 1), np.float32), directions)
+        local = (steps[None, :, None] * directions.T[:, None, :] - origin) @ axes
+        inside = profile.solid(local[..., 0], local[..., 1], local[..., 2])
+        marched = np.where(inside.any(axis=1), steps[inside.argmax(axis=1)], np.inf)
+        both = np.isfinite(marched) & np.isfinite(t)
+        assert (np.isfinite(marched) != np.isfinite(t)).sum() <= 1
+        assert both.sum() >= 15
+        assert np.abs(marched[both] - t[both]).max() < 4e-5
+        assert np.allclose(np.linalg.norm(normal[:, both], axis=0), 1, atol=1e-4)
+        assert ((normal[:, both] * directions[:, both]).sum(axis=0) <= 0).all()
+
+
+def test_open_container_shows_its_inner_bottom_through_the_top():
+    profile = LatheProfile((0.0, 0.1), (0.04, 0.04), open=True, wall=0.003, base=0.01)
+    axes = np.eye(3, dtype=np.float32)[:, [0, 1, 2]] * np.array([1, -1, -1], np.float32)  # local z towards the camera
+    obj = TabletopObject("lathe", (0.04, 0.1), np.array([0, 0, 1.0], np.float32), axes, "transparent",
+                         np.ones(3, np.float32), 10.0, 0.0, 0.0, 1.0, profile)
+    rays = np.array([[0.0, 0.0425, 0.05], [0.0, 0.0, 0.0], [1.0, 1.0, 1.0]], np.float32)
+    t, _ = obj.intersect(np.zeros((3, 1), np.float32), rays)
+    # straight down the axis: the inner bottom (1.0 - 0.01); on the rim annulus: the rim at 1.0 - 0.1;
+    # outside the glass: a miss
+    assert np.allclose(t[:2], [0.99, 0.9], atol=1e-5) and np.isinf(t[2])
 
 
 def test_inpainting_baseline_is_far_from_perfect_on_the_mask():
@@ -248,6 +351,8 @@ def test_worker_processes_produce_the_same_samples():
         (dict(min_objects=4, max_objects=2), "min_objects <= max_objects"),
         (dict(transparent_prob=0.8, specular_prob=0.4), "sum to at most 1"),
         (dict(shapes=["torus"]), "shapes must be a non-empty subset"),
+        (dict(shapes=["box", "lathe"], shape_weights=[1]), "shape_weights must give one weight"),
+        (dict(lidar_prob=1.5), "lidar_prob must lie in"),
         (dict(max_object=3), "unknown scene options"),
         (dict(depth_min=2.0, depth_max=1.0), "depth_min < depth_max"),
     ],

@@ -1,13 +1,18 @@
 # Built-in procedural tabletop RGB-D scenes (the default dataset): generated on the fly,
 # deterministic per (seed, split, index), so no files are needed and splits never overlap.
+# The settings below follow the measured real-frame statistics (README, "Built-in scenes
+# against real frames"; scripts/sensor_statistics.py).
 _target_: htmnet.data.synthetic.SyntheticDataModule
 image_size: [96, 128]     # (H, W) the scenes are ray-cast at
+# how predict.py / eval.py native=true bring a camera frame of another aspect to image_size:
+# keep = resize by the short side, no stretching (the scenes are rendered unstretched); stretch
+aspect: keep
 num_train: 400            # samples per split
 num_val: 64
 num_test: 128
 seed: 0
-depth_min: 0.3            # metres; depth outside the range becomes 0 (invalid)
-depth_max: 1.5
+depth_min: 0.1            # metres; depth outside the range becomes 0 (invalid)
+depth_max: 6.0
 batch_size: 8
 num_workers: 2
 pin_memory: false
@@ -16,8 +21,10 @@ min_objects: 1            # objects resting on the table per scene
 max_objects: 6
 transparent_prob: 0.5     # per-object material shares; the rest is diffuse. A scene with
 specular_prob: 0.2        #   objects always holds at least one transparent or specular one.
-shapes: [box, cylinder, sphere, cone]
-camera_distance: [0.55, 1.0]   # metres from the camera to the table along the optical axis
-camera_tilt_deg: [10.0, 40.0]  # angle between the optical axis and the table normal
-depth_noise_mm: [1.0, 2.0]     # raw-depth noise sigma at 1 m (grows with depth squared)
+shapes: [box, cylinder, sphere, cone, lathe]
+shape_weights: [1, 1, 1, 1, 6]   # lathe = glassware, bottles, bowls (surfaces of revolution)
+camera_distance: [0.4, 1.4]    # metres from the camera to the table along the optical axis
+camera_tilt_deg: [10.0, 50.0]  # angle between the optical axis and the table normal
+depth_noise_mm: [1.5, 5.0]     # raw-depth noise sigma at 1 m (grows with depth squared)
 hole_blobs: 2.0                # mean number of random hole blobs per raw depth map
+lidar_prob: 0.3                # share of scenes seen by a lidar (L515: reads through glass) instead of a stereo pair (D4xx)

@@ -40,7 +40,7 @@ from htmnet.data.datamodule import DepthDataModule, Stage
 from htmnet.errors import UserInputError
 
 SPLIT_IDS = {"train": 0, "val": 1, "test": 2}
-SHAPES = ("box", "cylinder", "sphere", "cone")
+SHAPES = ("box", "cylinder", "sphere", "cone", "lathe")
 MATERIALS = ("diffuse", "transparent", "specular")
 TABLE_TEXTURES = ("wood", "checker", "noise", "solid")
 
@@ -145,6 +145,162 @@ def _intersect_cone(o: np.ndarray, d: np.ndarray, radius: float, height: float):
     return t.astype(_F32), normal.astype(_F32)
 
 
+def _frustum_hits(o: np.ndarray, d: np.ndarray, z: np.ndarray, r: np.ndarray):
+    """Ray parameters of the hits with the frusta between consecutive knots of a profile.
+
+    Segment ``j`` is the surface ``x^2 + y^2 = rho(z)^2`` with ``rho`` linear from ``r[j]`` at
+    ``z[j]`` to ``r[j+1]`` at ``z[j+1]``. Both roots of the quadratic are kept where they lie on
+    the segment; returns ``t`` (2, J, N) (inf elsewhere) and the slopes ``drho/dz`` (J, 1).
+    """
+    ox, oy, oz = o
+    dx, dy, dz = d
+    z0, z1 = z[:-1, None], z[1:, None]
+    slope = (r[1:, None] - r[:-1, None]) / (z1 - z0)
+    rho_o = r[:-1, None] + slope * (oz - z0)
+    a = dx * dx + dy * dy - slope * slope * dz * dz
+    b = ox * dx + oy * dy - rho_o * slope * dz
+    c = ox * ox + oy * oy - rho_o * rho_o
+    disc = b * b - a * c
+    with np.errstate(divide="ignore", invalid="ignore"):
+        root = np.sqrt(np.maximum(disc, 0))
+        linear = np.abs(a) < 1e-12
+        roots = np.stack([np.where(linear, -c / (2 * b), (-b - root) / a), np.where(linear, -c / (2 * b), (-b + root) / a)])
+        hit_z = oz + roots * dz
+        ok = (disc >= 0) & (roots > _HIT_EPS) & (hit_z >= z0) & (hit_z <= z1) & (rho_o + slope * roots * dz >= 0)
+    return np.where(ok, roots, np.inf), slope
+
+
+def _disc_hit(o: np.ndarray, d: np.ndarray, height: float, r_lo: float, r_hi: float) -> np.ndarray:
+    """Ray parameter of the hit with the annulus ``r_lo <= rho <= r_hi`` at ``z = height`` (inf: miss)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (height - o[2]) / d[2]
+    x, y = o[0] + t * d[0], o[1] + t * d[1]
+    rho2 = x * x + y * y
+    return np.where((t > _HIT_EPS) & (rho2 <= r_hi * r_hi) & (rho2 >= r_lo * r_lo), t, np.inf)
+
+
+@dataclass(frozen=True)
+class LatheProfile:
+    """A surface of revolution about the local z axis: glassware, bottles, bowls.
+
+    Args:
+        z, r: (K+1,) knots of the outer profile, ``z`` rising from 0 (the table) to the height;
+            the radius is linear between knots (each piece a cone frustum, cast exactly).
+        open: a container open at the top (glass, cup, bowl, flask): the rim, the inner wall
+            ``r - wall`` above ``base`` and the inner bottom at ``base`` are surfaces too;
+            otherwise a closed top (a cap).
+        wall: wall thickness, metres.
+        base: height of the inner bottom (the solid foot / stem / base lies below it).
+    """
+
+    z: tuple[float, ...]
+    r: tuple[float, ...]
+    open: bool = False
+    wall: float = 0.0
+    base: float = 0.0
+
+    @property
+    def height(self) -> float:
+        return self.z[-1]
+
+    def inner(self) -> tuple[np.ndarray, np.ndarray]:
+        """Knots of the inner wall, from ``base`` to the rim."""
+        z, r = np.asarray(self.z, _F32), np.asarray(self.r, _F32)
+        above = z > self.base
+        inner_z = np.concatenate([[self.base], z[above]]).astype(_F32)
+        inner_r = np.concatenate([[np.interp(self.base, z, r)], r[above]]) - self.wall
+        return inner_z, np.maximum(inner_r, 1e-3).astype(_F32)
+
+    def solid(self, x: np.ndarray, y: np.ndarray, height: np.ndarray) -> np.ndarray:
+        """True where local points lie inside the glass / material (for the brute-force check)."""
+        rho = np.sqrt(x * x + y * y)
+        inside = (height >= 0) & (height <= self.height) & (rho <= np.interp(height, self.z, self.r))
+        if self.open:
+            inner_z, inner_r = self.inner()
+            inside &= ~((height >= self.base) & (rho < np.interp(height, inner_z, inner_r)))
+        return inside
+
+
+def _intersect_lathe(o: np.ndarray, d: np.ndarray, profile: LatheProfile):
+    """Nearest hit with a :class:`LatheProfile` and the normal there, facing the ray."""
+    z, r = np.asarray(profile.z, _F32), np.asarray(profile.r, _F32)
+    t_outer, slope_outer = _frustum_hits(o, d, z, r)
+    pieces = [t_outer.min(axis=0)]
+    slopes = [slope_outer]
+    if profile.open:
+        inner_z, inner_r = profile.inner()
+        t_inner, slope_inner = _frustum_hits(o, d, inner_z, inner_r)
+        pieces.append(t_inner.min(axis=0))
+        slopes.append(slope_inner)
+        caps = [_disc_hit(o, d, profile.height, float(inner_r[-1]), float(r[-1])),
+                _disc_hit(o, d, profile.base, 0.0, float(inner_r[0]))]
+    else:
+        caps = [_disc_hit(o, d, profile.height, 0.0, float(r[-1]))]
+    walls = np.concatenate(pieces)  # (J, N): every frustum segment, outer then inner
+    slope = np.concatenate(slopes)[:, 0]
+    candidates = np.concatenate([walls, np.stack(caps)])
+    which = candidates.argmin(axis=0)
+    columns = np.arange(d.shape[1])
+    t = candidates[which, columns]
+    tf = np.where(np.isfinite(t), t, 0)
+    x, y, hz = o[0] + tf * d[0], o[1] + tf * d[1], o[2] + tf * d[2]
+    on_wall = which < len(walls)
+    rho = np.sqrt(x * x + y * y)
+    k = slope[np.minimum(which, len(walls) - 1)]
+    normal = np.stack([x, y, -k * rho])
+    normal = np.where(on_wall[None], normal, np.array([[0.0], [0.0], [1.0]], _F32))
+    normal /= np.linalg.norm(normal, axis=0) + 1e-12
+    normal *= -np.sign((normal * d).sum(axis=0) + 1e-12)
+    return t.astype(_F32), normal.astype(_F32)
+
+
+LATHE_KINDS = ("bottle", "wine_glass", "tumbler", "flask", "bowl", "jar")
+
+
+def _lathe_profile(rng: np.random.Generator) -> LatheProfile:
+    """A random glass / bottle / bowl profile (metres)."""
+    kind = LATHE_KINDS[rng.integers(len(LATHE_KINDS))]
+    radius = rng.uniform(0.025, 0.055)
+    wall = rng.uniform(0.0015, 0.004)
+    if kind == "bottle":
+        height = rng.uniform(0.14, 0.26)
+        body, shoulder = rng.uniform(0.45, 0.65) * height, rng.uniform(0.08, 0.18) * height
+        neck = rng.uniform(0.25, 0.4) * radius
+        z = (0.0, body, body + shoulder, height)
+        r = (radius, radius, neck, neck * rng.uniform(0.9, 1.15))
+        return LatheProfile(z, r, open=bool(rng.random() < 0.5), wall=wall, base=rng.uniform(0.004, 0.01))
+    if kind == "wine_glass":
+        height = rng.uniform(0.13, 0.22)
+        stem_top = rng.uniform(0.3, 0.5) * height
+        stem = rng.uniform(0.06, 0.12) * radius
+        widest = stem_top + rng.uniform(0.45, 0.7) * (height - stem_top)
+        z = (0.0, 0.006, 0.02, stem_top, stem_top + 0.012, widest, height)
+        r = (rng.uniform(0.6, 0.9) * radius, 0.5 * radius, stem, stem, 0.45 * radius, radius,
+             rng.uniform(0.75, 1.0) * radius)
+        return LatheProfile(z, r, open=True, wall=min(wall, 0.0025), base=stem_top + 0.008)
+    if kind == "tumbler":
+        height = rng.uniform(0.07, 0.15)
+        z = (0.0, height)
+        r = (rng.uniform(0.72, 0.97) * radius, radius)
+        return LatheProfile(z, r, open=True, wall=wall, base=rng.uniform(0.005, 0.015))
+    if kind == "flask":
+        height = rng.uniform(0.12, 0.22)
+        neck = rng.uniform(0.2, 0.35) * radius
+        z = (0.0, 0.01, rng.uniform(0.6, 0.75) * height, height)
+        r = (radius * 0.95, radius, neck, neck)
+        return LatheProfile(z, r, open=True, wall=wall, base=rng.uniform(0.003, 0.008))
+    if kind == "bowl":
+        radius = rng.uniform(0.05, 0.09)
+        height = rng.uniform(0.04, 0.08)
+        z = (0.0, 0.3 * height, height)
+        r = (rng.uniform(0.35, 0.5) * radius, rng.uniform(0.75, 0.85) * radius, radius)
+        return LatheProfile(z, r, open=True, wall=wall, base=rng.uniform(0.004, 0.01))
+    height = rng.uniform(0.08, 0.18)
+    z = (0.0, 0.85 * height, 0.9 * height, height)
+    r = (radius, radius, 0.82 * radius, 0.82 * radius)
+    return LatheProfile(z, r)
+
+
 @dataclass(frozen=True)
 class TabletopObject:
     """One primitive resting on the table, with its material.
@@ -152,7 +308,7 @@ class TabletopObject:
     Args:
         shape: one of :data:`SHAPES`.
         size: box ``(half_x, half_y, height)``; cylinder and cone ``(radius, height)``;
-            sphere ``(radius,)``; metres.
+            sphere ``(radius,)``; lathe ``(largest radius, height)`` of its ``profile``; metres.
         origin: (3,) centre of the footprint on the table, camera frame.
         axes: (3, 3) columns = the object's local x, y, z axes in the camera frame (z = table up).
         material: one of :data:`MATERIALS`.
@@ -161,6 +317,10 @@ class TabletopObject:
         distortion: refraction / reflection displacement, as a fraction of the image width.
         missing_fraction: share of the object's pixels whose raw depth is missing (0); the rest
             read the surface behind it (only transparent / specular objects).
+        read_through: where such an object has a reading, the fraction of the way from its
+            surface to the surface behind it that the sensor reads (1: the table through the
+            glass; small: a few millimetres to centimetres behind the surface).
+        profile: the :class:`LatheProfile` of a ``lathe``.
     """
 
     shape: str
@@ -172,6 +332,8 @@ class TabletopObject:
     shininess: float
     distortion: float
     missing_fraction: float
+    read_through: float = 1.0
+    profile: LatheProfile | None = None
 
     @property
     def footprint_radius(self) -> float:
@@ -200,8 +362,10 @@ class TabletopObject:
             t, normal = _intersect_cylinder(o, d, *self.size)
         elif self.shape == "sphere":
             t, normal = _intersect_sphere(o, d, *self.size)
-        else:
+        elif self.shape == "cone":
             t, normal = _intersect_cone(o, d, *self.size)
+        else:
+            t, normal = _intersect_lathe(o, d, self.profile)
         return t, (self.axes @ normal).astype(_F32)
 
 
@@ -215,10 +379,12 @@ class SceneOptions:
     transparent_prob: float = 0.5
     specular_prob: float = 0.2
     shapes: tuple[str, ...] = SHAPES
+    shape_weights: tuple[float, ...] | None = None
     camera_distance: tuple[float, float] = (0.55, 1.0)
     camera_tilt_deg: tuple[float, float] = (10.0, 40.0)
     depth_noise_mm: tuple[float, float] = (1.0, 2.0)
     hole_blobs: float = 2.0
+    lidar_prob: float = 0.0
 
     def __post_init__(self) -> None:
         where = "SyntheticTabletopDataset / conf/data/synthetic.yaml"
@@ -236,6 +402,14 @@ class SceneOptions:
         unknown = [s for s in self.shapes if s not in SHAPES]
         if unknown or not self.shapes:
             raise UserInputError(f"{where}: shapes must be a non-empty subset of {SHAPES}, got {self.shapes}")
+        weights = self.shape_weights
+        if weights is not None and (len(weights) != len(self.shapes) or min(weights) < 0 or sum(weights) <= 0):
+            raise UserInputError(
+                f"{where}: shape_weights must give one weight >= 0 per entry of shapes {self.shapes} "
+                f"(not all 0), got {weights}"
+            )
+        if not 0 <= self.lidar_prob <= 1:
+            raise UserInputError(f"{where}: lidar_prob must lie in [0, 1], got {self.lidar_prob}")
         for key in ("camera_distance", "camera_tilt_deg", "depth_noise_mm"):
             lo, hi = getattr(self, key)
             if not 0 <= lo <= hi:
@@ -276,6 +450,7 @@ class TabletopScene:
     table_gloss: float
     objects: tuple[TabletopObject, ...]
     depth_noise_m: float
+    sensor: str
     stereo_baseline_m: float
     edge_dropout: float
     hole_blob_count: int
@@ -301,9 +476,14 @@ def _random_colour(rng: np.random.Generator, saturation: tuple[float, float], va
     return np.array(rgb, _F32)
 
 
-def _sample_object(rng, options: SceneOptions, origin, axes, material: str) -> TabletopObject:
-    shape = options.shapes[rng.integers(len(options.shapes))]
-    if shape == "box":
+def _sample_object(rng, options: SceneOptions, origin, axes, material: str, sensor: str) -> TabletopObject:
+    weights = None if options.shape_weights is None else np.asarray(options.shape_weights, float)
+    shape = options.shapes[rng.choice(len(options.shapes), p=None if weights is None else weights / weights.sum())]
+    profile = None
+    if shape == "lathe":
+        profile = _lathe_profile(rng)
+        size = (max(profile.r), profile.height)
+    elif shape == "box":
         size = (rng.uniform(0.02, 0.07), rng.uniform(0.02, 0.07), rng.uniform(0.04, 0.15))
     elif shape == "cylinder":
         size = (rng.uniform(0.025, 0.06), rng.uniform(0.05, 0.16))
@@ -311,21 +491,28 @@ def _sample_object(rng, options: SceneOptions, origin, axes, material: str) -> T
         size = (rng.uniform(0.03, 0.065),)
     else:
         size = (rng.uniform(0.03, 0.07), rng.uniform(0.06, 0.15))
+    # Share of missing readings: a stereo pair (D4xx) loses most of the glass, a lidar (L515)
+    # little of it; where either reads, it reads behind the surface by ``read_through``.
+    lidar = sensor == "lidar"
+    read_through = rng.uniform(0.1, 0.9)
     if material == "diffuse":
         colour = _random_colour(rng, (0.3, 0.9), (0.3, 0.95))
         shininess, distortion, missing = rng.uniform(5, 40), 0.0, 0.0
     elif material == "transparent":
         colour = (1.0 - rng.uniform(0.0, 0.25, 3) * rng.uniform()).astype(_F32)
-        shininess, distortion, missing = rng.uniform(400, 2000), rng.uniform(0.03, 0.08), rng.uniform(0.2, 0.95)
+        shininess, distortion = rng.uniform(400, 2000), rng.uniform(0.03, 0.08)
+        missing = rng.uniform(0.0, 0.15) if lidar else rng.uniform(0.1, 0.9)
     else:
         metals = np.array([[0.92, 0.92, 0.95], [1.0, 0.8, 0.45], [0.95, 0.62, 0.48]], _F32)
         colour = metals[rng.integers(3)] * rng.uniform(0.75, 1.0)
-        shininess, distortion, missing = rng.uniform(60, 300), rng.uniform(0.04, 0.1), rng.uniform(0.5, 1.0)
+        shininess, distortion = rng.uniform(60, 300), rng.uniform(0.04, 0.1)
+        missing = rng.uniform(0.1, 0.6) if lidar else rng.uniform(0.4, 1.0)
     return TabletopObject(shape, tuple(float(s) for s in size), origin.astype(_F32), axes.astype(_F32),
-                          material, colour.astype(_F32), float(shininess), float(distortion), float(missing))
+                          material, colour.astype(_F32), float(shininess), float(distortion), float(missing),
+                          float(read_through), profile)
 
 
-def _place_objects(rng, options: SceneOptions, image_size, intrinsics, origin, up, forward, right, extent):
+def _place_objects(rng, options: SceneOptions, image_size, intrinsics, origin, up, forward, right, extent, sensor):
     """Objects on visible table spots, without overlaps; at least one non-diffuse when any."""
     count = int(rng.integers(options.min_objects, options.max_objects + 1))
     diffuse_prob = 1.0 - options.transparent_prob - options.specular_prob
@@ -348,10 +535,10 @@ def _place_objects(rng, options: SceneOptions, image_size, intrinsics, origin, u
             yaw = rng.uniform(0, 2 * math.pi)
             x_axis = math.cos(yaw) * right + math.sin(yaw) * forward
             axes = np.stack([x_axis, _cross(up, x_axis), up], axis=1)
-            candidate = _sample_object(rng, options, origin + a * right + b * forward, axes, material)
+            candidate = _sample_object(rng, options, origin + a * right + b * forward, axes, material, sensor)
             r = candidate.footprint_radius
             inside = a_lo + r < a < a_hi - r and b_lo + r < b < b_hi - r
-            free = all(math.hypot(a - pa, b - pb) > r + pr + 0.01 for pa, pb, pr in placed)
+            free = all(math.hypot(a - pa, b - pb) > r + pr + 0.002 for pa, pb, pr in placed)
             if inside and free:
                 placed.append((a, b, r))
                 objects.append(candidate)
@@ -391,7 +578,8 @@ def sample_scene(rng: np.random.Generator, image_size: tuple[int, int], options:
     warmth = rng.uniform(-0.08, 0.08)
     light_colour = np.array([1 + warmth, 1.0, 1 - warmth], _F32) * rng.uniform(0.75, 1.0)
 
-    objects = _place_objects(rng, options, image_size, intrinsics, origin, up, forward, right, extent)
+    sensor = "lidar" if rng.random() < options.lidar_prob else "stereo"
+    objects = _place_objects(rng, options, image_size, intrinsics, origin, up, forward, right, extent, sensor)
     return TabletopScene(
         image_size=(int(height), int(width)),
         intrinsics=intrinsics,
@@ -411,12 +599,13 @@ def sample_scene(rng: np.random.Generator, image_size: tuple[int, int], options:
         light_direction=light,
         light_colour=light_colour,
         room_phase=float(azimuth),
-        ambient=float(rng.uniform(0.25, 0.45)),
+        ambient=float(rng.uniform(0.15, 0.4)),
         table_gloss=float(rng.uniform(0.0, 0.25)),
         objects=objects,
         depth_noise_m=float(rng.uniform(*options.depth_noise_mm) * 1e-3),
+        sensor=sensor,
         stereo_baseline_m=float(rng.uniform(0.035, 0.055)),
-        edge_dropout=float(rng.uniform(0.3, 0.9)),
+        edge_dropout=float(rng.uniform(0.0, 0.15 if sensor == "lidar" else 0.35)),
         hole_blob_count=int(rng.poisson(options.hole_blobs)),
         image_noise=float(rng.uniform(0.004, 0.02)),
     )
@@ -594,14 +783,16 @@ def _object_table(objects: Sequence[TabletopObject]):
     shininess = np.ones(pad + len(objects), _F32)
     distortion = np.zeros(pad + len(objects), _F32)
     missing = np.zeros(pad + len(objects), _F32)
+    read_through = np.ones(pad + len(objects), _F32)
     material = np.zeros(pad + len(objects), np.int32)
     for k, obj in enumerate(objects):
         colour[:, pad + k] = obj.colour
         shininess[pad + k] = obj.shininess
         distortion[pad + k] = obj.distortion
         missing[pad + k] = obj.missing_fraction
+        read_through[pad + k] = obj.read_through
         material[pad + k] = MATERIALS.index(obj.material)
-    return colour, shininess, distortion, missing, material
+    return colour, shininess, distortion, missing, material, read_through
 
 
 def _shade(scene: TabletopScene, rays, geometry, rng: np.random.Generator) -> np.ndarray:
@@ -643,20 +834,34 @@ def _shade(scene: TabletopScene, rays, geometry, rng: np.random.Generator) -> np
     front = depth_front < depth_opaque
     if front.any():
         _shade_see_through(scene, image, front, ids_front, normals_front, view)
+    return _camera_response(image, scene.image_noise, rng)
+
+
+def _camera_response(image: np.ndarray, image_noise: float, rng: np.random.Generator) -> np.ndarray:
+    """What a colour camera makes of linear radiance (3, H, W): lens blur, exposure and white
+    balance, sensor noise, a gamma curve (sRGB-like, the real frames' brightness) and, for half
+    of the frames, JPEG compression."""
+    sigma = rng.uniform(0.4, 1.2)
     for channel in image:
-        cv2.GaussianBlur(channel, (3, 3), 0.5, dst=channel)
+        cv2.GaussianBlur(channel, (5, 5), sigma, dst=channel)
+    image *= (rng.uniform(0.55, 1.15) * rng.uniform(0.92, 1.08, (3, 1, 1))).astype(_F32)
     noise = rng.random(image.shape, _F32)
     noise -= _F32(0.5)
-    noise *= _F32(scene.image_noise * math.sqrt(12))
-    image *= _F32(rng.uniform(0.85, 1.15))
+    noise *= _F32(image_noise * math.sqrt(12))
     image += noise
-    return np.clip(image, 0, 1, out=image)
+    np.clip(image, 0, 1, out=image)
+    image **= _F32(1 / rng.uniform(1.6, 2.4))
+    if rng.random() < 0.5:
+        bgr = (image[::-1].transpose(1, 2, 0) * 255).round().astype(np.uint8)
+        encoded = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(rng.integers(40, 96))])[1]
+        image = cv2.imdecode(encoded, cv2.IMREAD_COLOR)[..., ::-1].transpose(2, 0, 1).astype(_F32) / _F32(255)
+    return np.ascontiguousarray(image)
 
 
 def _shade_see_through(scene: TabletopScene, image, front, ids_front, normals_front, view) -> None:
     """Transparent pixels refract and tint the scene behind them, with Fresnel rims and
     highlights; specular pixels mirror their surroundings. Writes into ``image`` (3, H, W)."""
-    colour_of, shininess_of, distortion_of, _, material_of = _object_table(scene.objects)
+    colour_of, shininess_of, distortion_of, _, material_of, _ = _object_table(scene.objects)
     rows, cols = np.flatnonzero(front.any(axis=1)), np.flatnonzero(front.any(axis=0))
     box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
     inside = front[box]
@@ -705,7 +910,7 @@ def _sensor_depth(scene: TabletopScene, geometry, depth_min: float, depth_max: f
     """Ground truth, raw reading and object mask, each (H, W)."""
     height, width = scene.image_size
     depth_opaque, _, _, depth_front, ids_front, _, _, _ = geometry
-    _, _, _, missing_of, _ = _object_table(scene.objects)
+    _, _, _, missing_of, _, read_through_of = _object_table(scene.objects)
 
     def in_range(d):
         return np.where(np.isfinite(d) & (d >= depth_min) & (d <= depth_max), d, 0).astype(_F32)
@@ -713,8 +918,14 @@ def _sensor_depth(scene: TabletopScene, geometry, depth_min: float, depth_max: f
     gt = in_range(depth_front)
     mask = depth_front < depth_opaque
 
-    # What the stereo sensor sees: through glass and mirrors, the surface behind.
-    sensed = np.where(mask, depth_opaque, depth_front)
+    # What the sensor reads through glass and mirrors: a point between the surface and the one
+    # behind it, at the object's read-through fraction, varied smoothly across the object
+    # (nothing where nothing lies behind).
+    through = cv2.resize(rng.random((max(2, height // 16), max(2, width // 16)), dtype=_F32),
+                         (width, height), interpolation=cv2.INTER_CUBIC)
+    fraction = np.clip(read_through_of[ids_front] * (0.6 + 0.8 * through), 0, 1)
+    behind = np.where(np.isfinite(depth_opaque), depth_opaque, np.inf)
+    sensed = np.where(mask, depth_front + fraction * (behind - depth_front), depth_front)
     sensed = np.where(np.isfinite(sensed), sensed, 0).astype(_F32)
     noisy = sensed + scene.depth_noise_m * sensed ** 2 * rng.standard_normal(sensed.shape, _F32)
     raw = np.round(noisy / _DEPTH_QUANTUM_M) * _DEPTH_QUANTUM_M
@@ -725,13 +936,14 @@ def _sensor_depth(scene: TabletopScene, geometry, depth_min: float, depth_max: f
                              (width, height), interpolation=cv2.INTER_CUBIC)
     holes |= mask & (patch_field < missing_of[ids_front])
 
-    # Stereo occlusion: pixel x is hidden from the second view when a pixel x + k to its right
-    # has a disparity larger by >= k. Step edges do that, so the largest step bounds k (a surface
-    # whose disparity climbs >= 1 px per px, seen at grazing angles, is left out).
+    # Stereo occlusion (stereo sensors only): pixel x is hidden from the second view when a
+    # pixel x + k to its right has a disparity larger by >= k. Step edges do that, so the
+    # largest step bounds k (a surface whose disparity climbs >= 1 px per px, seen at grazing
+    # angles, is left out).
     fx = float(scene.intrinsics[0, 0])
     disparity = np.where(sensed > 0, fx * scene.stereo_baseline_m / np.maximum(sensed, 1e-3), 0)
     largest_step = float(np.diff(disparity, axis=1).max())
-    span = int(min(max(1, math.ceil(largest_step) + 1), max(2, width // 24)))
+    span = int(min(max(1, math.ceil(largest_step) + 1), max(2, width // 24))) if scene.sensor == "stereo" else 0
     for k in range(1, span + 1):
         holes[:, :-k] |= disparity[:, k:] - disparity[:, :-k] >= k
 
@@ -829,8 +1041,8 @@ class SyntheticTabletopDataset(Dataset):
                 f"SyntheticTabletopDataset: unknown scene options {sorted(unknown)}; "
                 f"valid ones are {sorted(SceneOptions.__dataclass_fields__)}"
             )
-        for key in ("shapes", "camera_distance", "camera_tilt_deg", "depth_noise_mm"):
-            if key in scene_options:
+        for key in ("shapes", "shape_weights", "camera_distance", "camera_tilt_deg", "depth_noise_mm"):
+            if scene_options.get(key) is not None:
                 scene_options[key] = tuple(scene_options[key])
         self.options = SceneOptions(**scene_options)
         self.num_samples = int(num_samples)
@@ -877,6 +1089,9 @@ class SyntheticDataModule(DepthDataModule):
         seed: base seed; the split is part of every sample's seed, so splits are disjoint.
         image_size, depth_min, depth_max, batch_size, num_workers, pin_memory: see
             :class:`~htmnet.data.datamodule.DepthDataModule`.
+        aspect: how inference brings a camera frame of another aspect ratio to ``image_size``
+            (stored in checkpoints; see :func:`htmnet.inference.working_size`): ``keep``, as
+            the scenes are rendered unstretched, or ``stretch``.
         **scene_options: fields of :class:`SceneOptions`.
     """
 
@@ -892,9 +1107,13 @@ class SyntheticDataModule(DepthDataModule):
         batch_size: int = 8,
         num_workers: int = 2,
         pin_memory: bool = False,
+        aspect: str = "keep",
         **scene_options,
     ) -> None:
         super().__init__(image_size, depth_min, depth_max, batch_size, num_workers, pin_memory)
+        if aspect not in ("keep", "stretch"):
+            raise UserInputError(f"data.aspect must be keep or stretch (conf/data/synthetic.yaml), got {aspect!r}")
+        self.aspect = aspect
         self.num_samples = {"train": int(num_train), "val": int(num_val), "test": int(num_test)}
         for split, count in self.num_samples.items():
             if count < 1:

@@ -1,0 +1,154 @@
+"""How real RGB-D frames fail on glass, and how the built-in scenes compare: one Markdown table.
+
+    PYTHONPATH=src python scripts/sensor_statistics.py [--shared ../shared/data] [--scenes 64]
+
+Rows: the shared real frames (ClearGrasp real-val D435 x3 and the ClearPose L515 frame, with
+ground truth; the two kitchen captures without) and generated scenes (``data=synthetic``,
+the default job's settings). Columns, over the object mask M (ground truth valid) and the
+pixels off it:
+
+* ``obj miss``: share of M with no reading;
+* ``obj raw-gt``: median of raw minus ground truth over the readings on M, mm (> 0: the
+  sensor reads behind the surface, e.g. the table through the glass), and the share of those
+  readings more than 1 cm behind / in front;
+* ``off miss``: share of the pixels off M with no reading;
+* ``noise@1m``: robust sigma (1.4826 MAD) of ``(raw - gt) / gt^2`` off M, mm at 1 m;
+* ``ring miss`` / ``ring fly``: in a band of width 1.5% of the image width around M, the share
+  with no reading and the share of readings more than 5 cm off the ground truth;
+* ``depth``: median ground truth on M (real frames without ground truth: median reading), m;
+* ``rgb``: mean and standard deviation of the grey level (0-255) and mean HSV saturation.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from htmnet.data.cleargrasp import ClearGraspDataset
+from htmnet.data.io import read_depth_png, read_label_map, read_rgb
+from htmnet.data.synthetic import SceneOptions, SyntheticTabletopDataset
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def clearpose_frames(root: Path):
+    """The frames of a ClearPose folder (layout in its README): rgb, raw, gt (mm PNGs), label > 0."""
+    for color in sorted(root.glob("set*/scene*/*-color.png")):
+        stem = str(color)[: -len("-color.png")]
+        yield (f"clearpose/{color.parent.parent.name}/{color.parent.name}/{color.name[:6]}", read_rgb(color),
+               read_depth_png(stem + "-depth.png", 1000.0), read_depth_png(stem + "-depth_true.png", 1000.0),
+               read_label_map(stem + "-label.png") > 0)
+
+
+def cleargrasp_frames(root: Path):
+    dataset = ClearGraspDataset(root, "real-val", image_size=None)
+    for index in range(len(dataset)):
+        sample = dataset[index]
+        rgb = (sample["rgb"].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+        yield ("cleargrasp/" + sample["name"], rgb, sample["depth"][0].numpy(), sample["depth_gt"][0].numpy(),
+               sample["mask"][0].numpy())
+
+
+def camera_frames(root: Path):
+    for folder in sorted(p for p in root.iterdir() if (p / "raw_depth.png").is_file()):
+        rgb_path = next(folder.glob("rgb.*"))
+        yield f"camera/{folder.name}", read_rgb(rgb_path), read_depth_png(folder / "raw_depth.png", 1000.0), None, None
+
+
+def synthetic_frames(count: int, image_size):
+    dataset = SyntheticTabletopDataset(count, image_size=image_size, split="val", **_synthetic_options())
+    for index in range(count):
+        sample = dataset[index]
+        rgb = (sample["rgb"].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+        yield (f"synthetic/{index}", rgb, sample["depth"][0].numpy(), sample["depth_gt"][0].numpy(),
+               sample["mask"][0].numpy())
+
+
+def _synthetic_options() -> dict:
+    from omegaconf import OmegaConf
+
+    conf = OmegaConf.to_container(OmegaConf.load(REPO / "conf" / "data" / "synthetic.yaml"))
+    keep = {"depth_min", "depth_max"} | set(SceneOptions.__dataclass_fields__)
+    return {key: value for key, value in conf.items() if key in keep}
+
+
+def frame_statistics(rgb, raw, gt, mask) -> dict[str, float] | None:
+    """The columns of the table for one frame (None when it has ground truth but no object pixel)."""
+    grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float64)
+    saturation = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)[..., 1].astype(np.float64)
+    stats = {"grey": grey.mean(), "grey_std": grey.std(), "sat": saturation.mean()}
+    if gt is None:
+        valid = raw > 0
+        stats.update(off_miss=1 - valid.mean(), depth=float(np.median(raw[valid])))
+        return stats
+    obj = mask & (gt > 0)
+    if not obj.any():
+        return None
+    off = ~mask & (gt > 0)
+    reading = obj & (raw > 0)
+    diff = raw[reading] - gt[reading]
+    band = max(1, round(0.015 * raw.shape[1]))
+    ring = cv2.dilate(mask.astype(np.uint8), np.ones((2 * band + 1, 2 * band + 1), np.uint8)).astype(bool) & off
+    ring_read = ring & (raw > 0)
+    off_read = off & (raw > 0)
+    scaled = (raw[off_read] - gt[off_read]) / gt[off_read] ** 2
+    stats.update(
+        obj_miss=1 - reading.sum() / max(obj.sum(), 1),
+        obj_diff_mm=1000 * float(np.median(diff)) if diff.size else np.nan,
+        obj_behind=float((diff > 0.01).mean()) if diff.size else np.nan,
+        obj_front=float((diff < -0.01).mean()) if diff.size else np.nan,
+        off_miss=1 - off_read.sum() / max(off.sum(), 1),
+        noise_mm=1000 * 1.4826 * float(np.median(np.abs(scaled - np.median(scaled)))),
+        ring_miss=1 - ring_read.sum() / max(ring.sum(), 1),
+        ring_fly=float((np.abs(raw[ring_read] - gt[ring_read]) > 0.05).mean()) if ring_read.any() else np.nan,
+        depth=float(np.median(gt[obj])),
+    )
+    return stats
+
+
+COLUMNS = [("obj_miss", "obj miss", "{:.2f}"), ("obj_diff_mm", "obj raw-gt mm", "{:+.0f}"),
+           ("obj_behind", "behind >1cm", "{:.2f}"), ("obj_front", "front >1cm", "{:.2f}"),
+           ("off_miss", "off miss", "{:.3f}"), ("noise_mm", "noise@1m mm", "{:.1f}"),
+           ("ring_miss", "ring miss", "{:.2f}"), ("ring_fly", "ring fly", "{:.3f}"),
+           ("depth", "depth m", "{:.2f}"), ("grey", "grey", "{:.0f}"), ("grey_std", "grey std", "{:.0f}"),
+           ("sat", "sat", "{:.0f}")]
+
+
+def table(rows: list[tuple[str, dict]]) -> str:
+    lines = ["| frames | " + " | ".join(c[1] for c in COLUMNS) + " |", "|---" * (len(COLUMNS) + 1) + "|"]
+    for name, stats in rows:
+        cells = [fmt.format(stats[key]) if key in stats and np.isfinite(stats[key]) else "-" for key, _, fmt in COLUMNS]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--shared", type=Path, default=REPO.parent / "shared" / "data")
+    parser.add_argument("--scenes", type=int, default=64, help="generated scenes to average")
+    parser.add_argument("--size", type=int, nargs=2, default=[96, 128], metavar=("H", "W"))
+    args = parser.parse_args(argv)
+    rows = []
+    sources = []
+    if (args.shared / "cleargrasp-sample").is_dir():
+        sources.append(cleargrasp_frames(args.shared / "cleargrasp-sample"))
+    if (args.shared / "clearpose-sample").is_dir():
+        sources.append(clearpose_frames(args.shared / "clearpose-sample"))
+    if (args.shared / "camera-frames").is_dir():
+        sources.append(camera_frames(args.shared / "camera-frames"))
+    for source in sources:
+        for name, rgb, raw, gt, mask in source:
+            rows.append((name, frame_statistics(rgb, raw, gt, mask)))
+    synthetic = [frame_statistics(*frame[1:]) for frame in synthetic_frames(args.scenes, tuple(args.size))]
+    synthetic = [s for s in synthetic if s is not None]
+    mean = {key: float(np.nanmean([s.get(key, np.nan) for s in synthetic])) for key in synthetic[0]}
+    rows.append((f"synthetic (mean of {len(synthetic)} scenes, {args.size[0]}x{args.size[1]})", mean))
+    print(table(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

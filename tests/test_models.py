@@ -105,7 +105,7 @@ def narrow_net() -> HTMNet:
     """The same architecture at a third of the widths: the size handling at a fraction of the cost."""
     channels = (8, 16, 32, 64)
     encoder = DualBranchEncoder(img_size=(240, 320), channels=channels, swin_num_heads=(1, 2, 4, 8))
-    fusion = BottleneckFusion(channels, depth=1, num_heads=4)
+    fusion = BottleneckFusion(channels, depth=1, head_dim=16)
     return HTMNet(encoder, fusion, FusionDecoder(channels, up_channels=(32, 32, 32, 16))).eval()
 
 
@@ -250,8 +250,10 @@ def test_decoder_without_msfm_feeds_encoder_maps_directly():
 def test_bad_configurations_fail_with_clear_errors():
     with pytest.raises(UserInputError, match=r"encoder.channels must be \(c, 2c, 4c, 8c\)"):
         DualBranchEncoder(channels=(24, 48, 96, 100))
-    with pytest.raises(UserInputError, match="need one entry per stage"):
-        LayerwiseFusion((24, 48, 96, 192), num_heads=(3, 6, 12))
+    with pytest.raises(UserInputError, match="needs one entry per stage"):
+        LayerwiseFusion((24, 48, 96, 192), blocks_per_stage=(1, 1, 1))
+    with pytest.raises(UserInputError, match=r"bfm.head_dim=16 must divide every fused width \(here 24\)"):
+        LayerwiseFusion((24, 48, 96, 192), head_dim=16)
     with pytest.raises(UserInputError, match="must divide dim"):
         TransMambaBlock(20, num_heads=8)
     with pytest.raises(UserInputError, match="bfm.depth"):
@@ -307,3 +309,53 @@ def test_inpaint_baseline_fills_holes_and_mask(method):
 def test_inpaint_baseline_rejects_unknown_method():
     with pytest.raises(UserInputError, match="model.method"):
         InpaintBaseline(method="biharmonic")
+
+
+def test_resnet_branch_starts_every_batchnorm_at_one():
+    # TDCNet fills every BN weight with 1 (models/model.py); timm's zero_init_last would start
+    # bn2 of each BasicBlock at 0, so that each block began as the identity.
+    encoder = DualBranchEncoder(img_size=(32, 48), channels=(8, 16, 32, 64), swin_num_heads=(1, 2, 4, 8))
+    norms = [m for m in encoder.resnet.modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    assert len(norms) == 1 + 4 * 2 * 2 + 4  # stem, two per block, a downsample BN per stage (64-wide stem)
+    for norm in norms:
+        assert torch.equal(norm.weight, torch.ones_like(norm.weight))
+        assert torch.equal(norm.bias, torch.zeros_like(norm.bias))
+
+
+@pytest.mark.parametrize("head_dim", [24, 8])
+def test_both_fusions_build_the_same_block_from_the_same_settings(head_dim):
+    # One head width everywhere: heads = C / bfm.head_dim at every stage of both variants, so the
+    # C = 192 block of fusion=bottleneck is the block of fusion=layerwise's stage 4.
+    nets = {}
+    for fusion in ("bottleneck", "layerwise"):
+        overrides = [f"fusion={fusion}", f"bfm.head_dim={head_dim}", "data.image_size=[32,48]"]
+        with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
+            nets[fusion] = instantiate(compose(config_name="train", overrides=overrides).model).fusion
+    bottleneck_block = nets["bottleneck"].bottleneck.blocks[0]
+    layerwise_blocks = [stage.blocks[0] for stage in nets["layerwise"].stages]
+    assert bottleneck_block.attn.num_heads == layerwise_blocks[-1].attn.num_heads == 192 // head_dim
+    assert [block.attn.num_heads for block in layerwise_blocks] == [c // head_dim for c in (24, 48, 96, 192)]
+    assert bottleneck_block.attn.head_dim == head_dim
+    layerwise_blocks[-1].load_state_dict(bottleneck_block.state_dict())
+    tokens = torch.randn(2, 12, 192)
+    with torch.no_grad():
+        torch.testing.assert_close(layerwise_blocks[-1].eval()(tokens), bottleneck_block.eval()(tokens))
+
+
+@pytest.mark.parametrize("decoder", ["msfm", "plain"])
+def test_decoder_tdcnet_bn_eps_setting(decoder):
+    def eps_of(overrides: list[str]) -> dict[str, float]:
+        with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
+            net = instantiate(compose(config_name="train", overrides=[f"decoder={decoder}", *overrides]).decoder)
+        return {name: m.eps for name, m in net.named_modules() if isinstance(m, torch.nn.BatchNorm2d)}
+
+    standard, tdcnet = eps_of([]), eps_of(["decoder.tdcnet_bn_eps=true"])
+    assert set(standard.values()) == {1e-5}
+    # TDCNet's BatchNorm2d(c, c): eps = c after each ConvTranspose2d (128, 128, 128, 64) and in the head.
+    changed = {name: eps for name, eps in tdcnet.items() if eps != 1e-5}
+    assert changed == {"up1.upsample.1": 128.0, "up2.upsample.1": 128.0, "up3.upsample.1": 128.0,
+                       "up4.upsample.1": 64.0, "head.1": 64.0}
+    # With eps = c a unit-variance input leaves the BN scaled by 1 / sqrt(1 + c).
+    norm = UpsampleBlock(16, 8, tdcnet_bn_eps=True).upsample[1].train()
+    x = torch.randn(64, 8, 4, 4)
+    torch.testing.assert_close(norm(x).std(), x.std() / (1 + 8) ** 0.5, rtol=2e-2, atol=0)

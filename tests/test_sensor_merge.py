@@ -11,16 +11,26 @@ from htmnet.models.sensor_merge import SensorMergeNet, fill_holes, median_valid_
 
 
 class Constant(nn.Module):
-    """A stand-in network: the factor ``value`` everywhere (1 = the untrained HTMNet head)."""
+    """A stand-in network: the factor ``value`` everywhere (1 = the untrained HTMNet head); its
+    ``head`` layer receives the features the trust head reads (here: whether a reading exists,
+    and a per-pixel ``cue`` the test sets)."""
 
     def __init__(self, value: float = 1.0) -> None:
         super().__init__()
         self.value = value
         self.seen = None
+        self.cue = None
+        self.head = nn.Identity()
 
     def forward(self, rgb, depth, mask=None):
         self.seen = depth
+        cue = torch.zeros_like(depth) if self.cue is None else self.cue
+        self.head(torch.cat([(depth > 0).float(), cue], dim=1))
         return torch.full_like(depth, self.value)
+
+
+def merge_net(value: float = 1.0) -> SensorMergeNet:
+    return SensorMergeNet(Constant(value), feature_layer="head", feature_channels=2)
 
 
 def test_median_of_the_valid_readings_per_map():
@@ -48,14 +58,15 @@ def test_fill_holes_keeps_readings_and_fills_from_the_neighbours():
 
 
 def test_untrained_design_returns_the_filled_reading_and_is_scale_free():
-    inner = Constant(1.0)
-    net = SensorMergeNet(inner)
+    net = merge_net(1.0)
+    inner = net.net
     depth = torch.rand(2, 1, 16, 20) + 0.5
     depth[:, :, 4:8, 5:9] = 0
     rgb = torch.rand(2, 3, 16, 20)
     out = net(rgb, depth)
     valid = depth > 0
-    assert torch.equal(out[valid], depth[valid])
+    # factor 1: the completion is the reading itself, so any trust blends it with itself
+    assert torch.allclose(out[valid], depth[valid], atol=1e-6)
     assert (out[~valid] > 0.5).all()
     # the network sees depth over its per-map median: the same for the scene at 3x the range
     seen = inner.seen.clone()
@@ -64,20 +75,44 @@ def test_untrained_design_returns_the_filled_reading_and_is_scale_free():
     assert torch.allclose(far, 3 * out, rtol=1e-5)
 
 
-def test_readings_kept_only_where_the_completion_agrees_within_tolerance():
-    net = SensorMergeNet(Constant(), tolerance_m=0.01, tolerance_rel=0.01)
-    completed = torch.tensor([1.000, 1.000, 1.000, 1.000]).view(1, 1, 1, 4)
-    reading = torch.tensor([1.015, 1.025, 0.0, 0.97]).view(1, 1, 1, 4)
-    # tolerance 0.01 + 0.01 * reading: ~0.020 -> kept, 0.025 off -> completion, hole, 0.03 off
-    merged = net.merge_reading(completed, reading).flatten().tolist()
-    assert merged == pytest.approx([1.015, 1.0, 1.0, 1.0])
+def test_merge_blends_the_reading_by_its_trust_and_fills_holes_with_the_completion():
+    completed = torch.tensor([2.0, 2.0, 2.0]).view(1, 1, 1, 3)
+    trust = torch.tensor([0.75, 0.0, 0.9]).view(1, 1, 1, 3)
+    reading = torch.tensor([1.0, 1.0, 0.0]).view(1, 1, 1, 3)
+    assert SensorMergeNet.merge_reading(completed, trust, reading).flatten().tolist() == pytest.approx([1.25, 2.0, 2.0])
+
+
+def test_depth_loss_alone_teaches_trust_in_good_readings_and_distrust_in_glass():
+    torch.manual_seed(0)
+    net = merge_net(1.0)
+    gt = torch.full((4, 1, 8, 8), 1.0)
+    glass = torch.zeros_like(gt, dtype=torch.bool)
+    glass[..., 2:6, 2:6] = True
+    raw = torch.where(glass, gt + 0.2, gt)  # the sensor reads the table 20 cm behind the glass
+    net.net.cue = glass.float()  # what the network's features would tell about the glass
+    net.net.value = 1.0
+    optimiser = torch.optim.Adam(net.confidence.parameters(), lr=0.1)
+    for _ in range(100):
+        optimiser.zero_grad()
+        # a completion right on the glass and 5 cm off elsewhere
+        completed, trust = net.completion_and_trust(torch.rand(4, 3, 8, 8), raw)
+        completed = torch.where(glass, gt, completed + 0.05)
+        loss = ((net.merge_reading(completed, trust, raw) - gt) ** 2).mean()
+        loss.backward()
+        optimiser.step()
+    _, trust = net.completion_and_trust(torch.rand(4, 3, 8, 8), raw)
+    # the 3x3 trust head sees the glass cue one pixel beyond the glass: judged off that ring
+    near = torch.zeros_like(glass)
+    near[..., 1:7, 1:7] = True
+    assert (trust[~near] > 0.9).all() and (trust[glass] < 0.1).all()
 
 
 def test_a_factor_pulls_glass_read_through_forward():
-    net = SensorMergeNet(Constant(0.9))
+    net = merge_net(0.9)
     depth = torch.full((1, 1, 8, 8), 1.0)
-    out = net(torch.rand(1, 3, 8, 8), depth)
-    assert torch.allclose(out, torch.full_like(out, 0.9))
+    completed, trust = net.completion_and_trust(torch.rand(1, 3, 8, 8), depth)
+    assert torch.allclose(completed, torch.full_like(completed, 0.9))
+    assert torch.allclose(net(torch.rand(1, 3, 8, 8), depth), trust * 1.0 + (1 - trust) * 0.9)
 
 
 @pytest.mark.parametrize(
@@ -89,8 +124,12 @@ def test_working_size_keeps_the_aspect_by_the_short_side(frame, aspect, expected
     assert working_size(frame, (96, 128), aspect) == expected
 
 
-def test_completer_returns_the_native_readings_where_they_are_trusted():
-    completer = DepthCompleter(SensorMergeNet(Constant()), (48, 64), 0.1, 6.0, aspect="keep")
+def test_completer_blends_at_native_resolution():
+    net = merge_net(1.0)
+    with torch.no_grad():  # trust 0.98 everywhere
+        net.confidence.weight.zero_()
+        net.confidence.bias.fill_(4.0)
+    completer = DepthCompleter(net, (48, 64), 0.1, 6.0, aspect="keep")
     rng = np.random.default_rng(0)
     # a 16:9 frame of a slanted wall from 0.5 m to 2.5 m (beyond the old 1.5 m range), 1 mm noise
     depth = np.tile(np.linspace(0.5, 2.5, 160, dtype=np.float32), (90, 1)) + rng.normal(0, 1e-3, (90, 160)).astype(np.float32)
@@ -99,8 +138,8 @@ def test_completer_returns_the_native_readings_where_they_are_trusted():
     out = completer.complete(rgb, depth)
     assert out.shape == (90, 160)
     read = depth > 0
-    # the completion (the filled reading at 48x85 -> 48x80, resized back) agrees with the
-    # readings, so they come back bit-exact at the native size; the hole is filled in between
-    assert np.mean(out[read] == depth[read]) > 0.98
+    # the completion (the filled reading at 48x80, resized back) is within ~1 cm of the
+    # readings; blended with trust 0.98 the native readings come back within a millimetre
+    assert np.abs(out[read] - depth[read]).max() < 1e-3
     hole = out[30:50, 60:90]
     assert (hole > depth[30:50, 59].min() - 0.05).all() and (hole < depth[30:50, 90].max() + 0.05).all()

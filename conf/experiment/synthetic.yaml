@@ -8,6 +8,10 @@
 defaults:
   - override /model: sensor_merge
 task_name: train
+# the whole frame is trained at 0.2 beside the object mask (paper / TDCNet: 0.01): the merge keeps a
+# reading only where the completion agrees with it, so the completion must learn the good readings
+loss:
+  outside_weight: 0.2
 trainer:
   max_epochs: 8
 scheduler:

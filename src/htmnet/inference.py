@@ -21,9 +21,10 @@ another aspect ratio reaches the working size follows the checkpoint's ``data.as
   size in pixels per metre: a 1280x720 frame runs at 96x176 and a 640x480 one at 96x128 for a
   96x128 model.
 
-The completed depth is resized back to the input size bilinearly. A network with a
-``merge_reading(completed, depth)`` method (:class:`htmnet.models.SensorMergeNet`, the default
-job's) then merges the frame's own readings back at the native resolution.
+The completed depth is resized back to the input size bilinearly. For a network with a
+``completion_and_trust`` method (:class:`htmnet.models.SensorMergeNet`, the default job's) the
+completion and its trust in the reading are resized back and blended with the frame's own
+readings at the native resolution.
 
 Bad input is refused with :class:`htmnet.errors.UserInputError` naming the array or file:
 a wrong shape or dtype (an integer depth map is raw sensor units, not metres), RGB and depth of
@@ -273,17 +274,26 @@ class DepthCompleter:
         rgb_t, depth_t, mask_t = self.network_inputs(
             [c[0] for c in checked], [c[1] for c in checked], None if masks is None else [c[2] for c in checked]
         )
-        pred = self.net(rgb_t, depth_t, mask_t)[:, 0].float().cpu().numpy()
-        native = [
-            cv2.resize(p, (c[1].shape[1], c[1].shape[0]), interpolation=cv2.INTER_LINEAR)
-            if p.shape != c[1].shape else p
-            for p, c in zip(pred, checked)
-        ]
-        merge = getattr(self.net, "merge_reading", None)
-        if merge is None:
-            return native
+        split = getattr(self.net, "completion_and_trust", None)
+        if split is None:
+            return self._to_native(self.net(rgb_t, depth_t, mask_t), checked)
+        # the completion and the trust in the reading are resized back, then blended with the
+        # frame's own readings at its native resolution
+        completed, trust = split(rgb_t, depth_t, mask_t)
         readings = [np.where(valid_depth(c[1], self.depth_min, self.depth_max), c[1], np.float32(0)) for c in checked]
-        return [merge(torch.from_numpy(p), torch.from_numpy(r)).numpy() for p, r in zip(native, readings)]
+        return [
+            self.net.merge_reading(torch.from_numpy(d), torch.from_numpy(t), torch.from_numpy(r)).numpy()
+            for d, t, r in zip(self._to_native(completed, checked), self._to_native(trust, checked), readings)
+        ]
+
+    @staticmethod
+    def _to_native(maps: torch.Tensor, checked) -> list[np.ndarray]:
+        """(B, 1, h, w) network maps -> one float32 array per frame at its own size (bilinear)."""
+        maps = maps[:, 0].float().cpu().numpy()
+        return [
+            cv2.resize(m, (c[1].shape[1], c[1].shape[0]), interpolation=cv2.INTER_LINEAR) if m.shape != c[1].shape else m
+            for m, c in zip(maps, checked)
+        ]
 
     def complete(self, rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
         """Complete one frame: ``(H, W, 3)`` uint8 RGB + ``(H, W)`` metres -> ``(H, W)`` float32 metres."""

@@ -13,12 +13,13 @@ the default of ``train.py``) and changes three things around it:
    pyramid (:func:`fill_holes`, parameter-free), and the network predicts a multiplicative
    correction of that fill: ``d = s * fill * g(rgb, raw / s)``. The decoder's head starts at
    ``g = 1`` (its constant output), so the untrained model already returns the filled reading.
-3. **Merge.** Where the sensor has a reading and the completion agrees with it within the
-   sensor's own tolerance ``tolerance_m + tolerance_rel * raw``, the reading is returned
-   unchanged (:meth:`SensorMergeNet.merge_reading`); elsewhere (holes, glass read through to
-   the table behind, flying pixels) the completion. ``htmnet.inference`` applies the same merge
-   once more at the frame's native resolution, after resizing the completion back, so the
-   sensor's good pixels come back sharp and exact.
+3. **Trust.** A confidence head on the network's last features predicts, per pixel, how far
+   to trust the reading: the output is ``t * raw + (1 - t) * completion`` where there is a
+   reading and the completion elsewhere (:meth:`SensorMergeNet.merge_reading`). Nothing but the
+   depth loss trains ``t``: where the reading is right (off the objects) it beats the
+   completion and ``t`` goes to 1, where it is wrong (glass read through to the table behind,
+   flying pixels) to 0. ``htmnet.inference`` resizes the completion and ``t`` back to the
+   frame's native resolution and blends there, so the sensor's good pixels come back sharp.
 """
 from __future__ import annotations
 
@@ -27,6 +28,11 @@ import torch.nn.functional as F
 from torch import nn
 
 from htmnet.errors import UserInputError
+
+
+def _readings(depth: torch.Tensor) -> torch.Tensor:
+    """Depth with NaN, Inf and negative values as 0 (no reading)."""
+    return torch.nan_to_num(depth, nan=0.0, posinf=0.0, neginf=0.0).clamp(min=0)
 
 
 def median_valid_depth(depth: torch.Tensor) -> torch.Tensor:
@@ -66,42 +72,55 @@ def fill_holes(depth: torch.Tensor) -> torch.Tensor:
 
 
 class SensorMergeNet(nn.Module):
-    """Scale-normalised residual completion with the sensor's trustworthy readings merged back.
+    """Scale-normalised residual completion, blended with the sensor's reading by a learned trust.
 
     Args:
         net: the completion network, ``forward(rgb, depth, mask=None) -> (B, 1, H, W)``, whose
             untrained output is the constant 1 (HTMNet's decoder head with
             ``output_init_depth: 1.0``); it predicts the factor ``g`` above.
-        tolerance_m, tolerance_rel: a reading is kept where ``|completion - reading| <=
-            tolerance_m + tolerance_rel * reading`` (metres; the D4xx / L515 noise at 1 m is a
-            few millimetres, the glass read-through errors are centimetres).
+        feature_layer: name (``net.get_submodule``) of the layer whose input feeds the
+            confidence head; HTMNet: ``decoder.head.3``, the last convolution (64 channels at
+            full resolution, cropped to the input size).
+        feature_channels: channels of that input.
 
     Forward: rgb (B, 3, H, W) in [0, 1], depth (B, 1, H, W) metres (0 = no reading), ``mask``
     ignored (passed on to ``net``). Returns (B, 1, H, W) metres.
     """
 
-    def __init__(self, net: nn.Module, tolerance_m: float = 0.01, tolerance_rel: float = 0.01) -> None:
+    def __init__(self, net: nn.Module, feature_layer: str = "decoder.head.3", feature_channels: int = 64) -> None:
         super().__init__()
-        if tolerance_m < 0 or tolerance_rel < 0:
-            raise UserInputError(
-                f"SensorMergeNet: model.tolerance_m ({tolerance_m}) and model.tolerance_rel ({tolerance_rel}) "
-                "must be >= 0"
-            )
         self.net = net
-        self.tolerance_m = float(tolerance_m)
-        self.tolerance_rel = float(tolerance_rel)
+        try:
+            layer = net.get_submodule(feature_layer)
+        except AttributeError as error:
+            raise UserInputError(f"SensorMergeNet: model.feature_layer={feature_layer!r} is not a layer of "
+                                 f"{type(net).__name__} ({error})") from error
+        self.feature_layer = feature_layer
+        self.confidence = nn.Conv2d(int(feature_channels), 1, kernel_size=3, padding=1)
+        self._features: torch.Tensor | None = None
+        layer.register_forward_pre_hook(self._keep_features)
 
-    def merge_reading(self, completed: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
-        """``depth`` where it is a reading within tolerance of ``completed``, else ``completed``."""
-        agrees = (depth > 0) & ((completed - depth).abs() <= self.tolerance_m + self.tolerance_rel * depth)
-        return torch.where(agrees, depth, completed)
+    def _keep_features(self, module: nn.Module, inputs: tuple[torch.Tensor, ...]) -> None:
+        self._features = inputs[0]
 
-    def forward(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+    def completion_and_trust(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None):
+        """The completion (B, 1, H, W) metres and the trust in the reading (B, 1, H, W) in [0, 1]."""
         if depth.dim() != 4 or depth.shape[1] != 1:
             raise UserInputError(f"SensorMergeNet expects depth (B, 1, H, W), got {tuple(depth.shape)}")
-        depth = torch.nan_to_num(depth, nan=0.0, posinf=0.0, neginf=0.0).clamp(min=0)
+        depth = _readings(depth)
         scale = median_valid_depth(depth)
         normalised = depth / scale
         factor = self.net(rgb, normalised, mask)
-        completed = fill_holes(normalised) * factor * scale
-        return self.merge_reading(completed, depth)
+        height, width = depth.shape[-2:]
+        trust = torch.sigmoid(self.confidence(self._features)[..., :height, :width])
+        self._features = None
+        return fill_holes(normalised) * factor * scale, trust
+
+    @staticmethod
+    def merge_reading(completed: torch.Tensor, trust: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        """``trust * depth + (1 - trust) * completed`` where there is a reading, else ``completed``."""
+        return torch.where(depth > 0, trust * depth + (1 - trust) * completed, completed)
+
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+        completed, trust = self.completion_and_trust(rgb, depth, mask)
+        return self.merge_reading(completed, trust, _readings(depth))

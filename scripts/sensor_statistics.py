@@ -28,43 +28,25 @@ import cv2
 import numpy as np
 
 from htmnet.data.cleargrasp import ClearGraspDataset
-from htmnet.data.io import read_depth_png, read_label_map, read_rgb
+from htmnet.data.io import read_depth_png, read_rgb
 from htmnet.data.synthetic import SceneOptions, SyntheticTabletopDataset
+from htmnet.real_eval import clearpose_folder_frames, dataset_frames
 
 REPO = Path(__file__).resolve().parents[1]
 
 
-def clearpose_frames(root: Path):
-    """The frames of a ClearPose folder (layout in its README): rgb, raw, gt (mm PNGs), label > 0."""
-    for color in sorted(root.glob("set*/scene*/*-color.png")):
-        stem = str(color)[: -len("-color.png")]
-        yield (f"clearpose/{color.parent.parent.name}/{color.parent.name}/{color.name[:6]}", read_rgb(color),
-               read_depth_png(stem + "-depth.png", 1000.0), read_depth_png(stem + "-depth_true.png", 1000.0),
-               read_label_map(stem + "-label.png") > 0)
-
-
 def cleargrasp_frames(root: Path):
-    dataset = ClearGraspDataset(root, "real-val", image_size=None)
-    for index in range(len(dataset)):
-        sample = dataset[index]
-        rgb = (sample["rgb"].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
-        yield ("cleargrasp/" + sample["name"], rgb, sample["depth"][0].numpy(), sample["depth_gt"][0].numpy(),
-               sample["mask"][0].numpy())
+    return dataset_frames(ClearGraspDataset(root, "real-val", image_size=None))
 
 
 def camera_frames(root: Path):
     for folder in sorted(p for p in root.iterdir() if (p / "raw_depth.png").is_file()):
         rgb_path = next(folder.glob("rgb.*"))
-        yield f"camera/{folder.name}", read_rgb(rgb_path), read_depth_png(folder / "raw_depth.png", 1000.0), None, None
+        yield folder.name, read_rgb(rgb_path), read_depth_png(folder / "raw_depth.png", 1000.0), None, None
 
 
 def synthetic_frames(count: int, image_size):
-    dataset = SyntheticTabletopDataset(count, image_size=image_size, split="val", **_synthetic_options())
-    for index in range(count):
-        sample = dataset[index]
-        rgb = (sample["rgb"].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
-        yield (f"synthetic/{index}", rgb, sample["depth"][0].numpy(), sample["depth_gt"][0].numpy(),
-               sample["mask"][0].numpy())
+    return dataset_frames(SyntheticTabletopDataset(count, image_size=image_size, split="val", **_synthetic_options()))
 
 
 def _synthetic_options() -> dict:
@@ -131,17 +113,13 @@ def main(argv=None) -> int:
     parser.add_argument("--scenes", type=int, default=64, help="generated scenes to average")
     parser.add_argument("--size", type=int, nargs=2, default=[96, 128], metavar=("H", "W"))
     args = parser.parse_args(argv)
+    readers = {"cleargrasp-sample": ("cleargrasp", cleargrasp_frames), "clearpose-sample": ("clearpose", clearpose_folder_frames),
+               "camera-frames": ("camera", camera_frames)}
     rows = []
-    sources = []
-    if (args.shared / "cleargrasp-sample").is_dir():
-        sources.append(cleargrasp_frames(args.shared / "cleargrasp-sample"))
-    if (args.shared / "clearpose-sample").is_dir():
-        sources.append(clearpose_frames(args.shared / "clearpose-sample"))
-    if (args.shared / "camera-frames").is_dir():
-        sources.append(camera_frames(args.shared / "camera-frames"))
-    for source in sources:
-        for name, rgb, raw, gt, mask in source:
-            rows.append((name, frame_statistics(rgb, raw, gt, mask)))
+    for folder, (prefix, reader) in readers.items():
+        if (args.shared / folder).is_dir():
+            rows += [(f"{prefix}/{name}", frame_statistics(rgb, raw, gt, mask))
+                     for name, rgb, raw, gt, mask in reader(args.shared / folder)]
     synthetic = [frame_statistics(*frame[1:]) for frame in synthetic_frames(args.scenes, tuple(args.size))]
     synthetic = [s for s in synthetic if s is not None]
     mean = {key: float(np.nanmean([s.get(key, np.nan) for s in synthetic])) for key in synthetic[0]}

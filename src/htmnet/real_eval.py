@@ -20,12 +20,15 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
+import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, open_dict
 
+from htmnet.data.io import read_depth_png, read_label_map, read_rgb
 from htmnet.errors import UserInputError
 from htmnet.models.baselines import InpaintBaseline
 from htmnet.records import write_new_json
@@ -52,27 +55,39 @@ def frame_figures(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray, raw: np.nd
     return figures
 
 
-def _as_numpy(sample: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    rgb = (sample["rgb"].permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
-    return rgb, sample["depth"][0].numpy(), sample["depth_gt"][0].numpy(), sample["mask"][0].numpy()
-
-
-def evaluate_frames(completer, dataset, inpaint: InpaintBaseline | None = None) -> list[dict]:
-    """One record per frame of ``dataset`` (native-size samples): name, size and the figures of
-    each method (``model`` only with a ``completer``)."""
-    inpaint = inpaint or InpaintBaseline("telea", 5)
-    records = []
+def dataset_frames(dataset) -> Iterator[tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """``(name, rgb uint8, raw, gt, mask)`` of every sample of a native-size dataset."""
     for index in range(len(dataset)):
         sample = dataset[index]
-        rgb, raw, gt, mask = _as_numpy(sample)
-        outputs = {
-            "raw": raw,
-            "inpaint": inpaint(sample["rgb"][None], sample["depth"][None], sample["mask"][None])[0, 0].numpy(),
-        }
+        rgb = (sample["rgb"].permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
+        yield sample["name"], rgb, sample["depth"][0].numpy(), sample["depth_gt"][0].numpy(), sample["mask"][0].numpy()
+
+
+def clearpose_folder_frames(root: str | Path) -> Iterator[tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """The frames of a folder in ClearPose's layout read without its ``metadata.mat`` (which
+    the shared sample lacks; native evaluation needs no intrinsics): ``set*/scene*/NNNNNN-*.png``,
+    depth in millimetres, the object mask = label > 0."""
+    for color in sorted(Path(root).glob("set*/scene*/*-color.png")):
+        stem = str(color)[: -len("-color.png")]
+        raw = read_depth_png(stem + "-depth.png", 1000.0)
+        gt = read_depth_png(stem + "-depth_true.png", 1000.0)
+        yield (f"{color.parent.parent.name}/{color.parent.name}/{color.name[:6]}", read_rgb(color), raw, gt,
+               read_label_map(stem + "-label.png") > 0)
+
+
+def evaluate_frames(completer, frames, inpaint: InpaintBaseline | None = None) -> list[dict]:
+    """One record per ``(name, rgb, raw, gt, mask)`` frame: name, size and the figures of each
+    method (``model`` only with a ``completer``)."""
+    inpaint = inpaint or InpaintBaseline("telea", 5)
+    records = []
+    for name, rgb, raw, gt, mask in frames:
+        depth_t = torch.from_numpy(raw)[None, None]
+        mask_t = torch.from_numpy(mask)[None, None]
+        outputs = {"raw": raw, "inpaint": inpaint(torch.zeros(1, 3, *raw.shape), depth_t, mask_t)[0, 0].numpy()}
         if completer is not None:
             outputs["model"] = completer.complete(rgb, raw)
         records.append({
-            "name": sample["name"],
+            "name": name,
             "size": list(raw.shape),
             "figures": {method: frame_figures(pred, gt, mask, raw) for method, pred in outputs.items()},
         })
@@ -118,7 +133,7 @@ def evaluate_native(cfg: DictConfig) -> dict[str, float]:
     completer = None
     if cfg.ckpt_path is not None:
         completer = DepthCompleter.from_checkpoint(cfg.ckpt_path, device=cfg.get("device", "cpu"))
-    records = evaluate_frames(completer, dataset)
+    records = evaluate_frames(completer, dataset_frames(dataset))
     print(format_table(records))
     means = mean_figures(records)
     record = {

@@ -5,20 +5,29 @@ cannot be downloaded. Every sample is generated on the fly, deterministically fr
 ``(seed, split, index)``:
 
 * **Geometry.** A pinhole camera looks down at a table plane of random tilt, roll and distance;
-  beyond the table's far edge stand a wall and, lower down, the floor. One to six primitives
-  (boxes, cylinders, spheres, cones) rest on the table. Ground-truth depth is exact: analytic
-  ray casting against every primitive, vectorised over the pixels of the object's screen box.
-* **Sensor.** Raw depth is the ground truth with depth-dependent noise (sigma ~ k z^2),
-  1 mm quantisation, stereo-occlusion shadows beside foreground edges, dropped pixels on depth
+  beyond the table's far edge stand a wall and, lower down, the floor. One to six objects rest
+  on the table, close together or touching: primitives (boxes, cylinders, spheres, cones) and,
+  most often, surfaces of revolution from random profiles (:class:`LatheProfile`: bottles, wine
+  glasses, tumblers, flasks, bowls, jars; containers open at the top with thin walls, a rim, an
+  inner wall and bottom), each glass, metal or an opaque distractor. Ground-truth depth is
+  exact: analytic ray casting against every primitive and every cone-frustum piece of a
+  profile, vectorised over the pixels of the object's screen box.
+* **Sensor.** A scene is seen by a stereo pair (D4xx) or, with ``lidar_prob``, a lidar (L515).
+  Raw depth is the ground truth with depth-dependent noise (sigma ~ k z^2), 1 mm quantisation,
+  stereo-occlusion shadows beside foreground edges (stereo only), dropped pixels on depth
   discontinuities and a few hole blobs. On transparent and specular objects the reading fails
-  in the two ways of the paper's Fig. 1: it is missing (0) or it reads the depth of the surface
-  behind the object along the same ray (table, wall or an opaque object), mixed per object and
-  in patches.
+  in the two ways of the paper's Fig. 1, at per-object rates: it is missing (0; most of the
+  glass for stereo, little for a lidar) or it reads behind the surface, a per-object fraction
+  of the way to the surface behind it along the same ray (table, wall or an opaque object),
+  varied smoothly across the object. The rates follow the real frames'
+  statistics (``scripts/sensor_statistics.py``).
 * **Colour.** Lambert + ambient shading with a random directional light and cast shadows on
   procedural textures (wood, checker, noise, solid). Transparent objects show the scene behind
   them refracted (a normal-dependent displacement), tinted, with Fresnel rims and specular
-  highlights; specular objects mirror their surroundings and a room with light panels. The
-  colour image therefore carries a real cue of where the objects are and of their shape.
+  highlights; specular objects mirror their surroundings and a room with light panels. A camera
+  response follows (lens blur, exposure, white balance, noise, gamma, JPEG for half of the
+  frames). The colour image therefore carries a real cue of where the objects are and of their
+  shape.
 
 The sample follows :mod:`htmnet.data.sample`; ``mask`` marks the visible transparent and
 specular pixels.
@@ -588,7 +597,7 @@ def sample_scene(rng: np.random.Generator, image_size: tuple[int, int], options:
         table_forward=forward,
         table_right=right,
         table_extent=tuple(float(e) for e in extent),
-        wall_b=float(extent[3] + rng.uniform(0.02, 0.6)),
+        wall_b=float(extent[3] + rng.uniform(0.02, 1.8)),
         floor_drop=float(rng.uniform(0.45, 0.8)),
         table_texture=texture,
         table_colours=table_colours.astype(_F32),

@@ -5,8 +5,8 @@
 Scores the ClearGrasp real-val D435 frames (through the ClearGrasp loader, as
 ``eval.py data=cleargrasp ... native=true`` does) and the ClearPose L515 frame (read without the
 ``metadata.mat`` the sample lacks) with :mod:`htmnet.real_eval`: raw / inpaint / model rows per
-frame and their means. For the camera frames without ground truth it prints the share of the
-valid readings the completion returns unchanged.
+frame and their means. For the camera frames without ground truth it prints how much the
+completion changes the valid readings.
 """
 from __future__ import annotations
 
@@ -42,9 +42,10 @@ def main(argv=None) -> int:
         raw = read_depth_png(folder / "raw_depth.png", 1000.0)
         out = completer.complete(read_rgb(next(folder.glob("rgb.*"))), raw)
         read = raw > 0
-        print(f"{folder.name}: {np.mean(out[read] == raw[read]):.1%} of the {read.mean():.1%} valid pixels returned "
-              f"unchanged; readings {raw[read].min():.2f}-{raw[read].max():.2f} m, completion "
-              f"{out.min():.2f}-{out.max():.2f} m")
+        change = 1000 * np.abs(out[read] - raw[read])
+        print(f"{folder.name}: valid readings ({read.mean():.1%} of the pixels, {raw[read].min():.2f}-"
+              f"{raw[read].max():.2f} m) changed by median {np.median(change):.1f} mm, 95th percentile "
+              f"{np.percentile(change, 95):.1f} mm; completion {out.min():.2f}-{out.max():.2f} m")
     return 0
 
 

@@ -138,6 +138,18 @@ def test_glass_failure_modes_occur_at_their_configured_rates(lidar_prob):
     assert np.corrcoef(through[:, 0], through[:, 1])[0, 1] > 0.6
 
 
+def test_ground_truth_from_readings_renders_only_the_glass_over_the_reading():
+    plain = SyntheticTabletopDataset(4, SIZE, split="val")
+    built = SyntheticTabletopDataset(4, SIZE, split="val", gt_from_readings=True)
+    for index in range(4):
+        a, b = plain[index], built[index]
+        assert torch.equal(a["depth"], b["depth"]) and torch.equal(a["mask"], b["mask"])
+        read_off = ~b["mask"] & (b["depth"] > 0)
+        assert torch.equal(b["depth_gt"][read_off], b["depth"][read_off])
+        assert torch.equal(b["depth_gt"][~read_off], a["depth_gt"][~read_off])
+        assert read_off.any() and not torch.equal(a["depth_gt"], b["depth_gt"])
+
+
 def test_sensor_and_shape_shares_follow_the_options():
     dataset = SyntheticTabletopDataset(200, (24, 32), split="train", lidar_prob=0.3,
                                        shapes=["box", "lathe"], shape_weights=[1, 3])

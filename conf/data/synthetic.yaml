@@ -28,3 +28,4 @@ camera_tilt_deg: [10.0, 50.0]  # angle between the optical axis and the table no
 depth_noise_mm: [1.5, 5.0]     # raw-depth noise sigma at 1 m (grows with depth squared)
 hole_blobs: 2.0                # mean number of random hole blobs per raw depth map
 lidar_prob: 0.3                # share of scenes seen by a lidar (L515: reads through glass) instead of a stereo pair (D4xx)
+gt_from_readings: true         # ground truth = the reading off the glass objects, as real datasets build it (ClearPose)

@@ -20,7 +20,9 @@ cannot be downloaded. Every sample is generated on the fly, deterministically fr
   glass for stereo, little for a lidar) or it reads behind the surface, a per-object fraction
   of the way to the surface behind it along the same ray (table, wall or an opaque object),
   varied smoothly across the object. The rates follow the real frames'
-  statistics (``scripts/sensor_statistics.py``).
+  statistics (``scripts/sensor_statistics.py``). With ``gt_from_readings`` the ground truth
+  is built as real datasets build it (ClearPose: the objects rendered over the raw depth): the
+  reading wherever there is one off the transparent / specular objects.
 * **Colour.** Lambert + ambient shading with a random directional light and cast shadows on
   procedural textures (wood, checker, noise, solid). Transparent objects show the scene behind
   them refracted (a normal-dependent displacement), tinted, with Fresnel rims and specular
@@ -394,6 +396,7 @@ class SceneOptions:
     depth_noise_mm: tuple[float, float] = (1.0, 2.0)
     hole_blobs: float = 2.0
     lidar_prob: float = 0.0
+    gt_from_readings: bool = False
 
     def __post_init__(self) -> None:
         where = "SyntheticTabletopDataset / conf/data/synthetic.yaml"
@@ -459,6 +462,7 @@ class TabletopScene:
     table_gloss: float
     objects: tuple[TabletopObject, ...]
     depth_noise_m: float
+    gt_from_readings: bool
     sensor: str
     stereo_baseline_m: float
     edge_dropout: float
@@ -612,6 +616,7 @@ def sample_scene(rng: np.random.Generator, image_size: tuple[int, int], options:
         table_gloss=float(rng.uniform(0.0, 0.25)),
         objects=objects,
         depth_noise_m=float(rng.uniform(*options.depth_noise_mm) * 1e-3),
+        gt_from_readings=options.gt_from_readings,
         sensor=sensor,
         stereo_baseline_m=float(rng.uniform(0.035, 0.055)),
         edge_dropout=float(rng.uniform(0.0, 0.15 if sensor == "lidar" else 0.35)),
@@ -976,6 +981,8 @@ def _sensor_depth(scene: TabletopScene, geometry, depth_min: float, depth_max: f
     holes |= blobs.astype(bool) | (speckle < 0.35 * np.clip((sensed - 1.0) / 0.6, 0, 1))
 
     raw = in_range(np.where(holes, 0, raw))
+    if scene.gt_from_readings:  # as ClearPose's depth_true: the objects rendered over the reading
+        gt = np.where(~mask & (raw > 0), raw, gt)
     return gt, raw, mask
 
 

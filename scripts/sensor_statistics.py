@@ -54,7 +54,10 @@ def _synthetic_options() -> dict:
 
     conf = OmegaConf.to_container(OmegaConf.load(REPO / "conf" / "data" / "synthetic.yaml"))
     keep = {"depth_min", "depth_max"} | set(SceneOptions.__dataclass_fields__)
-    return {key: value for key, value in conf.items() if key in keep}
+    options = {key: value for key, value in conf.items() if key in keep}
+    # the sensor against the rendered surface (ground truth built from the readings would hide the noise)
+    options["gt_from_readings"] = False
+    return options
 
 
 def frame_statistics(rgb, raw, gt, mask) -> dict[str, float] | None:

@@ -6,6 +6,8 @@
 #   python bench.py --multirun fusion=none,bottleneck,layerwise bench.batch_size=1,8
 defaults:
   - train
+  # the paper's network (the fusion table's Param / Throughput columns), not the default job's wrapper
+  - override model: htmnet
   - _self_
 
 task_name: bench

@@ -128,10 +128,17 @@ def test_api_completes_at_input_resolution(completer, frame80):
     pred = completer.complete(rgb, depth, mask)
     assert pred.shape == (720, 1280) and pred.dtype == np.float32
     assert np.isfinite(pred).all() and (pred >= 0).all()
-    # the network's own output at its working size, resized back bilinearly, is what complete returns
+    # the default model's completion and trust at the working size (this 16:9 frame by the short
+    # side of a 64x80 model: 64x112), resized back bilinearly and blended with the frame's own
+    # readings at 1280x720, are what complete returns
+    inputs = completer.network_inputs([rgb], [depth], [mask])
+    assert inputs[1].shape[-2:] == (64, 112)
     with torch.inference_mode():
-        small = completer.net(*completer.network_inputs([rgb], [depth], [mask]))[0, 0].numpy()
-    np.testing.assert_allclose(pred, cv2.resize(small, (1280, 720), interpolation=cv2.INTER_LINEAR), atol=1e-6)
+        completed, trust = (m[0, 0].numpy() for m in completer.net.completion_and_trust(*inputs))
+    completed, trust = (cv2.resize(m, (1280, 720), interpolation=cv2.INTER_LINEAR) for m in (completed, trust))
+    reading = np.where(np.isfinite(depth) & (depth > 0), depth, 0)
+    expected = np.where(reading > 0, trust * reading + (1 - trust) * completed, completed)
+    np.testing.assert_allclose(pred, expected, atol=1e-6)
     # a frame of another size in the same batch gets its own size back; NaN counts as "no reading"
     half_rgb, half_depth = rgb[::2, ::2], depth[::2, ::2]  # strided views are fine
     with_nan = half_depth.copy()
@@ -150,7 +157,7 @@ def test_api_completes_at_input_resolution(completer, frame80):
         (lambda rgb, depth: (rgb, (depth * 1000).astype(np.uint16)), "float metres, got uint16"),
         (lambda rgb, depth: (rgb, np.zeros_like(depth)), "all zero"),
         (lambda rgb, depth: (rgb, np.full_like(depth, np.nan)), "no finite value"),
-        (lambda rgb, depth: (rgb, depth * 1000), r"range \[0.3, 1.5\] m .*wrong units"),
+        (lambda rgb, depth: (rgb, depth * 1000), r"range \[0.1, 6\] m .*wrong units"),
     ],
     ids=["size", "float-rgb", "uint16-depth", "zero", "nan", "millimetres"],
 )
@@ -265,7 +272,8 @@ def _bad_inputs(tmp: Path, frame80: dict[str, Path], checkpoint: Path) -> dict[s
     (tmp / "camera.yaml").write_text("fx: 1\nfy: 1\n")
     np.save(tmp / "skewed.npy", np.array([[900.0, 5, 640], [0, 900, 360], [0, 0, 1]]))
     checkpoint_data = torch.load(checkpoint, map_location="cpu", weights_only=False)
-    checkpoint_data["hyper_parameters"]["config"]["model"]["fusion"]["depth"] += 1
+    model = checkpoint_data["hyper_parameters"]["config"]["model"]
+    model.get("net", model)["fusion"]["depth"] += 1  # HTMNet, alone or inside the default job's model
     torch.save(checkpoint_data, tmp / "other_config.ckpt")
     (tmp / "garbage.ckpt").write_bytes(b"not a checkpoint")
     folder = tmp / "folder"

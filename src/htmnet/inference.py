@@ -664,6 +664,7 @@ def export_checkpoint(
         raise UserInputError(f"give both height= and width= (or neither, for the trained size), got height={height} width={width}")
     image_size = None if height is None else (int(height), int(width))
     completer = DepthCompleter.from_checkpoint(ckpt_path, device="cpu", image_size=image_size)
+    completer.aspect = "stretch"  # the graph has one fixed input size: the parity frame is brought to it
     output_path = Path(output) if output is not None else Path(ckpt_path).with_suffix(".onnx")
     if not output_path.parent.is_dir():
         raise UserInputError(f"output={output_path}: folder {output_path.parent} does not exist")

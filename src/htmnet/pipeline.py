@@ -63,8 +63,9 @@ def check_bfm_overrides(cfg: DictConfig, overrides: list[str]) -> None:
     if cfg.get("ckpt_path") is not None and cfg.get("task_name") == "eval":
         raise UserInputError(f"{', '.join(keys)}: eval.py takes the network from ckpt_path, so this has no effect; drop it")
     fusion = str(cfg.get("fusion", {}).get("_target_", "")).rsplit(".", 1)[-1]
-    if "fusion" not in cfg.model or fusion not in FUSIONS_WITH_BLOCKS:
-        built = fusion if "fusion" in cfg.model else cfg.model.get("_target_", "this model")
+    network = cfg.model.get("net", cfg.model)  # HTMNet alone or inside the default job's SensorMergeNet
+    if "fusion" not in network or fusion not in FUSIONS_WITH_BLOCKS:
+        built = fusion if "fusion" in network else cfg.model.get("_target_", "this model")
         raise UserInputError(
             f"{', '.join(keys)}: {built} builds no Transformer-Mamba block, so this has no effect; "
             "drop it, or choose fusion=bottleneck or fusion=layerwise"

@@ -327,6 +327,11 @@ def test_training_domain_differences_by_hand():
     assert domain.differences(wide).keys() == {"aspect"}
     assert domain.differences(np.ones((32, 40), np.float32)).keys() == {"size"}  # 2x upsampling, same aspect
     assert domain.differences(np.ones((60, 76), np.float32)) == {}
+    keep = TrainingDomain(image_size=(64, 80), depth_min=0.3, depth_max=1.5, aspect="keep")
+    assert keep.differences(wide) == {}  # keeps its aspect: 48 px short side -> 64 is 1.33x, not > 1.5
+    assert keep.differences(np.ones((720, 1280), np.float32)) == {}
+    assert keep.differences(np.ones((40, 200), np.float32))["size"] == (
+        "the 200x40 frame is upsampled 1.6x to the trained 80x64")
 
 
 def test_domain_watch_warns_once_per_kind(caplog):

@@ -1,9 +1,17 @@
 # @package _global_
-# The default job: HTMNet on the built-in synthetic scenes (data=synthetic: 400 training scenes at
-# 96x128) for 8 epochs, the lr decayed x0.1 after epochs 5 and 7; sized to finish within 15 minutes
-# on a 2-core CPU (the README gives the measured time and figures). The paper presets are
+# The default job: on the built-in synthetic scenes (data=synthetic: 400 training scenes at
+# 96x128), HTMNet inside the sensor-merge output design (model=sensor_merge: scale-free residual
+# completion that keeps the trustworthy readings; model=htmnet is the paper's network alone),
+# 8 epochs, the lr decayed x0.1 after epochs 5 and 7; sized to finish within 15 minutes on a
+# 2-core CPU (the README gives the measured time and figures). The paper presets are
 # experiment=transcg | cleargrasp | std.
+defaults:
+  - override /model: sensor_merge
 task_name: train
+# the whole frame is trained at 0.2 beside the object mask (paper / TDCNet: 0.01): the merge keeps a
+# reading only where the completion agrees with it, so the completion must learn the good readings
+loss:
+  outside_weight: 0.2
 trainer:
   max_epochs: 8
 scheduler:

@@ -31,6 +31,9 @@ class TrainingDomain:
             of range) — far more holes than a training frame has.
         max_aspect_change: largest acceptable relative difference of W/H to the working size's.
         max_upsampling: largest acceptable factor by which a frame's side is enlarged.
+        aspect: how frames reach the working size (:func:`htmnet.inference.working_size`):
+            ``stretch`` to ``image_size`` (another aspect ratio is distorted), or ``keep`` (scaled
+            by the short side: any aspect ratio is fine).
     """
 
     image_size: tuple[int, int]
@@ -40,6 +43,7 @@ class TrainingDomain:
     max_missing: float = 0.6
     max_aspect_change: float = 0.1
     max_upsampling: float = 1.5
+    aspect: str = "stretch"
 
     def differences(self, depth: np.ndarray) -> dict[str, str]:
         """Kind (``range``, ``missing``, ``aspect``, ``size``) -> what is different, for one
@@ -60,14 +64,18 @@ class TrainingDomain:
             found["missing"] = f"{missing:.0%} of the pixels have no usable depth reading"
         height, width = depth.shape
         trained_h, trained_w = self.image_size
-        aspect, trained_aspect = width / height, trained_w / trained_h
-        if abs(aspect / trained_aspect - 1.0) > self.max_aspect_change:
-            found["aspect"] = (
-                f"the {width}x{height} frame (W/H {aspect:.3g}) is stretched to the trained "
-                f"{trained_w}x{trained_h} (W/H {trained_aspect:.3g})"
-            )
-        if max(trained_h / height, trained_w / width) > self.max_upsampling:
-            found["size"] = f"the {width}x{height} frame is upsampled to the trained {trained_w}x{trained_h}"
+        if self.aspect == "keep":  # the frame keeps its aspect: its short side becomes the trained one's
+            upsampling = min(trained_h, trained_w) / min(height, width)
+        else:
+            aspect, trained_aspect = width / height, trained_w / trained_h
+            if abs(aspect / trained_aspect - 1.0) > self.max_aspect_change:
+                found["aspect"] = (
+                    f"the {width}x{height} frame (W/H {aspect:.3g}) is stretched to the trained "
+                    f"{trained_w}x{trained_h} (W/H {trained_aspect:.3g})"
+                )
+            upsampling = max(trained_h / height, trained_w / width)
+        if upsampling > self.max_upsampling:
+            found["size"] = f"the {width}x{height} frame is upsampled {upsampling:.3g}x to the trained {trained_w}x{trained_h}"
         return found
 
 

@@ -10,14 +10,24 @@
   ``predict.py`` does with files; :meth:`DepthCompleter.export_onnx` and
   :meth:`DepthCompleter.onnx_max_abs_difference` are ``export.py``.
 
-The network runs at one working size, the checkpoint's ``data.image_size`` (overridable), and
-sees its input prepared as in training (:func:`htmnet.data.transforms.make_sample`): RGB resized
+The network runs at the checkpoint's working size ``data.image_size`` (overridable) and sees its
+input prepared as in training (:func:`htmnet.data.transforms.make_sample`): RGB resized
 bilinearly, depth and mask by nearest neighbour, and depth that is NaN, Inf, <= 0 or outside the
-training range ``[data.depth_min, data.depth_max]`` set to 0, "no reading". A frame of another
-aspect ratio is stretched to the working size, as the datasets are in training. The completed
-depth is resized back to the input size bilinearly (the network's output is dense, so there
-are no holes to blur into; at depth edges this gives intermediate values between the two
-surfaces).
+training range ``[data.depth_min, data.depth_max]`` set to 0, "no reading". How a frame of
+another aspect ratio reaches the working size follows the checkpoint's ``data.aspect``:
+
+* ``stretch`` (the file datasets, whose loaders stretch every frame to ``image_size`` in
+  training): the frame is stretched to ``image_size``.
+* ``keep`` (the built-in scenes, rendered unstretched with a focal length of about one image
+  width): the frame is resized by its short side to the short side of ``image_size``, the long
+  side rounded to a multiple of 16 (:func:`working_size`). Objects keep their shape and their
+  size in pixels per metre: a 1280x720 frame runs at 96x176 and a 640x480 one at 96x128 for a
+  96x128 model.
+
+The completed depth is resized back to the input size bilinearly. For a network with a
+``completion_and_trust`` method (:class:`htmnet.models.SensorMergeNet`, the default job's) the
+completion and its trust in the reading are resized back and blended with the frame's own
+readings at the native resolution.
 
 Bad input is refused with :class:`htmnet.errors.UserInputError` naming the array or file:
 a wrong shape or dtype (an integer depth map is raw sensor units, not metres), RGB and depth of
@@ -57,6 +67,9 @@ log = logging.getLogger("htmnet")
 RGB_SUFFIXES = (".png", ".jpg", ".jpeg")
 DEPTH_SUFFIXES = (".png", ".exr", ".npy")
 MASK_SUFFIXES = (".png",)
+ASPECTS = ("stretch", "keep")
+INPUT_MULTIPLE = 16
+"""Side lengths of a kept-aspect working size are multiples of this (HTMNet's largest stride)."""
 PNG_DEPTH_SCALE = 1000.0
 """Units per metre of the ``<stem>_depth.png`` files predict writes (millimetres)."""
 
@@ -68,6 +81,18 @@ def _resolve_device(device: str | torch.device) -> torch.device:
         return torch.device(device)
     except RuntimeError as error:
         raise UserInputError(f"device={device!r} is not a torch device; use cpu, cuda, cuda:N or auto") from error
+
+
+def working_size(frame_hw: Sequence[int], image_size: Sequence[int], aspect: str) -> tuple[int, int]:
+    """The ``(h, w)`` a ``frame_hw`` frame runs at, for a network trained at ``image_size``.
+
+    ``stretch``: ``image_size`` itself. ``keep``: scaled by ``min(image_size) / min(frame_hw)``,
+    each side rounded to the nearest multiple of :data:`INPUT_MULTIPLE` (at least one).
+    """
+    if aspect == "stretch":
+        return int(image_size[0]), int(image_size[1])
+    scale = min(image_size) / min(frame_hw)
+    return tuple(max(INPUT_MULTIPLE, INPUT_MULTIPLE * round(side * scale / INPUT_MULTIPLE)) for side in frame_hw)
 
 
 class _RgbDepthGraph(nn.Module):
@@ -90,6 +115,8 @@ class DepthCompleter:
         depth_min, depth_max: the depth range the network was trained on, metres; readings
             outside it are given to the network as 0 (no reading), as in training.
         device: ``"cpu"``, ``"cuda"``, ``"cuda:N"`` or ``"auto"``.
+        aspect: ``"stretch"`` or ``"keep"``, how a frame is brought to the working size (see
+            :func:`working_size`).
     """
 
     def __init__(
@@ -99,7 +126,10 @@ class DepthCompleter:
         depth_min: float,
         depth_max: float,
         device: str | torch.device = "cpu",
+        aspect: str = "stretch",
     ) -> None:
+        if aspect not in ASPECTS:
+            raise UserInputError(f"aspect must be one of {ASPECTS}, got {aspect!r}")
         if len(image_size) != 2 or min(int(s) for s in image_size) < 1:
             raise UserInputError(f"image_size must be [H, W] in pixels, got {list(image_size)}")
         if not 0 <= depth_min < depth_max:
@@ -109,7 +139,8 @@ class DepthCompleter:
         self.image_size = (int(image_size[0]), int(image_size[1]))
         self.depth_min = float(depth_min)
         self.depth_max = float(depth_max)
-        self.domain = TrainingDomain(self.image_size, self.depth_min, self.depth_max)
+        self.aspect = aspect
+        self.domain = TrainingDomain(self.image_size, self.depth_min, self.depth_max, aspect=aspect)
 
     @classmethod
     def from_checkpoint(
@@ -138,6 +169,7 @@ class DepthCompleter:
             depth_min=data["depth_min"],
             depth_max=data["depth_max"],
             device=device,
+            aspect=data.get("aspect", "stretch"),
         )
 
     def check_frame(
@@ -197,8 +229,8 @@ class DepthCompleter:
         depths: Sequence[np.ndarray],
         masks: Sequence[np.ndarray] | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
-        """Checked frames -> the network's ``(rgb, depth, mask)`` batch at the working size, on the device."""
-        height, width = self.image_size
+        """Checked frames of one size -> the network's ``(rgb, depth, mask)`` batch at their working size."""
+        height, width = working_size(depths[0].shape, self.image_size, self.aspect)
         size = (width, height)
         rgb = np.stack([cv2.resize(image, size, interpolation=cv2.INTER_LINEAR) for image in rgbs])
         depth = np.stack([cv2.resize(d, size, interpolation=cv2.INTER_NEAREST) for d in depths])
@@ -238,6 +270,9 @@ class DepthCompleter:
             )
         if not rgbs:
             return []
+        if len({depth.shape for depth in depths}) > 1 and self.aspect == "keep":
+            # frames of several sizes have several working sizes: one forward pass each
+            return [self.complete(*frame, keep_valid=keep_valid) for frame in zip(rgbs, depths, masks or [None] * len(rgbs))]
         checked = [
             self.check_frame(
                 rgb, depth, None if masks is None else masks[i],
@@ -248,15 +283,30 @@ class DepthCompleter:
         rgb_t, depth_t, mask_t = self.network_inputs(
             [c[0] for c in checked], [c[1] for c in checked], None if masks is None else [c[2] for c in checked]
         )
-        pred = self.net(rgb_t, depth_t, mask_t)[:, 0].float().cpu().numpy()
-        completed = [
-            cv2.resize(p, (depth.shape[1], depth.shape[0]), interpolation=cv2.INTER_LINEAR)
-            if p.shape != depth.shape else p
-            for p, depth in zip(pred, depths)
-        ]
+        split = getattr(self.net, "completion_and_trust", None)
+        if split is None:
+            completed = self._to_native(self.net(rgb_t, depth_t, mask_t), checked)
+        else:
+            # the completion and the trust in the reading are resized back, then blended with the
+            # frame's own readings at its native resolution
+            completion, trust = split(rgb_t, depth_t, mask_t)
+            readings = [np.where(valid_depth(c[1], self.depth_min, self.depth_max), c[1], np.float32(0)) for c in checked]
+            completed = [
+                self.net.merge_reading(torch.from_numpy(d), torch.from_numpy(t), torch.from_numpy(r)).numpy()
+                for d, t, r in zip(self._to_native(completion, checked), self._to_native(trust, checked), readings)
+            ]
         if not keep_valid:
             return completed
         return [keep_valid_readings(c[1], p, c[2]) for c, p in zip(checked, completed)]
+
+    @staticmethod
+    def _to_native(maps: torch.Tensor, checked) -> list[np.ndarray]:
+        """(B, 1, h, w) network maps -> one float32 array per frame at its own size (bilinear)."""
+        maps = maps[:, 0].float().cpu().numpy()
+        return [
+            cv2.resize(m, (c[1].shape[1], c[1].shape[0]), interpolation=cv2.INTER_LINEAR) if m.shape != c[1].shape else m
+            for m, c in zip(maps, checked)
+        ]
 
     def complete(
         self, rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray | None = None, keep_valid: bool = False
@@ -676,6 +726,7 @@ def export_checkpoint(
         raise UserInputError(f"give both height= and width= (or neither, for the trained size), got height={height} width={width}")
     image_size = None if height is None else (int(height), int(width))
     completer = DepthCompleter.from_checkpoint(ckpt_path, device="cpu", image_size=image_size)
+    completer.aspect = "stretch"  # the graph has one fixed input size: the parity frame is brought to it
     output_path = Path(output) if output is not None else Path(ckpt_path).with_suffix(".onnx")
     if not output_path.parent.is_dir():
         raise UserInputError(f"output={output_path}: folder {output_path.parent} does not exist")

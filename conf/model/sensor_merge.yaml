@@ -1,0 +1,11 @@
+# The default job's model: HTMNet (the paper's network, model=htmnet) inside a scale-free
+# residual completion blended with the sensor's reading by a learned per-pixel trust
+# (htmnet.models.SensorMergeNet; the README's "What the default model does").
+_target_: htmnet.models.SensorMergeNet
+net:
+  _target_: htmnet.models.HTMNet
+  encoder: ${encoder}
+  fusion: ${fusion}
+  decoder: ${decoder}
+feature_layer: decoder.head.3             # the trust head reads the input of HTMNet's last convolution
+feature_channels: ${decoder.up_channels.3}

@@ -1,0 +1,126 @@
+"""The default job's output design: a scale-free residual completion that keeps trustworthy readings.
+
+HTMNet as the paper gives it (``model=htmnet``) maps (rgb, raw depth in metres) straight to a
+depth map. On real frames that throws away what the sensor got right: every pixel is
+re-predicted, blurred at the working size, and readings beyond the training range are zeroed
+first. :class:`SensorMergeNet` wraps any network of that interface (``model=sensor_merge``,
+the default of ``train.py``) and changes three things around it:
+
+1. **Scale.** The raw depth is divided by its per-frame median valid reading ``s``, so the
+   network sees depth around 1 whatever the scene's range (0.3 m or 3 m); its output is
+   multiplied back by ``s``. No reading is dropped for being "out of range".
+2. **Residual.** The holes of the normalised reading are filled by a normalised-convolution
+   pyramid (:func:`fill_holes`, parameter-free), and the network predicts a multiplicative
+   correction of that fill: ``d = s * fill * g(rgb, raw / s)``. The decoder's head starts at
+   ``g = 1`` (its constant output), so the untrained model already returns the filled reading.
+3. **Trust.** A confidence head on the network's last features predicts, per pixel, how far
+   to trust the reading: the output is ``t * raw + (1 - t) * completion`` where there is a
+   reading and the completion elsewhere (:meth:`SensorMergeNet.merge_reading`). Nothing but the
+   depth loss trains ``t``: where the reading is right (off the objects) it beats the
+   completion and ``t`` goes to 1, where it is wrong (glass read through to the table behind,
+   flying pixels) to 0. ``htmnet.inference`` resizes the completion and ``t`` back to the
+   frame's native resolution and blends there, so the sensor's good pixels come back sharp.
+"""
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from htmnet.errors import UserInputError
+
+
+def _readings(depth: torch.Tensor) -> torch.Tensor:
+    """Depth with NaN, Inf and negative values as 0 (no reading)."""
+    return torch.nan_to_num(depth, nan=0.0, posinf=0.0, neginf=0.0).clamp(min=0)
+
+
+def median_valid_depth(depth: torch.Tensor) -> torch.Tensor:
+    """(B, 1, 1, 1) median of each map's readings > 0 (the lower median); 1 where a map has none.
+
+    Sort-and-gather rather than ``nanmedian``, so the graph exports to ONNX.
+    """
+    flat = depth.flatten(1)
+    valid = flat > 0
+    count = valid.sum(dim=1, keepdim=True)
+    ordered = torch.sort(torch.where(valid, flat, torch.full_like(flat, float("inf"))), dim=1).values
+    middle = ((count - 1).clamp(min=0) // 2).long()
+    median = ordered.gather(1, middle)
+    median = torch.where(count > 0, median, torch.ones_like(median))
+    return median.view(-1, 1, 1, 1)
+
+
+def fill_holes(depth: torch.Tensor) -> torch.Tensor:
+    """Fill the zeros of ``depth`` (B, 1, H, W) from the valid pixels around them, coarse to fine.
+
+    A normalised-convolution pyramid: each level halves the resolution with 2x2 means of the
+    valid readings (weighted by validity); going back up, a pixel with no valid reading at its
+    level takes the coarser level's value. Valid pixels are returned unchanged; a map with no
+    reading at all stays 0.
+    """
+    levels = [(depth, (depth > 0).to(depth.dtype))]
+    while min(levels[-1][0].shape[-2:]) > 1:
+        value, weight = levels[-1]
+        pooled_weight = F.avg_pool2d(weight, 2, ceil_mode=True)
+        pooled = F.avg_pool2d(value * weight, 2, ceil_mode=True) / pooled_weight.clamp(min=1e-6)
+        levels.append((pooled, (pooled_weight > 0).to(depth.dtype)))
+    filled = levels[-1][0]
+    for value, weight in reversed(levels[:-1]):
+        coarse = F.interpolate(filled, size=value.shape[-2:], mode="nearest")
+        filled = torch.where(weight > 0, value, coarse)
+    return filled
+
+
+class SensorMergeNet(nn.Module):
+    """Scale-normalised residual completion, blended with the sensor's reading by a learned trust.
+
+    Args:
+        net: the completion network, ``forward(rgb, depth, mask=None) -> (B, 1, H, W)``, whose
+            untrained output is the constant 1 (HTMNet's decoder head with
+            ``output_init_depth: 1.0``); it predicts the factor ``g`` above.
+        feature_layer: name (``net.get_submodule``) of the layer whose input feeds the
+            confidence head; HTMNet: ``decoder.head.3``, the last convolution (64 channels at
+            full resolution, cropped to the input size).
+        feature_channels: channels of that input.
+
+    Forward: rgb (B, 3, H, W) in [0, 1], depth (B, 1, H, W) metres (0 = no reading), ``mask``
+    ignored (passed on to ``net``). Returns (B, 1, H, W) metres.
+    """
+
+    def __init__(self, net: nn.Module, feature_layer: str = "decoder.head.3", feature_channels: int = 64) -> None:
+        super().__init__()
+        self.net = net
+        try:
+            layer = net.get_submodule(feature_layer)
+        except AttributeError as error:
+            raise UserInputError(f"SensorMergeNet: model.feature_layer={feature_layer!r} is not a layer of "
+                                 f"{type(net).__name__} ({error})") from error
+        self.feature_layer = feature_layer
+        self.confidence = nn.Conv2d(int(feature_channels), 1, kernel_size=3, padding=1)
+        self._features: torch.Tensor | None = None
+        layer.register_forward_pre_hook(self._keep_features)
+
+    def _keep_features(self, module: nn.Module, inputs: tuple[torch.Tensor, ...]) -> None:
+        self._features = inputs[0]
+
+    def completion_and_trust(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None):
+        """The completion (B, 1, H, W) metres and the trust in the reading (B, 1, H, W) in [0, 1]."""
+        if depth.dim() != 4 or depth.shape[1] != 1:
+            raise UserInputError(f"SensorMergeNet expects depth (B, 1, H, W), got {tuple(depth.shape)}")
+        depth = _readings(depth)
+        scale = median_valid_depth(depth)
+        normalised = depth / scale
+        factor = self.net(rgb, normalised, mask)
+        height, width = depth.shape[-2:]
+        trust = torch.sigmoid(self.confidence(self._features)[..., :height, :width])
+        self._features = None
+        return fill_holes(normalised) * factor * scale, trust
+
+    @staticmethod
+    def merge_reading(completed: torch.Tensor, trust: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        """``trust * depth + (1 - trust) * completed`` where there is a reading, else ``completed``."""
+        return torch.where(depth > 0, trust * depth + (1 - trust) * completed, completed)
+
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+        completed, trust = self.completion_and_trust(rgb, depth, mask)
+        return self.merge_reading(completed, trust, _readings(depth))

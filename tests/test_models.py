@@ -61,7 +61,7 @@ def upsample_block_params(c_in: int, c_out: int) -> int:
 
 @pytest.mark.parametrize("fusion,depth,decoder", VARIANTS, ids=[f"{f}{'' if d is None else d}-{c}" for f, d, c in VARIANTS])
 def test_every_variant_composes_and_trains_one_step(fusion, depth, decoder):
-    overrides = [f"fusion={fusion}", f"decoder={decoder}", "data.image_size=[32,48]"]
+    overrides = ["model=htmnet", f"fusion={fusion}", f"decoder={decoder}", "data.image_size=[32,48]"]
     if depth is not None:
         overrides.append(f"bfm.depth={depth}")
     with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
@@ -327,7 +327,7 @@ def test_both_fusions_build_the_same_block_from_the_same_settings(head_dim):
     # C = 192 block of fusion=bottleneck is the block of fusion=layerwise's stage 4.
     nets = {}
     for fusion in ("bottleneck", "layerwise"):
-        overrides = [f"fusion={fusion}", f"bfm.head_dim={head_dim}", "data.image_size=[32,48]"]
+        overrides = ["model=htmnet", f"fusion={fusion}", f"bfm.head_dim={head_dim}", "data.image_size=[32,48]"]
         with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
             nets[fusion] = instantiate(compose(config_name="train", overrides=overrides).model).fusion
     bottleneck_block = nets["bottleneck"].bottleneck.blocks[0]

@@ -11,7 +11,7 @@ from htmnet.module import DepthCompletionModule
 
 def test_flagged_mamba_parameters_are_not_decayed():
     with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
-        cfg = compose(config_name="train", overrides=["data.image_size=[32,48]", "bfm.depth=2"])
+        cfg = compose(config_name="train", overrides=["model=htmnet", "data.image_size=[32,48]", "bfm.depth=2"])
     net = instantiate(cfg.model)
     module = DepthCompletionModule(net, optimizer=instantiate(cfg.optimizer), scheduler=instantiate(cfg.scheduler))
     optimizer = module.configure_optimizers()["optimizer"]

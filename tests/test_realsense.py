@@ -171,8 +171,10 @@ def test_predict_recording_writes_frames_video_and_clouds(recordings, smoke_chec
         frames.append(read[1])
     assert len(frames) == 3 and frames[0].shape == (60, 320, 3)
     assert video.get(cv2.CAP_PROP_FPS) == pytest.approx(30)
-    first_panel = cv2.imread(str(out_dir / "000000_panel.png")).astype(int)
-    assert np.abs(frames[0].astype(int) - first_panel).mean() < 8  # the panels, through a lossy codec
+    panels = [cv2.imread(str(out_dir / f"{index:06d}_panel.png")).astype(int) for index in range(3)]
+    distances = np.array([[np.abs(frame.astype(int) - panel).mean() for panel in panels] for frame in frames])
+    assert (distances.argmin(axis=1) == [0, 1, 2]).all()  # each video frame is its own frame's panel,
+    assert distances.diagonal().max() < 16  # through a lossy codec
     assert sorted(p.name for p in out_dir.iterdir() if p.name.startswith(".")) == []  # no partial files left
 
 

@@ -10,5 +10,6 @@ task_name: eval
 callbacks:
   model_checkpoint: null
   last_checkpoint: null
+  rng_state: null
   learning_rate_monitor: null
   validation_images: null

@@ -27,6 +27,11 @@ seed: 42
 ckpt_path: null
 # evaluate the test split after fitting (best checkpoint by val/rmse) and write metrics.json
 test_after_fit: true
+# resume a killed sweep: its command again plus sweep.resume=<its sweep folder>. Jobs whose
+# status.json says COMPLETED are skipped, unfinished ones resume from their last.ckpt, failed
+# ones start again (their earlier files moved to failed-<n>/); the tables are re-rendered.
+sweep:
+  resume: null
 
 # Settings of the Transformer-Mamba fusion block (paper eq. 4-6), shared by fusion=bottleneck
 # and fusion=layerwise. depth = number of blocks in the bottleneck stack (paper: 2, 4 or 6).

@@ -1,5 +1,7 @@
+# Checkpoints are written under a temporary name and renamed into place (htmnet.checkpointing):
+# a run killed while writing keeps its previous last.ckpt.
 model_checkpoint:
-  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  _target_: htmnet.checkpointing.RunCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
   filename: "epoch{epoch:03d}-rmse{val/rmse:.4f}"
   auto_insert_metric_name: false
@@ -7,14 +9,21 @@ model_checkpoint:
   mode: min
   save_top_k: 1
   save_last: false
-# last.ckpt: the state after every epoch (what ckpt_path= resumes from)
+# last.ckpt: the whole training state (what ckpt_path= resumes from), after every epoch and, with
+# every_n_train_steps=N, after every N optimiser steps as well: a run killed mid-epoch then
+# repeats at most N-1 steps, and resumes from any of them to the uninterrupted run's result.
 last_checkpoint:
-  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  _target_: htmnet.checkpointing.RunCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
   filename: last
   monitor: null
   save_top_k: 1
   enable_version_counter: false
+  every_n_epochs: 1
+  every_n_train_steps: null
+# the RNG states (drop-path, dropout) in every checkpoint, restored on resume
+rng_state:
+  _target_: htmnet.checkpointing.RngStateCheckpoint
 learning_rate_monitor:
   _target_: lightning.pytorch.callbacks.LearningRateMonitor
   logging_interval: epoch

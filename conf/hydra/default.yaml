@@ -2,8 +2,9 @@
 # A new folder per run, so nothing written before is overwritten.
 run:
   dir: outputs/${task_name}/${now:%Y-%m-%d_%H-%M-%S}
+# sweep.resume=<a sweep folder> (train.yaml) runs the sweep in that folder again.
 sweep:
-  dir: outputs/${task_name}/multirun/${now:%Y-%m-%d_%H-%M-%S}
+  dir: ${htmnet.sweep_dir:'outputs/${task_name}/multirun/${now:%Y-%m-%d_%H-%M-%S}'}
   subdir: ${hydra.job.num}
 job:
   chdir: false

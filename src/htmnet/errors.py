@@ -13,6 +13,11 @@ class UserInputError(ValueError):
     """Bad input: a wrong file, value, shape or setting. The message says what and how to fix it."""
 
 
+class TrainingDivergedError(UserInputError):
+    """A training step produced a non-finite loss or gradient; the settings (learning rate, gradient
+    clipping) or the data need changing. Raised before the step can reach a checkpoint."""
+
+
 class CorruptFileError(UserInputError):
     """A file exists but cannot be decoded or holds the wrong kind of data."""
 

@@ -39,6 +39,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from htmnet.atomic import atomic_write_bytes
 from htmnet.data.io import read_depth_any, read_mask, read_rgb
 from htmnet.data.transforms import valid_depth
 from htmnet.errors import UserInputError
@@ -461,12 +462,6 @@ def read_frame(completer: DepthCompleter, files: FrameFiles, depth_scale: float)
     return FrameData(files, rgb, depth, mask, gt)
 
 
-def _replace_with(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
 def _png_bytes(image: np.ndarray) -> bytes:
     ok, encoded = cv2.imencode(".png", image)
     if not ok:
@@ -484,12 +479,12 @@ def write_frame_outputs(out_dir: Path, frame: FrameData, pred: np.ndarray, intri
     and, with intrinsics, ``<stem>.ply``; each under a temporary name, then moved into place."""
     stem = frame.files.stem
     written = [out_dir / f"{stem}_depth.png", out_dir / f"{stem}_depth.npy", out_dir / f"{stem}_panel.png"]
-    _replace_with(written[0], _png_bytes(depth_to_png_mm(pred)))
+    atomic_write_bytes(written[0], _png_bytes(depth_to_png_mm(pred)))
     buffer = io.BytesIO()
     np.save(buffer, pred.astype(np.float32))
-    _replace_with(written[1], buffer.getvalue())
+    atomic_write_bytes(written[1], buffer.getvalue())
     panel = depth_panel(frame.rgb, frame.depth, pred, frame.gt)
-    _replace_with(written[2], _png_bytes(cv2.cvtColor(panel, cv2.COLOR_RGB2BGR)))
+    atomic_write_bytes(written[2], _png_bytes(cv2.cvtColor(panel, cv2.COLOR_RGB2BGR)))
     if intrinsics is not None:
         points, colors = depth_to_points(pred, intrinsics, frame.rgb)
         written.append(write_ply(out_dir / f"{stem}.ply", points, colors))

@@ -18,7 +18,8 @@ import lightning as L
 import torch
 from torch import nn
 
-from htmnet.errors import UserInputError
+from htmnet.checkpointing import read_checkpoint
+from htmnet.errors import TrainingDivergedError, UserInputError
 from htmnet.metrics import DepthMetrics
 
 METRIC_NAMES = ("rmse", "rel", "mae", "delta_1.05", "delta_1.10", "delta_1.25")
@@ -90,14 +91,46 @@ class DepthCompletionModule(L.LightningModule):
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
         pred = self._predict(batch)
         parts = self._loss(pred, batch)
-        loss = parts["loss"]
-        if not torch.isfinite(loss):
-            raise FloatingPointError(
-                f"training loss is {loss.item()} at step {self.global_step} (batch {batch_idx}): "
-                "lower optimizer.lr, set trainer.gradient_clip_val, or check the batch's depth values"
-            )
+        self._check_finite_losses(parts, batch_idx)
         self._log_losses("train", parts, batch["rgb"].shape[0])
-        return loss
+        return parts["loss"]
+
+    def _where(self, batch_idx: int | None = None) -> str:
+        batch = "" if batch_idx is None else f", batch {batch_idx}"
+        return f"step {self.global_step} (epoch {self.current_epoch}{batch})"
+
+    def _check_finite_losses(self, parts: dict[str, torch.Tensor], batch_idx: int) -> None:
+        """Stop the run at a non-finite loss, before its backward pass and before any checkpoint of it.
+
+        One device sync per step: the terms are stacked and tested together; only a failing
+        step looks for the term to name (eq. 9's terms first, the total last).
+        """
+        values = torch.stack([value.detach().float().reshape(()) for value in parts.values()])
+        if bool(torch.isfinite(values).all()):
+            return
+        terms = [name for name in parts if name != "loss"] + ["loss"]
+        name = next(name for name in terms if not torch.isfinite(parts[name]).all())
+        raise TrainingDivergedError(
+            f"training loss term '{name}' is {parts[name].item()} at {self._where(batch_idx)}; the run stops "
+            "and the last checkpoint before it is kept: lower optimizer.lr, set trainer.gradient_clip_val, "
+            "or check the batch's depth values"
+        )
+
+    def on_before_optimizer_step(self, optimizer: torch.optim.Optimizer) -> None:
+        """Stop before an optimiser step with non-finite gradients would write NaN into the weights.
+
+        Not under fp16 mixed precision, whose gradient scaler skips such steps by design.
+        """
+        if getattr(self.trainer.precision_plugin, "scaler", None) is not None:
+            return
+        grads = [p.grad for p in self.parameters() if p.grad is not None]
+        if not grads or bool(torch.isfinite(torch.nn.utils.get_total_norm(grads))):
+            return
+        name = next(name for name, p in self.named_parameters() if p.grad is not None and not p.grad.isfinite().all())
+        raise TrainingDivergedError(
+            f"the gradient of {name} is not finite at {self._where()}; the run stops before the optimiser "
+            "step and the last checkpoint before it is kept: lower optimizer.lr or set trainer.gradient_clip_val"
+        )
 
     def validation_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, torch.Tensor]:
         pred = self._predict(batch)
@@ -141,19 +174,9 @@ class DepthCompletionModule(L.LightningModule):
         from hydra.utils import instantiate
 
         path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"checkpoint not found: {path} (pass ckpt_path=PATH to a .ckpt written by train.py)")
-        try:
-            checkpoint = torch.load(path, map_location=map_location, weights_only=False)
-        except Exception as error:  # torch raises many types for a damaged file
-            raise UserInputError(f"cannot read checkpoint {path}: {error}") from error
-        hparams = checkpoint.get("hyper_parameters", {}) if isinstance(checkpoint, dict) else {}
-        config = hparams.get("config") or {}
-        if "model" not in config or "state_dict" not in checkpoint:
-            raise UserInputError(
-                f"{path} is not an htmnet checkpoint (no stored model config or weights); "
-                "use a checkpoint written by `python train.py`"
-            )
+        checkpoint = read_checkpoint(path, map_location=map_location)
+        hparams = checkpoint["hyper_parameters"]
+        config = hparams["config"]
         net = instantiate(config["model"])
         module = cls(
             net,

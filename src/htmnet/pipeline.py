@@ -21,11 +21,14 @@ from hydra.utils import instantiate
 from lightning.pytorch.callbacks import LearningRateMonitor
 from omegaconf import DictConfig, OmegaConf
 
+from htmnet.checkpointing import AtomicCheckpointIO, read_checkpoint
 from htmnet.errors import UserInputError
 from htmnet.module import METRIC_NAMES, DepthCompletionModule, count_parameters
 from htmnet.records import write_new_json
+from htmnet.sweep_resume import job_resume_point, register_resolver
 
 log = logging.getLogger("htmnet")
+register_resolver()  # conf/hydra/default.yaml's sweep folder, before the entry points compose their config
 
 USER_ERRORS = (UserInputError, FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError)
 
@@ -41,6 +44,10 @@ def print_config_tree(cfg: DictConfig) -> None:
         text = OmegaConf.to_yaml(value, resolve=True) if isinstance(value, DictConfig) else str(value)
         tree.add(str(key)).add(Syntax(text, "yaml", theme="ansi_dark", word_wrap=True))
     rich_print(tree)
+
+
+def _in_multirun() -> bool:
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
 
 
 def _overrides() -> list[str]:
@@ -64,7 +71,7 @@ def build_trainer(cfg: DictConfig) -> L.Trainer:
     callbacks = _instantiate_group(cfg.get("callbacks"))
     if not loggers:  # a learning-rate monitor has nowhere to write without a logger
         callbacks = [c for c in callbacks if not isinstance(c, LearningRateMonitor)]
-    return instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    return instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False, plugins=[AtomicCheckpointIO()])
 
 
 def build_module(cfg: DictConfig) -> DepthCompletionModule:
@@ -114,18 +121,34 @@ def _seed(cfg: DictConfig) -> None:
         L.seed_everything(int(cfg.seed), workers=True, verbose=False)
 
 
+def check_resumable(cfg: DictConfig, ckpt_path: str | Path) -> None:
+    """Raise a one-line error unless ``ckpt_path`` is a whole checkpoint of the configured network."""
+    if not Path(ckpt_path).is_file():
+        raise FileNotFoundError(f"ckpt_path={ckpt_path}: no such checkpoint to resume from")
+    stored = read_checkpoint(ckpt_path, resumable=True)["hyper_parameters"]["config"]["model"]
+    if stored != OmegaConf.to_container(cfg.model, resolve=True):
+        raise UserInputError(
+            f"{ckpt_path} was trained with another network (its stored model config differs from this run's): "
+            "resume with the same model / encoder / fusion / decoder / bfm settings as the run that wrote it"
+        )
+
+
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit the configured model, test the best checkpoint, write ``metrics.json``; returns test metrics."""
     print_config_tree(cfg)
+    recorded, resume_from = job_resume_point(cfg, _output_dir(cfg)) if _in_multirun() else (None, None)
+    if recorded is not None:
+        return recorded
+    ckpt_path = cfg.ckpt_path if cfg.ckpt_path is not None else resume_from
     _seed(cfg)
     datamodule = instantiate(cfg.data)
     module = build_module(cfg)
     trainer = build_trainer(cfg)
     checkpoint = None
     if module.has_trainable_parameters:
-        if cfg.ckpt_path is not None and not Path(cfg.ckpt_path).is_file():
-            raise FileNotFoundError(f"ckpt_path={cfg.ckpt_path}: no such checkpoint to resume from")
-        trainer.fit(module, datamodule=datamodule, ckpt_path=cfg.ckpt_path)
+        if ckpt_path is not None:
+            check_resumable(cfg, ckpt_path)
+        trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
         if trainer.interrupted:
             log.warning("training was interrupted; checkpoints so far are in %s", _output_dir(cfg))
             return {}
@@ -188,8 +211,11 @@ def run_cli(task: Callable[[DictConfig], dict[str, float]], cfg: DictConfig) -> 
     Hydra sweeper optimises), or None when there is none.
     """
     torch.set_float32_matmul_precision("high")
-    in_multirun = HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+    in_multirun = _in_multirun()
     try:
+        if cfg.get("sweep") and cfg.sweep.get("resume") and not in_multirun:
+            raise UserInputError(f"sweep.resume={cfg.sweep.resume} resumes a --multirun sweep; a single run "
+                                 "resumes with ckpt_path=<its checkpoints/last.ckpt>")
         results = task(cfg)
     except InstantiationException as error:
         cause = error.__cause__

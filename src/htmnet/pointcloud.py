@@ -7,10 +7,11 @@ metres), ``u`` the column and ``v`` the row index.
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
+
+from htmnet.atomic import atomic_open
 
 
 def depth_to_points(
@@ -69,10 +70,8 @@ def write_ply(path: str | Path, points: np.ndarray, colors: np.ndarray | None = 
     header = ["ply", "format binary_little_endian 1.0", f"element vertex {len(points)}"]
     header += [f"property {types[kind]} {name}" for name, kind in fields]
     header.append("end_header")
-    tmp = path.with_name(f".{path.name}.tmp")
-    with tmp.open("wb") as handle:
+    with atomic_open(path, "wb") as handle:
         handle.write(("\n".join(header) + "\n").encode("ascii"))
         handle.write(vertices.tobytes())
-    os.replace(tmp, path)
     return path
 

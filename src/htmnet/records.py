@@ -2,9 +2,10 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
+
+from htmnet.atomic import atomic_write_text
 
 
 def write_new_json(folder: str | Path, stem: str, record: dict[str, Any]) -> Path:
@@ -19,7 +20,4 @@ def write_new_json(folder: str | Path, stem: str, record: dict[str, Any]) -> Pat
     while path.exists():
         path = folder / f"{stem}-{index}.json"
         index += 1
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(record, indent=2) + "\n")
-    os.replace(tmp, path)
-    return path
+    return atomic_write_text(path, json.dumps(record, indent=2) + "\n")

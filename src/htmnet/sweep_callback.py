@@ -10,13 +10,17 @@ worker, a SLURM node), and only on rank 0 of a multi-process job.
 
 A job that ends with ``sys.exit`` (``htmnet.pipeline.run_cli`` does so for user errors) stops the
 whole sweep before any callback runs; its row then stays ``unfinished``.
+
+With ``sweep.resume=<sweep folder>`` the callback checks, as the sweep starts, that the command
+expands to the jobs that folder ran, leaves the status of completed jobs alone and moves a failed
+job's earlier attempt aside (:mod:`htmnet.sweep_resume`).
 """
 from __future__ import annotations
 
 import json
 import logging
-import os
 import platform
+import sys
 import traceback
 from datetime import datetime, timezone
 from pathlib import Path
@@ -28,6 +32,9 @@ from hydra.types import RunMode
 from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
 
+from htmnet.atomic import atomic_write_text
+from htmnet.errors import UserInputError
+from htmnet.sweep_resume import archive_failed_attempt, check_same_sweep, is_completed, resume_folder
 from htmnet.tables import COMPLETED, FAILED, RUNNING, STATUS_FILE, SweepTable, render_markdown, write_tables
 
 log = logging.getLogger("htmnet")
@@ -52,10 +59,7 @@ def write_job_status(folder: str | Path, status: str, **fields: Any) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     record = {"status": status, "time": datetime.now(timezone.utc).isoformat(timespec="seconds"),
               "host": platform.node(), **fields}
-    tmp = path.with_name(f".{STATUS_FILE}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(record, indent=2, default=str) + "\n")
-    os.replace(tmp, path)
-    return path
+    return atomic_write_text(path, json.dumps(record, indent=2, default=str) + "\n")
 
 
 class SweepTables(Callback):
@@ -83,10 +87,23 @@ class SweepTables(Callback):
         log.info("sweep tables updated: %s and %s", paths["markdown"], paths["latex"])
         return table
 
+    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        try:
+            check_same_sweep(config)
+        except (UserInputError, ValueError) as error:
+            print(f"error: {error}", file=sys.stderr)
+            sys.exit(2)
+
     def on_job_start(self, config: DictConfig, **kwargs: Any) -> None:
-        if self._active(config):
-            write_job_status(config.hydra.runtime.output_dir, RUNNING, job_num=config.hydra.job.num,
-                             overrides=OmegaConf.to_container(config.hydra.overrides.task))
+        if not self._active(config):
+            return
+        folder = Path(config.hydra.runtime.output_dir)
+        if resume_folder(config) is not None:
+            if is_completed(folder):
+                return  # the job skips itself (htmnet.sweep_resume.job_resume_point); its record stays
+            archive_failed_attempt(folder)
+        write_job_status(folder, RUNNING, job_num=config.hydra.job.num,
+                         overrides=OmegaConf.to_container(config.hydra.overrides.task))
 
     def on_job_end(self, config: DictConfig, job_return: JobReturn, **kwargs: Any) -> None:
         if not self._active(config):

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import statistics
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -32,6 +31,7 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import HydraException
 from omegaconf import OmegaConf
 
+from htmnet.atomic import atomic_write_text
 from htmnet.benchmark import BENCH_FILE, read_bench_json
 
 STATUS_FILE = "status.json"
@@ -39,6 +39,7 @@ METRICS_FILE = "metrics.json"
 TABLE_MARKDOWN = "table.md"
 TABLE_LATEX = "table.tex"
 COMPLETED, FAILED, RUNNING = "COMPLETED", "FAILED", "RUNNING"
+RESUME_KEY = "sweep.resume"  # resumes a sweep (htmnet.sweep_resume); not part of what a job is
 _PARSER = OverridesParser.create()
 
 
@@ -252,6 +253,11 @@ def _parse(override: str) -> tuple[str, str]:
     return _PARSER.parse_override(override).key_or_group, override.split("=", 1)[1] if "=" in override else ""
 
 
+def without_resume(overrides: Sequence[str]) -> list[str]:
+    """A job's overrides without ``sweep.resume=...``: the same job, resumed or not."""
+    return [str(o) for o in overrides if str(o).lstrip("+~").split("=", 1)[0] != RESUME_KEY]
+
+
 def _load_yaml(path: Path) -> Any:
     try:
         return OmegaConf.load(path)
@@ -274,7 +280,7 @@ def read_job_status(folder: Path) -> dict[str, Any] | None:
 
 def read_job(folder: Path) -> Job:
     """A job folder's overrides, state and results."""
-    overrides = [str(o) for o in _load_yaml(folder / ".hydra" / "overrides.yaml")]
+    overrides = without_resume(_load_yaml(folder / ".hydra" / "overrides.yaml"))
     hydra_file = folder / ".hydra" / "hydra.yaml"
     hydra_cfg = _load_yaml(hydra_file).hydra if hydra_file.is_file() else None
     config_file = folder / ".hydra" / "config.yaml"
@@ -313,13 +319,13 @@ def _multirun_config(folder: Path) -> Any | None:
     return _load_yaml(path) if path.is_file() else None
 
 
-def expected_overrides(folder: Path) -> list[list[str]]:
-    """Every job's overrides as the basic sweeper expands them from ``multirun.yaml`` (in job order).
+def sweep_overrides(config: Any, source: str | Path = "the sweep config") -> list[list[str]]:
+    """Every job's overrides (without ``sweep.resume``) as the basic sweeper expands a multirun config.
 
-    Empty when the folder has no ``multirun.yaml`` or another sweeper wrote it.
+    ``config`` is a job's config with its ``hydra`` node, or a ``multirun.yaml``; empty when
+    another sweeper than the basic one runs it. ``source`` names it in errors.
     """
-    config = _multirun_config(folder)
-    if config is None or OmegaConf.select(config, "hydra.sweeper._target_") != f"{BasicSweeper.__module__}.BasicSweeper":
+    if OmegaConf.select(config, "hydra.sweeper._target_") != f"{BasicSweeper.__module__}.BasicSweeper":
         return []
     params = OmegaConf.select(config, "hydra.sweeper.params") or {}
     arguments = [f"{key}={value}" for key, value in params.items()]
@@ -327,8 +333,17 @@ def expected_overrides(folder: Path) -> list[list[str]]:
     try:
         batches = BasicSweeper.split_arguments(_PARSER.parse_overrides(arguments), None)
     except HydraException as error:
-        raise ValueError(f"{folder / 'multirun.yaml'}: cannot expand its sweep ({error})") from error
-    return [list(job) for batch in batches for job in batch]
+        raise ValueError(f"{source}: cannot expand its sweep ({error})") from error
+    return [without_resume(job) for batch in batches for job in batch]
+
+
+def expected_overrides(folder: Path) -> list[list[str]]:
+    """Every job's overrides as the basic sweeper expands them from ``multirun.yaml`` (in job order).
+
+    Empty when the folder has no ``multirun.yaml`` or another sweeper wrote it.
+    """
+    config = _multirun_config(folder)
+    return [] if config is None else sweep_overrides(config, folder / "multirun.yaml")
 
 
 def collect_jobs(folder: str | Path) -> list[Job]:
@@ -561,16 +576,10 @@ def render_latex(table: SweepTable) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def write_tables(folder: str | Path, sweep: str | None = None) -> tuple[SweepTable, dict[str, Path]]:
     """Render a sweep folder's ``table.md`` and ``table.tex`` into it; returns the table and the paths."""
     table = build_table(folder, sweep)
     paths = {"markdown": table.folder / TABLE_MARKDOWN, "latex": table.folder / TABLE_LATEX}
-    _write_atomic(paths["markdown"], render_markdown(table))
-    _write_atomic(paths["latex"], render_latex(table))
+    atomic_write_text(paths["markdown"], render_markdown(table))
+    atomic_write_text(paths["latex"], render_latex(table))
     return table, paths

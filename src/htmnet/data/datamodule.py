@@ -9,7 +9,10 @@ from __future__ import annotations
 from typing import Literal
 
 import lightning as L
+import torch
 from torch.utils.data import DataLoader, Dataset
+
+from htmnet.data.resumable import EpochShuffleSampler, ResumableDataLoader
 
 Stage = Literal["train", "val", "test"]
 
@@ -58,22 +61,19 @@ class DepthDataModule(L.LightningDataModule):
         for split in wanted.get(stage, ("train", "val", "test")):
             self.dataset(split)
 
-    def _loader(self, stage: Stage, shuffle: bool) -> DataLoader:
-        return DataLoader(
-            self.dataset(stage),
-            batch_size=self.batch_size,
-            shuffle=shuffle,
-            num_workers=self.num_workers,
-            pin_memory=self.pin_memory,
-            persistent_workers=self.num_workers > 0,
-            drop_last=False,
-        )
+    def _loader_options(self) -> dict:
+        return {"batch_size": self.batch_size, "num_workers": self.num_workers, "pin_memory": self.pin_memory,
+                "persistent_workers": self.num_workers > 0, "drop_last": False}
 
-    def train_dataloader(self) -> DataLoader:
-        return self._loader("train", shuffle=True)
+    def train_dataloader(self) -> ResumableDataLoader:
+        """Shuffled per epoch from the run's seed (``torch.initial_seed()``, set by ``seed=``), and
+        resumable mid-epoch from a checkpoint (see :mod:`htmnet.data.resumable`)."""
+        dataset = self.dataset("train")
+        sampler = EpochShuffleSampler(len(dataset), seed=torch.initial_seed())
+        return ResumableDataLoader(dataset, sampler=sampler, **self._loader_options())
 
     def val_dataloader(self) -> DataLoader:
-        return self._loader("val", shuffle=False)
+        return DataLoader(self.dataset("val"), shuffle=False, **self._loader_options())
 
     def test_dataloader(self) -> DataLoader:
-        return self._loader("test", shuffle=False)
+        return DataLoader(self.dataset("test"), shuffle=False, **self._loader_options())

@@ -1,0 +1,165 @@
+"""Checkpoints that survive a killed process, and a resume that ends where an uninterrupted run ends.
+
+* :class:`AtomicCheckpointIO` (the Trainer's checkpoint plugin, see
+  :func:`htmnet.pipeline.build_trainer`) writes every ``.ckpt`` under a temporary name and renames
+  it into place (:mod:`htmnet.atomic`): a kill during the write leaves the previous
+  ``last.ckpt`` loadable. It reads checkpoints through :func:`read_checkpoint`, so a truncated
+  or foreign file is one line naming it rather than a traceback.
+* :class:`RunCheckpoint` is Lightning's ``ModelCheckpoint`` that keeps tracking the best model
+  when a run is resumed into a new run folder (Lightning forgets the best score there, and the
+  resumed run then tests the best of the epochs after the restart only).
+* :class:`RngStateCheckpoint` stores the torch / numpy / Python RNG states in each checkpoint and
+  restores them when the resumed fit starts, so that drop-path and dropout draw what they would
+  have drawn. With :class:`htmnet.data.resumable.ResumableDataLoader` (data order and position in
+  the epoch) and Lightning's own state (weights, optimiser, LR schedule, loop progress), a run
+  resumed from any checkpoint, mid-epoch included, repeats nothing and ends with the test metrics
+  of the uninterrupted run (CPU; tested in ``tests/test_reliability.py``).
+"""
+from __future__ import annotations
+
+import random
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+from lightning.pytorch.callbacks import ModelCheckpoint
+from lightning.pytorch.plugins.io import TorchCheckpointIO
+
+from htmnet.atomic import atomic_open
+from htmnet.errors import UserInputError
+
+TRAINING_STATE_KEYS = ("epoch", "global_step", "loops", "optimizer_states")
+
+
+def _first_line(error: BaseException) -> str:
+    text = next((line.strip() for line in str(error).splitlines() if line.strip()), "")
+    return f"{type(error).__name__}: {text}" if text else type(error).__name__
+
+
+def read_checkpoint(path: str | Path, map_location: Any = "cpu", resumable: bool = False) -> dict[str, Any]:
+    """Load a ``.ckpt`` written by ``train.py`` and check that it is one.
+
+    Args:
+        path: the file.
+        map_location: as for ``torch.load``.
+        resumable: also require the training state (optimiser, loop progress) that ``ckpt_path=``
+            resumes from.
+
+    Raises:
+        FileNotFoundError: no such file.
+        UserInputError: the file is truncated, damaged, not a torch file, or holds something else
+            than an htmnet checkpoint; the message names it.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {path} (pass ckpt_path=PATH to a .ckpt written by train.py)")
+    try:
+        checkpoint = torch.load(path, map_location=map_location, weights_only=False)
+    except Exception as error:  # torch and pickle raise many types for a damaged file
+        raise UserInputError(
+            f"{path}: cannot read this checkpoint ({_first_line(error)}); it is truncated or damaged, "
+            "use another .ckpt (e.g. the epoch checkpoint beside it)"
+        ) from error
+    config = checkpoint.get("hyper_parameters", {}).get("config") if isinstance(checkpoint, dict) else None
+    if not isinstance(config, dict) or "model" not in config or "state_dict" not in checkpoint:
+        raise UserInputError(
+            f"{path} is not an htmnet checkpoint (no stored model config or weights); "
+            "use a checkpoint written by `python train.py`"
+        )
+    missing = [key for key in TRAINING_STATE_KEYS if key not in checkpoint] if resumable else []
+    if missing:
+        raise UserInputError(
+            f"{path}: holds weights but no training state ({', '.join(missing)}), so training cannot resume "
+            "from it; resume from a last.ckpt, or evaluate it with eval.py"
+        )
+    return checkpoint
+
+
+class AtomicCheckpointIO(TorchCheckpointIO):
+    """``torch.save`` to a temporary file renamed into place; reads through :func:`read_checkpoint`."""
+
+    def save_checkpoint(self, checkpoint: dict[str, Any], path: str | Path, storage_options: Any = None) -> None:
+        if storage_options is not None:
+            raise TypeError(f"AtomicCheckpointIO.save_checkpoint takes no storage_options, got {storage_options!r}")
+        with atomic_open(path, "wb") as handle:
+            torch.save(checkpoint, handle)
+
+    def load_checkpoint(
+        self, path: str | Path, map_location: Callable | Any = None, weights_only: bool | None = None
+    ) -> dict[str, Any]:
+        return read_checkpoint(path, map_location=map_location, resumable=True)
+
+
+class RunCheckpoint(ModelCheckpoint):
+    """``ModelCheckpoint`` whose best-model record carries over when a run resumes in a new folder,
+    and which can save every N optimiser steps on top of its epoch saves.
+
+    The records point at files of the earlier run folder; Lightning never deletes checkpoints
+    outside its own ``dirpath``, so those files stay, and the resumed run tests the best of all
+    epochs, before and after the restart.
+
+    Args:
+        every_n_train_steps: also save after every this many optimiser steps (None: epochs only).
+            Lightning's own argument of that name excludes the epoch saves; here both happen.
+        *args, **kwargs: those of ``ModelCheckpoint``.
+    """
+
+    def __init__(self, *args: Any, every_n_train_steps: int | None = None, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        if every_n_train_steps is not None:
+            if int(every_n_train_steps) < 1:
+                raise UserInputError(
+                    f"callbacks.last_checkpoint.every_n_train_steps must be >= 1 (or null), got {every_n_train_steps}"
+                )
+            self._every_n_train_steps = int(every_n_train_steps)  # read by ModelCheckpoint.on_train_batch_end
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        earlier = state_dict.get("dirpath", self.dirpath)
+        best = state_dict.get("best_model_path") or ""
+        if earlier == self.dirpath or (best and not Path(best).is_file()):
+            super().load_state_dict(state_dict)
+            return
+        self.best_model_score = state_dict["best_model_score"]
+        self.best_model_path = best
+        self.kth_best_model_path = state_dict.get("kth_best_model_path", self.kth_best_model_path)
+        self.kth_value = state_dict.get("kth_value", self.kth_value)
+        self.best_k_models = state_dict.get("best_k_models", self.best_k_models)
+
+
+def rng_states() -> dict[str, Any]:
+    """The global RNG states of torch (CPU and every CUDA device), numpy and Python."""
+    states = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        states["cuda"] = torch.cuda.get_rng_state_all()
+    return states
+
+
+def set_rng_states(states: dict[str, Any]) -> None:
+    """Restore what :func:`rng_states` returned."""
+    torch.set_rng_state(states["torch"])
+    np.random.set_state(states["numpy"])
+    random.setstate(states["python"])
+    if "cuda" in states and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(states["cuda"])
+
+
+class RngStateCheckpoint(L.Callback):
+    """Saves the RNG states with every checkpoint; restores them as the resumed fit starts training."""
+
+    def __init__(self) -> None:
+        self._to_restore: dict[str, Any] | None = None
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"rng": rng_states()}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self._to_restore = state_dict.get("rng")
+
+    def on_train_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        # after the sanity check and the model set-up, which draw from the RNG in the resumed process only
+        if self._to_restore is not None:
+            set_rng_states(self._to_restore)
+            self._to_restore = None

@@ -15,14 +15,19 @@ import textwrap
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
+from omegaconf import OmegaConf
 
 from conftest import REPO_ROOT
 from htmnet.atomic import atomic_open, atomic_write_text, temporary_path
 from htmnet.checkpointing import read_checkpoint
 from htmnet.data.resumable import EpochShuffleSampler, ResumableDataLoader
 from htmnet.errors import UserInputError
+from htmnet.sweep_callback import SweepTables
+from htmnet.sweep_resume import check_same_sweep, job_resume_point
+from test_sweeps import BASIC_SWEEPER, CHEAP, METRICS, fake_job, fake_sweep, job_config, read_markdown_table
 
 # the environment of the shared smoke run (conftest.smoke_run): same threads, so the same float sums
 ENV = {**os.environ, "OMP_NUM_THREADS": "2", "PYTHONWARNINGS": "ignore", "PYTHONUNBUFFERED": "1"}
@@ -106,7 +111,7 @@ def test_truncated_and_foreign_checkpoints_are_one_line_errors(smoke_checkpoint:
     weights_only = tmp_path / "weights.ckpt"
     full = torch.load(smoke_checkpoint, map_location="cpu", weights_only=False)
     torch.save({k: v for k, v in full.items() if k in ("state_dict", "hyper_parameters")}, weights_only)
-    for path, expected in ((truncated, "cannot read this checkpoint"), (foreign, "is not an htmnet checkpoint")):
+    for path, expected in ((truncated, "cannot read checkpoint"), (foreign, "is not an htmnet checkpoint")):
         with pytest.raises(UserInputError, match=expected) as error:
             read_checkpoint(path)
         assert str(path) in str(error.value) and "\n" not in str(error.value)
@@ -189,3 +194,152 @@ def test_non_finite_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_pa
     assert last["global_step"] == 4  # the state after step 3, the last good one
     assert all(torch.isfinite(v).all() for v in last["state_dict"].values() if v.is_floating_point())
     assert not (tmp_path / "metrics.json").exists()
+
+
+# ---------------------------------------------------------------- sweeps: resume, and submitit's local executor
+
+def sweep_command(sweep_dir_override: str, *extra: str) -> list[str]:
+    """A three-job bfm_depth smoke sweep of two 2-step epochs per job, last.ckpt after every step."""
+    steps = [override for override in CHEAP if not override.startswith(("trainer.max_epochs", "trainer.limit_train"))]
+    return [sys.executable, str(REPO_ROOT / "train.py"), "--multirun", "sweep=bfm_depth", "debug=smoke", *steps,
+            "trainer.max_epochs=2", "trainer.limit_train_batches=2", "callbacks.last_checkpoint.every_n_train_steps=1",
+            sweep_dir_override, *extra]
+
+
+def table_rows(sweep_dir: Path) -> list[dict[str, str]]:
+    return read_markdown_table(sweep_dir / "table.md")
+
+
+@pytest.mark.slow
+def test_sweep_killed_during_job_2_resumes_to_the_uninterrupted_table(tmp_path: Path):
+    full, killed = tmp_path / "full", tmp_path / "killed"
+    result = subprocess.run(sweep_command(f"hydra.sweep.dir={full}"), cwd=REPO_ROOT, env=ENV, capture_output=True,
+                            text=True, timeout=900)
+    assert result.returncode == 0, result.stderr[-3000:]
+
+    process = subprocess.Popen(sweep_command(f"hydra.sweep.dir={killed}"), cwd=REPO_ROOT, env=ENV,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    kill_when(process, killed / "1" / "checkpoints" / "last.ckpt", step=2)
+    states = {num: json.loads((killed / str(num) / "status.json").read_text())["status"] for num in (0, 1)}
+    assert states == {0: "COMPLETED", 1: "RUNNING"} and not (killed / "2").exists()
+    done = (killed / "0" / "metrics.json").read_bytes()
+
+    result = subprocess.run(sweep_command(f"sweep.resume={killed}"), cwd=REPO_ROOT, env=ENV, capture_output=True,
+                            text=True, timeout=900)
+    assert result.returncode == 0, result.stderr[-3000:]
+    log = (killed / "0" / "train.log").read_text() + (killed / "1" / "train.log").read_text()
+    assert "job already completed (status.json); skipped" in log
+    assert f"resuming the unfinished job from {killed / '1' / 'checkpoints' / 'last.ckpt'}" in log
+    assert (killed / "0" / "metrics.json").read_bytes() == done and not (killed / "0" / "metrics-1.json").exists()
+    assert table_rows(killed) == table_rows(full)
+    assert all(row["Status"] == "" for row in table_rows(killed))
+    assert "jobs: 3 completed, 0 failed, 0 unfinished." in (killed / "table.md").read_text()
+
+
+def test_resume_of_a_failed_job_moves_its_attempt_aside(tmp_path: Path):
+    sweep = fake_sweep(tmp_path / "sweep", "bfm_depth", {"bfm.depth": "2,4"}, ["sweep=bfm_depth"])
+    fake_job(sweep, 0, ["bfm.depth=2", "sweep=bfm_depth"], {"rmse": 0.3})
+    failed = fake_job(sweep, 1, ["bfm.depth=4", "sweep=bfm_depth"], status="FAILED", error="MemoryError: out of memory")
+    (failed / "checkpoints").mkdir()
+    (failed / "checkpoints" / "last.ckpt").write_bytes(b"weights of the failed attempt")
+    callback = SweepTables(sweep="bfm_depth")
+    for num, overrides in enumerate([["bfm.depth=2", "sweep=bfm_depth"], ["bfm.depth=4", "sweep=bfm_depth"]]):
+        config = job_config(sweep, num, [*overrides, f"sweep.resume={sweep}"])
+        config.sweep = {"resume": str(sweep)}
+        callback.on_job_start(config, task_function=None)
+        assert job_resume_point(config, sweep / str(num)) == (({"rmse": 0.3, **{k: 0.5 for k in METRICS[1:]}}, None)
+                                                              if num == 0 else (None, None))
+    assert json.loads((sweep / "0" / "status.json").read_text())["status"] == "COMPLETED"
+    assert json.loads((failed / "status.json").read_text())["status"] == "RUNNING"
+    assert json.loads((failed / "failed-1" / "status.json").read_text())["error"] == "MemoryError: out of memory"
+    assert (failed / "failed-1" / "checkpoints" / "last.ckpt").read_bytes() == b"weights of the failed attempt"
+    assert not (failed / "checkpoints").exists()
+
+
+def test_resume_refuses_a_folder_that_ran_other_jobs(tmp_path: Path):
+    sweep = fake_sweep(tmp_path / "sweep", "bfm_depth", {"bfm.depth": "2,4,6"}, ["sweep=bfm_depth"])
+    config = OmegaConf.create({"sweep": {"resume": str(sweep)}, "hydra": {"sweeper": {
+        "_target_": BASIC_SWEEPER, "params": {"bfm.depth": "2,4"}}, "overrides": {"task": ["sweep=bfm_depth"]}}})
+    with pytest.raises(UserInputError, match=r"that sweep ran 3 jobs \(bfm.depth=2 sweep=bfm_depth, ...\) but this "
+                                             r"command expands to 2"):
+        check_same_sweep(config)
+    config.sweep.resume = str(tmp_path / "elsewhere")
+    with pytest.raises(UserInputError, match="no multirun.yaml there"):
+        check_same_sweep(config)
+
+
+@pytest.mark.slow
+def test_two_job_sweep_through_submitit_local_executor_and_its_resume(tmp_path: Path):
+    """hydra/launcher=submitit_local runs each job as its own submitit process, like the SLURM launcher."""
+    sweep = tmp_path / "submitit"
+    command = [sys.executable, str(REPO_ROOT / "train.py"), "--multirun", "sweep=bfm_depth", "bfm.depth=2,4",
+               "debug=smoke", *CHEAP, "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=20"]
+    result = subprocess.run([*command, f"hydra.sweep.dir={sweep}"], cwd=REPO_ROOT, env=ENV, capture_output=True,
+                            text=True, timeout=900)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    for num in (0, 1):
+        status = json.loads((sweep / str(num) / "status.json").read_text())
+        assert status["status"] == "COMPLETED" and status["return_value"] > 0
+    # one submitit job (its own process, named by its pid) per sweep point, each with its result
+    jobs = sorted(path.parent.name for path in (sweep / ".submitit").glob("*/*_0_result.pkl"))
+    assert len(jobs) == 2 and all(job.isdigit() for job in jobs)
+    rows = table_rows(sweep)
+    assert [row["Num."] for row in rows] == ["2", "4"] and all(row["Status"] == "" for row in rows)
+    assert "jobs: 2 completed, 0 failed, 0 unfinished." in (sweep / "table.md").read_text()
+
+    result = subprocess.run([*command, f"sweep.resume={sweep}"], cwd=REPO_ROOT, env=ENV, capture_output=True,
+                            text=True, timeout=900)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert table_rows(sweep) == rows
+    assert all("job already completed" in (sweep / str(num) / "train.log").read_text() for num in (0, 1))
+
+
+# ---------------------------------------------------------------- predict.py on folders: streaming, skip_bad
+
+def write_frames(folder: Path, count: int, bad: set[int] = frozenset(), hw: tuple[int, int] = (48, 64)) -> Path:
+    """``count`` frames ``NNNN-rgb.png`` / ``NNNN-depth.png`` (uint16 mm); frames in ``bad`` have all-zero depth."""
+    import cv2
+
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(1)
+    for number in range(count):
+        cv2.imwrite(str(folder / f"{number:04d}-rgb.png"), rng.integers(0, 256, (*hw, 3), dtype=np.uint8))
+        depth = np.zeros(hw, np.uint16) if number in bad else rng.integers(500, 1200, hw).astype(np.uint16)
+        cv2.imwrite(str(folder / f"{number:04d}-depth.png"), depth)
+    return folder
+
+
+def test_predict_streams_a_folder_batch_by_batch(smoke_checkpoint: Path, tmp_path: Path, monkeypatch):
+    from htmnet import inference
+
+    frames = write_frames(tmp_path / "frames", 7)
+    events = []
+    read, write = inference.read_frame, inference.write_frame_outputs
+    monkeypatch.setattr(inference, "read_frame", lambda *a: events.append("read") or read(*a))
+    monkeypatch.setattr(inference, "write_frame_outputs", lambda *a: events.append("write") or write(*a))
+    result = inference.predict_files(str(smoke_checkpoint), str(frames / "*-rgb.png"), str(frames / "*-depth.png"),
+                                     out_dir=str(tmp_path / "out"), batch_size=3)
+    assert result == {"frames": 7, "skipped": 0}
+    # every frame is checked first; then each batch of 3 is read, completed and written before the next is read
+    assert events == ["read"] * 7 + ["read"] * 3 + ["write"] * 3 + ["read"] * 3 + ["write"] * 3 + ["read", "write"]
+    assert len(list((tmp_path / "out").glob("*_depth.npy"))) == 7
+
+
+def test_predict_bad_frame_stops_before_writing_or_is_skipped(smoke_checkpoint: Path, tmp_path: Path):
+    frames = write_frames(tmp_path / "frames", 4, bad={2})
+    command = [sys.executable, str(REPO_ROOT / "predict.py"), f"ckpt_path={smoke_checkpoint}",
+               f"rgb={frames / '*-rgb.png'}", f"depth={frames / '*-depth.png'}"]
+    result = subprocess.run([*command, f"out_dir={tmp_path / 'strict'}"], cwd=REPO_ROOT, env=ENV, capture_output=True,
+                            text=True, timeout=300)
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [
+        f"error: {frames / '0002-depth.png'}: depth is all zero (no sensor reading); nothing to complete"]
+    assert not (tmp_path / "strict").exists()
+
+    result = subprocess.run([*command, f"out_dir={tmp_path / 'lenient'}", "skip_bad=true"], cwd=REPO_ROOT, env=ENV,
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert f"skipped frame 0002-rgb: {frames / '0002-depth.png'}: depth is all zero" in result.stdout
+    assert "completed 3 frame(s) at 80x64, skipped 1 bad one(s)" in result.stdout
+    assert sorted(p.name for p in (tmp_path / "lenient").glob("*_depth.npy")) == [
+        f"{n:04d}-rgb_depth.npy" for n in (0, 1, 3)]

@@ -20,6 +20,9 @@ intrinsics_size: null  # [H, W] the intrinsics belong to, when not the frame's o
 image_size: null       # [H, W] to run the network at; null = the checkpoint's data.image_size
 device: cpu            # cpu | cuda | cuda:N | auto
 batch_size: 1          # frames per forward pass
+# A bad frame (unreadable, corrupt, wrong size, no valid depth) stops the run before anything is
+# written (false), or is reported on one warning line and left out (true).
+skip_bad: false
 out_dir: outputs/predict/${now:%Y-%m-%d_%H-%M-%S}
 
 # Nothing but the predictions is written: no .hydra/ folder and no log file (logs go to the

@@ -42,7 +42,7 @@ from torch import nn
 from htmnet.atomic import atomic_write_bytes
 from htmnet.data.io import read_depth_any, read_mask, read_rgb
 from htmnet.data.transforms import valid_depth
-from htmnet.errors import UserInputError
+from htmnet.errors import USER_ERRORS, UserInputError
 from htmnet.intrinsics import parse_intrinsics
 from htmnet.module import DepthCompletionModule
 from htmnet.pointcloud import depth_to_points, write_ply
@@ -165,6 +165,11 @@ class DepthCompleter:
             raise UserInputError(
                 f"{depth_name}: depth is {_wxh(depth.shape)} but the RGB image ({rgb_name}) is {_wxh(rgb.shape)}; "
                 "give both at the same resolution"
+            )
+        if min(depth.shape) < MIN_FRAME_SIDE:
+            raise UserInputError(
+                f"{depth_name}: the frame is {_wxh(depth.shape)}, too small to complete "
+                f"(at least {MIN_FRAME_SIDE}x{MIN_FRAME_SIDE} pixels)"
             )
         finite = np.isfinite(depth)
         if not finite.any():
@@ -306,6 +311,10 @@ class DepthCompleter:
 def load(ckpt_path: str | Path, device: str | torch.device = "cpu", image_size: Sequence[int] | None = None) -> DepthCompleter:
     """The :class:`DepthCompleter` of a ``train.py`` checkpoint (``htmnet.load("best.ckpt").complete(rgb, depth)``)."""
     return DepthCompleter.from_checkpoint(ckpt_path, device=device, image_size=image_size)
+
+
+MIN_FRAME_SIDE = 8
+"""The smallest frame side (pixels) :meth:`DepthCompleter.check_frame` accepts."""
 
 
 def _describe(array) -> str:
@@ -504,13 +513,17 @@ def predict_files(
     image_size: Sequence[int] | None = None,
     device: str = "cpu",
     batch_size: int = 1,
+    skip_bad: bool = False,
 ) -> dict[str, int]:
     """``predict.py``: complete every frame named by ``rgb``/``depth`` and write its outputs to ``out_dir``.
 
     Everything is checked first — the settings, the checkpoint, every frame's files and, with
     intrinsics, their fit to every frame — so that a bad input stops the run before anything is
-    written. See :func:`pair_frame_files` for folders / globs and :func:`write_frame_outputs` for
-    the files. Returns ``{"frames": count}``.
+    written; with ``skip_bad`` a bad frame is reported (one warning line naming its file) and
+    left out instead, and only a folder without one good frame stops the run. Frames are read,
+    completed and written ``batch_size`` at a time, so memory does not grow with their number.
+    See :func:`pair_frame_files` for folders / globs and :func:`write_frame_outputs` for the
+    files. Returns ``{"frames": written, "skipped": bad frames left out}``.
     """
     for key, value in (("ckpt_path", ckpt_path), ("rgb", rgb), ("depth", depth)):
         if value is None:
@@ -526,10 +539,21 @@ def predict_files(
         duplicate = next(stem for stem in stems if stems.count(stem) > 1)
         raise UserInputError(f"rgb={rgb}: two frames are named {duplicate!r}; their outputs would overwrite each other")
     completer = DepthCompleter.from_checkpoint(ckpt_path, device=device, image_size=image_size)
+    good = []
     for files in frames:
-        frame = read_frame(completer, files, depth_scale)
-        if camera is not None:
-            camera.for_size(frame.depth.shape)
+        try:
+            frame = read_frame(completer, files, depth_scale)
+            if camera is not None:
+                camera.for_size(frame.depth.shape)
+        except USER_ERRORS as error:
+            if not skip_bad:
+                raise
+            log.warning("skipped frame %s: %s", files.stem, error)
+            continue
+        good.append(files)
+    if not good:
+        raise UserInputError(f"rgb={rgb}: none of the {len(frames)} frame(s) could be read (see the warnings above)")
+    skipped, frames = len(frames) - len(good), good
 
     from rich.progress import Progress
 
@@ -545,8 +569,9 @@ def predict_files(
                 matrix = None if camera is None else camera.for_size(pred.shape)
                 write_frame_outputs(out, frame, pred, matrix)
             progress.advance(task, len(batch))
-    log.info("completed %d frame(s) at %dx%d; outputs in %s", len(frames), *completer.image_size[::-1], out)
-    return {"frames": len(frames)}
+    log.info("completed %d frame(s) at %dx%d%s; outputs in %s", len(frames), *completer.image_size[::-1],
+             f", skipped {skipped} bad one(s)" if skipped else "", out)
+    return {"frames": len(frames), "skipped": skipped}
 
 
 CLEARGRASP_CHECK_FRAME = ("000000080-transparent-rgb-img.jpg", "000000080-transparent-depth-img.exr")

@@ -8,7 +8,7 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from htmnet.inference import predict_files
-from htmnet.pipeline import run_cli
+from htmnet.pipeline import exit_if_config_fails, run_cli
 
 
 def predict(cfg: DictConfig) -> dict[str, int]:
@@ -23,4 +23,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    exit_if_config_fails(__file__, "predict")
     main()

@@ -25,3 +25,7 @@ class CorruptFileError(UserInputError):
         self.path = Path(path)
         self.problem = problem
         super().__init__(f"{self.path}: {problem}")
+
+
+USER_ERRORS = (UserInputError, FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError)
+"""What bad input raises: htmnet's own errors and the OS's for a missing or unreadable path."""

@@ -162,10 +162,16 @@ class DepthCompletionModule(L.LightningModule):
     def configure_optimizers(self):
         if self.optimizer_factory is None:
             raise UserInputError("no optimizer configured: set `optimizer=adamw`")
-        optimizer = self.optimizer_factory(self.net.parameters())
+        try:
+            optimizer = self.optimizer_factory(self.net.parameters())
+        except (ValueError, TypeError) as error:  # torch checks lr, betas, weight_decay here
+            raise UserInputError(f"optimizer: {error} (check the optimizer.* settings)") from error
         if self.scheduler_factory is None:
             return optimizer
-        scheduler = self.scheduler_factory(optimizer)
+        try:
+            scheduler = self.scheduler_factory(optimizer)
+        except (ValueError, TypeError) as error:
+            raise UserInputError(f"scheduler: {error} (check the scheduler.* settings)") from error
         return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "epoch"}}
 
     @classmethod

@@ -18,19 +18,21 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.errors import InstantiationException
 from hydra.types import RunMode
 from hydra.utils import instantiate
+from lightning.fabric.utilities.exceptions import MisconfigurationException
 from lightning.pytorch.callbacks import LearningRateMonitor
 from omegaconf import DictConfig, OmegaConf
 
 from htmnet.checkpointing import AtomicCheckpointIO, read_checkpoint
-from htmnet.errors import UserInputError
+from htmnet.errors import USER_ERRORS, UserInputError
+
+# what a component's constructor raises for wrong values in its config node
+CONFIG_VALUE_ERRORS = (ValueError, TypeError, ImportError, MisconfigurationException)
 from htmnet.module import METRIC_NAMES, DepthCompletionModule, count_parameters
 from htmnet.records import write_new_json
 from htmnet.sweep_resume import job_resume_point, register_resolver
 
 log = logging.getLogger("htmnet")
 register_resolver()  # conf/hydra/default.yaml's sweep folder, before the entry points compose their config
-
-USER_ERRORS = (UserInputError, FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError)
 
 
 def print_config_tree(cfg: DictConfig) -> None:
@@ -219,8 +221,14 @@ def run_cli(task: Callable[[DictConfig], dict[str, float]], cfg: DictConfig) -> 
         results = task(cfg)
     except InstantiationException as error:
         cause = error.__cause__
-        if isinstance(cause, USER_ERRORS) and not in_multirun:
+        if in_multirun or cause is None:
+            raise
+        if isinstance(cause, USER_ERRORS):
             _exit_user_error(cause)
+        if isinstance(cause, CONFIG_VALUE_ERRORS):  # a constructor refused the values of a config node
+            key = next((line.split(":", 1)[1].strip() for line in str(error).splitlines() if line.startswith("full_key:")),
+                       "config")
+            _exit_user_error(UserInputError(f"{key}: {one_line(cause)} (check the {key} settings)"))
         raise
     except USER_ERRORS as error:
         if in_multirun:
@@ -229,7 +237,32 @@ def run_cli(task: Callable[[DictConfig], dict[str, float]], cfg: DictConfig) -> 
     return results.get("rmse") if results else None
 
 
+def one_line(error: BaseException) -> str:
+    """An error's message on one line: its non-empty lines joined by '; ' (Hydra lists options one per line)."""
+    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+    return "; ".join(lines).replace(":; ", ": ") if lines else type(error).__name__
+
+
 def _exit_user_error(error: BaseException) -> None:
     message = error.args[0] if isinstance(error, UserInputError) and error.args else str(error)
-    print(f"error: {message}", file=sys.stderr)
+    print(f"error: {' '.join(str(message).split())}", file=sys.stderr)
     sys.exit(2)
+
+
+def exit_if_config_fails(script: str, config_name: str) -> None:
+    """Compose the command line's config once before Hydra runs it: an unknown option of a group,
+    an unknown key or a malformed override is one line on stderr and exit status 2 (Hydra itself
+    prints several lines and exits with 1). Command lines with Hydra flags (``--multirun``,
+    ``--cfg``, ``--help``...) are left to Hydra."""
+    from hydra import compose, initialize_config_dir
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    overrides = sys.argv[1:]
+    if any(argument.startswith("-") for argument in overrides):
+        return
+    try:
+        with initialize_config_dir(config_dir=str(Path(script).resolve().parent / "conf"), version_base="1.3"):
+            compose(config_name, overrides=overrides)
+    except (HydraException, OmegaConfBaseException) as error:
+        _exit_user_error(UserInputError(one_line(error)))

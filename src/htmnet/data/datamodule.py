@@ -13,8 +13,35 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from htmnet.data.resumable import EpochShuffleSampler, ResumableDataLoader
+from htmnet.errors import UserInputError
 
 Stage = Literal["train", "val", "test"]
+
+
+MIN_IMAGE_SIDE = 16
+"""The smallest working size side: the encoder's deepest stage has stride 16."""
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _check_settings(image_size: object, depth_min: object, depth_max: object, batch_size: object,
+                    num_workers: object) -> None:
+    """One-line errors naming the ``data.*`` key for the loader settings every dataset shares."""
+    size = list(image_size) if isinstance(image_size, (list, tuple)) or hasattr(image_size, "__len__") else None
+    if isinstance(image_size, str) or size is None or len(size) != 2 or not all(
+            _is_int(side) and side >= MIN_IMAGE_SIDE for side in size):
+        raise UserInputError(
+            f"data.image_size must be [H, W], two integers >= {MIN_IMAGE_SIDE} (pixels), got {image_size!r}")
+    if not _is_int(batch_size) or batch_size < 1:
+        raise UserInputError(f"data.batch_size must be an integer >= 1, got {batch_size!r}")
+    if not _is_int(num_workers) or num_workers < 0:
+        raise UserInputError(f"data.num_workers must be an integer >= 0 (0 loads in the main process), got {num_workers!r}")
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (depth_min, depth_max)) or not (
+            0 <= depth_min < depth_max):
+        raise UserInputError(f"data.depth_min and data.depth_max must be metres with 0 <= min < max, "
+                             f"got {depth_min!r} and {depth_max!r}")
 
 
 class DepthDataModule(L.LightningDataModule):
@@ -38,6 +65,7 @@ class DepthDataModule(L.LightningDataModule):
         pin_memory: bool = False,
     ) -> None:
         super().__init__()
+        _check_settings(image_size, depth_min, depth_max, batch_size, num_workers)
         self.image_size = (int(image_size[0]), int(image_size[1]))
         self.depth_min = float(depth_min)
         self.depth_max = float(depth_max)

@@ -60,7 +60,7 @@ def read_checkpoint(path: str | Path, map_location: Any = "cpu", resumable: bool
         checkpoint = torch.load(path, map_location=map_location, weights_only=False)
     except Exception as error:  # torch and pickle raise many types for a damaged file
         raise UserInputError(
-            f"{path}: cannot read this checkpoint ({_first_line(error)}); it is truncated or damaged, "
+            f"{path}: cannot read checkpoint ({_first_line(error)}); it is truncated or damaged, "
             "use another .ckpt (e.g. the epoch checkpoint beside it)"
         ) from error
     config = checkpoint.get("hyper_parameters", {}).get("config") if isinstance(checkpoint, dict) else None

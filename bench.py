@@ -10,7 +10,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from htmnet.benchmark import benchmark, format_bench_report, write_bench_json
 from htmnet.module import DepthCompletionModule
-from htmnet.pipeline import exit_if_config_fails, run_cli
+from htmnet.pipeline import run_cli, run_entry_point
 
 
 def measure(cfg: DictConfig) -> dict[str, float]:
@@ -31,5 +31,4 @@ def main(cfg: DictConfig) -> float | None:
 
 
 if __name__ == "__main__":
-    exit_if_config_fails(__file__, "bench")
-    main()
+    run_entry_point(main)

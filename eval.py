@@ -6,7 +6,7 @@ Baselines need no checkpoint: ``python eval.py model=inpaint`` or ``model=raw_de
 import hydra
 from omegaconf import DictConfig
 
-from htmnet.pipeline import evaluate, exit_if_config_fails, run_cli
+from htmnet.pipeline import evaluate, run_cli, run_entry_point
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="eval")
@@ -15,5 +15,4 @@ def main(cfg: DictConfig) -> float | None:
 
 
 if __name__ == "__main__":
-    exit_if_config_fails(__file__, "eval")
-    main()
+    run_entry_point(main)

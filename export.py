@@ -7,7 +7,7 @@ import hydra
 from omegaconf import DictConfig
 
 from htmnet.inference import export_checkpoint
-from htmnet.pipeline import exit_if_config_fails, run_cli
+from htmnet.pipeline import run_cli, run_entry_point
 
 
 def export(cfg: DictConfig) -> dict[str, float]:
@@ -32,5 +32,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    exit_if_config_fails(__file__, "export")
-    main()
+    run_entry_point(main)

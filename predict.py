@@ -8,7 +8,7 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from htmnet.inference import predict_files
-from htmnet.pipeline import exit_if_config_fails, run_cli
+from htmnet.pipeline import run_cli, run_entry_point
 
 
 def predict(cfg: DictConfig) -> dict[str, int]:
@@ -23,5 +23,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    exit_if_config_fails(__file__, "predict")
-    main()
+    run_entry_point(main)

@@ -5,7 +5,7 @@ Defaults train HTMNet on the built-in synthetic data; see conf/train.yaml and th
 import hydra
 from omegaconf import DictConfig
 
-from htmnet.pipeline import exit_if_config_fails, run_cli, train
+from htmnet.pipeline import run_cli, run_entry_point, train
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")
@@ -14,5 +14,4 @@ def main(cfg: DictConfig) -> float | None:
 
 
 if __name__ == "__main__":
-    exit_if_config_fails(__file__, "train")
-    main()
+    run_entry_point(main)

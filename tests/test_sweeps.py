@@ -390,7 +390,7 @@ def test_fusion_sweep_end_to_end(tmp_path):
 @pytest.mark.slow
 def test_main_sweep_end_to_end_with_failed_jobs(tmp_path):
     sweep = tmp_path / "main"
-    # seed "oops" makes every second job raise (int("oops")) before it builds anything
+    # seed "oops" makes every second job raise (a seed must be an integer) before it builds anything
     result = run_sweep("main", sweep, "seed=1,oops")
     assert result.returncode == 1  # Hydra re-raises the first failure after the batch
     rows = read_markdown_table(sweep / "table.md")
@@ -401,7 +401,7 @@ def test_main_sweep_end_to_end_with_failed_jobs(tmp_path):
         assert all(0 <= number(done[column]) for column in ("RMSE ↓", "REL ↓", "MAE ↓"))
         assert all(0 <= number(done[column]) <= 100 for column in ("δ1.05 ↑", "δ1.10 ↑", "δ1.25 ↑"))
         assert failed["Seeds"] == "oops" and failed["RMSE ↓"] == "—"
-        assert failed["Status"] == "failed: ValueError: invalid literal for int() with base 10: 'oops'"
+        assert failed["Status"] == "failed: UserInputError: seed must be an integer (or null for none), got 'oops'"
     raw = json.loads((sweep / "0" / "metrics.json").read_text())
     assert number(rows[0]["MAE ↓"]) == pytest.approx(raw["metrics"]["mae"], abs=5e-4)
     assert "jobs: 4 completed, 4 failed, 0 unfinished" in (sweep / "table.md").read_text()

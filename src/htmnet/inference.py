@@ -528,10 +528,10 @@ def predict_files(
     for key, value in (("ckpt_path", ckpt_path), ("rgb", rgb), ("depth", depth)):
         if value is None:
             raise UserInputError(f"{key}= is required: python predict.py ckpt_path=CKPT rgb=RGB depth=DEPTH [out_dir=DIR]")
-    if not depth_scale > 0:
-        raise UserInputError(f"depth_scale must be > 0 (depth PNG units per metre, 1000 = millimetres), got {depth_scale}")
-    if int(batch_size) < 1:
-        raise UserInputError(f"batch_size must be >= 1, got {batch_size}")
+    if isinstance(depth_scale, bool) or not isinstance(depth_scale, (int, float)) or not depth_scale > 0:
+        raise UserInputError(f"depth_scale must be > 0 (depth PNG units per metre, 1000 = millimetres), got {depth_scale!r}")
+    if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
+        raise UserInputError(f"batch_size must be an integer >= 1, got {batch_size!r}")
     camera = None if intrinsics is None else parse_intrinsics(intrinsics, intrinsics_size)
     frames = pair_frame_files(rgb, depth, mask, gt)
     stems = [frame.stem for frame in frames]

@@ -25,6 +25,12 @@ from htmnet.metrics import DepthMetrics
 METRIC_NAMES = ("rmse", "rel", "mae", "delta_1.05", "delta_1.10", "delta_1.25")
 
 
+def _factory_settings(group: str, factory: Callable) -> str:
+    """``group.key=value, ...`` of a Hydra partial (its config values), for error messages."""
+    keywords = getattr(factory, "keywords", {}) or {}
+    return ", ".join(f"{group}.{key}={value!r}" for key, value in keywords.items()) or f"the {group}.* settings"
+
+
 def count_parameters(module: nn.Module, trainable_only: bool = False) -> int:
     """Number of parameters of ``module`` (all, or only those with ``requires_grad``)."""
     return sum(p.numel() for p in module.parameters() if p.requires_grad or not trainable_only)
@@ -165,13 +171,13 @@ class DepthCompletionModule(L.LightningModule):
         try:
             optimizer = self.optimizer_factory(self.net.parameters())
         except (ValueError, TypeError) as error:  # torch checks lr, betas, weight_decay here
-            raise UserInputError(f"optimizer: {error} (check the optimizer.* settings)") from error
+            raise UserInputError(f"optimizer: {error}; check {_factory_settings('optimizer', self.optimizer_factory)}") from error
         if self.scheduler_factory is None:
             return optimizer
         try:
             scheduler = self.scheduler_factory(optimizer)
         except (ValueError, TypeError) as error:
-            raise UserInputError(f"scheduler: {error} (check the scheduler.* settings)") from error
+            raise UserInputError(f"scheduler: {error}; check {_factory_settings('scheduler', self.scheduler_factory)}") from error
         return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "epoch"}}
 
     @classmethod

@@ -7,6 +7,7 @@ the six metrics, the parameter count, the command-line overrides and the checkpo
 from __future__ import annotations
 
 import logging
+import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -78,17 +79,18 @@ def build_trainer(cfg: DictConfig) -> L.Trainer:
 
 def build_module(cfg: DictConfig) -> DepthCompletionModule:
     """The network of ``cfg.model`` wrapped with the configured loss, optimiser and metrics."""
-    return DepthCompletionModule(
-        net=instantiate(cfg.model),
-        loss=instantiate(cfg.loss) if cfg.get("loss") else None,
-        optimizer=instantiate(cfg.optimizer) if cfg.get("optimizer") else None,
+    parts = {
+        "net": instantiate(cfg.model),
+        "loss": instantiate(cfg.loss) if cfg.get("loss") else None,
+        "optimizer": instantiate(cfg.optimizer) if cfg.get("optimizer") else None,
         # scheduler=none leaves at most an experiment's milestones behind, without a _target_
-        scheduler=instantiate(cfg.scheduler) if cfg.get("scheduler") and "_target_" in cfg.scheduler else None,
-        metrics_protocol=cfg.metrics.protocol,
-        depth_min=cfg.metrics.depth_min,
-        depth_max=cfg.metrics.depth_max,
-        config=OmegaConf.to_container(cfg, resolve=True),
-    )
+        "scheduler": instantiate(cfg.scheduler) if cfg.get("scheduler") and "_target_" in cfg.scheduler else None,
+    }
+    try:
+        return DepthCompletionModule(**parts, metrics_protocol=cfg.metrics.protocol, depth_min=cfg.metrics.depth_min,
+                                     depth_max=cfg.metrics.depth_max, config=OmegaConf.to_container(cfg, resolve=True))
+    except (TypeError, ValueError) as error:  # the metrics refuse their settings
+        raise UserInputError(f"metrics: {one_line(error)}; {_settings(cfg, 'metrics')}") from error
 
 
 def write_metrics_json(cfg: DictConfig, module: DepthCompletionModule, checkpoint: str | None) -> Path:
@@ -119,8 +121,11 @@ def format_table_row(metrics: dict[str, float]) -> str:
 
 
 def _seed(cfg: DictConfig) -> None:
-    if cfg.get("seed") is not None:
-        L.seed_everything(int(cfg.seed), workers=True, verbose=False)
+    seed = cfg.get("seed")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+        raise UserInputError(f"seed must be an integer (or null for none), got {seed!r}")
+    if seed is not None:
+        L.seed_everything(seed, workers=True, verbose=False)
 
 
 def check_resumable(cfg: DictConfig, ckpt_path: str | Path) -> None:
@@ -138,6 +143,8 @@ def check_resumable(cfg: DictConfig, ckpt_path: str | Path) -> None:
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit the configured model, test the best checkpoint, write ``metrics.json``; returns test metrics."""
     print_config_tree(cfg)
+    if not isinstance(cfg.get("test_after_fit", True), bool):
+        raise UserInputError(f"test_after_fit must be true or false, got {cfg.test_after_fit!r}")
     recorded, resume_from = job_resume_point(cfg, _output_dir(cfg)) if _in_multirun() else (None, None)
     if recorded is not None:
         return recorded
@@ -145,6 +152,8 @@ def train(cfg: DictConfig) -> dict[str, float]:
     _seed(cfg)
     datamodule = instantiate(cfg.data)
     module = build_module(cfg)
+    if module.has_trainable_parameters:
+        module.configure_optimizers()  # the optimiser's and scheduler's settings, checked before anything is written
     trainer = build_trainer(cfg)
     checkpoint = None
     if module.has_trainable_parameters:
@@ -227,14 +236,24 @@ def run_cli(task: Callable[[DictConfig], dict[str, float]], cfg: DictConfig) -> 
             _exit_user_error(cause)
         if isinstance(cause, CONFIG_VALUE_ERRORS):  # a constructor refused the values of a config node
             key = next((line.split(":", 1)[1].strip() for line in str(error).splitlines() if line.startswith("full_key:")),
-                       "config")
-            _exit_user_error(UserInputError(f"{key}: {one_line(cause)} (check the {key} settings)"))
+                       "")
+            _exit_user_error(UserInputError(f"{key or 'config'}: {one_line(cause)}; {_settings(cfg, key)}"))
         raise
     except USER_ERRORS as error:
         if in_multirun:
             raise
         _exit_user_error(error)
     return results.get("rmse") if results else None
+
+
+def _settings(cfg: DictConfig, key: str) -> str:
+    """``check KEY.a=1, KEY.b=2, ...``: the values of a config node, to say which were refused."""
+    node = OmegaConf.select(cfg, key) if key else None
+    if not isinstance(node, DictConfig):
+        return "check the command-line overrides"
+    values = ", ".join(f"{key}.{name}={OmegaConf.to_container(node, resolve=False).get(name)!r}"
+                       for name in node)
+    return f"check {values}"[:400]
 
 
 def one_line(error: BaseException) -> str:
@@ -249,20 +268,23 @@ def _exit_user_error(error: BaseException) -> None:
     sys.exit(2)
 
 
-def exit_if_config_fails(script: str, config_name: str) -> None:
-    """Compose the command line's config once before Hydra runs it: an unknown option of a group,
-    an unknown key or a malformed override is one line on stderr and exit status 2 (Hydra itself
-    prints several lines and exits with 1). Command lines with Hydra flags (``--multirun``,
-    ``--cfg``, ``--help``...) are left to Hydra."""
-    from hydra import compose, initialize_config_dir
+def run_entry_point(main: Callable[[], Any]) -> None:
+    """Run a script's ``@hydra.main`` function; a config that does not compose (an unknown option of
+    a group, an unknown key, a malformed override) is one line on stderr and exit status 2.
+
+    Hydra itself prints such errors on several lines and exits with 1; here it raises them
+    (``HYDRA_FULL_ERROR=1``) and they are reported like every other user error. Errors of the
+    task itself are unchanged: user errors are handled by :func:`run_cli`, anything else is a
+    bug and keeps its traceback.
+    """
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
-    overrides = sys.argv[1:]
-    if any(argument.startswith("-") for argument in overrides):
-        return
+    os.environ["HYDRA_FULL_ERROR"] = "1"
     try:
-        with initialize_config_dir(config_dir=str(Path(script).resolve().parent / "conf"), version_base="1.3"):
-            compose(config_name, overrides=overrides)
+        main()
+    except InstantiationException:
+        raise
     except (HydraException, OmegaConfBaseException) as error:
-        _exit_user_error(UserInputError(one_line(error)))
+        override = getattr(error, "override", None)  # a malformed override: name it
+        _exit_user_error(UserInputError((f"override {override!r}: " if override else "") + one_line(error)))

@@ -196,7 +196,7 @@ def write_exr_depth(path: PathLike, depth: np.ndarray, *, rgb_layer: bool = Fals
 def read_depth_any(path: PathLike, depth_scale: float = 1000.0) -> np.ndarray:
     """Depth map in metres from a ``.png`` (uint16, ``value / depth_scale``), ``.exr`` or ``.npy``.
 
-    ``.npy`` arrays hold metres and may be ``(H, W)``, ``(1, H, W)`` or ``(H, W, 1)``.
+    ``.npy`` arrays hold float metres and may be ``(H, W)``, ``(1, H, W)`` or ``(H, W, 1)``.
     """
     path = Path(path)
     suffix = path.suffix.lower()
@@ -211,8 +211,10 @@ def read_depth_any(path: PathLike, depth_scale: float = 1000.0) -> np.ndarray:
         except (ValueError, OSError, EOFError) as error:
             raise CorruptFileError(path, f"cannot read .npy ({error})") from error
         array = np.squeeze(array)
-        if array.ndim != 2 or not np.issubdtype(array.dtype, np.number):
-            problem = f"depth .npy must be a numeric (H, W) array, found {array.dtype} {array.shape}"
+        if array.ndim != 2 or not np.issubdtype(array.dtype, np.floating):
+            problem = (f"depth .npy must be a float (H, W) array of metres, found {array.dtype} {array.shape}"
+                       + ("; convert sensor units first (e.g. depth_mm / 1000.0)" if np.issubdtype(array.dtype, np.integer)
+                          else ""))
             raise CorruptFileError(path, problem)
         return array.astype(np.float32)
     raise UserInputError(f"{path}: unsupported depth file type {suffix!r}; use .png (uint16), .exr or .npy")

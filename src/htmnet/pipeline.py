@@ -258,7 +258,8 @@ def _settings(cfg: DictConfig, key: str) -> str:
 
 def one_line(error: BaseException) -> str:
     """An error's message on one line: its non-empty lines joined by '; ' (Hydra lists options one per line)."""
-    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+    text = str(error).split("Config search path")[0]  # Hydra's search path: noise to the user
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
     return "; ".join(lines).replace(":; ", ": ") if lines else type(error).__name__
 
 

@@ -10,7 +10,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from htmnet.benchmark import format_bench_report, measure as measure_network, write_bench_json
 from htmnet.module import DepthCompletionModule
-from htmnet.pipeline import run_cli
+from htmnet.pipeline import run_cli, run_entry_point
 
 
 def measure(cfg: DictConfig) -> dict[str, float]:
@@ -29,4 +29,4 @@ def main(cfg: DictConfig) -> float | None:
 
 
 if __name__ == "__main__":
-    main()
+    run_entry_point(main)

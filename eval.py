@@ -11,7 +11,7 @@ ckpt_path=CKPT native=true``; it writes real_frames.json.
 import hydra
 from omegaconf import DictConfig
 
-from htmnet.pipeline import evaluate, run_cli
+from htmnet.pipeline import evaluate, run_cli, run_entry_point
 from htmnet.real_eval import evaluate_native
 
 
@@ -21,4 +21,4 @@ def main(cfg: DictConfig) -> float | None:
 
 
 if __name__ == "__main__":
-    main()
+    run_entry_point(main)

@@ -7,7 +7,7 @@ import hydra
 from omegaconf import DictConfig
 
 from htmnet.inference import export_checkpoint
-from htmnet.pipeline import run_cli
+from htmnet.pipeline import run_cli, run_entry_point
 
 
 def export(cfg: DictConfig) -> dict[str, float]:
@@ -32,4 +32,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_entry_point(main)

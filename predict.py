@@ -10,7 +10,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from htmnet.errors import UserInputError
 from htmnet.inference import predict_files
-from htmnet.pipeline import run_cli
+from htmnet.pipeline import run_cli, run_entry_point
 
 STREAM_SETTINGS = {"camera": None, "recording": None, "skip_frames": None, "every": 1, "max_frames": None,
                    "duration": None, "video": True}
@@ -37,4 +37,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_entry_point(main)

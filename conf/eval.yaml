@@ -10,6 +10,7 @@ task_name: eval
 callbacks:
   model_checkpoint: null
   last_checkpoint: null
+  rng_state: null
   learning_rate_monitor: null
   validation_images: null
 # true: score real frames at their native resolution as predict.py completes them, with raw /

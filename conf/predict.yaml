@@ -23,6 +23,10 @@ device: cpu            # cpu | cuda | cuda:N | auto
 batch_size: 1          # frames per forward pass
 keep_valid: false      # true: the sensor's reading where it has one (outside the mask, when given), the network's elsewhere
 
+# A bad frame (unreadable, corrupt, wrong size, no valid depth) stops the run before anything is
+# written (false), or is reported on one warning line and left out (true).
+skip_bad: false
+
 # A RealSense stream instead of files: camera=realsense (live) or recording=FILE (.db3 / .bag).
 # Depth units, alignment to colour and the colour intrinsics (.ply) come from the device; mask=
 # is then one mask for every frame. Outputs: per frame as above, frames.csv and completed.mp4.

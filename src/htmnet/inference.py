@@ -52,10 +52,11 @@ import numpy as np
 import torch
 from torch import nn
 
+from htmnet.atomic import atomic_write_bytes
 from htmnet.data.io import read_depth_any, read_mask, read_rgb
 from htmnet.data.transforms import valid_depth
 from htmnet.domain import DomainWatch, TrainingDomain
-from htmnet.errors import UserInputError
+from htmnet.errors import USER_ERRORS, UserInputError
 from htmnet.frames import CameraFrame, CompletedFrame
 from htmnet.intrinsics import parse_intrinsics
 from htmnet.module import DepthCompletionModule
@@ -202,6 +203,11 @@ class DepthCompleter:
             raise UserInputError(
                 f"{depth_name}: depth is {_wxh(depth.shape)} but the RGB image ({rgb_name}) is {_wxh(rgb.shape)}; "
                 "give both at the same resolution"
+            )
+        if min(depth.shape) < MIN_FRAME_SIDE:
+            raise UserInputError(
+                f"{depth_name}: the frame is {_wxh(depth.shape)}, too small to complete "
+                f"(at least {MIN_FRAME_SIDE}x{MIN_FRAME_SIDE} pixels)"
             )
         finite = np.isfinite(depth)
         if not finite.any():
@@ -412,6 +418,10 @@ def load(ckpt_path: str | Path, device: str | torch.device = "cpu", image_size: 
     return DepthCompleter.from_checkpoint(ckpt_path, device=device, image_size=image_size)
 
 
+MIN_FRAME_SIDE = 8
+"""The smallest frame side (pixels) :meth:`DepthCompleter.check_frame` accepts."""
+
+
 def _describe(array) -> str:
     return f"{array.dtype} array of shape {array.shape}" if isinstance(array, np.ndarray) else type(array).__name__
 
@@ -566,12 +576,6 @@ def read_frame(completer: DepthCompleter, files: FrameFiles, depth_scale: float)
     return FrameData(files, rgb, depth, mask, gt)
 
 
-def _replace_with(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
 def _png_bytes(image: np.ndarray) -> bytes:
     ok, encoded = cv2.imencode(".png", image)
     if not ok:
@@ -591,11 +595,11 @@ def write_frame_outputs(
     (the RGB ``panel``) and, with intrinsics, ``<stem>.ply`` (coloured by ``rgb``); each under a
     temporary name, then moved into place."""
     written = [out_dir / f"{stem}_depth.png", out_dir / f"{stem}_depth.npy", out_dir / f"{stem}_panel.png"]
-    _replace_with(written[0], _png_bytes(depth_to_png_mm(pred)))
+    atomic_write_bytes(written[0], _png_bytes(depth_to_png_mm(pred)))
     buffer = io.BytesIO()
     np.save(buffer, pred.astype(np.float32))
-    _replace_with(written[1], buffer.getvalue())
-    _replace_with(written[2], _png_bytes(cv2.cvtColor(panel, cv2.COLOR_RGB2BGR)))
+    atomic_write_bytes(written[1], buffer.getvalue())
+    atomic_write_bytes(written[2], _png_bytes(cv2.cvtColor(panel, cv2.COLOR_RGB2BGR)))
     if intrinsics is not None:
         points, colors = depth_to_points(pred, intrinsics, rgb)
         written.append(write_ply(out_dir / f"{stem}.ply", points, colors))
@@ -616,22 +620,27 @@ def predict_files(
     device: str = "cpu",
     batch_size: int = 1,
     keep_valid: bool = False,
+    skip_bad: bool = False,
 ) -> dict[str, int]:
     """``predict.py``: complete every frame named by ``rgb``/``depth`` and write its outputs to ``out_dir``.
 
     Everything is checked first — the settings, the checkpoint, every frame's files and, with
     intrinsics, their fit to every frame — so that a bad input stops the run before anything is
-    written; frames unlike the training data are warned about then (:class:`DomainWatch`). See
+    written; frames unlike the training data are warned about then (:class:`DomainWatch`); with
+    ``skip_bad`` a bad frame is reported (one warning line naming its file) and left out instead,
+    and only a folder without one good frame stops the run. Frames are read, completed and
+    written ``batch_size`` at a time, so memory does not grow with their number. See
     :func:`pair_frame_files` for folders / globs, :meth:`DepthCompleter.complete_batch` for
-    ``keep_valid`` and :func:`write_frame_outputs` for the files. Returns ``{"frames": count}``.
+    ``keep_valid`` and :func:`write_frame_outputs` for the files. Returns ``{"frames": written,
+    "skipped": bad frames left out}``.
     """
     for key, value in (("ckpt_path", ckpt_path), ("rgb", rgb), ("depth", depth)):
         if value is None:
             raise UserInputError(f"{key}= is required: python predict.py ckpt_path=CKPT rgb=RGB depth=DEPTH [out_dir=DIR]")
-    if not depth_scale > 0:
-        raise UserInputError(f"depth_scale must be > 0 (depth PNG units per metre, 1000 = millimetres), got {depth_scale}")
-    if int(batch_size) < 1:
-        raise UserInputError(f"batch_size must be >= 1, got {batch_size}")
+    if isinstance(depth_scale, bool) or not isinstance(depth_scale, (int, float)) or not depth_scale > 0:
+        raise UserInputError(f"depth_scale must be > 0 (depth PNG units per metre, 1000 = millimetres), got {depth_scale!r}")
+    if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
+        raise UserInputError(f"batch_size must be an integer >= 1, got {batch_size!r}")
     camera = None if intrinsics is None else parse_intrinsics(intrinsics, intrinsics_size)
     frames = pair_frame_files(rgb, depth, mask, gt)
     stems = [frame.stem for frame in frames]
@@ -640,11 +649,22 @@ def predict_files(
         raise UserInputError(f"rgb={rgb}: two frames are named {duplicate!r}; their outputs would overwrite each other")
     completer = DepthCompleter.from_checkpoint(ckpt_path, device=device, image_size=image_size)
     watch = DomainWatch(completer.domain)
+    good = []
     for files in frames:
-        frame = read_frame(completer, files, depth_scale)
+        try:
+            frame = read_frame(completer, files, depth_scale)
+            if camera is not None:
+                camera.for_size(frame.depth.shape)
+        except USER_ERRORS as error:
+            if not skip_bad:
+                raise
+            log.warning("skipped frame %s: %s", files.stem, error)
+            continue
         watch.check(frame.depth, str(files.depth))
-        if camera is not None:
-            camera.for_size(frame.depth.shape)
+        good.append(files)
+    if not good:
+        raise UserInputError(f"rgb={rgb}: none of the {len(frames)} frame(s) could be read (see the warnings above)")
+    skipped, frames = len(frames) - len(good), good
 
     from rich.progress import Progress
 
@@ -661,8 +681,9 @@ def predict_files(
                 panel = depth_panel(frame.rgb, frame.depth, pred, frame.gt)
                 write_frame_outputs(out, frame.files.stem, frame.rgb, pred, panel, matrix)
             progress.advance(task, len(batch))
-    log.info("completed %d frame(s) at %dx%d; outputs in %s", len(frames), *completer.image_size[::-1], out)
-    return {"frames": len(frames)}
+    log.info("completed %d frame(s) at %dx%d%s; outputs in %s", len(frames), *completer.image_size[::-1],
+             f", skipped {skipped} bad one(s)" if skipped else "", out)
+    return {"frames": len(frames), "skipped": skipped}
 
 
 CLEARGRASP_CHECK_FRAME = ("000000080-transparent-rgb-img.jpg", "000000080-transparent-depth-img.exr")

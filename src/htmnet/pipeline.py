@@ -7,6 +7,7 @@ the six metrics, the parameter count, the command-line overrides and the checkpo
 from __future__ import annotations
 
 import logging
+import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -18,16 +19,21 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.errors import InstantiationException
 from hydra.types import RunMode
 from hydra.utils import instantiate
+from lightning.fabric.utilities.exceptions import MisconfigurationException
 from lightning.pytorch.callbacks import LearningRateMonitor
 from omegaconf import DictConfig, OmegaConf
 
-from htmnet.errors import UserInputError
+from htmnet.checkpointing import AtomicCheckpointIO, read_checkpoint
+from htmnet.errors import USER_ERRORS, UserInputError
+
+# what a component's constructor raises for wrong values in its config node
+CONFIG_VALUE_ERRORS = (ValueError, TypeError, ImportError, MisconfigurationException)
 from htmnet.module import METRIC_NAMES, DepthCompletionModule, count_parameters
 from htmnet.records import write_new_json
+from htmnet.sweep_resume import job_resume_point, register_resolver
 
 log = logging.getLogger("htmnet")
-
-USER_ERRORS = (UserInputError, FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError)
+register_resolver()  # conf/hydra/default.yaml's sweep folder, before the entry points compose their config
 
 
 def print_config_tree(cfg: DictConfig) -> None:
@@ -41,6 +47,10 @@ def print_config_tree(cfg: DictConfig) -> None:
         text = OmegaConf.to_yaml(value, resolve=True) if isinstance(value, DictConfig) else str(value)
         tree.add(str(key)).add(Syntax(text, "yaml", theme="ansi_dark", word_wrap=True))
     rich_print(tree)
+
+
+def _in_multirun() -> bool:
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
 
 
 def _overrides() -> list[str]:
@@ -89,22 +99,23 @@ def build_trainer(cfg: DictConfig) -> L.Trainer:
     callbacks = _instantiate_group(cfg.get("callbacks"))
     if not loggers:  # a learning-rate monitor has nowhere to write without a logger
         callbacks = [c for c in callbacks if not isinstance(c, LearningRateMonitor)]
-    return instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    return instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False, plugins=[AtomicCheckpointIO()])
 
 
 def build_module(cfg: DictConfig) -> DepthCompletionModule:
     """The network of ``cfg.model`` wrapped with the configured loss, optimiser and metrics."""
-    return DepthCompletionModule(
-        net=instantiate(cfg.model),
-        loss=instantiate(cfg.loss) if cfg.get("loss") else None,
-        optimizer=instantiate(cfg.optimizer) if cfg.get("optimizer") else None,
+    parts = {
+        "net": instantiate(cfg.model),
+        "loss": instantiate(cfg.loss) if cfg.get("loss") else None,
+        "optimizer": instantiate(cfg.optimizer) if cfg.get("optimizer") else None,
         # scheduler=none leaves at most an experiment's milestones behind, without a _target_
-        scheduler=instantiate(cfg.scheduler) if cfg.get("scheduler") and "_target_" in cfg.scheduler else None,
-        metrics_protocol=cfg.metrics.protocol,
-        depth_min=cfg.metrics.depth_min,
-        depth_max=cfg.metrics.depth_max,
-        config=OmegaConf.to_container(cfg, resolve=True),
-    )
+        "scheduler": instantiate(cfg.scheduler) if cfg.get("scheduler") and "_target_" in cfg.scheduler else None,
+    }
+    try:
+        return DepthCompletionModule(**parts, metrics_protocol=cfg.metrics.protocol, depth_min=cfg.metrics.depth_min,
+                                     depth_max=cfg.metrics.depth_max, config=OmegaConf.to_container(cfg, resolve=True))
+    except (TypeError, ValueError) as error:  # the metrics refuse their settings
+        raise UserInputError(f"metrics: {one_line(error)}; {_settings(cfg, 'metrics')}") from error
 
 
 def _data_name(data: Any) -> str:
@@ -149,23 +160,46 @@ def format_table_row(metrics: dict[str, float]) -> str:
 
 
 def _seed(cfg: DictConfig) -> None:
-    if cfg.get("seed") is not None:
-        L.seed_everything(int(cfg.seed), workers=True, verbose=False)
+    seed = cfg.get("seed")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+        raise UserInputError(f"seed must be an integer (or null for none), got {seed!r}")
+    if seed is not None:
+        L.seed_everything(seed, workers=True, verbose=False)
+
+
+def check_resumable(cfg: DictConfig, ckpt_path: str | Path) -> None:
+    """Raise a one-line error unless ``ckpt_path`` is a whole checkpoint of the configured network."""
+    if not Path(ckpt_path).is_file():
+        raise FileNotFoundError(f"ckpt_path={ckpt_path}: no such checkpoint to resume from")
+    stored = read_checkpoint(ckpt_path, resumable=True)["hyper_parameters"]["config"]["model"]
+    if stored != OmegaConf.to_container(cfg.model, resolve=True):
+        raise UserInputError(
+            f"{ckpt_path} was trained with another network (its stored model config differs from this run's): "
+            "resume with the same model / encoder / fusion / decoder / bfm settings as the run that wrote it"
+        )
 
 
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit the configured model, test the best checkpoint, write ``metrics.json``; returns test metrics."""
     print_config_tree(cfg)
     check_bfm_overrides(cfg, _overrides())
+    if not isinstance(cfg.get("test_after_fit", True), bool):
+        raise UserInputError(f"test_after_fit must be true or false, got {cfg.test_after_fit!r}")
+    recorded, resume_from = job_resume_point(cfg, _output_dir(cfg)) if _in_multirun() else (None, None)
+    if recorded is not None:
+        return recorded
+    ckpt_path = cfg.ckpt_path if cfg.ckpt_path is not None else resume_from
     _seed(cfg)
     datamodule = instantiate(cfg.data)
     module = build_module(cfg)
+    if module.has_trainable_parameters:
+        module.configure_optimizers()  # the optimiser's and scheduler's settings, checked before anything is written
     trainer = build_trainer(cfg)
     checkpoint = None
     if module.has_trainable_parameters:
-        if cfg.ckpt_path is not None and not Path(cfg.ckpt_path).is_file():
-            raise FileNotFoundError(f"ckpt_path={cfg.ckpt_path}: no such checkpoint to resume from")
-        trainer.fit(module, datamodule=datamodule, ckpt_path=cfg.ckpt_path)
+        if ckpt_path is not None:
+            check_resumable(cfg, ckpt_path)
+        trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
         if trainer.interrupted:
             log.warning("training was interrupted; checkpoints so far are in %s", _output_dir(cfg))
             return {}
@@ -241,13 +275,22 @@ def run_cli(task: Callable[[DictConfig], dict[str, float]], cfg: DictConfig) -> 
     Hydra sweeper optimises), or None when there is none.
     """
     torch.set_float32_matmul_precision("high")
-    in_multirun = HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+    in_multirun = _in_multirun()
     try:
+        if cfg.get("sweep") and cfg.sweep.get("resume") and not in_multirun:
+            raise UserInputError(f"sweep.resume={cfg.sweep.resume} resumes a --multirun sweep; a single run "
+                                 "resumes with ckpt_path=<its checkpoints/last.ckpt>")
         results = task(cfg)
     except InstantiationException as error:
         cause = error.__cause__
-        if isinstance(cause, USER_ERRORS) and not in_multirun:
+        if in_multirun or cause is None:
+            raise
+        if isinstance(cause, USER_ERRORS):
             _exit_user_error(cause)
+        if isinstance(cause, CONFIG_VALUE_ERRORS):  # a constructor refused the values of a config node
+            key = next((line.split(":", 1)[1].strip() for line in str(error).splitlines() if line.startswith("full_key:")),
+                       "")
+            _exit_user_error(UserInputError(f"{key or 'config'}: {one_line(cause)}; {_settings(cfg, key)}"))
         raise
     except USER_ERRORS as error:
         if in_multirun:
@@ -256,7 +299,46 @@ def run_cli(task: Callable[[DictConfig], dict[str, float]], cfg: DictConfig) -> 
     return results.get("rmse") if results else None
 
 
+def _settings(cfg: DictConfig, key: str) -> str:
+    """``check KEY.a=1, KEY.b=2, ...``: the values of a config node, to say which were refused."""
+    node = OmegaConf.select(cfg, key) if key else None
+    if not isinstance(node, DictConfig):
+        return "check the command-line overrides"
+    values = ", ".join(f"{key}.{name}={OmegaConf.to_container(node, resolve=False).get(name)!r}"
+                       for name in node)
+    return f"check {values}"[:400]
+
+
+def one_line(error: BaseException) -> str:
+    """An error's message on one line: its non-empty lines joined by '; ' (Hydra lists options one per line)."""
+    text = str(error).split("Config search path")[0]  # Hydra's search path: noise to the user
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    return "; ".join(lines).replace(":; ", ": ") if lines else type(error).__name__
+
+
 def _exit_user_error(error: BaseException) -> None:
     message = error.args[0] if isinstance(error, UserInputError) and error.args else str(error)
-    print(f"error: {message}", file=sys.stderr)
+    print(f"error: {' '.join(str(message).split())}", file=sys.stderr)
     sys.exit(2)
+
+
+def run_entry_point(main: Callable[[], Any]) -> None:
+    """Run a script's ``@hydra.main`` function; a config that does not compose (an unknown option of
+    a group, an unknown key, a malformed override) is one line on stderr and exit status 2.
+
+    Hydra itself prints such errors on several lines and exits with 1; here it raises them
+    (``HYDRA_FULL_ERROR=1``) and they are reported like every other user error. Errors of the
+    task itself are unchanged: user errors are handled by :func:`run_cli`, anything else is a
+    bug and keeps its traceback.
+    """
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    os.environ["HYDRA_FULL_ERROR"] = "1"
+    try:
+        main()
+    except InstantiationException:
+        raise
+    except (HydraException, OmegaConfBaseException) as error:
+        override = getattr(error, "override", None)  # a malformed override: name it
+        _exit_user_error(UserInputError((f"override {override!r}: " if override else "") + one_line(error)))

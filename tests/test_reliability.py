@@ -1,0 +1,345 @@
+"""Killed runs resume to the same result, checkpoints are never half-written, NaN losses stop the run.
+
+The kills are real: ``SIGKILL`` to a ``train.py`` subprocess at a random optimiser step, and to a
+process in the middle of writing a checkpoint.
+"""
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from conftest import REPO_ROOT
+from htmnet.atomic import atomic_open, atomic_write_text, temporary_path
+from htmnet.checkpointing import read_checkpoint
+from htmnet.data.resumable import EpochShuffleSampler, ResumableDataLoader
+from htmnet.errors import UserInputError
+from htmnet.sweep_callback import SweepTables
+from htmnet.sweep_resume import check_same_sweep, job_resume_point
+from test_sweeps import BASIC_SWEEPER, CHEAP, METRICS, fake_job, fake_sweep, job_config, read_markdown_table
+
+# the environment of the shared smoke run (conftest.smoke_run): same threads, so the same float sums
+ENV = {**os.environ, "OMP_NUM_THREADS": "2", "PYTHONWARNINGS": "ignore", "PYTHONUNBUFFERED": "1"}
+# a smaller run where no comparison with the shared smoke run is needed
+TINY = ["debug=smoke", "data.image_size=[16,16]", "trainer.limit_val_batches=1", "trainer.limit_test_batches=1",
+        "logger=none", "callbacks.validation_images=null"]
+
+
+def train(*overrides: str, env: dict | None = None, timeout: int = 600) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(REPO_ROOT / "train.py"), *overrides], cwd=REPO_ROOT,
+                          env=env or ENV, capture_output=True, text=True, timeout=timeout)
+
+
+def kill_when(process: subprocess.Popen, checkpoint: Path, step: int, timeout: float = 600) -> int:
+    """SIGKILL ``process`` as soon as ``checkpoint`` holds global step ``step`` or later; returns that step."""
+    deadline, seen, held = time.monotonic() + timeout, None, -1
+    while process.poll() is None and time.monotonic() < deadline:
+        if checkpoint.is_file() and checkpoint.stat().st_mtime_ns != seen:
+            seen = checkpoint.stat().st_mtime_ns
+            held = torch.load(checkpoint, map_location="cpu", weights_only=False)["global_step"]
+            if held >= step:
+                process.send_signal(signal.SIGKILL)
+                break
+        time.sleep(0.05)
+    process.wait(timeout=60)
+    assert process.returncode == -signal.SIGKILL, f"the run ended by itself (rc {process.returncode}) before step {step}"
+    return held
+
+
+# ---------------------------------------------------------------- atomic files
+
+def test_atomic_open_replaces_only_a_whole_file(tmp_path: Path):
+    path = atomic_write_text(tmp_path / "status.json", "old")
+    with pytest.raises(RuntimeError, match="disk full"):
+        with atomic_open(path, "w") as handle:
+            handle.write("half of the new")
+            raise RuntimeError("disk full")
+    assert path.read_text() == "old"
+    assert [p.name for p in tmp_path.iterdir()] == ["status.json"]  # the temporary is gone
+    # a temporary left by a killed process (no such pid) is removed by the next write of that file
+    stale = tmp_path / ".status.json.999999999.tmp"
+    stale.write_text("half")
+    atomic_write_text(path, "new")
+    assert path.read_text() == "new" and not stale.exists()
+    assert temporary_path(path).name == f".status.json.{os.getpid()}.tmp"
+
+
+def test_sigkill_while_writing_a_checkpoint_keeps_the_previous_one(tmp_path: Path):
+    """A process writes last.ckpt through the Trainer's checkpoint plugin, then starts a second
+    write that stalls half-way (a slow disk); SIGKILL then leaves the first checkpoint whole."""
+    last = tmp_path / "last.ckpt"
+    script = textwrap.dedent(f"""
+        import sys, time, torch
+        from htmnet.checkpointing import AtomicCheckpointIO
+        io = AtomicCheckpointIO()
+        io.save_checkpoint({{"global_step": 1, "weights": torch.ones(1000)}}, {str(last)!r})
+        real_save = torch.save
+        def stalled_save(obj, handle):
+            handle.write(b"PK half a zip archive")
+            handle.flush()
+            print("writing", flush=True)
+            time.sleep(600)
+        torch.save = stalled_save
+        io.save_checkpoint({{"global_step": 2, "weights": torch.zeros(1000)}}, {str(last)!r})
+    """)
+    process = subprocess.Popen([sys.executable, "-c", script], cwd=REPO_ROOT, env={**ENV, "PYTHONPATH": "src"},
+                               stdout=subprocess.PIPE, text=True)
+    assert process.stdout.readline().strip() == "writing"
+    process.send_signal(signal.SIGKILL)
+    process.wait(timeout=60)
+    kept = torch.load(last, weights_only=False)
+    assert kept["global_step"] == 1 and torch.equal(kept["weights"], torch.ones(1000))
+    assert (tmp_path / f".last.ckpt.{process.pid}.tmp").read_bytes() == b"PK half a zip archive"
+
+
+def test_truncated_and_foreign_checkpoints_are_one_line_errors(smoke_checkpoint: Path, tmp_path: Path):
+    truncated = tmp_path / "truncated.ckpt"
+    truncated.write_bytes(smoke_checkpoint.read_bytes()[: 1 << 20])
+    foreign = tmp_path / "foreign.ckpt"
+    torch.save({"state_dict": {"w": torch.zeros(2)}}, foreign)
+    weights_only = tmp_path / "weights.ckpt"
+    full = torch.load(smoke_checkpoint, map_location="cpu", weights_only=False)
+    torch.save({k: v for k, v in full.items() if k in ("state_dict", "hyper_parameters")}, weights_only)
+    for path, expected in ((truncated, "cannot read checkpoint"), (foreign, "is not an htmnet checkpoint")):
+        with pytest.raises(UserInputError, match=expected) as error:
+            read_checkpoint(path)
+        assert str(path) in str(error.value) and "\n" not in str(error.value)
+    assert read_checkpoint(weights_only)["state_dict"]
+    with pytest.raises(UserInputError, match="no training state"):
+        read_checkpoint(weights_only, resumable=True)
+
+
+# ---------------------------------------------------------------- exact resume
+
+def test_epoch_order_depends_on_seed_and_epoch_only_and_resumes_mid_epoch():
+    dataset = list(range(10))
+    loader = ResumableDataLoader(dataset, sampler=EpochShuffleSampler(10, seed=7), batch_size=3)
+    loader.sampler.set_epoch(2)
+    epoch2 = [batch.tolist() for batch in loader]
+    assert sorted(sum(epoch2, [])) == dataset and [len(b) for b in epoch2] == [3, 3, 3, 1]
+    assert sum(epoch2, []) == EpochShuffleSampler(10, seed=7).order(2).tolist()
+    assert sum(epoch2, []) != EpochShuffleSampler(10, seed=7).order(3).tolist()
+    assert sum(epoch2, []) != EpochShuffleSampler(10, seed=8).order(2).tolist()
+
+    # a checkpoint after two batches of epoch 2; a new process resumes from its state
+    partial = iter(loader)
+    first_two = [next(partial).tolist(), next(partial).tolist()]
+    state = loader.state_dict()
+    assert state == {"epoch": 2, "batches_served": 2}
+    resumed = ResumableDataLoader(dataset, sampler=EpochShuffleSampler(10, seed=7), batch_size=3)
+    resumed.load_state_dict(state)
+    resumed.sampler.set_epoch(2)  # what Lightning calls as the resumed epoch starts
+    rest = [batch.tolist() for batch in resumed]
+    assert first_two + rest == epoch2
+    assert resumed.state_dict() == {"epoch": 2, "batches_served": 4}
+    resumed.sampler.set_epoch(3)  # the next epoch is whole again
+    assert len(list(resumed)) == 4
+
+
+@pytest.mark.slow
+def test_sigkill_at_a_random_step_then_resume_ends_like_the_uninterrupted_run(smoke_run: Path, tmp_path: Path):
+    """debug=smoke trains 2 epochs x 3 steps. The run is killed once its last.ckpt (written every
+    step) reaches a random step, mid-epoch or not, and resumed with ckpt_path=: its test metrics
+    equal those of the uninterrupted smoke run bit for bit."""
+    step = random.Random().randint(1, 5)
+    killed, resumed = tmp_path / "killed", tmp_path / "resumed"
+    common = ["debug=smoke", "callbacks.last_checkpoint.every_n_train_steps=1"]
+    process = subprocess.Popen([sys.executable, str(REPO_ROOT / "train.py"), *common, f"hydra.run.dir={killed}"],
+                               cwd=REPO_ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    held = kill_when(process, killed / "checkpoints" / "last.ckpt", step)
+    assert not (killed / "metrics.json").exists()
+    result = train(*common, f"ckpt_path={killed / 'checkpoints' / 'last.ckpt'}", f"hydra.run.dir={resumed}")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "not resumable" not in result.stderr
+    expected = json.loads((smoke_run / "metrics.json").read_text())["metrics"]
+    got = json.loads((resumed / "metrics.json").read_text())["metrics"]
+    assert got == expected, f"killed at step {held} (target {step}): {got} != {expected}"
+    final = torch.load(resumed / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    assert final["global_step"] == 6 and final["epoch"] == 1
+
+
+def test_resume_refuses_a_checkpoint_of_another_network(smoke_checkpoint: Path, tmp_path: Path):
+    result = train(*TINY, "bfm.depth=2", f"ckpt_path={smoke_checkpoint}", f"hydra.run.dir={tmp_path}")
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines()[-1] == (
+        f"error: {smoke_checkpoint} was trained with another network (its stored model config differs from this "
+        "run's): resume with the same model / encoder / fusion / decoder / bfm settings as the run that wrote it")
+    assert not (tmp_path / "checkpoints").exists()
+
+
+# ---------------------------------------------------------------- non-finite loss
+
+def test_non_finite_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path: Path):
+    env = {**ENV, "PYTHONPATH": os.pathsep.join([str(REPO_ROOT / "tests"), ENV.get("PYTHONPATH", "")])}
+    result = train(*TINY, "callbacks.last_checkpoint.every_n_train_steps=1", "+callbacks.poison._target_=injection.PoisonBatch",
+                   "+callbacks.poison.at_step=4", f"hydra.run.dir={tmp_path}", env=env)
+    assert result.returncode == 2, result.stderr[-3000:]
+    assert "Traceback" not in result.stderr
+    line = result.stderr.strip().splitlines()[-1]
+    assert line.startswith("error: training loss term '") and " at step 4 (epoch 1, batch 1); the run stops" in line
+    term = line.split("'")[1]
+    assert term != "loss"  # the term of eq. 9 that went non-finite, not only the total
+    last = torch.load(tmp_path / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    assert last["global_step"] == 4  # the state after step 3, the last good one
+    assert all(torch.isfinite(v).all() for v in last["state_dict"].values() if v.is_floating_point())
+    assert not (tmp_path / "metrics.json").exists()
+
+
+# ---------------------------------------------------------------- sweeps: resume, and submitit's local executor
+
+def sweep_command(sweep_dir_override: str, *extra: str) -> list[str]:
+    """A three-job bfm_depth smoke sweep of two 2-step epochs per job, last.ckpt after every step."""
+    steps = [override for override in CHEAP if not override.startswith(("trainer.max_epochs", "trainer.limit_train"))]
+    return [sys.executable, str(REPO_ROOT / "train.py"), "--multirun", "sweep=bfm_depth", "debug=smoke", *steps,
+            "trainer.max_epochs=2", "trainer.limit_train_batches=2", "callbacks.last_checkpoint.every_n_train_steps=1",
+            sweep_dir_override, *extra]
+
+
+def table_rows(sweep_dir: Path) -> list[dict[str, str]]:
+    return read_markdown_table(sweep_dir / "table.md")
+
+
+@pytest.mark.slow
+def test_sweep_killed_during_job_2_resumes_to_the_uninterrupted_table(tmp_path: Path):
+    full, killed = tmp_path / "full", tmp_path / "killed"
+    result = subprocess.run(sweep_command(f"hydra.sweep.dir={full}"), cwd=REPO_ROOT, env=ENV, capture_output=True,
+                            text=True, timeout=900)
+    assert result.returncode == 0, result.stderr[-3000:]
+
+    process = subprocess.Popen(sweep_command(f"hydra.sweep.dir={killed}"), cwd=REPO_ROOT, env=ENV,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    kill_when(process, killed / "1" / "checkpoints" / "last.ckpt", step=2)
+    states = {num: json.loads((killed / str(num) / "status.json").read_text())["status"] for num in (0, 1)}
+    assert states == {0: "COMPLETED", 1: "RUNNING"} and not (killed / "2").exists()
+    done = (killed / "0" / "metrics.json").read_bytes()
+
+    result = subprocess.run(sweep_command(f"sweep.resume={killed}"), cwd=REPO_ROOT, env=ENV, capture_output=True,
+                            text=True, timeout=900)
+    assert result.returncode == 0, result.stderr[-3000:]
+    log = (killed / "0" / "train.log").read_text() + (killed / "1" / "train.log").read_text()
+    assert "job already completed (status.json); skipped" in log
+    assert f"resuming the unfinished job from {killed / '1' / 'checkpoints' / 'last.ckpt'}" in log
+    assert (killed / "0" / "metrics.json").read_bytes() == done and not (killed / "0" / "metrics-1.json").exists()
+    assert table_rows(killed) == table_rows(full)
+    assert all(row["Status"] == "" for row in table_rows(killed))
+    assert "jobs: 3 completed, 0 failed, 0 unfinished." in (killed / "table.md").read_text()
+
+
+def test_resume_of_a_failed_job_moves_its_attempt_aside(tmp_path: Path):
+    sweep = fake_sweep(tmp_path / "sweep", "bfm_depth", {"bfm.depth": "2,4"}, ["sweep=bfm_depth"])
+    fake_job(sweep, 0, ["bfm.depth=2", "sweep=bfm_depth"], {"rmse": 0.3})
+    failed = fake_job(sweep, 1, ["bfm.depth=4", "sweep=bfm_depth"], status="FAILED", error="MemoryError: out of memory")
+    (failed / "checkpoints").mkdir()
+    (failed / "checkpoints" / "last.ckpt").write_bytes(b"weights of the failed attempt")
+    callback = SweepTables(sweep="bfm_depth")
+    for num, overrides in enumerate([["bfm.depth=2", "sweep=bfm_depth"], ["bfm.depth=4", "sweep=bfm_depth"]]):
+        config = job_config(sweep, num, [*overrides, f"sweep.resume={sweep}"])
+        config.sweep = {"resume": str(sweep)}
+        callback.on_job_start(config, task_function=None)
+        assert job_resume_point(config, sweep / str(num)) == (({"rmse": 0.3, **{k: 0.5 for k in METRICS[1:]}}, None)
+                                                              if num == 0 else (None, None))
+    assert json.loads((sweep / "0" / "status.json").read_text())["status"] == "COMPLETED"
+    assert json.loads((failed / "status.json").read_text())["status"] == "RUNNING"
+    assert json.loads((failed / "failed-1" / "status.json").read_text())["error"] == "MemoryError: out of memory"
+    assert (failed / "failed-1" / "checkpoints" / "last.ckpt").read_bytes() == b"weights of the failed attempt"
+    assert not (failed / "checkpoints").exists()
+
+
+def test_resume_refuses_a_folder_that_ran_other_jobs(tmp_path: Path):
+    sweep = fake_sweep(tmp_path / "sweep", "bfm_depth", {"bfm.depth": "2,4,6"}, ["sweep=bfm_depth"])
+    config = OmegaConf.create({"sweep": {"resume": str(sweep)}, "hydra": {"sweeper": {
+        "_target_": BASIC_SWEEPER, "params": {"bfm.depth": "2,4"}}, "overrides": {"task": ["sweep=bfm_depth"]}}})
+    with pytest.raises(UserInputError, match=r"that sweep ran 3 jobs \(bfm.depth=2 sweep=bfm_depth, ...\) but this "
+                                             r"command expands to 2"):
+        check_same_sweep(config)
+    config.sweep.resume = str(tmp_path / "elsewhere")
+    with pytest.raises(UserInputError, match="no multirun.yaml there"):
+        check_same_sweep(config)
+
+
+@pytest.mark.slow
+def test_two_job_sweep_through_submitit_local_executor_and_its_resume(tmp_path: Path):
+    """hydra/launcher=submitit_local runs each job as its own submitit process, like the SLURM launcher."""
+    sweep = tmp_path / "submitit"
+    command = [sys.executable, str(REPO_ROOT / "train.py"), "--multirun", "sweep=bfm_depth", "bfm.depth=2,4",
+               "debug=smoke", *CHEAP, "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=20"]
+    result = subprocess.run([*command, f"hydra.sweep.dir={sweep}"], cwd=REPO_ROOT, env=ENV, capture_output=True,
+                            text=True, timeout=900)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    for num in (0, 1):
+        status = json.loads((sweep / str(num) / "status.json").read_text())
+        assert status["status"] == "COMPLETED" and status["return_value"] > 0
+    # one submitit job (its own process, named by its pid) per sweep point, each with its result
+    jobs = sorted(path.parent.name for path in (sweep / ".submitit").glob("*/*_0_result.pkl"))
+    assert len(jobs) == 2 and all(job.isdigit() for job in jobs)
+    rows = table_rows(sweep)
+    assert [row["Num."] for row in rows] == ["2", "4"] and all(row["Status"] == "" for row in rows)
+    assert "jobs: 2 completed, 0 failed, 0 unfinished." in (sweep / "table.md").read_text()
+
+    result = subprocess.run([*command, f"sweep.resume={sweep}"], cwd=REPO_ROOT, env=ENV, capture_output=True,
+                            text=True, timeout=900)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert table_rows(sweep) == rows
+    assert all("job already completed" in (sweep / str(num) / "train.log").read_text() for num in (0, 1))
+
+
+# ---------------------------------------------------------------- predict.py on folders: streaming, skip_bad
+
+def write_frames(folder: Path, count: int, bad: set[int] = frozenset(), hw: tuple[int, int] = (48, 64)) -> Path:
+    """``count`` frames ``NNNN-rgb.png`` / ``NNNN-depth.png`` (uint16 mm); frames in ``bad`` have all-zero depth."""
+    import cv2
+
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(1)
+    for number in range(count):
+        cv2.imwrite(str(folder / f"{number:04d}-rgb.png"), rng.integers(0, 256, (*hw, 3), dtype=np.uint8))
+        depth = np.zeros(hw, np.uint16) if number in bad else rng.integers(500, 1200, hw).astype(np.uint16)
+        cv2.imwrite(str(folder / f"{number:04d}-depth.png"), depth)
+    return folder
+
+
+def test_predict_streams_a_folder_batch_by_batch(smoke_checkpoint: Path, tmp_path: Path, monkeypatch):
+    from htmnet import inference
+
+    frames = write_frames(tmp_path / "frames", 7)
+    events = []
+    read, write = inference.read_frame, inference.write_frame_outputs
+    monkeypatch.setattr(inference, "read_frame", lambda *a: events.append("read") or read(*a))
+    monkeypatch.setattr(inference, "write_frame_outputs", lambda *a: events.append("write") or write(*a))
+    result = inference.predict_files(str(smoke_checkpoint), str(frames / "*-rgb.png"), str(frames / "*-depth.png"),
+                                     out_dir=str(tmp_path / "out"), batch_size=3)
+    assert result == {"frames": 7, "skipped": 0}
+    # every frame is checked first; then each batch of 3 is read, completed and written before the next is read
+    assert events == ["read"] * 7 + ["read"] * 3 + ["write"] * 3 + ["read"] * 3 + ["write"] * 3 + ["read", "write"]
+    assert len(list((tmp_path / "out").glob("*_depth.npy"))) == 7
+
+
+def test_predict_bad_frame_stops_before_writing_or_is_skipped(smoke_checkpoint: Path, tmp_path: Path):
+    frames = write_frames(tmp_path / "frames", 4, bad={2})
+    command = [sys.executable, str(REPO_ROOT / "predict.py"), f"ckpt_path={smoke_checkpoint}",
+               f"rgb={frames / '*-rgb.png'}", f"depth={frames / '*-depth.png'}"]
+    result = subprocess.run([*command, f"out_dir={tmp_path / 'strict'}"], cwd=REPO_ROOT, env=ENV, capture_output=True,
+                            text=True, timeout=300)
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [
+        f"error: {frames / '0002-depth.png'}: depth is all zero (no sensor reading); nothing to complete"]
+    assert not (tmp_path / "strict").exists()
+
+    result = subprocess.run([*command, f"out_dir={tmp_path / 'lenient'}", "skip_bad=true"], cwd=REPO_ROOT, env=ENV,
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert f"skipped frame 0002-rgb: {frames / '0002-depth.png'}: depth is all zero" in result.stdout
+    assert "completed 3 frame(s) at 80x64, skipped 1 bad one(s)" in result.stdout
+    assert sorted(p.name for p in (tmp_path / "lenient").glob("*_depth.npy")) == [
+        f"{n:04d}-rgb_depth.npy" for n in (0, 1, 3)]

@@ -215,7 +215,7 @@ def _eval_cases(run_dir: Path, bad_checkpoints: dict[str, Path]) -> list[Case]:
     cases += [case(key, f"{key}={value}") for key, value in (
         ("data.batch_size", 0), ("data.batch_size", -1), ("data.batch_size", "abc"), ("data.num_workers", -1),
         ("data.image_size", "[0,0]"), ("data.image_size", "[8]"), ("data.image_size", "[16,16,16]"),
-        ("data.image_size", "abc"), ("data.depth_min", 2.0), ("data.depth_max", -1), ("data.num_test", 0),
+        ("data.image_size", "abc"), ("data.depth_min", 7.0), ("data.depth_max", -1), ("data.num_test", 0),
         ("data.seed", "abc"), ("data.depth_max", "far"), ("data.max_objects", -1), ("data.shapes", "[pyramid]"), ("data.transparent_prob", 2),
         ("metrics.protocol", "nyu"), ("metrics.depth_min", "abc"), ("trainer.accelerator", "tpu_v9"),
         ("trainer.precision", "7-bit"), ("trainer.devices", 0), ("trainer.limit_test_batches", -1),

@@ -348,11 +348,21 @@ def test_domain_watch_warns_once_per_kind(caplog):
 
 def test_predict_files_warns_about_frames_unlike_training(smoke_checkpoint, frame80, tmp_path, monkeypatch, capsys,
                                                           htmnet_log):
+    """The smoke checkpoint keeps the aspect (the built-in scenes' `data.aspect: keep`): the 1280x720
+    frame needs no warning; a 24x40 crop of it is upsampled 64/24 = 2.67x, which is warned about."""
+    rgb = cv2.imread(str(frame80["rgb"]))
+    depth = cv2.resize(cv2.imread(str(frame80["rgb"]), cv2.IMREAD_GRAYSCALE), (40, 24)).astype(np.float32) / 255 + 0.5
+    cv2.imwrite(str(tmp_path / "small-rgb.png"), cv2.resize(rgb, (40, 24)))
+    np.save(tmp_path / "small-depth.npy", depth)
     status, stderr = _run_predict(monkeypatch, capsys, f"ckpt_path={smoke_checkpoint}", f"rgb={frame80['rgb']}",
-                                  f"depth={frame80['depth']}", f"out_dir={tmp_path / 'out'}")
+                                  f"depth={frame80['depth']}", f"out_dir={tmp_path / 'native'}")
+    assert status == 0, stderr
+    assert not [r for r in htmnet_log.records if "stretched" in r.getMessage() or "upsampled" in r.getMessage()]
+    status, stderr = _run_predict(monkeypatch, capsys, f"ckpt_path={smoke_checkpoint}", f"rgb={tmp_path / 'small-rgb.png'}",
+                                  f"depth={tmp_path / 'small-depth.npy'}", f"out_dir={tmp_path / 'small'}")
     assert status == 0, stderr
     messages = [r.getMessage() for r in htmnet_log.records]
-    assert any(m.startswith(f"{frame80['depth']}: the 1280x720 frame (W/H 1.78) is stretched") for m in messages)
+    assert any(m.startswith(f"{tmp_path / 'small-depth.npy'}: the 40x24 frame is upsampled 2.67x") for m in messages), messages
 
 
 def test_change_map_by_hand():

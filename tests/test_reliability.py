@@ -199,9 +199,10 @@ def test_non_finite_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_pa
 # ---------------------------------------------------------------- sweeps: resume, and submitit's local executor
 
 def sweep_command(sweep_dir_override: str, *extra: str) -> list[str]:
-    """A three-job bfm_depth smoke sweep of two 2-step epochs per job, last.ckpt after every step."""
+    """A three-job bfm_depth smoke sweep (the BF rows) of two 2-step epochs per job, last.ckpt after every step."""
     steps = [override for override in CHEAP if not override.startswith(("trainer.max_epochs", "trainer.limit_train"))]
-    return [sys.executable, str(REPO_ROOT / "train.py"), "--multirun", "sweep=bfm_depth", "debug=smoke", *steps,
+    return [sys.executable, str(REPO_ROOT / "train.py"), "--multirun", "sweep=bfm_depth",
+            "sweep/bfm_depth_variant=bf2,bf4,bf6", "debug=smoke", *steps,
             "trainer.max_epochs=2", "trainer.limit_train_batches=2", "callbacks.last_checkpoint.every_n_train_steps=1",
             sweep_dir_override, *extra]
 
@@ -272,7 +273,7 @@ def test_resume_refuses_a_folder_that_ran_other_jobs(tmp_path: Path):
 def test_two_job_sweep_through_submitit_local_executor_and_its_resume(tmp_path: Path):
     """hydra/launcher=submitit_local runs each job as its own submitit process, like the SLURM launcher."""
     sweep = tmp_path / "submitit"
-    command = [sys.executable, str(REPO_ROOT / "train.py"), "--multirun", "sweep=bfm_depth", "bfm.depth=2,4",
+    command = [sys.executable, str(REPO_ROOT / "train.py"), "--multirun", "sweep=bfm_depth", "sweep/bfm_depth_variant=bf2,bf4",
                "debug=smoke", *CHEAP, "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=20"]
     result = subprocess.run([*command, f"hydra.sweep.dir={sweep}"], cwd=REPO_ROOT, env=ENV, capture_output=True,
                             text=True, timeout=900)

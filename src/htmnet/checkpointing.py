@@ -116,6 +116,15 @@ class RunCheckpoint(ModelCheckpoint):
                 )
             self._every_n_train_steps = int(every_n_train_steps)  # read by ModelCheckpoint.on_train_batch_end
 
+    def on_train_batch_end(self, trainer: L.Trainer, pl_module: L.LightningModule, outputs: Any, batch: Any,
+                           batch_idx: int) -> None:
+        # No step save after an epoch's last batch: that epoch's validation has not run yet, and a
+        # run resumed from such a file would skip it (and the best-model choice it makes). The
+        # epoch save after the validation holds the same step.
+        if batch_idx + 1 >= trainer.num_training_batches:
+            return
+        super().on_train_batch_end(trainer, pl_module, outputs, batch, batch_idx)
+
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         earlier = state_dict.get("dirpath", self.dirpath)
         best = state_dict.get("best_model_path") or ""

@@ -2,15 +2,15 @@
 
 Prints the device and precision used, parameters, counted GFLOPs per image, inference images/s,
 the achieved GFLOP/s beside the device's dense matmul GFLOP/s, the training step and peak memory,
-and writes them as bench.json in the run folder (see conf/bench.yaml and htmnet.benchmark).
+and writes them as bench.json in the run folder (see conf/bench.yaml and htmnet.perf.benchmark).
 """
 import hydra
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from htmnet.benchmark import format_bench_report, measure as measure_network, write_bench_json
-from htmnet.module import DepthCompletionModule
-from htmnet.pipeline import run_cli, run_entry_point
+from htmnet.perf.benchmark import format_bench_report, measure as measure_network, write_bench_json
+from htmnet.train.module import DepthCompletionModule
+from htmnet.app.pipeline import run_cli, run_entry_point
 
 
 def measure(cfg: DictConfig) -> dict[str, float]:

@@ -4,15 +4,15 @@ Prints the paper's table row (RMSE, REL, MAE, d1.05, d1.10, d1.25) and writes me
 Baselines need no checkpoint: ``python eval.py model=inpaint`` or ``model=raw_depth``.
 
 ``native=true`` scores real frames the way ``predict.py`` completes them, at each frame's native
-resolution, with raw / inpaint / model rows per frame (:mod:`htmnet.real_eval`), e.g.
+resolution, with raw / inpaint / model rows per frame (:mod:`htmnet.app.real_eval`), e.g.
 ``python eval.py data=cleargrasp data.root=../shared/data/cleargrasp-sample data.split=real-val
 ckpt_path=CKPT native=true``; it writes real_frames.json.
 """
 import hydra
 from omegaconf import DictConfig
 
-from htmnet.pipeline import evaluate, run_cli, run_entry_point
-from htmnet.real_eval import evaluate_native
+from htmnet.app.pipeline import evaluate, run_cli, run_entry_point
+from htmnet.app.real_eval import evaluate_native
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="eval")

@@ -6,8 +6,8 @@ prints the largest difference in metres; see conf/export.yaml and the README ("U
 import hydra
 from omegaconf import DictConfig
 
-from htmnet.inference import export_checkpoint
-from htmnet.pipeline import run_cli, run_entry_point
+from htmnet.infer.completer import export_checkpoint
+from htmnet.app.pipeline import run_cli, run_entry_point
 
 
 def export(cfg: DictConfig) -> dict[str, float]:

@@ -8,9 +8,9 @@ stream. See conf/predict.yaml and the README ("Using a trained model").
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from htmnet.errors import UserInputError
-from htmnet.inference import predict_files
-from htmnet.pipeline import run_cli, run_entry_point
+from htmnet.core.errors import UserInputError
+from htmnet.infer.completer import predict_files
+from htmnet.app.pipeline import run_cli, run_entry_point
 
 STREAM_SETTINGS = {"camera": None, "recording": None, "skip_frames": None, "every": 1, "max_frames": None,
                    "duration": None, "video": True}
@@ -22,7 +22,7 @@ def predict(cfg: DictConfig) -> dict[str, int]:
     del options["task_name"]
     stream = {key: options.pop(key, default) for key, default in STREAM_SETTINGS.items()}
     if stream["camera"] is not None or stream["recording"] is not None:
-        from htmnet.stream import predict_stream
+        from htmnet.infer.stream import predict_stream
 
         return predict_stream(**stream, **options)
     changed = [key for key, default in STREAM_SETTINGS.items() if stream[key] != default]

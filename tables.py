@@ -7,7 +7,7 @@ markdown. The sweep's name is read from its multirun.yaml unless --sweep gives i
 import argparse
 import sys
 
-from htmnet.tables import LAYOUTS, render_markdown, write_tables
+from htmnet.sweeps.tables import LAYOUTS, render_markdown, write_tables
 
 
 def main(argv: list[str] | None = None) -> int:

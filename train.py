@@ -5,7 +5,7 @@ Defaults train HTMNet on the built-in synthetic data; see conf/train.yaml and th
 import hydra
 from omegaconf import DictConfig
 
-from htmnet.pipeline import run_cli, run_entry_point, train
+from htmnet.app.pipeline import run_cli, run_entry_point, train
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")

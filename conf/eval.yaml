@@ -14,7 +14,7 @@ callbacks:
   learning_rate_monitor: null
   validation_images: null
 # true: score real frames at their native resolution as predict.py completes them, with raw /
-# inpaint / model rows per frame (htmnet.real_eval); writes real_frames.json
+# inpaint / model rows per frame (htmnet.app.real_eval); writes real_frames.json
 native: false
 # where native=true runs the checkpoint: cpu | cuda | auto
 device: cpu

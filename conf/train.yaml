@@ -47,7 +47,7 @@ bfm:
   dropout: 0.0
 
 # Which pixels the six metrics use: tdcnet (resize to 256x144, the lineage HTMNet builds on) or
-# transcg (official TransCG code, at the working size). See htmnet.metrics.DepthMetrics.
+# transcg (official TransCG code, at the working size). See htmnet.train.metrics.DepthMetrics.
 metrics:
   protocol: tdcnet
   depth_min: ${data.depth_min}

@@ -4,7 +4,7 @@ Timing BF and LWF in separate runs on a shared or thermally throttled machine co
 different machine states. Here the networks are built once, each gets one untimed warm-up call,
 and then every round times one batch of each network, the order rotating from round to round, so
 that a slow-down of the machine hits all variants alike. Printed: parameters and counted forward
-GFLOPs per image (:func:`htmnet.benchmark.count_forward_flops`), the img/s of every round, the
+GFLOPs per image (:func:`htmnet.perf.benchmark.count_forward_flops`), the img/s of every round, the
 median over rounds, and the per-round BF / LWF throughput ratio with its median.
 
     python scripts/bench_fusions.py [--rounds 5 --batch 2 --height 240 --width 320 --threads 2]
@@ -19,8 +19,8 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from htmnet.benchmark import count_forward_flops, device_name, resolve_device, synthetic_inputs, time_calls
-from htmnet.module import count_parameters
+from htmnet.perf.benchmark import count_forward_flops, device_name, resolve_device, synthetic_inputs, time_calls
+from htmnet.train.module import count_parameters
 from htmnet.models.summary import CONF_DIR
 
 LABELS = {"bottleneck": "BF", "layerwise": "LWF", "none": "no fusion"}

@@ -1,7 +1,7 @@
 """Time HTMNet on the machine at hand in one run and write one JSON: the GPU session's script.
 
 For BF-4 (``fusion=bottleneck``, 4 BFM blocks) and LWF (``fusion=layerwise``) at 320x240, batch 8
-and 1, it measures with :func:`htmnet.benchmark.benchmark` (inference and one training step):
+and 1, it measures with :func:`htmnet.perf.benchmark.benchmark` (inference and one training step):
 
 - fp32 eager, bf16 eager, and bf16 + channels_last + ``torch.compile`` (compile at batch 8 only:
   each compile costs about a minute);
@@ -23,9 +23,9 @@ from pathlib import Path
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from htmnet.benchmark import LEVERS, benchmark
+from htmnet.perf.benchmark import LEVERS, benchmark
 from htmnet.models.mamba import mamba_ssm_scan_fn
-from htmnet.records import write_new_json
+from htmnet.core.files import write_new_json
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 VARIANTS = {"BF-4": ["fusion=bottleneck", "bfm.depth=4"], "LWF": ["fusion=layerwise"]}

@@ -25,7 +25,7 @@ from torch import nn
 from torch.autograd.profiler import record_function
 from torch.profiler import ProfilerActivity, profile
 
-from htmnet.pipeline import build_module
+from htmnet.app.pipeline import build_module
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 COMPONENTS = ("encoder", "fusion", "decoder")

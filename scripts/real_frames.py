@@ -4,7 +4,7 @@
 
 Scores the ClearGrasp real-val D435 frames (through the ClearGrasp loader, as
 ``eval.py data=cleargrasp ... native=true`` does) and the ClearPose L515 frame (read without the
-``metadata.mat`` the sample lacks) with :mod:`htmnet.real_eval`: raw / inpaint / model rows per
+``metadata.mat`` the sample lacks) with :mod:`htmnet.app.real_eval`: raw / inpaint / model rows per
 frame and their means. For the camera frames without ground truth it prints how much the
 completion changes the valid readings.
 """
@@ -18,8 +18,8 @@ import numpy as np
 
 from htmnet.data.cleargrasp import ClearGraspDataset
 from htmnet.data.io import read_depth_png, read_rgb
-from htmnet.inference import DepthCompleter
-from htmnet.real_eval import clearpose_folder_frames, dataset_frames, evaluate_frames, format_table
+from htmnet.infer.completer import DepthCompleter
+from htmnet.app.real_eval import clearpose_folder_frames, dataset_frames, evaluate_frames, format_table
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -30,7 +30,7 @@ import numpy as np
 from htmnet.data.cleargrasp import ClearGraspDataset
 from htmnet.data.io import read_depth_png, read_rgb
 from htmnet.data.synthetic import SceneOptions, SyntheticTabletopDataset
-from htmnet.real_eval import clearpose_folder_frames, dataset_frames
+from htmnet.app.real_eval import clearpose_folder_frames, dataset_frames
 
 REPO = Path(__file__).resolve().parents[1]
 

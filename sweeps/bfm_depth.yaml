@@ -20,5 +20,5 @@ hydra:
       sweep/bfm_depth_variant: none,bf2,bf4,bf6,lwf2,lwf4,lwf6
   callbacks:
     sweep_tables:
-      _target_: htmnet.sweep_callback.SweepTables
+      _target_: htmnet.sweeps.callback.SweepTables
       sweep: bfm_depth

@@ -15,5 +15,5 @@ hydra:
       fusion: layerwise,bottleneck,none
   callbacks:
     sweep_tables:
-      _target_: htmnet.sweep_callback.SweepTables
+      _target_: htmnet.sweeps.callback.SweepTables
       sweep: fusion

@@ -24,5 +24,5 @@ hydra:
       sweep/main_variant: raw_depth,inpaint,tdcnet_like,htmnet
   callbacks:
     sweep_tables:
-      _target_: htmnet.sweep_callback.SweepTables
+      _target_: htmnet.sweeps.callback.SweepTables
       sweep: main

@@ -20,5 +20,5 @@ hydra:
       sweep/modules_variant: neither,msfm_only,msfm_bfm
   callbacks:
     sweep_tables:
-      _target_: htmnet.sweep_callback.SweepTables
+      _target_: htmnet.sweeps.callback.SweepTables
       sweep: modules

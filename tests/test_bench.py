@@ -1,4 +1,4 @@
-"""htmnet.benchmark and bench.py: parameter and FLOP counts against hand counts, the record, bench.json."""
+"""htmnet.perf.benchmark and bench.py: parameter and FLOP counts against hand counts, the record, bench.json."""
 from __future__ import annotations
 
 import importlib.util
@@ -12,7 +12,7 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 from torch import nn
 
-from htmnet.benchmark import (
+from htmnet.perf.benchmark import (
     LEVERS,
     benchmark,
     benchmark_levers,
@@ -22,7 +22,7 @@ from htmnet.benchmark import (
     read_bench_json,
     write_bench_json,
 )
-from htmnet.errors import UserInputError
+from htmnet.core.errors import UserInputError
 from htmnet.models import Mamba
 from conftest import REPO_ROOT
 
@@ -163,7 +163,7 @@ def test_levers_are_rows_against_the_first():
 
 
 def test_measure_with_levers_keeps_the_fastest_row(monkeypatch):
-    monkeypatch.setattr("htmnet.benchmark.LEVERS", {name: LEVERS[name] for name in ("fp32 eager", "bf16 eager")})
+    monkeypatch.setattr("htmnet.perf.benchmark.LEVERS", {name: LEVERS[name] for name in ("fp32 eager", "bf16 eager")})
     record = measure(TinyDepthNet(), enabled=False, levers=True, image_size=(HEIGHT, WIDTH), batch_size=2,
                      warmup=1, repeats=2, device="cpu")
     fastest = max(record["levers"], key=lambda row: row["inference"]["images_per_s"])

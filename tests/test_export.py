@@ -22,7 +22,7 @@ import pytest
 import torch
 
 from htmnet.data.io import read_exr_depth, read_rgb
-from htmnet.inference import _parity_inputs, load
+from htmnet.infer.completer import _parity_inputs, load
 from conftest import REPO_ROOT
 
 

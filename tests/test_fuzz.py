@@ -29,7 +29,7 @@ import torch
 
 from conftest import REPO_ROOT
 from htmnet.data.io import write_exr_depth
-from htmnet.module import DepthCompletionModule
+from htmnet.train.module import DepthCompletionModule
 
 HW = (48, 64)
 

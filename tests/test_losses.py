@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from htmnet.errors import UserInputError
-from htmnet.losses import DepthCompletionLoss, away_from_holes, surface_normals
+from htmnet.core.errors import UserInputError
+from htmnet.train.losses import DepthCompletionLoss, away_from_holes, surface_normals
 
 NAN = float("nan")
 FX, FY, CX, CY = 50.0, 40.0, 4.5, 3.5

@@ -16,7 +16,7 @@ import torch
 import torch.nn.functional as F
 from mambapy.mamba import MambaBlock, MambaConfig
 
-from htmnet.errors import UserInputError
+from htmnet.core.errors import UserInputError
 from htmnet.models import Mamba
 from htmnet.models.mamba import selective_scan, selective_scan_parallel, selective_scan_reference
 

@@ -9,8 +9,8 @@ import OpenEXR
 import pytest
 import torch
 
-from htmnet.errors import UserInputError
-from htmnet.metrics import DepthMetrics
+from htmnet.core.errors import UserInputError
+from htmnet.train.metrics import DepthMetrics
 
 NAN = float("nan")
 

@@ -7,7 +7,7 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
 from conftest import REPO_ROOT
-from htmnet.errors import UserInputError
+from htmnet.core.errors import UserInputError
 from htmnet.models import (
     BottleneckFusion,
     BottleneckFusionModule,

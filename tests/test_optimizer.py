@@ -6,7 +6,7 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
 from conftest import REPO_ROOT
-from htmnet.module import DepthCompletionModule
+from htmnet.train.module import DepthCompletionModule
 
 
 def test_flagged_mamba_parameters_are_not_decayed():

@@ -21,10 +21,10 @@ import torch
 
 import htmnet
 from htmnet.data.io import read_depth_png, read_exr_depth, read_mask, read_rgb
-from htmnet.errors import UserInputError
-from htmnet.inference import DepthCompleter, frame_number, pair_frame_files
-from htmnet.intrinsics import parse_intrinsics
-from htmnet.pointcloud import depth_to_points, write_ply
+from htmnet.core.errors import UserInputError
+from htmnet.infer.completer import DepthCompleter, frame_number, pair_frame_files
+from htmnet.core.camera import parse_intrinsics
+from htmnet.core.pointcloud import depth_to_points, write_ply
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 FRAME = "000000080"

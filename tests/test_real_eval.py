@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from htmnet.data.io import read_exr_depth, read_mask
-from htmnet.real_eval import frame_figures
+from htmnet.app.real_eval import frame_figures
 from test_training import run
 
 

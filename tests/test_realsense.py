@@ -20,15 +20,15 @@ import pytest
 from recordings import RecordingSpec, write_recording
 from test_predict import _read_ply, _run_predict, completer  # noqa: F401 (completer: a shared fixture)
 
-from htmnet.domain import DomainWatch, TrainingDomain
-from htmnet.errors import UserInputError
-from htmnet.frames import CameraFrame, select_frames
-from htmnet.inference import keep_valid_readings
-from htmnet.intrinsics import camera_matrix
-from htmnet.pointcloud import depth_to_points
-from htmnet.realsense import CameraStoppedError, RealSenseCamera, RealSenseRecording
-from htmnet.video import PanelVideo
-from htmnet.visualize import FILLED_COLOR, change_map
+from htmnet.infer.domain import DomainWatch, TrainingDomain
+from htmnet.core.errors import UserInputError
+from htmnet.infer.frames import CameraFrame, select_frames
+from htmnet.infer.completer import keep_valid_readings
+from htmnet.core.camera import camera_matrix
+from htmnet.core.pointcloud import depth_to_points
+from htmnet.infer.realsense import CameraStoppedError, RealSenseCamera, RealSenseRecording
+from htmnet.infer.video import PanelVideo
+from htmnet.core.visualize import FILLED_COLOR, change_map
 
 UNITS = {"d435": 0.001, "l515": 0.00025}
 HOLE_ROWS, HOLE_COLS = 14, 19
@@ -391,16 +391,16 @@ def test_panel_video_pads_odd_sizes_and_counts_frames(tmp_path):
 
 def test_predict_ctrl_c_ends_a_stream_with_its_summary(recordings, smoke_checkpoint, tmp_path, monkeypatch, capsys,
                                                        htmnet_log):
-    import htmnet.stream
+    import htmnet.infer.stream
 
-    real_select = htmnet.stream.select_frames
+    real_select = htmnet.infer.stream.select_frames
 
     def interrupted_after_one(*args, **kwargs):
         frames = real_select(*args, **kwargs)
         yield next(frames)
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(htmnet.stream, "select_frames", interrupted_after_one)
+    monkeypatch.setattr(htmnet.infer.stream, "select_frames", interrupted_after_one)
     status, stderr = _run_predict(monkeypatch, capsys, f"ckpt_path={smoke_checkpoint}",
                                   f"recording={recordings['d435'][0]}", f"out_dir={tmp_path / 'out'}")
     assert status == 0, stderr

@@ -21,12 +21,12 @@ import torch
 from omegaconf import OmegaConf
 
 from conftest import REPO_ROOT
-from htmnet.atomic import atomic_open, atomic_write_text, temporary_path
-from htmnet.checkpointing import read_checkpoint
+from htmnet.core.files import atomic_open, atomic_write_text, temporary_path
+from htmnet.train.checkpointing import read_checkpoint
 from htmnet.data.resumable import EpochShuffleSampler, ResumableDataLoader
-from htmnet.errors import UserInputError
-from htmnet.sweep_callback import SweepTables
-from htmnet.sweep_resume import check_same_sweep, job_resume_point
+from htmnet.core.errors import UserInputError
+from htmnet.sweeps.callback import SweepTables
+from htmnet.sweeps.resume import check_same_sweep, job_resume_point
 from test_sweeps import BASIC_SWEEPER, CHEAP, METRICS, fake_job, fake_sweep, job_config, read_markdown_table
 
 # the environment of the shared smoke run (conftest.smoke_run): same threads, so the same float sums
@@ -81,7 +81,7 @@ def test_sigkill_while_writing_a_checkpoint_keeps_the_previous_one(tmp_path: Pat
     last = tmp_path / "last.ckpt"
     script = textwrap.dedent(f"""
         import sys, time, torch
-        from htmnet.checkpointing import AtomicCheckpointIO
+        from htmnet.train.checkpointing import AtomicCheckpointIO
         io = AtomicCheckpointIO()
         io.save_checkpoint({{"global_step": 1, "weights": torch.ones(1000)}}, {str(last)!r})
         real_save = torch.save
@@ -311,7 +311,7 @@ def write_frames(folder: Path, count: int, bad: set[int] = frozenset(), hw: tupl
 
 
 def test_predict_streams_a_folder_batch_by_batch(smoke_checkpoint: Path, tmp_path: Path, monkeypatch):
-    from htmnet import inference
+    from htmnet.infer import completer as inference
 
     frames = write_frames(tmp_path / "frames", 7)
     events = []

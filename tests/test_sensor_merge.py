@@ -6,7 +6,7 @@ import pytest
 import torch
 from torch import nn
 
-from htmnet.inference import DepthCompleter, working_size
+from htmnet.infer.completer import DepthCompleter, working_size
 from htmnet.models.sensor_merge import SensorMergeNet, fill_holes, median_valid_depth
 
 

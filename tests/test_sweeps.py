@@ -19,10 +19,10 @@ from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
 from conftest import REPO_ROOT
-from htmnet.benchmark import write_bench_json
-from htmnet.module import count_parameters
-from htmnet.sweep_callback import SweepTables, error_summary, write_job_status
-from htmnet.tables import LAYOUTS, build_table, detect_sweep, expected_overrides, latex_escape, write_tables
+from htmnet.perf.benchmark import write_bench_json
+from htmnet.train.module import count_parameters
+from htmnet.sweeps.callback import SweepTables, error_summary, write_job_status
+from htmnet.sweeps.tables import LAYOUTS, build_table, detect_sweep, expected_overrides, latex_escape, write_tables
 
 CONF = REPO_ROOT / "conf"
 ENV = {**os.environ, "OMP_NUM_THREADS": "2", "PYTHONUNBUFFERED": "1", "WANDB_MODE": "offline"}
@@ -59,7 +59,7 @@ def sweep_jobs(name: str, *extra: str) -> list[list[str]]:
         cfg = compose("train", overrides=[f"sweep={name}", "debug=smoke"], return_hydra_config=True)
     assert cfg.hydra.mode == RunMode.MULTIRUN
     assert cfg.task_name == f"sweep_{name}"
-    assert cfg.hydra.callbacks.sweep_tables._target_ == "htmnet.sweep_callback.SweepTables"
+    assert cfg.hydra.callbacks.sweep_tables._target_ == "htmnet.sweeps.callback.SweepTables"
     assert cfg.hydra.callbacks.sweep_tables.sweep == name
     arguments = [f"{k}={v}" for k, v in cfg.hydra.sweeper.params.items()] + [f"sweep={name}", "debug=smoke", *extra]
     (batch,) = BasicSweeper.split_arguments(OverridesParser.create().parse_overrides(arguments), None)

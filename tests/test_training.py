@@ -136,8 +136,8 @@ def test_cross_dataset_eval_uses_the_evaluated_datasets_range_and_mask(smoke_che
     from fixtures import write_clearpose
 
     from htmnet.data.clearpose import ClearPoseDataset
-    from htmnet.metrics import DepthMetrics
-    from htmnet.module import DepthCompletionModule
+    from htmnet.train.metrics import DepthMetrics
+    from htmnet.train.module import DepthCompletionModule
 
     root = tmp_path / "clearpose"
     write_clearpose(root, {(1, 5): ["000000"], **{(n, 6): ["000000"] for n in (4, 5, 6, 7)}})

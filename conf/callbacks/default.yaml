@@ -1,7 +1,7 @@
-# Checkpoints are written under a temporary name and renamed into place (htmnet.checkpointing):
+# Checkpoints are written under a temporary name and renamed into place (htmnet.train.checkpointing):
 # a run killed while writing keeps its previous last.ckpt.
 model_checkpoint:
-  _target_: htmnet.checkpointing.RunCheckpoint
+  _target_: htmnet.train.checkpointing.RunCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
   filename: "epoch{epoch:03d}-rmse{val/rmse:.4f}"
   auto_insert_metric_name: false
@@ -13,7 +13,7 @@ model_checkpoint:
 # every_n_train_steps=N, after every N optimiser steps as well: a run killed mid-epoch then
 # repeats at most N-1 steps, and resumes from any of them to the uninterrupted run's result.
 last_checkpoint:
-  _target_: htmnet.checkpointing.RunCheckpoint
+  _target_: htmnet.train.checkpointing.RunCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
   filename: last
   monitor: null
@@ -23,12 +23,12 @@ last_checkpoint:
   every_n_train_steps: null
 # the RNG states (drop-path, dropout) in every checkpoint, restored on resume
 rng_state:
-  _target_: htmnet.checkpointing.RngStateCheckpoint
+  _target_: htmnet.train.checkpointing.RngStateCheckpoint
 learning_rate_monitor:
   _target_: lightning.pytorch.callbacks.LearningRateMonitor
   logging_interval: epoch
 progress_bar:
   _target_: lightning.pytorch.callbacks.RichProgressBar
 validation_images:
-  _target_: htmnet.callbacks.ValidationImageLogger
+  _target_: htmnet.train.callbacks.ValidationImageLogger
   num_images: 4

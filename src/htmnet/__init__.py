@@ -1,6 +1,6 @@
 """HTMNet: depth completion for transparent and reflective objects.
 
-``htmnet.load(ckpt_path, device="cpu")`` returns a :class:`htmnet.inference.DepthCompleter`
+``htmnet.load(ckpt_path, device="cpu")`` returns a :class:`htmnet.infer.completer.DepthCompleter`
 for a checkpoint written by ``train.py``. It is imported on first use, so that
 ``import htmnet.<module>`` does not pull in torch and Lightning.
 """
@@ -11,7 +11,7 @@ __all__ = ["load"]
 
 def __getattr__(name: str):
     if name == "load":
-        from htmnet.inference import load
+        from htmnet.infer.completer import load
 
         return load
     raise AttributeError(f"module 'htmnet' has no attribute {name!r}")

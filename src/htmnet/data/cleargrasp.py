@@ -45,7 +45,7 @@ from htmnet.data.io import (
     read_rgb,
 )
 from htmnet.data.transforms import Augmentation, FrameDataset, transcg_augmentation
-from htmnet.errors import UserInputError
+from htmnet.core.errors import UserInputError
 
 SOURCE = "the ClearGrasp project page, sites.google.com/view/cleargrasp (Sajjan et al. 2020, 'ClearGrasp')"
 EXPECTED = (

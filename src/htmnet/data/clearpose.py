@@ -40,7 +40,7 @@ import scipy.io
 from htmnet.data.datamodule import DepthDataModule, Stage
 from htmnet.data.io import CorruptFileError, DatasetLayout, read_depth_png, read_label_map, read_rgb
 from htmnet.data.transforms import Augmentation, FrameDataset, transcg_augmentation
-from htmnet.errors import UserInputError
+from htmnet.core.errors import UserInputError
 
 SOURCE = "the ClearPose repository, github.com/opipari/ClearPose (Chen et al., ECCV 2022, 'ClearPose')"
 EXPECTED = (

@@ -13,7 +13,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from htmnet.data.resumable import EpochShuffleSampler, ResumableDataLoader
-from htmnet.errors import UserInputError
+from htmnet.core.errors import UserInputError
 
 Stage = Literal["train", "val", "test"]
 

@@ -2,7 +2,7 @@
 
 Every reader names the file in its error: a missing file raises :class:`FileNotFoundError`, a
 file that exists but cannot be decoded, or holds the wrong kind of data, raises
-:class:`htmnet.errors.CorruptFileError` (a :class:`ValueError`) saying what is wrong with it.
+:class:`htmnet.core.errors.CorruptFileError` (a :class:`ValueError`) saying what is wrong with it.
 
 * PNG / JPEG go through OpenCV (bytes read with numpy, decoded with ``cv2.imdecode``, which
   refuses truncated files instead of returning a half-grey image).
@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 import OpenEXR
 
-from htmnet.errors import CorruptFileError, UserInputError
+from htmnet.core.errors import CorruptFileError, UserInputError
 
 PathLike = str | Path
 

@@ -11,7 +11,7 @@ epoch from its first batch (it warns "your dataloader is not resumable"). Here:
   ``loops.fit_loop.state_dict.combined_loader``) and restores on ``ckpt_path=``: the resumed
   epoch continues with the next unseen batch. The workers' base seed comes from the loader's
   own generator, seeded per epoch, so creating an iterator never draws from the global RNG
-  (which :class:`htmnet.checkpointing.RngStateCheckpoint` restores for dropout and drop-path).
+  (which :class:`htmnet.train.checkpointing.RngStateCheckpoint` restores for dropout and drop-path).
 """
 from __future__ import annotations
 

@@ -42,7 +42,7 @@ from htmnet.data.io import (
     read_rgb,
 )
 from htmnet.data.transforms import Augmentation, FrameDataset, transcg_augmentation
-from htmnet.errors import UserInputError
+from htmnet.core.errors import UserInputError
 
 SOURCE = (
     "the DREDS / STD project page, github.com/PKU-EPIC/DREDS "

@@ -48,7 +48,7 @@ import torch
 from torch.utils.data import Dataset
 
 from htmnet.data.datamodule import DepthDataModule, Stage
-from htmnet.errors import UserInputError
+from htmnet.core.errors import UserInputError
 
 SPLIT_IDS = {"train": 0, "val": 1, "test": 2}
 SHAPES = ("box", "cylinder", "sphere", "cone", "lathe")
@@ -1106,7 +1106,7 @@ class SyntheticDataModule(DepthDataModule):
         image_size, depth_min, depth_max, batch_size, num_workers, pin_memory: see
             :class:`~htmnet.data.datamodule.DepthDataModule`.
         aspect: how inference brings a camera frame of another aspect ratio to ``image_size``
-            (stored in checkpoints; see :func:`htmnet.inference.working_size`): ``keep``, as
+            (stored in checkpoints; see :func:`htmnet.infer.completer.working_size`): ``keep``, as
             the scenes are rendered unstretched, or ``stretch``.
         **scene_options: fields of :class:`SceneOptions`.
     """

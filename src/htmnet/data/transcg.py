@@ -34,7 +34,7 @@ from htmnet.data.io import (
     read_rgb,
 )
 from htmnet.data.transforms import Augmentation, FrameDataset, transcg_augmentation
-from htmnet.errors import UserInputError
+from htmnet.core.errors import UserInputError
 
 SOURCE = "the TransCG project page, graspnet.net/transcg (Fang et al. 2022, 'TransCG')"
 EXPECTED = (

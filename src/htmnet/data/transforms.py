@@ -27,7 +27,7 @@ import torch
 from torch.utils.data import Dataset
 
 from htmnet.data.io import CorruptFileError
-from htmnet.errors import UserInputError
+from htmnet.core.errors import UserInputError
 
 HW = tuple[int, int]
 

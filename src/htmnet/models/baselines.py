@@ -12,7 +12,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from htmnet.errors import UserInputError
+from htmnet.core.errors import UserInputError
 
 MILLIMETRES_PER_METRE = 1000.0
 

@@ -18,7 +18,7 @@ import torch
 from timm.layers import Attention, Mlp
 from torch import nn
 
-from htmnet.errors import UserInputError
+from htmnet.core.errors import UserInputError
 from htmnet.models.mamba import Mamba
 
 

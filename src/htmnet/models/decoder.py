@@ -25,7 +25,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from htmnet.errors import UserInputError
+from htmnet.core.errors import UserInputError
 from htmnet.models.msfm import MultiScaleFusionModule
 
 

@@ -22,7 +22,7 @@ import timm
 import torch
 from torch import nn
 
-from htmnet.errors import UserInputError
+from htmnet.core.errors import UserInputError
 
 
 class DualBranchEncoder(nn.Module):

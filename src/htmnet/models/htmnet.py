@@ -26,7 +26,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from htmnet.errors import UserInputError
+from htmnet.core.errors import UserInputError
 
 
 class HTMNet(nn.Module):

@@ -33,7 +33,7 @@ import torch.nn.functional as F
 from torch import nn
 from torch.autograd.function import once_differentiable
 
-from htmnet.errors import UserInputError
+from htmnet.core.errors import UserInputError
 
 SCAN_BACKENDS = ("auto", "parallel", "reference", "cuda")
 

@@ -22,7 +22,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from htmnet.errors import UserInputError
+from htmnet.core.errors import UserInputError
 
 
 def interleave_channels(first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:

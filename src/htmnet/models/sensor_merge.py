@@ -18,7 +18,7 @@ the default of ``train.py``) and changes three things around it:
    reading and the completion elsewhere (:meth:`SensorMergeNet.merge_reading`). Nothing but the
    depth loss trains ``t``: where the reading is right (off the objects) it beats the
    completion and ``t`` goes to 1, where it is wrong (glass read through to the table behind,
-   flying pixels) to 0. ``htmnet.inference`` resizes the completion and ``t`` back to the
+   flying pixels) to 0. ``htmnet.infer.completer`` resizes the completion and ``t`` back to the
    frame's native resolution and blends there, so the sensor's good pixels come back sharp.
 """
 from __future__ import annotations
@@ -27,7 +27,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from htmnet.errors import UserInputError
+from htmnet.core.errors import UserInputError
 
 
 def _readings(depth: torch.Tensor) -> torch.Tensor:

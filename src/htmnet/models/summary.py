@@ -16,7 +16,7 @@ from pathlib import Path
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from htmnet.module import count_parameters
+from htmnet.train.module import count_parameters
 
 CONF_DIR = Path(__file__).resolve().parents[3] / "conf"
 FUSIONS = (("none", None), *((fusion, depth) for fusion in ("bottleneck", "layerwise") for depth in (2, 4, 6)))

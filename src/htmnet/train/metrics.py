@@ -45,7 +45,7 @@ import torch
 import torch.nn.functional as F
 from torchmetrics import Metric
 
-from htmnet.errors import UserInputError
+from htmnet.core.errors import UserInputError
 
 PROTOCOLS = ("tdcnet", "transcg")
 THRESHOLDS = (1.05, 1.10, 1.25)

@@ -1,7 +1,7 @@
 """Evaluation on real frames at their native resolution: ``python eval.py ... native=true``.
 
 ``eval.py`` on its own tests a network the way it was trained, on maps resized to the working
-size. A user's camera frame is not resized: :class:`htmnet.inference.DepthCompleter` (what
+size. A user's camera frame is not resized: :class:`htmnet.infer.completer.DepthCompleter` (what
 ``predict.py`` runs) prepares it, completes it and brings the result back to the frame's own
 resolution. This module scores exactly that output, frame by frame, beside the two references
 every real frame has:
@@ -29,9 +29,9 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, open_dict
 
 from htmnet.data.io import read_depth_png, read_label_map, read_rgb
-from htmnet.errors import UserInputError
+from htmnet.core.errors import UserInputError
 from htmnet.models.baselines import InpaintBaseline
-from htmnet.records import write_new_json
+from htmnet.core.files import write_new_json
 
 log = logging.getLogger("htmnet")
 
@@ -122,7 +122,7 @@ def evaluate_native(cfg: DictConfig) -> dict[str, float]:
     File datasets are read at each frame's native size (``data.image_size`` is ignored); the
     built-in scenes at their rendered size. Without ``ckpt_path`` only raw and inpaint are scored.
     """
-    from htmnet.inference import DepthCompleter
+    from htmnet.infer.completer import DepthCompleter
 
     if "root" in cfg.data:  # a dataset of files: read every frame at its own size
         with open_dict(cfg):

@@ -25,7 +25,7 @@ import numpy as np
 from htmnet.data.cleargrasp import read_camera_yaml
 from htmnet.data.io import CorruptFileError
 from htmnet.data.transforms import scale_intrinsics
-from htmnet.errors import UserInputError
+from htmnet.core.errors import UserInputError
 
 
 @dataclasses.dataclass(frozen=True)

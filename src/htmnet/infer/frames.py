@@ -1,7 +1,7 @@
 """The frames a camera delivers and the frames the network gives back, as plain numpy data.
 
-:class:`CameraFrame` is what a frame source yields (``htmnet.realsense``, or any iterable a
-robot builds itself); :class:`CompletedFrame` is what :meth:`htmnet.inference.DepthCompleter.stream`
+:class:`CameraFrame` is what a frame source yields (``htmnet.infer.realsense``, or any iterable a
+robot builds itself); :class:`CompletedFrame` is what :meth:`htmnet.infer.completer.DepthCompleter.stream`
 yields. Neither knows about torch, Hydra or pyrealsense2.
 """
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Intel RealSense frames through pyrealsense2: a live camera or a recording (``.db3`` / ``.bag``).
 
 :class:`RealSenseCamera` and :class:`RealSenseRecording` are iterables of
-:class:`htmnet.frames.CameraFrame`, opened with ``with``. They do once the four things that
+:class:`htmnet.infer.frames.CameraFrame`, opened with ``with``. They do once the four things that
 hand-written capture code gets wrong:
 
 * depth in metres is the z16 value times the device's own depth units
@@ -16,7 +16,7 @@ hand-written capture code gets wrong:
 
 pyrealsense2 is the ``camera`` extra (``pip install -e ".[camera]"``) and needs the system
 library libusb-1.0 (Debian package ``libusb-1.0-0``); it is imported when a source is opened,
-and its absence is one :class:`~htmnet.errors.UserInputError` line saying what to install.
+and its absence is one :class:`~htmnet.core.errors.UserInputError` line saying what to install.
 librealsense 2.59's recorder writes rosbag2 ``.db3`` files; older versions wrote ROS1 ``.bag``
 files, which 2.59 still plays.
 """
@@ -31,9 +31,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from htmnet.errors import UserInputError
-from htmnet.frames import CameraFrame
-from htmnet.intrinsics import camera_matrix
+from htmnet.core.errors import UserInputError
+from htmnet.infer.frames import CameraFrame
+from htmnet.core.camera import camera_matrix
 
 log = logging.getLogger("htmnet")
 

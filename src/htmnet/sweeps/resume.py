@@ -2,18 +2,18 @@
 
 ``hydra.sweep.dir`` then points at that folder (the ``htmnet.sweep_dir`` resolver of
 ``conf/hydra/default.yaml``), so every job lands in its old job folder, and each job picks up
-where it stood, judged by the ``status.json`` of :class:`htmnet.sweep_callback.SweepTables`:
+where it stood, judged by the ``status.json`` of :class:`htmnet.sweeps.callback.SweepTables`:
 
 * ``COMPLETED`` (or, without a status file, a ``metrics.json``): skipped; the job returns the
   metrics it recorded and its folder is left as it was;
 * unfinished (``RUNNING``: killed, or never started): trained on from its
-  ``checkpoints/last.ckpt`` when there is one (exactly, see :mod:`htmnet.checkpointing`), else
+  ``checkpoints/last.ckpt`` when there is one (exactly, see :mod:`htmnet.train.checkpointing`), else
   from the start;
 * ``FAILED``: started again from scratch; the failed attempt's ``status.json``, checkpoints and
   result files are moved to ``failed-<n>/`` in the job folder first, so nothing is lost.
 
 The tables are re-rendered after every job as in any sweep. The override itself is left out of
-the job lists the tables compare (:func:`htmnet.tables.without_resume`), so a resumed sweep
+the job lists the tables compare (:func:`htmnet.sweeps.tables.without_resume`), so a resumed sweep
 renders the same table as an uninterrupted one.
 """
 from __future__ import annotations
@@ -25,8 +25,8 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from htmnet.errors import UserInputError
-from htmnet.tables import (COMPLETED, FAILED, METRICS_FILE, RESUME_KEY, expected_overrides, read_job_status,
+from htmnet.core.errors import UserInputError
+from htmnet.sweeps.tables import (COMPLETED, FAILED, METRICS_FILE, RESUME_KEY, expected_overrides, read_job_status,
                            sweep_overrides)
 
 log = logging.getLogger("htmnet")

@@ -1,8 +1,8 @@
 """Checkpoints that survive a killed process, and a resume that ends where an uninterrupted run ends.
 
 * :class:`AtomicCheckpointIO` (the Trainer's checkpoint plugin, see
-  :func:`htmnet.pipeline.build_trainer`) writes every ``.ckpt`` under a temporary name and renames
-  it into place (:mod:`htmnet.atomic`): a kill during the write leaves the previous
+  :func:`htmnet.app.pipeline.build_trainer`) writes every ``.ckpt`` under a temporary name and renames
+  it into place (:mod:`htmnet.core.files`): a kill during the write leaves the previous
   ``last.ckpt`` loadable. It reads checkpoints through :func:`read_checkpoint`, so a truncated
   or foreign file is one line naming it rather than a traceback.
 * :class:`RunCheckpoint` is Lightning's ``ModelCheckpoint`` that keeps tracking the best model
@@ -28,8 +28,8 @@ import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
-from htmnet.atomic import atomic_open
-from htmnet.errors import UserInputError
+from htmnet.core.files import atomic_open
+from htmnet.core.errors import UserInputError
 
 TRAINING_STATE_KEYS = ("epoch", "global_step", "loops", "optimizer_states")
 

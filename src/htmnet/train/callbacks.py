@@ -9,7 +9,7 @@ import lightning as L
 import numpy as np
 from lightning.pytorch.loggers import TensorBoardLogger, WandbLogger
 
-from htmnet.visualize import depth_panel
+from htmnet.core.visualize import depth_panel
 
 
 class ValidationImageLogger(L.Callback):

@@ -37,8 +37,8 @@ import torch
 from torch import nn
 from torch.utils.flop_counter import FlopCounterMode, flop_registry, register_flop_formula
 
-from htmnet.errors import UserInputError
-from htmnet.records import write_new_json
+from htmnet.core.errors import UserInputError
+from htmnet.core.files import write_new_json
 
 PRECISIONS = {"fp32": torch.float32, "bf16": torch.bfloat16}
 DEVICES = ("auto", "cpu", "cuda")
@@ -403,7 +403,7 @@ def read_bench_json(path: str | Path) -> dict[str, Any]:
         raise UserInputError(f"{path}: not valid JSON ({error}); delete it and rerun `python bench.py`") from error
     missing = [key for key in ("params_m", "inference", "device_name", "precision") if key not in record]
     if missing or "images_per_s" not in record.get("inference", {}):
-        raise UserInputError(f"{path}: not a bench.json of htmnet.benchmark (missing {missing or ['inference.images_per_s']})")
+        raise UserInputError(f"{path}: not a bench.json of htmnet.perf.benchmark (missing {missing or ['inference.images_per_s']})")
     return record
 
 

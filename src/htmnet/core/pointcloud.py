@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from htmnet.atomic import atomic_open
+from htmnet.core.files import atomic_open
 
 
 def depth_to_points(

@@ -2,8 +2,8 @@
 
 The network is any ``nn.Module`` with ``forward(rgb, depth, mask=None) -> depth`` — HTMNet
 (encoder -> fusion -> decoder, see :mod:`htmnet.models`) or a parameter-free baseline. This module
-owns what training adds around it: the loss (paper eq. 9, :mod:`htmnet.losses`), the six metrics
-(:mod:`htmnet.metrics`), AdamW + MultiStepLR (parameter groups: :func:`parameter_groups`), and
+owns what training adds around it: the loss (paper eq. 9, :mod:`htmnet.train.losses`), the six metrics
+(:mod:`htmnet.train.metrics`), AdamW + MultiStepLR (parameter groups: :func:`parameter_groups`), and
 the resolved config, stored in every checkpoint
 so that :meth:`DepthCompletionModule.from_checkpoint` rebuilds the exact network without Hydra's
 config folder.
@@ -19,9 +19,9 @@ import lightning as L
 import torch
 from torch import nn
 
-from htmnet.checkpointing import read_checkpoint
-from htmnet.errors import TrainingDivergedError, UserInputError
-from htmnet.metrics import DepthMetrics
+from htmnet.train.checkpointing import read_checkpoint
+from htmnet.core.errors import TrainingDivergedError, UserInputError
+from htmnet.train.metrics import DepthMetrics
 
 METRIC_NAMES = ("rmse", "rel", "mae", "delta_1.05", "delta_1.10", "delta_1.25")
 
@@ -59,11 +59,11 @@ class DepthCompletionModule(L.LightningModule):
     Args:
         net: the network, ``forward(rgb, depth, mask=None) -> (B,1,H,W)`` depth in metres.
         loss: the training loss, ``forward(pred, gt, loss_mask, intrinsics) -> dict`` with a
-            differentiable ``loss`` entry (:class:`htmnet.losses.DepthCompletionLoss`). May be
+            differentiable ``loss`` entry (:class:`htmnet.train.losses.DepthCompletionLoss`). May be
             ``None`` for a network that is only evaluated.
         optimizer: a factory ``params -> torch.optim.Optimizer`` (Hydra ``_partial_``).
         scheduler: a factory ``optimizer -> LRScheduler`` stepped once per epoch, or ``None``.
-        metrics_protocol: ``"tdcnet"`` or ``"transcg"`` (see :class:`htmnet.metrics.DepthMetrics`).
+        metrics_protocol: ``"tdcnet"`` or ``"transcg"`` (see :class:`htmnet.train.metrics.DepthMetrics`).
         depth_min, depth_max: the valid ground-truth range of the metrics, metres.
         config: the resolved run config (a plain dict); saved in checkpoints so the network can
             be rebuilt from its ``model`` entry.

@@ -3,9 +3,9 @@
 * :class:`DepthCompleter` (``htmnet.load(ckpt_path)``) takes one frame as numpy arrays —
   ``(H, W, 3)`` uint8 RGB and ``(H, W)`` float depth in metres, any resolution — and returns the
   completed ``(H, W)`` float32 depth in metres at that same resolution.
-* :meth:`DepthCompleter.stream` completes an iterable of :class:`htmnet.frames.CameraFrame`
-  (a RealSense camera or recording, :mod:`htmnet.realsense`) frame by frame, as it comes;
-  ``predict.py camera=`` / ``recording=`` is :func:`htmnet.stream.predict_stream`.
+* :meth:`DepthCompleter.stream` completes an iterable of :class:`htmnet.infer.frames.CameraFrame`
+  (a RealSense camera or recording, :mod:`htmnet.infer.realsense`) frame by frame, as it comes;
+  ``predict.py camera=`` / ``recording=`` is :func:`htmnet.infer.stream.predict_stream`.
 * :func:`pair_frame_files`, :func:`read_frame` and :func:`predict_files` are what
   ``predict.py`` does with files; :meth:`DepthCompleter.export_onnx` and
   :meth:`DepthCompleter.onnx_max_abs_difference` are ``export.py``.
@@ -29,7 +29,7 @@ The completed depth is resized back to the input size bilinearly. For a network 
 completion and its trust in the reading are resized back and blended with the frame's own
 readings at the native resolution.
 
-Bad input is refused with :class:`htmnet.errors.UserInputError` naming the array or file:
+Bad input is refused with :class:`htmnet.core.errors.UserInputError` naming the array or file:
 a wrong shape or dtype (an integer depth map is raw sensor units, not metres), RGB and depth of
 different sizes, and depth with no usable reading (all zero, all NaN, or nothing inside the
 model's depth range — usually a unit mistake).
@@ -52,16 +52,16 @@ import numpy as np
 import torch
 from torch import nn
 
-from htmnet.atomic import atomic_write_bytes
+from htmnet.core.files import atomic_write_bytes
 from htmnet.data.io import read_depth_any, read_mask, read_rgb
 from htmnet.data.transforms import valid_depth
-from htmnet.domain import DomainWatch, TrainingDomain
-from htmnet.errors import USER_ERRORS, UserInputError
-from htmnet.frames import CameraFrame, CompletedFrame
-from htmnet.intrinsics import parse_intrinsics
-from htmnet.module import DepthCompletionModule
-from htmnet.pointcloud import depth_to_points, write_ply
-from htmnet.visualize import depth_panel
+from htmnet.infer.domain import DomainWatch, TrainingDomain
+from htmnet.core.errors import USER_ERRORS, UserInputError
+from htmnet.infer.frames import CameraFrame, CompletedFrame
+from htmnet.core.camera import parse_intrinsics
+from htmnet.train.module import DepthCompletionModule
+from htmnet.core.pointcloud import depth_to_points, write_ply
+from htmnet.core.visualize import depth_panel
 
 log = logging.getLogger("htmnet")
 
@@ -323,7 +323,7 @@ class DepthCompleter:
     def complete_frame(
         self, frame: CameraFrame, mask: np.ndarray | None = None, keep_valid: bool = False
     ) -> CompletedFrame:
-        """Complete one :class:`~htmnet.frames.CameraFrame` (``mask``: an object mask of its size)."""
+        """Complete one :class:`~htmnet.infer.frames.CameraFrame` (``mask``: an object mask of its size)."""
         completed = self.complete(frame.rgb, frame.depth, mask, keep_valid)
         return CompletedFrame(
             rgb=frame.rgb,
@@ -338,10 +338,10 @@ class DepthCompleter:
         self, frames: Iterable[CameraFrame], mask: np.ndarray | None = None, keep_valid: bool = False
     ) -> Iterator[CompletedFrame]:
         """Complete a stream of frames as they come: a RealSense camera or recording
-        (:mod:`htmnet.realsense`) or any iterable of :class:`~htmnet.frames.CameraFrame`.
+        (:mod:`htmnet.infer.realsense`) or any iterable of :class:`~htmnet.infer.frames.CameraFrame`.
 
         ``mask`` is one object mask applied to every frame. Frames unlike the training data are
-        warned about once per kind (:class:`htmnet.domain.DomainWatch`)::
+        warned about once per kind (:class:`htmnet.infer.domain.DomainWatch`)::
 
             with RealSenseCamera() as camera:
                 for frame in htmnet.load("last.ckpt").stream(camera):

@@ -19,8 +19,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from htmnet.errors import UserInputError
-from htmnet.metrics import GT_MIN_VALID
+from htmnet.core.errors import UserInputError
+from htmnet.train.metrics import GT_MIN_VALID
 
 NORMAL_EPS = 1e-8
 HOLE_DILATION = 3

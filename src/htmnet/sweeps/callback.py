@@ -4,16 +4,16 @@ Hydra's basic sweeper re-raises a failed job's exception once its batch is done,
 ``on_multirun_end`` does not run after a failure; everything a partial sweep needs is therefore
 written in ``on_job_end``: the job's ``status.json`` (COMPLETED, or FAILED with the error's first
 line and the traceback) and the sweep's ``table.md`` / ``table.tex`` re-rendered
-(:func:`htmnet.tables.write_tables`). ``on_job_start`` marks the job RUNNING, so a job that was
+(:func:`htmnet.sweeps.tables.write_tables`). ``on_job_start`` marks the job RUNNING, so a job that was
 killed shows as unfinished rather than missing. The callback runs where the job runs (a joblib
 worker, a SLURM node), and only on rank 0 of a multi-process job.
 
-A job that ends with ``sys.exit`` (``htmnet.pipeline.run_cli`` does so for user errors) stops the
+A job that ends with ``sys.exit`` (``htmnet.app.pipeline.run_cli`` does so for user errors) stops the
 whole sweep before any callback runs; its row then stays ``unfinished``.
 
 With ``sweep.resume=<sweep folder>`` the callback checks, as the sweep starts, that the command
 expands to the jobs that folder ran, leaves the status of completed jobs alone and moves a failed
-job's earlier attempt aside (:mod:`htmnet.sweep_resume`).
+job's earlier attempt aside (:mod:`htmnet.sweeps.resume`).
 """
 from __future__ import annotations
 
@@ -32,10 +32,10 @@ from hydra.types import RunMode
 from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
 
-from htmnet.atomic import atomic_write_text
-from htmnet.errors import UserInputError
-from htmnet.sweep_resume import archive_failed_attempt, check_same_sweep, is_completed, resume_folder
-from htmnet.tables import COMPLETED, FAILED, RUNNING, STATUS_FILE, SweepTable, render_markdown, write_tables
+from htmnet.core.files import atomic_write_text
+from htmnet.core.errors import UserInputError
+from htmnet.sweeps.resume import archive_failed_attempt, check_same_sweep, is_completed, resume_folder
+from htmnet.sweeps.tables import COMPLETED, FAILED, RUNNING, STATUS_FILE, SweepTable, render_markdown, write_tables
 
 log = logging.getLogger("htmnet")
 
@@ -100,7 +100,7 @@ class SweepTables(Callback):
         folder = Path(config.hydra.runtime.output_dir)
         if resume_folder(config) is not None:
             if is_completed(folder):
-                return  # the job skips itself (htmnet.sweep_resume.job_resume_point); its record stays
+                return  # the job skips itself (htmnet.sweeps.resume.job_resume_point); its record stays
             archive_failed_attempt(folder)
         write_job_status(folder, RUNNING, job_num=config.hydra.job.num,
                          overrides=OmegaConf.to_container(config.hydra.overrides.task))

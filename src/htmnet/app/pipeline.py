@@ -23,14 +23,14 @@ from lightning.fabric.utilities.exceptions import MisconfigurationException
 from lightning.pytorch.callbacks import LearningRateMonitor
 from omegaconf import DictConfig, OmegaConf
 
-from htmnet.checkpointing import AtomicCheckpointIO, read_checkpoint
-from htmnet.errors import USER_ERRORS, UserInputError
+from htmnet.train.checkpointing import AtomicCheckpointIO, read_checkpoint
+from htmnet.core.errors import USER_ERRORS, UserInputError
 
 # what a component's constructor raises for wrong values in its config node
 CONFIG_VALUE_ERRORS = (ValueError, TypeError, ImportError, MisconfigurationException)
-from htmnet.module import METRIC_NAMES, DepthCompletionModule, count_parameters
-from htmnet.records import write_new_json
-from htmnet.sweep_resume import job_resume_point, register_resolver
+from htmnet.train.module import METRIC_NAMES, DepthCompletionModule, count_parameters
+from htmnet.core.files import write_new_json
+from htmnet.sweeps.resume import job_resume_point, register_resolver
 
 log = logging.getLogger("htmnet")
 register_resolver()  # conf/hydra/default.yaml's sweep folder, before the entry points compose their config
@@ -215,7 +215,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
     path = write_metrics_json(cfg, module, checkpoint)
     log.info("test metrics written to %s\n%s", path, format_table_row(module.test_results))
     if cfg.get("bench") and cfg.bench.enabled:
-        from htmnet.benchmark import measure, write_bench_json
+        from htmnet.perf.benchmark import measure, write_bench_json
 
         bench_path = write_bench_json(_output_dir(cfg), measure(module.net, **OmegaConf.to_container(cfg.bench, resolve=True)))
         log.info("size and speed written to %s", bench_path)

@@ -1,4 +1,5 @@
-"""Files that appear whole or not at all: written under a temporary name, then renamed into place.
+"""Files that appear whole or not at all (written under a temporary name, then renamed), and
+result files (``metrics.json``, ``bench.json``) that never overwrite older ones.
 
 Every file htmnet writes that a later step reads back (checkpoints, ``metrics.json``,
 ``bench.json``, a sweep's ``status.json`` and tables, predicted depth maps and point clouds)
@@ -8,11 +9,12 @@ write of the same file removes.
 """
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 
 def temporary_path(path: str | os.PathLike) -> Path:
@@ -77,3 +79,18 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     """Write ``text`` (UTF-8) to ``path`` atomically (see :func:`atomic_open`); returns the path."""
     return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def write_new_json(folder: str | Path, stem: str, record: dict[str, Any]) -> Path:
+    """Write ``record`` as ``folder/<stem>.json``, or ``<stem>-1.json``, ``-2``... if that exists.
+
+    The file appears whole or not at all (written under a temporary name, then renamed).
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"{stem}.json"
+    index = 1
+    while path.exists():
+        path = folder / f"{stem}-{index}.json"
+        index += 1
+    return atomic_write_text(path, json.dumps(record, indent=2) + "\n")

@@ -1,7 +1,7 @@
 """``predict.py camera=realsense`` / ``recording=FILE``: complete a RealSense stream and write it down.
 
 Per frame, named by its place in the run (``000000``, ``000001``, ...): the outputs of
-:func:`htmnet.inference.write_frame_outputs` (uint16 mm PNG, float32 npy, the panel
+:func:`htmnet.infer.completer.write_frame_outputs` (uint16 mm PNG, float32 npy, the panel
 rgb | raw | completed | change, the coloured ``.ply`` with the colour stream's intrinsics),
 one row of ``frames.csv`` (the device's frame number and timestamp), and one frame of
 ``completed.mp4`` (the panels at the stream's frame rate / ``every``). The run ends with one
@@ -24,13 +24,13 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from htmnet.data.io import read_mask
-from htmnet.domain import DomainWatch
-from htmnet.errors import UserInputError
-from htmnet.frames import CameraFrame, select_frames
-from htmnet.inference import PNG_DEPTH_SCALE, DepthCompleter, write_frame_outputs
-from htmnet.realsense import RealSenseCamera, RealSenseRecording, RealSenseSource
-from htmnet.video import PanelVideo
-from htmnet.visualize import depth_panel
+from htmnet.infer.domain import DomainWatch
+from htmnet.core.errors import UserInputError
+from htmnet.infer.frames import CameraFrame, select_frames
+from htmnet.infer.completer import PNG_DEPTH_SCALE, DepthCompleter, write_frame_outputs
+from htmnet.infer.realsense import RealSenseCamera, RealSenseRecording, RealSenseSource
+from htmnet.infer.video import PanelVideo
+from htmnet.core.visualize import depth_panel
 
 log = logging.getLogger("htmnet")
 
@@ -154,7 +154,7 @@ def predict_stream(
 
     Args:
         mask: one object mask ``.png`` at the colour resolution, for every frame.
-        skip_frames, every, max_frames, duration: which frames (:func:`htmnet.frames.select_frames`;
+        skip_frames, every, max_frames, duration: which frames (:func:`htmnet.infer.frames.select_frames`;
             ``duration`` in seconds of the stream). ``skip_frames=None``: 30 from a camera, 0
             from a recording.
         keep_valid: see :meth:`DepthCompleter.complete_batch`.

@@ -1,9 +1,9 @@
 """The paper's result and ablation tables, rebuilt from a sweep folder: ``table.md`` and ``table.tex``.
 
 A sweep (``python train.py --multirun sweep=NAME``, files in ``sweeps/``) writes one folder per job
-with ``.hydra/overrides.yaml``, ``metrics.json`` (:func:`htmnet.pipeline.write_metrics_json`), an
-optional ``bench.json`` (:mod:`htmnet.benchmark`) and the ``status.json`` of
-:class:`htmnet.sweep_callback.SweepTables`. This module reads whatever is there — a finished sweep
+with ``.hydra/overrides.yaml``, ``metrics.json`` (:func:`htmnet.app.pipeline.write_metrics_json`), an
+optional ``bench.json`` (:mod:`htmnet.perf.benchmark`) and the ``status.json`` of
+:class:`htmnet.sweeps.callback.SweepTables`. This module reads whatever is there — a finished sweep
 or one still running, stopped or partly failed — and renders one table per sweep in the paper's
 column layout:
 
@@ -31,15 +31,15 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import HydraException
 from omegaconf import OmegaConf
 
-from htmnet.atomic import atomic_write_text
-from htmnet.benchmark import BENCH_FILE, read_bench_json
+from htmnet.core.files import atomic_write_text
+from htmnet.perf.benchmark import BENCH_FILE, read_bench_json
 
 STATUS_FILE = "status.json"
 METRICS_FILE = "metrics.json"
 TABLE_MARKDOWN = "table.md"
 TABLE_LATEX = "table.tex"
 COMPLETED, FAILED, RUNNING = "COMPLETED", "FAILED", "RUNNING"
-RESUME_KEY = "sweep.resume"  # resumes a sweep (htmnet.sweep_resume); not part of what a job is
+RESUME_KEY = "sweep.resume"  # resumes a sweep (htmnet.sweeps.resume); not part of what a job is
 _PARSER = OverridesParser.create()
 
 
@@ -314,7 +314,7 @@ def read_job(folder: Path) -> Job:
         record = _read_json(metrics_path)
         missing = [c.key for c in METRIC_COLUMNS if c.key not in record.get("metrics", {})]
         if missing or "params_m" not in record:
-            raise ValueError(f"{metrics_path}: lacks {missing or ['params_m']}; not a metrics.json of htmnet.pipeline")
+            raise ValueError(f"{metrics_path}: lacks {missing or ['params_m']}; not a metrics.json of htmnet.app.pipeline")
         job.state = "completed"
         job.values = {column.key: float(record["metrics"][column.key]) for column in METRIC_COLUMNS}
         job.values[PARAMS_COLUMN.key] = float(record["params_m"])

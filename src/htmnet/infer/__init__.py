@@ -1,0 +1,1 @@
+"""Using a trained network: the completer API, frame files, camera streams, video and export."""

@@ -2,18 +2,17 @@
 
 ClearGrasp runs on the real sample frames in shared/data (real-val d435 at 1280x720 and
 synthetic-val at 1920x1080); TransCG and STD run on frames written to a temporary folder in
-their exact layouts at 1280x720 (tests/fixtures.py). Each loader is timed in one process
+their exact layouts at 1280x720 (tests/helpers/fixtures.py). Each loader is timed in one process
 (``dataset[i]``, files read and decoded, resized to the working size, tensors built), with and
 without the train-time augmentation, and compared with the consumption of a training step.
 
-    python scripts/bench_loaders.py [--image-size 240 320] [--frames 40]
+    python -m scripts.bench_loaders [--image-size 240 320] [--frames 40]   (from the repository root)
 """
 from __future__ import annotations
 
 import argparse
 import math
 import os
-import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -22,15 +21,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from htmnet.data.cleargrasp import ClearGraspDataset
+from htmnet.data.std import STDDataset
+from htmnet.data.transcg import TransCGDataset
+from htmnet.data.transforms import Augmentation, FrameDataset, transcg_augmentation
+from tests.helpers.fixtures import write_std, write_transcg
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO_ROOT / "tests"))
-
-from fixtures import write_std, write_transcg  # noqa: E402
-
-from htmnet.data.cleargrasp import ClearGraspDataset  # noqa: E402
-from htmnet.data.std import STDDataset  # noqa: E402
-from htmnet.data.transcg import TransCGDataset  # noqa: E402
-from htmnet.data.transforms import Augmentation, FrameDataset, transcg_augmentation  # noqa: E402
 
 TRAINING_CONSUMPTION = {
     "training step, 2 CPU cores (environment.md)": 0.5,

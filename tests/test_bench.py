@@ -24,7 +24,7 @@ from htmnet.perf.benchmark import (
 )
 from htmnet.core.errors import UserInputError
 from htmnet.models import Mamba
-from conftest import REPO_ROOT
+from tests.helpers import REPO_ROOT
 
 
 class TinyDepthNet(nn.Module):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from fixtures import write_clearpose, write_clearpose_metadata
+from tests.helpers.fixtures import write_clearpose, write_clearpose_metadata
 from htmnet.data.clearpose import SPLITS, ClearPoseDataModule, ClearPoseDataset
 from htmnet.data.io import DatasetLayoutError
 from htmnet.core.errors import CorruptFileError, UserInputError

@@ -10,7 +10,7 @@ from hydra.errors import ConfigCompositionException
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
-from conftest import REPO_ROOT
+from tests.helpers import REPO_ROOT
 
 CONF = REPO_ROOT / "conf"
 GROUPS = ("data", "model", "encoder", "fusion", "decoder", "loss", "optimizer", "scheduler", "trainer",

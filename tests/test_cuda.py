@@ -12,8 +12,8 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
 from htmnet.models.mamba import mamba_ssm_scan_fn, selective_scan
-from conftest import REPO_ROOT
-from test_mamba import relative_error, run_scan, scan_inputs
+from tests.helpers import REPO_ROOT
+from tests.test_mamba import relative_error, run_scan, scan_inputs
 
 pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA GPU (scripts/gpu_check.sh)")
 

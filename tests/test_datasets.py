@@ -1,7 +1,7 @@
 """Real-dataset loaders (TransCG, ClearGrasp, STD), their file readers and augmentations.
 
 ClearGrasp is checked on the real sample frames in ``shared/data``; TransCG and STD on frames
-written in their exact layouts by ``tests/fixtures.py`` (and TransCG's split logic on the real
+written in their exact layouts by ``tests/helpers/fixtures.py`` (and TransCG's split logic on the real
 root metadata.json).
 """
 from __future__ import annotations
@@ -16,7 +16,7 @@ import numpy as np
 import OpenEXR
 import pytest
 import torch
-from fixtures import write_std, write_transcg, write_transcg_metadata_tree
+from tests.helpers.fixtures import write_std, write_transcg, write_transcg_metadata_tree
 
 from htmnet.data.cleargrasp import ClearGraspDataModule, ClearGraspDataset
 from htmnet.data.io import (

@@ -23,7 +23,7 @@ import torch
 
 from htmnet.data.io import read_exr_depth, read_rgb
 from htmnet.infer.completer import _parity_inputs, load
-from conftest import REPO_ROOT
+from tests.helpers import REPO_ROOT
 
 
 def _run_export(*overrides: str) -> tuple[int, str, str]:

@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import REPO_ROOT
+from tests.helpers import REPO_ROOT
 from htmnet.data.io import write_exr_depth
 from htmnet.train.module import DepthCompletionModule
 

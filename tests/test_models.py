@@ -6,7 +6,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from conftest import REPO_ROOT
+from tests.helpers import REPO_ROOT
 from htmnet.core.errors import UserInputError
 from htmnet.models import (
     BottleneckFusion,

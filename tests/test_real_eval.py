@@ -10,7 +10,7 @@ import pytest
 
 from htmnet.data.io import read_exr_depth, read_mask
 from htmnet.app.real_eval import frame_figures
-from test_training import run
+from tests.test_training import run
 
 
 def test_frame_figures_by_hand():

@@ -1,6 +1,6 @@
 """RealSense in the loop: recordings played back through pyrealsense2, predict.py on a stream.
 
-No camera is needed: ``tests/recordings.py`` records genuine ``.db3`` files from a
+No camera is needed: ``tests/helpers/recordings.py`` records genuine ``.db3`` files from a
 ``pyrealsense2.software_device`` (depth units 0.001 m like a D435 and 0.00025 m like an L515,
 a depth camera of another resolution than the colour camera), and every test plays them back
 through the code a user runs. The bad inputs end with status 2 and one line, as in
@@ -17,8 +17,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from recordings import RecordingSpec, write_recording
-from test_predict import _read_ply, _run_predict, completer  # noqa: F401 (completer: a shared fixture)
+from tests.helpers.recordings import RecordingSpec, write_recording
+from tests.test_predict import _read_ply, _run_predict, completer  # noqa: F401 (completer: a shared fixture)
 
 from htmnet.infer.domain import DomainWatch, TrainingDomain
 from htmnet.core.errors import UserInputError

@@ -20,14 +20,14 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from conftest import REPO_ROOT
+from tests.helpers import REPO_ROOT
 from htmnet.core.files import atomic_open, atomic_write_text, temporary_path
 from htmnet.train.checkpointing import read_checkpoint
 from htmnet.data.resumable import EpochShuffleSampler, ResumableDataLoader
 from htmnet.core.errors import UserInputError
 from htmnet.sweeps.callback import SweepTables
 from htmnet.sweeps.resume import check_same_sweep, job_resume_point
-from test_sweeps import BASIC_SWEEPER, CHEAP, METRICS, fake_job, fake_sweep, job_config, read_markdown_table
+from tests.test_sweeps import BASIC_SWEEPER, CHEAP, METRICS, fake_job, fake_sweep, job_config, read_markdown_table
 
 # the environment of the shared smoke run (conftest.smoke_run): same threads, so the same float sums
 ENV = {**os.environ, "OMP_NUM_THREADS": "2", "PYTHONWARNINGS": "ignore", "PYTHONUNBUFFERED": "1"}
@@ -181,8 +181,8 @@ def test_resume_refuses_a_checkpoint_of_another_network(smoke_checkpoint: Path, 
 # ---------------------------------------------------------------- non-finite loss
 
 def test_non_finite_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path: Path):
-    env = {**ENV, "PYTHONPATH": os.pathsep.join([str(REPO_ROOT / "tests"), ENV.get("PYTHONPATH", "")])}
-    result = train(*TINY, "callbacks.last_checkpoint.every_n_train_steps=1", "+callbacks.poison._target_=injection.PoisonBatch",
+    env = {**ENV, "PYTHONPATH": os.pathsep.join([str(REPO_ROOT), ENV.get("PYTHONPATH", "")])}
+    result = train(*TINY, "callbacks.last_checkpoint.every_n_train_steps=1", "+callbacks.poison._target_=tests.helpers.injection.PoisonBatch",
                    "+callbacks.poison.at_step=4", f"hydra.run.dir={tmp_path}", env=env)
     assert result.returncode == 2, result.stderr[-3000:]
     assert "Traceback" not in result.stderr

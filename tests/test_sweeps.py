@@ -18,7 +18,7 @@ from hydra.types import RunMode
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
-from conftest import REPO_ROOT
+from tests.helpers import REPO_ROOT
 from htmnet.perf.benchmark import write_bench_json
 from htmnet.train.module import count_parameters
 from htmnet.sweeps.callback import SweepTables, error_summary, write_job_status

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import REPO_ROOT
+from tests.helpers import REPO_ROOT
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "2", "PYTHONUNBUFFERED": "1", "WANDB_MODE": "offline"}
 
@@ -133,7 +133,7 @@ def test_cross_dataset_eval_uses_the_evaluated_datasets_range_and_mask(smoke_che
     # on ClearPose's new-background split it must use ClearPose's range (0 - 10 m) and its
     # transparent-object mask (here: label ids other than the opaque id 2).
     import torch
-    from fixtures import write_clearpose
+    from tests.helpers.fixtures import write_clearpose
 
     from htmnet.data.clearpose import ClearPoseDataset
     from htmnet.train.metrics import DepthMetrics

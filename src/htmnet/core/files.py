@@ -16,6 +16,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
+from htmnet.core.errors import UserInputError
+
 
 def temporary_path(path: str | os.PathLike) -> Path:
     """The hidden temporary name ``path`` is written under by this process: ``.<name>.<pid>.tmp``."""
@@ -54,7 +56,7 @@ def atomic_open(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
     temporary and leaves ``path`` as it was.
     """
     if mode not in ("wb", "w"):
-        raise ValueError(f"atomic_open: mode must be 'wb' or 'w', got {mode!r}")
+        raise UserInputError(f"atomic_open: mode must be 'wb' or 'w', got {mode!r}")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     remove_stale_temporaries(path)

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from htmnet.core.files import atomic_open
+from htmnet.core.errors import UserInputError
 
 
 def depth_to_points(
@@ -30,12 +31,12 @@ def depth_to_points(
     """
     depth = np.asarray(depth)
     if depth.ndim != 2:
-        raise ValueError(f"depth_to_points: depth must be (H, W), got shape {depth.shape}")
+        raise UserInputError(f"depth_to_points: depth must be (H, W), got shape {depth.shape}")
     intrinsics = np.asarray(intrinsics, dtype=np.float64)
     if intrinsics.shape != (3, 3):
-        raise ValueError(f"depth_to_points: intrinsics must be a 3x3 matrix, got shape {intrinsics.shape}")
+        raise UserInputError(f"depth_to_points: intrinsics must be a 3x3 matrix, got shape {intrinsics.shape}")
     if rgb is not None and (rgb.shape != depth.shape + (3,) or rgb.dtype != np.uint8):
-        raise ValueError(f"depth_to_points: rgb must be {depth.shape + (3,)} uint8, got {rgb.dtype} {rgb.shape}")
+        raise UserInputError(f"depth_to_points: rgb must be {depth.shape + (3,)} uint8, got {rgb.dtype} {rgb.shape}")
     rows, cols = np.nonzero(np.isfinite(depth) & (depth > 0))
     z = depth[rows, cols].astype(np.float64)
     fx, fy, cx, cy = intrinsics[0, 0], intrinsics[1, 1], intrinsics[0, 2], intrinsics[1, 2]
@@ -53,12 +54,12 @@ def write_ply(path: str | Path, points: np.ndarray, colors: np.ndarray | None = 
     path = Path(path)
     points = np.asarray(points)
     if points.ndim != 2 or points.shape[1] != 3:
-        raise ValueError(f"write_ply({path}): points must be (N, 3), got shape {points.shape}")
+        raise UserInputError(f"write_ply({path}): points must be (N, 3), got shape {points.shape}")
     fields = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
     if colors is not None:
         colors = np.asarray(colors)
         if colors.shape != points.shape or colors.dtype != np.uint8:
-            raise ValueError(f"write_ply({path}): colors must be {points.shape} uint8, got {colors.dtype} {colors.shape}")
+            raise UserInputError(f"write_ply({path}): colors must be {points.shape} uint8, got {colors.dtype} {colors.shape}")
         fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
     vertices = np.empty(len(points), dtype=fields)
     for axis, name in enumerate("xyz"):

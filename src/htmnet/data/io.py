@@ -185,7 +185,7 @@ def write_exr_depth(path: PathLike, depth: np.ndarray, *, rgb_layer: bool = Fals
     path = Path(path)
     depth = np.asarray(depth)
     if depth.ndim != 2:
-        raise ValueError(f"write_exr_depth({path}): depth must be (H, W), got shape {depth.shape}")
+        raise UserInputError(f"write_exr_depth({path}): depth must be (H, W), got shape {depth.shape}")
     pixels = np.ascontiguousarray(depth, dtype=np.float16 if half else np.float32)
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     layers = {"RGB": np.repeat(pixels[..., None], 3, axis=2)} if rgb_layer else {"Y": pixels}

@@ -22,6 +22,8 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Sampler
 
+from htmnet.core.errors import UserInputError
+
 
 class EpochShuffleSampler(Sampler[int]):
     """A random order of ``range(num_samples)`` per epoch, drawn from ``np.random.default_rng([seed, epoch])``.
@@ -67,7 +69,7 @@ class ResumableDataLoader(DataLoader):
 
     def __init__(self, dataset: Any, sampler: Sampler, **kwargs: Any) -> None:
         if kwargs.get("drop_last"):
-            raise ValueError("ResumableDataLoader: drop_last=True would make a resumed position ambiguous")
+            raise UserInputError("ResumableDataLoader: drop_last=True would make a resumed position ambiguous")
         kwargs.setdefault("generator", torch.Generator())
         super().__init__(dataset, sampler=sampler, **kwargs)
         self.batches_served = 0

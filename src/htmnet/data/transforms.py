@@ -131,7 +131,7 @@ def make_sample(
     for key, array in (("depth", depth), ("depth_gt", depth_gt), ("mask", mask)):
         _check_map(name, key, array, 2)
     if augment is not None and rng is None:
-        raise ValueError(f"frame {name!r}: an augmentation needs a numpy Generator (rng=...)")
+        raise UserInputError(f"frame {name!r}: an augmentation needs a numpy Generator (rng=...)")
     size = rgb_u8.shape[:2] if image_size is None else (int(image_size[0]), int(image_size[1]))
     from_hw = tuple(intrinsics_hw) if intrinsics_hw is not None else rgb_u8.shape[:2]
 
@@ -264,7 +264,7 @@ class RandomFlip:
 
     def __init__(self, direction: Literal["horizontal", "vertical"], p: float = 0.5) -> None:
         if direction not in ("horizontal", "vertical"):
-            raise ValueError(f"RandomFlip direction must be 'horizontal' or 'vertical', got {direction!r}")
+            raise UserInputError(f"RandomFlip direction must be 'horizontal' or 'vertical', got {direction!r}")
         self.direction = direction
         self.p = float(p)
 

@@ -12,6 +12,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from htmnet.core.errors import UserInputError
+
 
 class PanelVideo:
     """Writes ``(H, W, 3)`` uint8 RGB pictures of one size to ``path`` at ``fps`` frames per second.
@@ -22,7 +24,7 @@ class PanelVideo:
 
     def __init__(self, path: str | Path, fps: float) -> None:
         if not fps > 0:
-            raise ValueError(f"PanelVideo({path}): fps must be > 0, got {fps}")
+            raise UserInputError(f"PanelVideo({path}): fps must be > 0, got {fps}")
         self.path = Path(path)
         self.fps = float(fps)
         self.frames = 0
@@ -38,7 +40,7 @@ class PanelVideo:
             if not self._writer.isOpened():
                 raise RuntimeError(f"OpenCV cannot write an mp4v video to {self._partial}")
         elif (width + width % 2, height + height % 2) != self._size:
-            raise ValueError(f"{self.path}: picture {width}x{height} after {self._size[0]}x{self._size[1]} ones")
+            raise UserInputError(f"{self.path}: picture {width}x{height} after {self._size[0]}x{self._size[1]} ones")
         bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
         if (width, height) != self._size:
             bgr = cv2.copyMakeBorder(bgr, 0, self._size[1] - height, 0, self._size[0] - width, cv2.BORDER_CONSTANT)

@@ -33,6 +33,7 @@ from omegaconf import OmegaConf
 
 from htmnet.core.files import atomic_write_text
 from htmnet.perf.benchmark import BENCH_FILE, read_bench_json
+from htmnet.core.errors import UserInputError
 
 STATUS_FILE = "status.json"
 METRICS_FILE = "metrics.json"
@@ -274,14 +275,14 @@ def _load_yaml(path: Path) -> Any:
     try:
         return OmegaConf.load(path)
     except Exception as error:  # yaml and OmegaConf raise several types for a damaged file
-        raise ValueError(f"{path}: cannot read it ({error}); the sweep folder is damaged") from error
+        raise UserInputError(f"{path}: cannot read it ({error}); the sweep folder is damaged") from error
 
 
 def _read_json(path: Path) -> dict[str, Any]:
     try:
         return json.loads(path.read_text())
     except json.JSONDecodeError as error:
-        raise ValueError(f"{path}: not valid JSON ({error}); delete it or rerun that job") from error
+        raise UserInputError(f"{path}: not valid JSON ({error}); delete it or rerun that job") from error
 
 
 def read_job_status(folder: Path) -> dict[str, Any] | None:
@@ -314,7 +315,7 @@ def read_job(folder: Path) -> Job:
         record = _read_json(metrics_path)
         missing = [c.key for c in METRIC_COLUMNS if c.key not in record.get("metrics", {})]
         if missing or "params_m" not in record:
-            raise ValueError(f"{metrics_path}: lacks {missing or ['params_m']}; not a metrics.json of htmnet.app.pipeline")
+            raise UserInputError(f"{metrics_path}: lacks {missing or ['params_m']}; not a metrics.json of htmnet.app.pipeline")
         job.state = "completed"
         job.values = {column.key: float(record["metrics"][column.key]) for column in METRIC_COLUMNS}
         job.values[PARAMS_COLUMN.key] = float(record["params_m"])
@@ -345,7 +346,7 @@ def sweep_overrides(config: Any, source: str | Path = "the sweep config") -> lis
     try:
         batches = BasicSweeper.split_arguments(_PARSER.parse_overrides(arguments), None)
     except HydraException as error:
-        raise ValueError(f"{source}: cannot expand its sweep ({error})") from error
+        raise UserInputError(f"{source}: cannot expand its sweep ({error})") from error
     return [without_resume(job) for batch in batches for job in batch]
 
 
@@ -390,7 +391,7 @@ def detect_sweep(folder: str | Path) -> str:
             key, value = _parse(str(override))
             if key == "sweep":
                 return value
-    raise ValueError(f"cannot tell which sweep wrote {folder}: pass --sweep NAME ({', '.join(LAYOUTS)})")
+    raise UserInputError(f"cannot tell which sweep wrote {folder}: pass --sweep NAME ({', '.join(LAYOUTS)})")
 
 
 def _mean_std(values: Sequence[float]) -> tuple[float, float | None]:
@@ -450,7 +451,7 @@ def build_table(folder: str | Path, sweep: str | None = None) -> SweepTable:
         raise FileNotFoundError(f"sweep folder not found: {folder} (pass the folder that holds multirun.yaml)")
     name = sweep or detect_sweep(folder)
     if name not in LAYOUTS:
-        raise ValueError(f"no table layout for sweep {name!r}: choose one of {', '.join(LAYOUTS)} (--sweep NAME)")
+        raise UserInputError(f"no table layout for sweep {name!r}: choose one of {', '.join(LAYOUTS)} (--sweep NAME)")
     layout = LAYOUTS[name]
     jobs = collect_jobs(folder)
     data = next((job.data for job in jobs if job.data is not None), None)

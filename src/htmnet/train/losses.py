@@ -38,9 +38,9 @@ def surface_normals(depth: torch.Tensor, intrinsics: torch.Tensor) -> torch.Tens
     the normal is the zero vector.
     """
     if depth.ndim != 4 or depth.shape[1] != 1:
-        raise ValueError(f"surface_normals: depth must be (B, 1, H, W), got {tuple(depth.shape)}")
+        raise UserInputError(f"surface_normals: depth must be (B, 1, H, W), got {tuple(depth.shape)}")
     if intrinsics.shape != (depth.shape[0], 3, 3):
-        raise ValueError(
+        raise UserInputError(
             f"surface_normals: intrinsics must be (B, 3, 3) = ({depth.shape[0]}, 3, 3) for a depth "
             f"batch {tuple(depth.shape)}, got {tuple(intrinsics.shape)}"
         )
@@ -109,16 +109,16 @@ class DepthCompletionLoss(nn.Module):
             the loss mask) and ``mse_all``, ``smooth_all`` (on all valid pixels).
         """
         if pred.ndim != 4 or pred.shape[1] != 1:
-            raise ValueError(
+            raise UserInputError(
                 f"DepthCompletionLoss: pred must be (B, 1, H, W), got {tuple(pred.shape)}"
             )
         if gt.shape != pred.shape or loss_mask.shape != pred.shape:
-            raise ValueError(
+            raise UserInputError(
                 f"DepthCompletionLoss: pred {tuple(pred.shape)}, gt {tuple(gt.shape)} and "
                 f"loss_mask {tuple(loss_mask.shape)} must have the same shape"
             )
         if loss_mask.dtype != torch.bool:
-            raise ValueError(
+            raise UserInputError(
                 f"DepthCompletionLoss: loss_mask must be a bool tensor, got {loss_mask.dtype}"
             )
         valid = torch.isfinite(gt) & (gt >= GT_MIN_VALID)

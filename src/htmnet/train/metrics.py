@@ -210,28 +210,28 @@ def _check_batch(
             return x[:, 0]
         if x.ndim == 3:
             return x
-        raise ValueError(
+        raise UserInputError(
             f"DepthMetrics.update: {name} must have shape (B, 1, H, W) or (B, H, W), "
             f"got {tuple(x.shape)}"
         )
 
     pred, gt, mask = as_bhw("pred", pred), as_bhw("gt", gt), as_bhw("mask", mask)
     if not pred.shape == gt.shape == mask.shape:
-        raise ValueError(
+        raise UserInputError(
             f"DepthMetrics.update: pred {tuple(pred.shape)}, gt {tuple(gt.shape)} and mask "
             f"{tuple(mask.shape)} must have the same batch and image size"
         )
     if mask.dtype != torch.bool:
-        raise ValueError(
+        raise UserInputError(
             f"DepthMetrics.update: mask must be a bool tensor, got {mask.dtype}; pass e.g. mask > 0"
         )
     if not (pred.is_floating_point() and gt.is_floating_point()):
-        raise ValueError(
+        raise UserInputError(
             f"DepthMetrics.update: pred and gt must be floating-point depth in metres, got "
             f"{pred.dtype} and {gt.dtype}"
         )
     if not torch.isfinite(pred).all():
-        raise ValueError(
+        raise UserInputError(
             "DepthMetrics.update: the prediction contains NaN or Inf values; fix the model "
             "output (metrics are not computed on non-finite predictions)"
         )

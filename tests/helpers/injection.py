@@ -1,6 +1,6 @@
-"""Faults that the reliability tests inject into real ``train.py`` runs (``tests/`` on PYTHONPATH).
+"""Faults that the reliability tests inject into real ``train.py`` runs (the repository root on PYTHONPATH).
 
-``+callbacks.poison._target_=injection.PoisonBatch +callbacks.poison.at_step=N`` makes the
+``+callbacks.poison._target_=tests.helpers.injection.PoisonBatch +callbacks.poison.at_step=N`` makes the
 ground truth of the batch at optimiser step N 1e30 m inside its loss mask (its square overflows
 float32; the loss drops non-finite ground truth itself), so that the loss
 of that step, and only that step, is not finite.

@@ -9,7 +9,9 @@ from pathlib import Path
 
 import pytest
 
+from htmnet.app.pipeline import evaluate, train
 from tests.helpers import REPO_ROOT
+from tests.helpers.pipeline import compose_config
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "2", "PYTHONUNBUFFERED": "1", "WANDB_MODE": "offline"}
 
@@ -53,8 +55,11 @@ def test_resume_from_checkpoint_continues_training(smoke_run: Path, tmp_path: Pa
 
 
 def test_same_seed_gives_identical_metrics(smoke_run: Path, tmp_path: Path):
-    run("train.py", "debug=smoke", f"hydra.run.dir={tmp_path}")
-    assert metrics_of(tmp_path)["metrics"] == metrics_of(smoke_run)["metrics"]
+    """The task run in this process reproduces the ``train.py`` subprocess bit for bit."""
+    results = train(compose_config("train", ["debug=smoke"], tmp_path))
+    expected = metrics_of(smoke_run)["metrics"]
+    assert metrics_of(tmp_path)["metrics"] == expected
+    assert {name: results[name] for name in expected} == pytest.approx(expected, rel=1e-6)
 
 
 def test_eval_of_checkpoint_reproduces_test_metrics(smoke_run: Path, tmp_path: Path):
@@ -74,9 +79,9 @@ def test_fast_dev_run(overrides, tmp_path: Path):
 
 
 @pytest.mark.parametrize("model", ["raw_depth", "inpaint"])
-def test_baselines_evaluate_without_checkpoint(model: str, tmp_path: Path):
-    result = run("eval.py", f"model={model}", "debug=smoke", f"hydra.run.dir={tmp_path}")
-    assert "| RMSE |" in result.stdout
+def test_baselines_evaluate_without_checkpoint(model: str, tmp_path: Path, capsys):
+    evaluate(compose_config("eval", [f"model={model}", "debug=smoke"], tmp_path))
+    assert "| RMSE |" in capsys.readouterr().out
     assert metrics_of(tmp_path)["params"] == 0
 
 

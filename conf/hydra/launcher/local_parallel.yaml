@@ -1,4 +1,5 @@
-# Local parallel sweep (hydra-joblib-launcher): n_jobs sweep points at once on this machine, each
+# Local parallel sweep (hydra-joblib-launcher, the `cluster` extra: pip install -e ".[cluster]"):
+# n_jobs sweep points at once on this machine, each
 # in its own worker process (joblib's loky backend). Every job still trains on one device, so
 # give each job a share of the machine: on a CPU, torch threads per job ~ cores / n_jobs
 # (OMP_NUM_THREADS); on one GPU, n_jobs > 1 only when the jobs fit its memory together.

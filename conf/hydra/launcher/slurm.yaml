@@ -1,4 +1,5 @@
-# SLURM cluster (hydra-submitit-launcher): `train.py --multirun` run on a login node submits one
+# SLURM cluster (hydra-submitit-launcher, the `cluster` extra: pip install -e ".[cluster]"):
+# `train.py --multirun` run on a login node submits one
 # SLURM job per sweep point (a job array) and waits for them; each job runs train.py's task on
 # its node, writes its job folder in the shared sweep folder, and the sweep callback keeps
 # table.md / table.tex there current as jobs finish. submitit's logs: <sweep dir>/.submitit/.

@@ -7,16 +7,9 @@ import pytest
 import torch
 
 from htmnet.data.sample import SAMPLE_KEYS
-from htmnet.data.synthetic import (
-    SHAPES,
-    LatheProfile,
-    SyntheticDataModule,
-    SyntheticTabletopDataset,
-    TabletopObject,
-    _camera_rays,
-    _cast_scene,
-    _lathe_profile,
-)
+from htmnet.data.synthetic import SHAPES, LatheProfile, SyntheticDataModule, SyntheticTabletopDataset, TabletopObject
+from htmnet.data.synthetic.casting import camera_rays, cast_scene
+from htmnet.data.synthetic.geometry import lathe_profile
 
 SIZE = (60, 80)
 
@@ -101,7 +94,7 @@ def _object_readings(dataset, index):
     """Per non-diffuse object of a scene: (object, missing share, mean read-through fraction)."""
     sample, scene = dataset[index], dataset.scene(index)
     height, width = dataset.image_size
-    depth_opaque, _, _, depth_front, ids_front, _, _, _ = _cast_scene(scene, _camera_rays(scene.intrinsics, height, width))
+    depth_opaque, _, _, depth_front, ids_front, _, _, _ = cast_scene(scene, camera_rays(scene.intrinsics, height, width))
     raw = sample["depth"][0].numpy()
     rows = []
     for k, obj in enumerate(scene.objects):
@@ -274,7 +267,7 @@ def test_primitive_intersection_matches_ray_marching(shape):
 
 def test_lathe_shapes_ray_cast_exactly_against_a_brute_force_march():
     rng = np.random.default_rng(3)
-    profiles = [_lathe_profile(rng) for _ in range(8)]
+    profiles = [lathe_profile(rng) for _ in range(8)]
     # An open container (rim, inner wall and inner bottom) and a closed one are both covered.
     assert {p.open for p in profiles} == {True, False}
     tilt = 0.6

@@ -1,0 +1,70 @@
+"""Procedural RGB-D tabletop scenes with transparent and specular objects.
+
+The built-in dataset (``data=synthetic``) stands in for TransCG / ClearGrasp / STD where those
+cannot be downloaded. Every sample is generated on the fly, deterministically from
+``(seed, split, index)``:
+
+* **Geometry.** A pinhole camera looks down at a table plane of random tilt, roll and distance;
+  beyond the table's far edge stand a wall and, lower down, the floor. One to six objects rest
+  on the table, close together or touching: primitives (boxes, cylinders, spheres, cones) and,
+  most often, surfaces of revolution from random profiles (:class:`LatheProfile`: bottles, wine
+  glasses, tumblers, flasks, bowls, jars; containers open at the top with thin walls, a rim, an
+  inner wall and bottom), each glass, metal or an opaque distractor. Ground-truth depth is
+  exact: analytic ray casting against every primitive and every cone-frustum piece of a
+  profile, vectorised over the pixels of the object's screen box.
+* **Sensor.** A scene is seen by a stereo pair (D4xx) or, with ``lidar_prob``, a lidar (L515).
+  Raw depth is the ground truth with depth-dependent noise (sigma ~ k z^2), 1 mm quantisation,
+  stereo-occlusion shadows beside foreground edges (stereo only), dropped pixels on depth
+  discontinuities and a few hole blobs. On transparent and specular objects the reading fails
+  in the two ways of the paper's Fig. 1, at per-object rates: it is missing (0; most of the
+  glass for stereo, little for a lidar) or it reads behind the surface, a per-object fraction
+  of the way to the surface behind it along the same ray (table, wall or an opaque object),
+  varied smoothly across the object. The rates follow the real frames'
+  statistics (``scripts/sensor_statistics.py``). With ``gt_from_readings`` the ground truth
+  is built as real datasets build it (ClearPose: the objects rendered over the raw depth): the
+  reading wherever there is one off the transparent / specular objects.
+* **Colour.** Lambert + ambient shading with a random directional light and cast shadows on
+  procedural textures (wood, checker, noise, solid). Transparent objects show the scene behind
+  them refracted (a normal-dependent displacement), tinted, with Fresnel rims and specular
+  highlights; specular objects mirror their surroundings and a room with light panels. A camera
+  response follows (lens blur, exposure, white balance, noise, gamma, JPEG for half of the
+  frames). The colour image therefore carries a real cue of where the objects are and of their
+  shape.
+
+The sample follows :mod:`htmnet.data.sample`; ``mask`` marks the visible transparent and
+specular pixels.
+
+The package, one file per concept: :mod:`~htmnet.data.synthetic.geometry` (exact ray / shape
+intersections, lathe profiles), :mod:`~htmnet.data.synthetic.scene` (objects, scene options,
+sampling), :mod:`~htmnet.data.synthetic.casting` (ray casting a whole scene),
+:mod:`~htmnet.data.synthetic.shading` (materials, textures, light, camera response),
+:mod:`~htmnet.data.synthetic.sensor` (what the depth camera reads) and
+:mod:`~htmnet.data.synthetic.dataset` (the dataset and its DataModule).
+"""
+from htmnet.data.synthetic.dataset import SPLIT_IDS, SyntheticDataModule, SyntheticTabletopDataset, render_sample
+from htmnet.data.synthetic.geometry import LATHE_KINDS, LatheProfile
+from htmnet.data.synthetic.scene import (
+    MATERIALS,
+    SHAPES,
+    TABLE_TEXTURES,
+    SceneOptions,
+    TabletopObject,
+    TabletopScene,
+    sample_scene,
+)
+
+__all__ = [
+    "LATHE_KINDS",
+    "MATERIALS",
+    "SHAPES",
+    "SPLIT_IDS",
+    "TABLE_TEXTURES",
+    "LatheProfile",
+    "SceneOptions",
+    "SyntheticDataModule",
+    "SyntheticTabletopDataset",
+    "TabletopObject",
+    "TabletopScene",
+    "render_sample",
+    "sample_scene",
+]

@@ -1,0 +1,106 @@
+"""Ray casting a whole synthetic scene: camera rays, the table / wall / floor planes, the objects.
+
+:func:`cast_scene` returns the depth, surface ids and normals twice: of the opaque scene
+(background and diffuse objects) and of the full scene (front-most surface, transparent and
+specular objects included). Depth is exact: each object is cast inside its screen box only.
+"""
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from htmnet.data.synthetic.geometry import F32
+from htmnet.data.synthetic.scene import EMPTY, FIRST_OBJECT_ID, FLOOR, TABLE, WALL, TabletopObject, TabletopScene
+
+@lru_cache(maxsize=8)
+def pixel_grid(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    v, u = np.mgrid[0:height, 0:width].astype(F32)
+    u.setflags(write=False)
+    v.setflags(write=False)
+    return u, v
+
+
+def camera_rays(intrinsics: np.ndarray, height: int, width: int) -> np.ndarray:
+    """(3, H, W) ray directions with unit z, so the ray parameter of a hit is its depth."""
+    u, v = pixel_grid(height, width)
+    fx, fy, cx, cy = intrinsics[0, 0], intrinsics[1, 1], intrinsics[0, 2], intrinsics[1, 2]
+    return np.stack([(u - cx) / fx, (v - cy) / fy, np.ones_like(u)])
+
+
+def _cast_background(scene: TabletopScene, rays: np.ndarray):
+    """Nearest of table rectangle, wall and floor: depth (H, W), surface id, table coords a, b."""
+    up, fwd, right, origin = scene.table_up, scene.table_forward, scene.table_right, scene.table_origin
+    up_dot = np.tensordot(up, rays, 1)
+    fwd_dot = np.tensordot(fwd, rays, 1)
+    right_dot = np.tensordot(right, rays, 1)
+    up_o, fwd_o, right_o = float(up @ origin), float(fwd @ origin), float(right @ origin)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_table = np.where(up_dot < 0, up_o / up_dot, np.inf)
+        t_floor = np.where(up_dot < 0, (up_o - scene.floor_drop) / up_dot, np.inf)
+        t_wall = np.where(fwd_dot > 0, (fwd_o + scene.wall_b) / fwd_dot, np.inf)
+    a_lo, a_hi, b_lo, b_hi = scene.table_extent
+    a_table, b_table = t_table * right_dot - right_o, t_table * fwd_dot - fwd_o
+    on_table = (a_table > a_lo) & (a_table < a_hi) & (b_table > b_lo) & (b_table < b_hi)
+    t_table = np.where(on_table, t_table, np.inf)
+    t_wall = np.where(t_wall * up_dot - up_o > -scene.floor_drop, t_wall, np.inf)
+    t_floor = np.where(t_floor * fwd_dot - fwd_o < scene.wall_b, t_floor, np.inf)
+    depth = np.minimum(np.minimum(t_table, t_wall), t_floor)
+    surface = np.full(depth.shape, EMPTY, np.int32)
+    surface[t_floor == depth] = FLOOR
+    surface[t_wall == depth] = WALL
+    surface[t_table == depth] = TABLE
+    surface[~np.isfinite(depth)] = EMPTY
+    finite = np.where(np.isfinite(depth), depth, 0)
+    a = finite * right_dot - right_o
+    b = np.where(surface == WALL, finite * up_dot - up_o, finite * fwd_dot - fwd_o)
+    return depth.astype(F32), surface, a.astype(F32), b.astype(F32)
+
+
+def _screen_box(centre: np.ndarray, radius: float, intrinsics: np.ndarray, height: int, width: int):
+    """Pixel rectangle ``(v0, v1, u0, u1)`` that contains the projection of a sphere."""
+    x, y, z = (float(c) for c in centre)
+    if z - radius <= 1e-3:
+        return 0, height, 0, width
+    fx, fy, cx, cy = intrinsics[0, 0], intrinsics[1, 1], intrinsics[0, 2], intrinsics[1, 2]
+    depths = (z - radius, z + radius)
+    us = [fx * (x + s * radius) / zz + cx for s in (-1, 1) for zz in depths]
+    vs = [fy * (y + s * radius) / zz + cy for s in (-1, 1) for zz in depths]
+    u0, u1 = max(0, math.floor(min(us)) - 1), min(width, math.ceil(max(us)) + 2)
+    v0, v1 = max(0, math.floor(min(vs)) - 1), min(height, math.ceil(max(vs)) + 2)
+    return v0, max(v0, v1), u0, max(u0, u1)
+
+
+def _composite(obj: TabletopObject, object_id: int, rays, depth, ids, normals, intrinsics) -> None:
+    """Ray-cast one object inside its screen box and keep it where it is nearer (in place)."""
+    height, width = depth.shape
+    v0, v1, u0, u1 = _screen_box(*obj.bounding_sphere, intrinsics, height, width)
+    if v1 <= v0 or u1 <= u0:
+        return
+    sub = rays[:, v0:v1, u0:u1].reshape(3, -1)
+    t, normal = obj.intersect(np.zeros((3, 1), F32), sub)
+    t = t.reshape(v1 - v0, u1 - u0)
+    nearer = t < depth[v0:v1, u0:u1]
+    depth[v0:v1, u0:u1][nearer] = t[nearer]
+    ids[v0:v1, u0:u1][nearer] = object_id
+    normals[:, v0:v1, u0:u1][:, nearer] = normal.reshape(3, v1 - v0, u1 - u0)[:, nearer]
+
+
+def cast_scene(scene: TabletopScene, rays: np.ndarray):
+    """Depth, surface ids and normals of the opaque scene (background + diffuse objects) and of
+    the full scene (front-most surface, transparent and specular objects included)."""
+    depth, ids, a, b = _cast_background(scene, rays)
+    up, fwd = scene.table_up, scene.table_forward
+    palette = np.stack([up, -fwd, up, up], axis=1)
+    normals = np.ascontiguousarray(palette[:, ids])
+    for k, obj in enumerate(scene.objects):
+        if obj.material == "diffuse":
+            _composite(obj, FIRST_OBJECT_ID + k, rays, depth, ids, normals, scene.intrinsics)
+    depth_front, ids_front, normals_front = depth.copy(), ids.copy(), normals.copy()
+    for k, obj in enumerate(scene.objects):
+        if obj.material != "diffuse":
+            _composite(obj, FIRST_OBJECT_ID + k, rays, depth_front, ids_front, normals_front, scene.intrinsics)
+    return depth, ids, normals, depth_front, ids_front, normals_front, a, b
+
+

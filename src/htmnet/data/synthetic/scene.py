@@ -1,0 +1,346 @@
+"""What a synthetic scene holds and how one is drawn: objects, scene options, camera, table, light.
+
+:func:`sample_scene` draws a :class:`TabletopScene` from a numpy ``Generator``: a pinhole camera
+looking down at a table of random tilt, roll and distance, a wall and floor beyond it, a
+procedural table texture, a directional light, the sensor kind (stereo pair or lidar) and one
+to six :class:`TabletopObject` resting on visible, free table spots, each glass, metal or an
+opaque distractor. The order of the random draws is part of the dataset's contract: a fixed
+``(seed, split, index)`` gives the same scene.
+"""
+from __future__ import annotations
+
+import colorsys
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from htmnet.core.camera import camera_matrix
+from htmnet.core.errors import UserInputError
+from htmnet.data.synthetic.geometry import F32, LatheProfile, cross, intersect_shape, lathe_profile, unit
+
+SHAPES = ("box", "cylinder", "sphere", "cone", "lathe")
+MATERIALS = ("diffuse", "transparent", "specular")
+TABLE_TEXTURES = ("wood", "checker", "noise", "solid")
+
+TABLE, WALL, FLOOR, EMPTY = 0, 1, 2, 3
+FIRST_OBJECT_ID = 4
+"""Surface ids of the id maps: background planes first, object ``k`` is ``FIRST_OBJECT_ID + k``."""
+
+NOISE_GRID = 64
+
+
+@dataclass(frozen=True)
+class TabletopObject:
+    """One primitive resting on the table, with its material.
+
+    Args:
+        shape: one of :data:`SHAPES`.
+        size: box ``(half_x, half_y, height)``; cylinder and cone ``(radius, height)``;
+            sphere ``(radius,)``; lathe ``(largest radius, height)`` of its ``profile``; metres.
+        origin: (3,) centre of the footprint on the table, camera frame.
+        axes: (3, 3) columns = the object's local x, y, z axes in the camera frame (z = table up).
+        material: one of :data:`MATERIALS`.
+        colour: (3,) albedo (diffuse) or tint (transparent, specular), linear RGB in [0, 1].
+        shininess: Phong exponent of the highlight.
+        distortion: refraction / reflection displacement, as a fraction of the image width.
+        missing_fraction: share of the object's pixels whose raw depth is missing (0); the rest
+            read the surface behind it (only transparent / specular objects).
+        read_through: where such an object has a reading, the fraction of the way from its
+            surface to the surface behind it that the sensor reads (1: the table through the
+            glass; small: a few millimetres to centimetres behind the surface).
+        profile: the :class:`LatheProfile` of a ``lathe``.
+    """
+
+    shape: str
+    size: tuple[float, ...]
+    origin: np.ndarray
+    axes: np.ndarray
+    material: str
+    colour: np.ndarray
+    shininess: float
+    distortion: float
+    missing_fraction: float
+    read_through: float = 1.0
+    profile: LatheProfile | None = None
+
+    @property
+    def footprint_radius(self) -> float:
+        """Radius of the smallest disc on the table around the origin that covers the object."""
+        return math.hypot(self.size[0], self.size[1]) if self.shape == "box" else self.size[0]
+
+    @property
+    def bounding_sphere(self) -> tuple[np.ndarray, float]:
+        """Centre (camera frame) and radius of a sphere enclosing the object."""
+        if self.shape == "sphere":
+            radius = self.size[0]
+            return self.origin + self.axes[:, 2] * radius, radius
+        half_height = self.size[-1] / 2
+        return self.origin + self.axes[:, 2] * half_height, math.hypot(self.footprint_radius, half_height)
+
+    def intersect(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Cast rays ``origins + t * directions`` (camera frame; (3, 1) or (3, N) and (3, N)).
+
+        Returns ``t`` (N,) (inf where the ray misses) and unit normals (3, N) in the camera frame.
+        """
+        o = self.axes.T @ (origins - self.origin[:, None])
+        d = self.axes.T @ directions
+        t, normal = intersect_shape(self.shape, self.size, self.profile, o, d)
+        return t, (self.axes @ normal).astype(F32)
+
+
+@dataclass(frozen=True)
+class SceneOptions:
+    """What :func:`sample_scene` draws from (see ``conf/data/synthetic.yaml``)."""
+
+    min_objects: int = 1
+    max_objects: int = 6
+    transparent_prob: float = 0.5
+    specular_prob: float = 0.2
+    shapes: tuple[str, ...] = SHAPES
+    shape_weights: tuple[float, ...] | None = None
+    camera_distance: tuple[float, float] = (0.55, 1.0)
+    camera_tilt_deg: tuple[float, float] = (10.0, 40.0)
+    depth_noise_mm: tuple[float, float] = (1.0, 2.0)
+    hole_blobs: float = 2.0
+    lidar_prob: float = 0.0
+    gt_from_readings: bool = False
+
+    def __post_init__(self) -> None:
+        where = "SyntheticTabletopDataset / conf/data/synthetic.yaml"
+        if not 0 <= self.min_objects <= self.max_objects:
+            raise UserInputError(
+                f"{where}: need 0 <= min_objects <= max_objects, got {self.min_objects} and "
+                f"{self.max_objects}"
+            )
+        if not (0 <= self.transparent_prob <= 1 and 0 <= self.specular_prob <= 1
+                and self.transparent_prob + self.specular_prob <= 1):
+            raise UserInputError(
+                f"{where}: transparent_prob ({self.transparent_prob}) and specular_prob "
+                f"({self.specular_prob}) must lie in [0, 1] and sum to at most 1"
+            )
+        unknown = [s for s in self.shapes if s not in SHAPES]
+        if unknown or not self.shapes:
+            raise UserInputError(f"{where}: shapes must be a non-empty subset of {SHAPES}, got {self.shapes}")
+        weights = self.shape_weights
+        if weights is not None and (len(weights) != len(self.shapes) or min(weights) < 0 or sum(weights) <= 0):
+            raise UserInputError(
+                f"{where}: shape_weights must give one weight >= 0 per entry of shapes {self.shapes} "
+                f"(not all 0), got {weights}"
+            )
+        if not 0 <= self.lidar_prob <= 1:
+            raise UserInputError(f"{where}: lidar_prob must lie in [0, 1], got {self.lidar_prob}")
+        for key in ("camera_distance", "camera_tilt_deg", "depth_noise_mm"):
+            lo, hi = getattr(self, key)
+            if not 0 <= lo <= hi:
+                raise UserInputError(f"{where}: {key} must be a range [low, high] with 0 <= low <= high")
+        if self.hole_blobs < 0:
+            raise UserInputError(f"{where}: hole_blobs must be >= 0, got {self.hole_blobs}")
+
+
+@dataclass(frozen=True)
+class TabletopScene:
+    """Everything :func:`render_sample` needs; all vectors in the camera frame (x right, y down,
+    z forward, metres).
+
+    The table frame has its origin ``table_origin`` where the optical axis meets the table,
+    ``table_up`` (towards the camera), ``table_forward`` (along the table, away from the camera)
+    and ``table_right``; table coordinates ``(a, b)`` run along right and forward.
+    """
+
+    image_size: tuple[int, int]
+    intrinsics: np.ndarray
+    table_origin: np.ndarray
+    table_up: np.ndarray
+    table_forward: np.ndarray
+    table_right: np.ndarray
+    table_extent: tuple[float, float, float, float]
+    wall_b: float
+    floor_drop: float
+    table_texture: str
+    table_colours: np.ndarray
+    texture_scale: float
+    wall_colour: np.ndarray
+    floor_colour: np.ndarray
+    noise_grids: np.ndarray
+    light_direction: np.ndarray
+    light_colour: np.ndarray
+    room_phase: float
+    ambient: float
+    table_gloss: float
+    objects: tuple[TabletopObject, ...]
+    depth_noise_m: float
+    gt_from_readings: bool
+    sensor: str
+    stereo_baseline_m: float
+    edge_dropout: float
+    hole_blob_count: int
+    image_noise: float
+
+    @property
+    def camera_height(self) -> float:
+        """Distance from the camera centre to the table plane."""
+        return float(-self.table_up @ self.table_origin)
+
+
+def _random_colour(rng: np.random.Generator, saturation: tuple[float, float], value: tuple[float, float]):
+    rgb = colorsys.hsv_to_rgb(rng.uniform(), rng.uniform(*saturation), rng.uniform(*value))
+    return np.array(rgb, F32)
+
+
+def _sample_object(rng, options: SceneOptions, origin, axes, material: str, sensor: str) -> TabletopObject:
+    weights = None if options.shape_weights is None else np.asarray(options.shape_weights, float)
+    shape = options.shapes[rng.choice(len(options.shapes), p=None if weights is None else weights / weights.sum())]
+    profile = None
+    if shape == "lathe":
+        profile = lathe_profile(rng)
+        size = (max(profile.r), profile.height)
+    elif shape == "box":
+        size = (rng.uniform(0.02, 0.07), rng.uniform(0.02, 0.07), rng.uniform(0.04, 0.15))
+    elif shape == "cylinder":
+        size = (rng.uniform(0.025, 0.06), rng.uniform(0.05, 0.16))
+    elif shape == "sphere":
+        size = (rng.uniform(0.03, 0.065),)
+    else:
+        size = (rng.uniform(0.03, 0.07), rng.uniform(0.06, 0.15))
+    # Share of missing readings: a stereo pair (D4xx) loses most of the glass, a lidar (L515)
+    # little of it; where either reads, it reads behind the surface by ``read_through``.
+    lidar = sensor == "lidar"
+    read_through = rng.uniform(0.1, 0.9)
+    if material == "diffuse":
+        colour = _random_colour(rng, (0.3, 0.9), (0.3, 0.95))
+        shininess, distortion, missing = rng.uniform(5, 40), 0.0, 0.0
+    elif material == "transparent":
+        colour = (1.0 - rng.uniform(0.0, 0.25, 3) * rng.uniform()).astype(F32)
+        shininess, distortion = rng.uniform(400, 2000), rng.uniform(0.03, 0.08)
+        missing = rng.uniform(0.0, 0.15) if lidar else rng.uniform(0.1, 0.9)
+    else:
+        metals = np.array([[0.92, 0.92, 0.95], [1.0, 0.8, 0.45], [0.95, 0.62, 0.48]], F32)
+        colour = metals[rng.integers(3)] * rng.uniform(0.75, 1.0)
+        shininess, distortion = rng.uniform(60, 300), rng.uniform(0.04, 0.1)
+        missing = rng.uniform(0.1, 0.6) if lidar else rng.uniform(0.4, 1.0)
+    return TabletopObject(shape, tuple(float(s) for s in size), origin.astype(F32), axes.astype(F32),
+                          material, colour.astype(F32), float(shininess), float(distortion), float(missing),
+                          float(read_through), profile)
+
+
+def _place_objects(rng, options: SceneOptions, image_size, intrinsics, origin, up, forward, right, extent, sensor):
+    """Objects on visible table spots, without overlaps; at least one non-diffuse when any."""
+    count = int(rng.integers(options.min_objects, options.max_objects + 1))
+    diffuse_prob = 1.0 - options.transparent_prob - options.specular_prob
+    materials = list(rng.choice(MATERIALS, size=count,
+                                p=[diffuse_prob, options.transparent_prob, options.specular_prob]))
+    if count and all(m == "diffuse" for m in materials) and diffuse_prob < 1:
+        materials[rng.integers(count)] = "transparent" if options.transparent_prob > 0 else "specular"
+    fx, fy, cx, cy = intrinsics[0, 0], intrinsics[1, 1], intrinsics[0, 2], intrinsics[1, 2]
+    height, width = image_size
+    a_lo, a_hi, b_lo, b_hi = extent
+    placed: list[tuple[float, float, float]] = []
+    objects = []
+    for material in materials:
+        for _ in range(20):
+            u, v = rng.uniform(0.12, 0.88) * width, rng.uniform(0.2, 0.92) * height
+            ray = np.array([(u - cx) / fx, (v - cy) / fy, 1.0], F32)
+            depth = float(up @ origin) / min(float(up @ ray), -1e-6)
+            point = depth * ray - origin
+            a, b = float(right @ point), float(forward @ point)
+            yaw = rng.uniform(0, 2 * math.pi)
+            x_axis = math.cos(yaw) * right + math.sin(yaw) * forward
+            axes = np.stack([x_axis, cross(up, x_axis), up], axis=1)
+            candidate = _sample_object(rng, options, origin + a * right + b * forward, axes, material, sensor)
+            r = candidate.footprint_radius
+            inside = a_lo + r < a < a_hi - r and b_lo + r < b < b_hi - r
+            free = all(math.hypot(a - pa, b - pb) > r + pr + 0.002 for pa, pb, pr in placed)
+            if inside and free:
+                placed.append((a, b, r))
+                objects.append(candidate)
+                break
+    return tuple(objects)
+
+
+def sample_scene(rng: np.random.Generator, image_size: tuple[int, int], options: SceneOptions) -> TabletopScene:
+    """Draw camera, table, background, light, objects and sensor parameters."""
+    height, width = image_size
+    fx = width * rng.uniform(0.9, 1.1)
+    fy = fx * rng.uniform(0.98, 1.02)
+    cx = width / 2 + rng.uniform(-0.02, 0.02) * width
+    cy = height / 2 + rng.uniform(-0.02, 0.02) * height
+    intrinsics = camera_matrix(fx, fy, cx, cy).astype(F32)
+
+    tilt = math.radians(rng.uniform(*options.camera_tilt_deg))
+    roll = math.radians(rng.uniform(-8, 8))
+    roll_matrix = np.array([[math.cos(roll), -math.sin(roll), 0], [math.sin(roll), math.cos(roll), 0], [0, 0, 1]])
+    up = unit(roll_matrix @ [0.0, -math.sin(tilt), -math.cos(tilt)])
+    forward = unit(roll_matrix @ [0.0, -math.cos(tilt), math.sin(tilt)])
+    right = unit(roll_matrix @ [1.0, 0.0, 0.0])
+    origin = np.array([0.0, 0.0, rng.uniform(*options.camera_distance)], F32)
+    extent = (-rng.uniform(0.35, 1.0), rng.uniform(0.35, 1.0), -2.0, rng.uniform(0.2, 0.9))
+
+    texture = TABLE_TEXTURES[rng.integers(len(TABLE_TEXTURES))]
+    if texture == "wood":
+        dark = np.array(colorsys.hsv_to_rgb(rng.uniform(0.04, 0.1), rng.uniform(0.5, 0.85), rng.uniform(0.2, 0.5)))
+        table_colours = np.stack([dark, np.clip(dark * rng.uniform(1.4, 2.0), 0, 1)])
+    else:
+        table_colours = np.stack([_random_colour(rng, (0.0, 0.7), (0.2, 0.9)) for _ in range(2)])
+
+    elevation = math.radians(rng.uniform(35, 75))
+    azimuth = rng.uniform(0, 2 * math.pi)
+    light = unit(math.cos(elevation) * (math.cos(azimuth) * right + math.sin(azimuth) * forward)
+                  + math.sin(elevation) * up)
+    warmth = rng.uniform(-0.08, 0.08)
+    light_colour = np.array([1 + warmth, 1.0, 1 - warmth], F32) * rng.uniform(0.75, 1.0)
+
+    sensor = "lidar" if rng.random() < options.lidar_prob else "stereo"
+    objects = _place_objects(rng, options, image_size, intrinsics, origin, up, forward, right, extent, sensor)
+    return TabletopScene(
+        image_size=(int(height), int(width)),
+        intrinsics=intrinsics,
+        table_origin=origin,
+        table_up=up,
+        table_forward=forward,
+        table_right=right,
+        table_extent=tuple(float(e) for e in extent),
+        wall_b=float(extent[3] + rng.uniform(0.02, 1.8)),
+        floor_drop=float(rng.uniform(0.45, 0.8)),
+        table_texture=texture,
+        table_colours=table_colours.astype(F32),
+        texture_scale=float(rng.uniform(0.03, 0.12)),
+        wall_colour=_random_colour(rng, (0.0, 0.3), (0.6, 0.95)),
+        floor_colour=_random_colour(rng, (0.1, 0.5), (0.15, 0.5)),
+        noise_grids=rng.random((3, NOISE_GRID, NOISE_GRID), dtype=F32),
+        light_direction=light,
+        light_colour=light_colour,
+        room_phase=float(azimuth),
+        ambient=float(rng.uniform(0.15, 0.4)),
+        table_gloss=float(rng.uniform(0.0, 0.25)),
+        objects=objects,
+        depth_noise_m=float(rng.uniform(*options.depth_noise_mm) * 1e-3),
+        gt_from_readings=options.gt_from_readings,
+        sensor=sensor,
+        stereo_baseline_m=float(rng.uniform(0.035, 0.055)),
+        edge_dropout=float(rng.uniform(0.0, 0.15 if sensor == "lidar" else 0.35)),
+        hole_blob_count=int(rng.poisson(options.hole_blobs)),
+        image_noise=float(rng.uniform(0.004, 0.02)),
+    )
+
+
+def object_table(objects: Sequence[TabletopObject]):
+    """Per-id lookup arrays (background ids first) of material parameters."""
+    pad = FIRST_OBJECT_ID
+    colour = np.ones((3, pad + len(objects)), F32)
+    shininess = np.ones(pad + len(objects), F32)
+    distortion = np.zeros(pad + len(objects), F32)
+    missing = np.zeros(pad + len(objects), F32)
+    read_through = np.ones(pad + len(objects), F32)
+    material = np.zeros(pad + len(objects), np.int32)
+    for k, obj in enumerate(objects):
+        colour[:, pad + k] = obj.colour
+        shininess[pad + k] = obj.shininess
+        distortion[pad + k] = obj.distortion
+        missing[pad + k] = obj.missing_fraction
+        read_through[pad + k] = obj.read_through
+        material[pad + k] = MATERIALS.index(obj.material)
+    return colour, shininess, distortion, missing, material, read_through
+
+

@@ -1,0 +1,90 @@
+"""What the depth camera of a synthetic scene reads: a stereo pair (D4xx) or a lidar (L515).
+
+Raw depth is the ground truth with depth-dependent noise (sigma ~ k z^2), 1 mm quantisation,
+stereo-occlusion shadows beside foreground edges (stereo only), dropped pixels on depth
+discontinuities, a few hole blobs and far-range speckle. On transparent and specular objects
+the reading fails in the two ways of the paper's Fig. 1, at per-object rates: it is missing,
+or it reads behind the surface, a fraction of the way to the surface behind it along the same
+ray. With ``gt_from_readings`` the ground truth is built as ClearPose builds it: the reading
+wherever there is one off the transparent / specular objects.
+"""
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from htmnet.data.synthetic.geometry import F32
+from htmnet.data.synthetic.scene import TabletopScene, object_table
+
+_DEPTH_QUANTUM_M = 1e-3
+
+
+def sensor_depth(scene: TabletopScene, geometry, depth_min: float, depth_max: float,
+                 rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ground truth, raw reading and object mask, each (H, W)."""
+    height, width = scene.image_size
+    depth_opaque, _, _, depth_front, ids_front, _, _, _ = geometry
+    _, _, _, missing_of, _, read_through_of = object_table(scene.objects)
+
+    def in_range(d):
+        return np.where(np.isfinite(d) & (d >= depth_min) & (d <= depth_max), d, 0).astype(F32)
+
+    gt = in_range(depth_front)
+    mask = depth_front < depth_opaque
+
+    # What the sensor reads through glass and mirrors: a point between the surface and the one
+    # behind it, at the object's read-through fraction, varied smoothly across the object
+    # (nothing where nothing lies behind).
+    through = cv2.resize(rng.random((max(2, height // 16), max(2, width // 16)), dtype=F32),
+                         (width, height), interpolation=cv2.INTER_CUBIC)
+    fraction = np.clip(read_through_of[ids_front] * (0.6 + 0.8 * through), 0, 1)
+    behind = np.where(np.isfinite(depth_opaque), depth_opaque, np.inf)
+    sensed = np.where(mask, depth_front + fraction * (behind - depth_front), depth_front)
+    sensed = np.where(np.isfinite(sensed), sensed, 0).astype(F32)
+    noisy = sensed + scene.depth_noise_m * sensed ** 2 * rng.standard_normal(sensed.shape, F32)
+    raw = np.round(noisy / _DEPTH_QUANTUM_M) * _DEPTH_QUANTUM_M
+    holes = np.zeros((height, width), bool)
+
+    # Missing patches on transparent / specular objects (smooth field against the object's share).
+    patch_field = cv2.resize(rng.random((max(2, height // 12), max(2, width // 12)), dtype=F32),
+                             (width, height), interpolation=cv2.INTER_CUBIC)
+    holes |= mask & (patch_field < missing_of[ids_front])
+
+    # Stereo occlusion (stereo sensors only): pixel x is hidden from the second view when a
+    # pixel x + k to its right has a disparity larger by >= k. Step edges do that, so the
+    # largest step bounds k (a surface whose disparity climbs >= 1 px per px, seen at grazing
+    # angles, is left out).
+    fx = float(scene.intrinsics[0, 0])
+    disparity = np.where(sensed > 0, fx * scene.stereo_baseline_m / np.maximum(sensed, 1e-3), 0)
+    largest_step = float(np.diff(disparity, axis=1).max())
+    span = int(min(max(1, math.ceil(largest_step) + 1), max(2, width // 24))) if scene.sensor == "stereo" else 0
+    for k in range(1, span + 1):
+        holes[:, :-k] |= disparity[:, k:] - disparity[:, :-k] >= k
+
+    # Dropped pixels on depth discontinuities (including object outlines).
+    jump_v = np.abs(np.diff(gt, axis=0)) > 0.03 * np.maximum(gt[1:], gt[:-1])
+    jump_u = np.abs(np.diff(gt, axis=1)) > 0.03 * np.maximum(gt[:, 1:], gt[:, :-1])
+    edges = np.zeros((height, width), np.uint8)
+    edges[1:] |= jump_v
+    edges[:, 1:] |= jump_u
+    edges = cv2.dilate(edges, np.ones((3, 3), np.uint8)).astype(bool)
+    holes |= edges & (rng.random((height, width), dtype=F32) < scene.edge_dropout)
+
+    # A few blobs and far-range speckle.
+    blobs = np.zeros((height, width), np.uint8)
+    for _ in range(scene.hole_blob_count):
+        centre = (int(rng.integers(width)), int(rng.integers(height)))
+        axes = (max(1, int(rng.uniform(0.005, 0.03) * width)), max(1, int(rng.uniform(0.005, 0.03) * width)))
+        cv2.ellipse(blobs, centre, axes, rng.uniform(0, 180), 0, 360, 1, -1)
+    speckle = cv2.resize(rng.random((max(2, height // 4), max(2, width // 4)), dtype=F32),
+                         (width, height), interpolation=cv2.INTER_LINEAR)
+    holes |= blobs.astype(bool) | (speckle < 0.35 * np.clip((sensed - 1.0) / 0.6, 0, 1))
+
+    raw = in_range(np.where(holes, 0, raw))
+    if scene.gt_from_readings:  # as ClearPose's depth_true: the objects rendered over the reading
+        gt = np.where(~mask & (raw > 0), raw, gt)
+    return gt, raw, mask
+
+

@@ -1,0 +1,225 @@
+"""Colour of a synthetic scene: table textures, light and shadows, glass and metal, camera response.
+
+Lambert + ambient shading with a Blinn-Phong highlight, a directional light and cast shadows,
+on procedural table textures (wood, checker, noise, solid). Transparent objects show the scene
+behind them refracted (a normal-dependent displacement), tinted, with Fresnel rims and
+specular highlights; specular objects mirror their surroundings and a room with light panels.
+A camera response (lens blur, exposure, white balance, noise, gamma, JPEG) ends the image.
+"""
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from htmnet.data.synthetic.casting import pixel_grid
+from htmnet.data.synthetic.geometry import F32, cross, unit
+from htmnet.data.synthetic.scene import (
+    EMPTY, FIRST_OBJECT_ID, FLOOR, MATERIALS, NOISE_GRID, TABLE, WALL, TabletopScene, object_table,
+)
+
+_SHADOW_OFFSET_M = 2e-3
+
+
+def _noise(grid: np.ndarray, x: np.ndarray, y: np.ndarray, smooth: bool = True) -> np.ndarray:
+    """Value noise in [0, 1] sampled at grid-cell coordinates ``(x, y)`` (finite), tiling.
+
+    ``smooth`` interpolates bicubically; otherwise bilinearly (cheaper, for fine detail).
+    """
+    period = F32(NOISE_GRID)
+    x = x - np.floor(x / period) * period
+    y = y - np.floor(y / period) * period
+    interpolation = cv2.INTER_CUBIC if smooth else cv2.INTER_LINEAR
+    return cv2.remap(grid, x, y, interpolation, borderMode=cv2.BORDER_WRAP)
+
+
+def _mix(c0: np.ndarray, c1: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """(3,) colours blended by an (H, W) weight -> (3, H, W)."""
+    return c0[:, None, None] + (c1 - c0)[:, None, None] * weight[None]
+
+
+def _table_albedo(scene: TabletopScene, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    s = scene.texture_scale
+    c0, c1 = scene.table_colours
+    grids = scene.noise_grids
+    coarse = _noise(grids[0], a / s, b / s)
+    fine = _noise(grids[1], a / (0.15 * s), b / (0.15 * s), smooth=False)
+    if scene.table_texture == "wood":
+        # Planks along a: growth rings across b bent by noise stretched along a, fine grain,
+        # dark seams between planks.
+        bend = _noise(grids[2], a / (6 * s), b / (1.5 * s))
+        rings = 0.5 + 0.5 * np.sin(2 * math.pi * (b / (0.35 * s) + 1.2 * bend))
+        plank = b / (2.5 * s)
+        seam = np.clip(np.abs(plank - np.round(plank)) * 40, 0, 1)
+        return _mix(c0, c1, (0.55 * rings ** 2 + 0.45 * fine) * (0.4 + 0.6 * seam))
+    if scene.table_texture == "checker":
+        parity = (np.floor(a / (2 * s)) + np.floor(b / (2 * s))) % 2
+        return _mix(c0, c1, parity) * (0.92 + 0.16 * fine)[None]
+    if scene.table_texture == "noise":
+        return _mix(c0, c1, np.clip(1.6 * (0.7 * coarse + 0.3 * fine) - 0.3, 0, 1))
+    return c0[:, None, None] * (0.94 + 0.12 * (0.5 * coarse + 0.5 * fine))[None]
+
+
+def _shadow_factor(scene: TabletopScene, rays: np.ndarray, depth: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """(H, W) light visibility of the surface points ``depth * rays``: 1 lit, lower behind objects.
+
+    Each object is first tested against the light-direction cylinder around its bounding sphere,
+    then the candidate shadow rays are cast exactly. Glass blocks a fraction of the light only.
+    """
+    light = scene.light_direction
+    e1 = unit(cross(light, (0.0, 0.0, 1.0) if abs(light[2]) < 0.9 else (1.0, 0.0, 0.0)))
+    e2 = cross(light, e1)
+    p1, p2 = depth * np.tensordot(e1, rays, 1), depth * np.tensordot(e2, rays, 1)
+    along = depth * np.tensordot(light, rays, 1)
+    visibility = np.ones(depth.shape, F32)
+    for obj in scene.objects:
+        centre, radius = obj.bounding_sphere
+        candidates = valid & ((p1 - e1 @ centre) ** 2 + (p2 - e2 @ centre) ** 2 < radius ** 2) \
+            & (along < light @ centre + radius)
+        if not candidates.any():
+            continue
+        origins = rays[:, candidates] * depth[candidates] + _SHADOW_OFFSET_M * light[:, None]
+        t, _ = obj.intersect(origins, np.broadcast_to(light[:, None], origins.shape))
+        opacity = {"diffuse": 1.0, "specular": 1.0, "transparent": 0.3}[obj.material]
+        visibility[candidates] *= np.where(np.isfinite(t), 1.0 - opacity, 1.0).astype(F32)
+    return cv2.GaussianBlur(visibility, (3, 3), 0.8)
+
+
+def _environment(scene: TabletopScene, reflected: np.ndarray) -> np.ndarray:
+    """(3, M) radiance of the room seen along reflected directions (3, M).
+
+    A ceiling with bright light panels above, dim walls around the horizon, the table below:
+    the bands and panels that make curved mirrors and glass rims look like what they are.
+    """
+    elevation = scene.table_up @ reflected
+    azimuth = np.arctan2(scene.table_forward @ reflected, scene.table_right @ reflected)
+    panels = 0.55 + 0.45 * (np.sin(2 * azimuth + scene.room_phase) > 0.2)
+    ceiling = np.clip((elevation - 0.15) / 0.25, 0, 1)
+    below = np.clip(-elevation / 0.25, 0, 1)
+    walls = 1 - ceiling - below
+    sky = np.array([0.97, 0.97, 1.0], F32)[:, None]
+    table_mean = scene.table_colours.mean(axis=0)[:, None]
+    return sky * (ceiling * panels) + 0.35 * scene.wall_colour[:, None] * walls + 0.8 * table_mean * below
+
+
+def _highlight(scene: TabletopScene, reflected: np.ndarray, shininess: np.ndarray) -> np.ndarray:
+    """(3, M) Phong highlight of the light along reflected directions."""
+    cos = np.clip(scene.light_direction @ reflected, 0, 1)
+    return scene.light_colour[:, None] * (cos ** shininess)[None]
+
+
+def _remap(plane: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return cv2.remap(plane, u.astype(F32), v.astype(F32), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+
+
+def shade(scene: TabletopScene, rays, geometry, rng: np.random.Generator) -> np.ndarray:
+    """(3, H, W) colour image in [0, 1]."""
+    height, width = scene.image_size
+    depth_opaque, ids_opaque, normals_opaque, depth_front, ids_front, normals_front, a, b = geometry
+
+    albedo = _table_albedo(scene, a, b)
+    gloss = np.full((height, width), scene.table_gloss, F32)
+    shininess = np.full((height, width), 30.0, F32)
+    if (ids_opaque != TABLE).any():
+        wall_noise = _noise(scene.noise_grids[2], a / 0.2, b / 0.2, smooth=False)
+        wall, floor = ids_opaque == WALL, ids_opaque == FLOOR
+        albedo[:, wall] = _mix(scene.wall_colour * 0.95, scene.wall_colour * 1.05, wall_noise)[:, wall]
+        albedo[:, floor] = _mix(scene.floor_colour * 0.7, scene.floor_colour, wall_noise)[:, floor]
+        albedo[:, ids_opaque == EMPTY] = 0
+        gloss[wall | floor] = 0
+    for k, obj in enumerate(scene.objects):
+        if obj.material == "diffuse":
+            on_object = ids_opaque == FIRST_OBJECT_ID + k
+            albedo[:, on_object] = obj.colour[:, None]
+            gloss[on_object] = 0.25
+            shininess[on_object] = obj.shininess
+
+    valid = np.isfinite(depth_opaque)
+    visibility = _shadow_factor(scene, rays, np.where(valid, depth_opaque, 0), valid)
+    light = scene.light_direction
+    cos_light = np.tensordot(light, normals_opaque, 1)
+    view = rays * (-1 / np.sqrt(rays[0] * rays[0] + rays[1] * rays[1] + 1))[None]
+    # Blinn-Phong: n.h with h = (l + v) / |l + v|, |l + v| = sqrt(2 + 2 l.v).
+    cos_half = (cos_light + (normals_opaque * view).sum(axis=0)) / np.sqrt(2 + 2 * np.tensordot(light, view, 1))
+    spec = gloss * np.exp(shininess * np.log(np.clip(cos_half, F32(1e-6), 1))) * visibility
+    shading = scene.ambient + (1 - scene.ambient) * np.clip(cos_light, 0, 1) * visibility
+    image = albedo
+    image *= shading[None]
+    image += spec[None]
+    image *= scene.light_colour[:, None, None]
+
+    front = depth_front < depth_opaque
+    if front.any():
+        _shade_see_through(scene, image, front, ids_front, normals_front, view)
+    return _camera_response(image, scene.image_noise, rng)
+
+
+def _camera_response(image: np.ndarray, image_noise: float, rng: np.random.Generator) -> np.ndarray:
+    """What a colour camera makes of linear radiance (3, H, W): lens blur, exposure and white
+    balance, sensor noise, a gamma curve (sRGB-like, the real frames' brightness) and, for half
+    of the frames, JPEG compression."""
+    sigma = rng.uniform(0.4, 1.2)
+    for channel in image:
+        cv2.GaussianBlur(channel, (5, 5), sigma, dst=channel)
+    image *= (rng.uniform(0.55, 1.15) * rng.uniform(0.92, 1.08, (3, 1, 1))).astype(F32)
+    noise = rng.random(image.shape, F32)
+    noise -= F32(0.5)
+    noise *= F32(image_noise * math.sqrt(12))
+    image += noise
+    np.clip(image, 0, 1, out=image)
+    image **= F32(1 / rng.uniform(1.6, 2.4))
+    if rng.random() < 0.5:
+        bgr = (image[::-1].transpose(1, 2, 0) * 255).round().astype(np.uint8)
+        encoded = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(rng.integers(40, 96))])[1]
+        image = cv2.imdecode(encoded, cv2.IMREAD_COLOR)[..., ::-1].transpose(2, 0, 1).astype(F32) / F32(255)
+    return np.ascontiguousarray(image)
+
+
+def _shade_see_through(scene: TabletopScene, image, front, ids_front, normals_front, view) -> None:
+    """Transparent pixels refract and tint the scene behind them, with Fresnel rims and
+    highlights; specular pixels mirror their surroundings. Writes into ``image`` (3, H, W)."""
+    colour_of, shininess_of, distortion_of, _, material_of, _ = object_table(scene.objects)
+    rows, cols = np.flatnonzero(front.any(axis=1)), np.flatnonzero(front.any(axis=0))
+    box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+    inside = front[box]
+    ids = ids_front[box][inside]
+    normal = normals_front[(slice(None), *box)][:, inside]
+    to_camera = view[(slice(None), *box)][:, inside]
+    cos_view = np.clip((normal * to_camera).sum(axis=0), 0, 1)
+    reflected = 2 * cos_view * normal - to_camera
+    transparent = material_of[ids] == MATERIALS.index("transparent")
+
+    # Glass bends the view towards the centre (a thick lens); a mirror shows what lies outside.
+    shift = distortion_of[ids] * F32(scene.image_size[1]) * np.where(transparent, F32(-1), F32(1))
+    u, v = pixel_grid(*scene.image_size)
+    map_u, map_v = u[box].copy(), v[box].copy()
+    map_u[inside] += shift * normal[0]
+    map_v[inside] += shift * normal[1]
+    behind = np.stack([_remap(channel, map_u, map_v)[inside] for channel in image])
+
+    environment = _environment(scene, reflected)
+    highlight = _highlight(scene, reflected, shininess_of[ids])
+    tint = colour_of[:, ids]
+    grazing = 1 - cos_view
+    fresnel = 0.05 + 0.95 * grazing ** 5
+    rim_dark = 1 - 0.6 * np.clip(grazing / 0.7, 0, 1) ** 3
+    crease = _creases(ids_front[box], normals_front[(slice(None), *box)])[inside]
+    glass = ((1 - fresnel) * tint * behind * rim_dark + fresnel * environment) * (1 - 0.4 * crease) + 1.2 * highlight
+    metal = tint * (0.35 * behind + 0.65 * environment) + 1.5 * highlight
+    image[(slice(None), *box)][:, inside] = np.where(transparent[None], glass, metal)
+
+
+def _creases(ids: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """(h, w) bool: pixels next to an outline (id change) or a crease (normal jump); glass
+    edges refract light away and read darker."""
+    edge = np.zeros(ids.shape, bool)
+    for axis in (0, 1):
+        jump = (np.diff(ids, axis=axis) != 0) | (np.abs(np.diff(normals, axis=axis + 1)).sum(axis=0) > 0.3)
+        lead = (slice(None, -1), slice(None)) if axis == 0 else (slice(None), slice(None, -1))
+        trail = (slice(1, None), slice(None)) if axis == 0 else (slice(None), slice(1, None))
+        edge[lead] |= jump
+        edge[trail] |= jump
+    return edge
+
+

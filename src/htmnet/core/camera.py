@@ -1,4 +1,9 @@
-"""Camera intrinsics for back-projecting a depth map: parsing and rescaling.
+"""Camera matrices: building, rescaling and parsing the pinhole intrinsics ``K``.
+
+Every 3x3 camera matrix of htmnet is built here (:func:`camera_matrix`,
+:func:`intrinsics_from_fov`), rescaled here (:func:`scale_intrinsics`) and read from a camera
+file here (:func:`read_camera_yaml`, :func:`read_camera_npy`); the dataset loaders read their own
+metadata and call these.
 
 Three forms are accepted (:func:`parse_intrinsics`):
 
@@ -17,15 +22,14 @@ a sign that they belong to a larger image.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+import yaml
 
-from htmnet.data.cleargrasp import read_camera_yaml
-from htmnet.data.io import CorruptFileError
-from htmnet.data.transforms import scale_intrinsics
-from htmnet.core.errors import UserInputError
+from htmnet.core.errors import CorruptFileError, UserInputError
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,6 +65,56 @@ def camera_matrix(fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
     return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]], dtype=np.float64)
 
 
+def intrinsics_from_fov(fov_x: float, fov_y: float, width: int, height: int) -> np.ndarray:
+    """Camera matrix of a ``width x height`` image with fields of view ``fov_x``, ``fov_y`` (radians).
+
+    ``fx = (W/2) / tan(fov_x/2)``, ``fy = (H/2) / tan(fov_y/2)``, ``cx = W/2``, ``cy = H/2``.
+    """
+    return camera_matrix((width / 2) / math.tan(fov_x / 2), (height / 2) / math.tan(fov_y / 2), width / 2, height / 2)
+
+
+def scale_intrinsics(intrinsics: np.ndarray, from_hw: Sequence[int], to_hw: Sequence[int]) -> np.ndarray:
+    """Camera matrix of an image resized from ``from_hw`` to ``to_hw`` (both ``(H, W)``).
+
+    fx and cx scale by ``W' / W``, fy and cy by ``H' / H``; the result is float64.
+    """
+    intrinsics = np.asarray(intrinsics, dtype=np.float64)
+    if intrinsics.shape != (3, 3):
+        raise UserInputError(f"intrinsics must be a 3x3 matrix, got shape {intrinsics.shape}")
+    scaled = intrinsics.copy()
+    scaled[0, [0, 2]] *= to_hw[1] / from_hw[1]
+    scaled[1, [1, 2]] *= to_hw[0] / from_hw[0]
+    return scaled
+
+
+def read_camera_yaml(path: Path) -> tuple[np.ndarray, tuple[int, int]]:
+    """Camera matrix and its ``(H, W)`` from a ClearGrasp-style ``camera_intrinsics.yaml``
+    (keys ``fx``, ``fy``, ``cx``, ``cy``, ``xres``, ``yres``)."""
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: file not found (every real ClearGrasp camera folder has one)")
+    try:
+        values = yaml.safe_load(path.read_text(encoding="utf-8"))
+        fx, fy, cx, cy = (float(values[key]) for key in ("fx", "fy", "cx", "cy"))
+        hw = (int(values["yres"]), int(values["xres"]))
+    except (yaml.YAMLError, KeyError, TypeError, ValueError) as error:
+        raise CorruptFileError(path, f"expected fx, fy, cx, cy, xres, yres ({error!r})") from error
+    return camera_matrix(fx, fy, cx, cy), hw
+
+
+def read_camera_npy(path: Path) -> np.ndarray:
+    """A 3x3 pinhole camera matrix ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` from a ``.npy`` file, float64."""
+    try:
+        matrix = np.load(path, allow_pickle=False)
+    except (ValueError, OSError, EOFError) as error:
+        raise CorruptFileError(path, f"cannot read .npy ({error})") from error
+    if matrix.shape != (3, 3) or not np.issubdtype(matrix.dtype, np.number):
+        raise CorruptFileError(path, f"expected a numeric 3x3 camera matrix, found {matrix.dtype} {matrix.shape}")
+    matrix = matrix.astype(np.float64)
+    if not np.allclose(matrix[2], [0.0, 0.0, 1.0]) or matrix[0, 1] != 0 or matrix[1, 0] != 0:
+        raise CorruptFileError(path, f"not a pinhole camera matrix [[fx,0,cx],[0,fy,cy],[0,0,1]]: {matrix.tolist()}")
+    return matrix
+
+
 def _checked(matrix: np.ndarray, source: str) -> np.ndarray:
     if not np.isfinite(matrix).all() or matrix[0, 0] <= 0 or matrix[1, 1] <= 0:
         raise UserInputError(f"intrinsics {source}: fx and fy must be positive and all values finite, got {matrix.tolist()}")
@@ -78,19 +132,6 @@ def _from_numbers(values: Sequence, source: str) -> np.ndarray:
             "a camera_intrinsics.yaml or a 3x3 .npy"
         )
     return camera_matrix(*numbers)
-
-
-def _from_npy(path: Path) -> np.ndarray:
-    try:
-        matrix = np.load(path, allow_pickle=False)
-    except (ValueError, OSError, EOFError) as error:
-        raise CorruptFileError(path, f"cannot read .npy ({error})") from error
-    if matrix.shape != (3, 3) or not np.issubdtype(matrix.dtype, np.number):
-        raise CorruptFileError(path, f"expected a numeric 3x3 camera matrix, found {matrix.dtype} {matrix.shape}")
-    matrix = matrix.astype(np.float64)
-    if not np.allclose(matrix[2], [0.0, 0.0, 1.0]) or matrix[0, 1] != 0 or matrix[1, 0] != 0:
-        raise CorruptFileError(path, f"not a pinhole camera matrix [[fx,0,cx],[0,fy,cy],[0,0,1]]: {matrix.tolist()}")
-    return matrix
 
 
 def parse_intrinsics(spec: str | Path | Sequence[float], size_hw: Sequence[int] | None = None) -> CameraIntrinsics:
@@ -112,7 +153,7 @@ def parse_intrinsics(spec: str | Path | Sequence[float], size_hw: Sequence[int] 
         if not path.is_file():
             raise FileNotFoundError(f"{path}: intrinsics file not found")
         if path.suffix.lower() == ".npy":
-            matrix = _from_npy(path)
+            matrix = read_camera_npy(path)
         else:
             matrix, stated_size = read_camera_yaml(path)
         source = str(path)

@@ -24,7 +24,8 @@ import torch
 from htmnet.data.cleargrasp import ClearGraspDataset
 from htmnet.data.std import STDDataset
 from htmnet.data.transcg import TransCGDataset
-from htmnet.data.transforms import Augmentation, FrameDataset, transcg_augmentation
+from htmnet.data.real import FrameDataset
+from htmnet.data.transforms import Augmentation, transcg_augmentation
 from tests.helpers.fixtures import write_std, write_transcg
 
 REPO_ROOT = Path(__file__).resolve().parents[1]

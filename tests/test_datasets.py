@@ -33,15 +33,16 @@ from htmnet.data.io import (
 from htmnet.data.sample import SAMPLE_KEYS
 from htmnet.data.std import STDDataModule, STDDataset, parse_meta
 from htmnet.data.transcg import TransCGDataModule, TransCGDataset
+from htmnet.core.camera import scale_intrinsics
 from htmnet.data.transforms import (
     Frame,
     GaussianNoiseOrMotionBlur,
     HLSColourJitter,
     RandomFlip,
     make_sample,
-    scale_intrinsics,
     transcg_augmentation,
 )
+from htmnet.infer.completer import DepthCompleter
 
 SIZE = (240, 320)
 
@@ -293,6 +294,29 @@ def test_cleargrasp_real_val_matches_direct_reads(cleargrasp_sample):
     assert (sample["depth_gt"][0].numpy()[np.isnan(nan_frame)] == 0).all()
     assert not sample["loss_mask"][0].numpy()[np.isnan(nan_frame)].any()
     assert 0.42 < sample["depth_gt"][sample["depth_gt"] > 0].min() and sample["depth_gt"].max() < 0.95
+
+
+def test_training_sample_and_inference_see_identical_network_inputs(cleargrasp_sample):
+    """One preprocessing: a real frame read by the loader and the same files given to a trained
+    model reach the network as the same tensors, bit for bit (resize, range clip, mask)."""
+    depth_min, depth_max = 0.5, 0.9
+    sample = ClearGraspDataset(cleargrasp_sample, "real-val", image_size=SIZE, depth_min=depth_min,
+                               depth_max=depth_max)[0]
+    completer = DepthCompleter(torch.nn.Identity(), SIZE, depth_min, depth_max, aspect="stretch")
+    folder = cleargrasp_sample / "real-val" / "d435"
+    rgb, depth, mask = completer.check_frame(
+        read_rgb(folder / "000000080-transparent-rgb-img.jpg"),
+        read_exr_depth(folder / "000000080-transparent-depth-img.exr"),
+        read_mask(folder / "000000080-mask.png"),
+    )
+    rgb_t, depth_t, mask_t = completer.network_inputs([rgb], [depth], [mask])
+    assert rgb_t.shape == (1, 3, *SIZE) and depth_t.dtype == torch.float32 and mask_t.dtype == torch.bool
+    assert torch.equal(rgb_t[0], sample["rgb"])
+    assert torch.equal(depth_t[0], sample["depth"])
+    assert torch.equal(mask_t[0], sample["mask"])
+    readings = depth_t[depth_t > 0]
+    assert 1_000 < readings.numel() < depth_t.numel() and depth_min <= readings.min() <= readings.max() <= depth_max
+    assert 0 < mask_t.sum() < mask_t.numel()
 
 
 def test_cleargrasp_range_zeroes_far_depth(cleargrasp_sample):

@@ -6,7 +6,8 @@ import pytest
 import torch
 from torch import nn
 
-from htmnet.infer.completer import DepthCompleter, working_size
+from htmnet.data.preprocess import working_size
+from htmnet.infer.completer import DepthCompleter
 from htmnet.models.sensor_merge import SensorMergeNet, fill_holes, median_valid_depth
 
 

@@ -27,25 +27,16 @@ EXR holes are 0 or NaN; both become invalid.
 """
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
-from htmnet.data.datamodule import DepthDataModule, Stage
-from htmnet.data.io import (
-    CorruptFileError,
-    DatasetLayout,
-    read_exr_depth,
-    read_json,
-    read_mask,
-    read_rgb,
-)
-from htmnet.data.transforms import Augmentation, FrameDataset, transcg_augmentation
-from htmnet.core.errors import UserInputError
+from htmnet.core.camera import intrinsics_from_fov, read_camera_yaml
+from htmnet.data.io import CorruptFileError, DatasetLayout, read_exr_depth, read_json, read_mask, read_rgb
+from htmnet.data.real import FrameDataset, RealDataModule
+from htmnet.data.transforms import Augmentation
 
 SOURCE = "the ClearGrasp project page, sites.google.com/view/cleargrasp (Sajjan et al. 2020, 'ClearGrasp')"
 EXPECTED = (
@@ -75,12 +66,6 @@ class ClearGraspFrame:
 LAYOUT = DatasetLayout("ClearGrasp", EXPECTED, SOURCE)
 
 
-def check_root(root: str | Path) -> Path:
-    """``root`` as a Path if it is an existing directory, else a layout error."""
-    root = LAYOUT.existing_root(root)
-    return root
-
-
 def split_folder(root: Path, split: str) -> Path:
     """The folder of ``split`` under ``root``, wherever in the accepted layouts it is."""
     if split == "train":
@@ -96,19 +81,6 @@ def split_folder(root: Path, split: str) -> Path:
     raise LAYOUT.error(root, f"no {split}/ folder in {TEST_VAL_FOLDER}/ or in the root itself")
 
 
-def read_camera_yaml(path: Path) -> tuple[np.ndarray, tuple[int, int]]:
-    """Camera matrix and its ``(H, W)`` from a ClearGrasp ``camera_intrinsics.yaml``."""
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: file not found (every real ClearGrasp camera folder has one)")
-    try:
-        values = yaml.safe_load(path.read_text(encoding="utf-8"))
-        fx, fy, cx, cy = (float(values[key]) for key in ("fx", "fy", "cx", "cy"))
-        hw = (int(values["yres"]), int(values["xres"]))
-    except (yaml.YAMLError, KeyError, TypeError, ValueError) as error:
-        raise CorruptFileError(path, f"expected fx, fy, cx, cy, xres, yres ({error!r})") from error
-    return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]), hw
-
-
 def synthetic_intrinsics(camera_json: Path) -> tuple[np.ndarray, tuple[int, int]]:
     """Camera matrix and ``(H, W)`` of a synthetic frame from its ``-masks.json`` field of view."""
     meta = read_json(camera_json)
@@ -119,9 +91,7 @@ def synthetic_intrinsics(camera_json: Path) -> tuple[np.ndarray, tuple[int, int]
     except (KeyError, TypeError, ValueError) as error:
         expected = "camera.field_of_view.x_axis_rads / y_axis_rads and image.width_px / height_px"
         raise CorruptFileError(camera_json, f"expected {expected} ({error!r})") from error
-    fx = (width / 2) / math.tan(fov_x / 2)
-    fy = (height / 2) / math.tan(fov_y / 2)
-    return np.array([[fx, 0.0, width / 2], [0.0, fy, height / 2], [0.0, 0.0, 1.0]]), (height, width)
+    return intrinsics_from_fov(fov_x, fov_y, width, height), (height, width)
 
 
 class ClearGraspDataset(FrameDataset):
@@ -134,6 +104,9 @@ class ClearGraspDataset(FrameDataset):
         image_size, depth_min, depth_max, augment, skip_corrupt: see :class:`FrameDataset`.
     """
 
+    layout = LAYOUT
+    splits = SPLITS
+
     def __init__(
         self,
         root: str | Path,
@@ -144,11 +117,7 @@ class ClearGraspDataset(FrameDataset):
         augment: Augmentation | None = None,
         skip_corrupt: bool = False,
     ) -> None:
-        super().__init__(image_size, depth_min, depth_max, augment, skip_corrupt)
-        if split not in SPLITS:
-            raise UserInputError(f"ClearGrasp split must be one of {SPLITS}, got {split!r}")
-        self.root = check_root(root)
-        self.split = split
+        super().__init__(root, split, image_size, depth_min, depth_max, augment, skip_corrupt)
         self.camera_intrinsics: dict[Path, tuple[np.ndarray, tuple[int, int]]] = {}
         folder = split_folder(self.root, split)
         self.frames = self._index_real(folder) if split in REAL_CAMERAS else self._index_synthetic(folder)
@@ -164,9 +133,7 @@ class ClearGraspDataset(FrameDataset):
                 raise LAYOUT.error(self.root, f"{camera_folder} has no camera_intrinsics.yaml")
             self.camera_intrinsics[camera_folder] = read_camera_yaml(camera_folder / "camera_intrinsics.yaml")
             suffix = "-transparent-rgb-img.jpg"
-            stems = sorted(path.name.removesuffix(suffix) for path in camera_folder.glob(f"*{suffix}"))
-            if not stems:
-                raise LAYOUT.error(self.root, f"no NNNNNNNNN-transparent-rgb-img.jpg frames in {camera_folder}")
+            stems = self.frame_stems(camera_folder, suffix, f"NNNNNNNNN{suffix}", str(camera_folder))
             frames += [ClearGraspFrame(camera_folder, stem, False, f"{self.split}/{camera}/{stem}") for stem in stems]
         return frames
 
@@ -177,15 +144,10 @@ class ClearGraspDataset(FrameDataset):
             raise LAYOUT.error(self.root, f"no <object>-{suffix}/ folders in {folder}")
         frames = []
         for object_folder in objects:
-            stems = sorted(path.name.removesuffix("-rgb.jpg") for path in object_folder.glob("rgb-imgs/*-rgb.jpg"))
-            if not stems:
-                raise LAYOUT.error(self.root, f"no rgb-imgs/NNNNNNNNN-rgb.jpg frames in {object_folder}")
+            stems = self.frame_stems(object_folder / "rgb-imgs", "-rgb.jpg", "rgb-imgs/NNNNNNNNN-rgb.jpg", str(object_folder))
             name = f"{self.split}/{object_folder.name}"
             frames += [ClearGraspFrame(object_folder, stem, True, f"{name}/{stem}") for stem in stems]
         return frames
-
-    def frame_name(self, index: int) -> str:
-        return self.frames[index].name
 
     def frame_paths(self, index: int) -> dict[str, Path]:
         """The files of frame ``index``: rgb, depth_gt, mask and (real) depth or (synthetic) camera json."""
@@ -222,7 +184,7 @@ class ClearGraspDataset(FrameDataset):
         return self.build_sample(index, rgb, depth, depth_gt, mask, intrinsics, intrinsics_hw)
 
 
-class ClearGraspDataModule(DepthDataModule):
+class ClearGraspDataModule(RealDataModule):
     """ClearGrasp loaders: train on the synthetic train objects, validate / test on chosen splits.
 
     The paper's protocol trains on the synthetic train set and tests on real-test and real-val.
@@ -236,6 +198,8 @@ class ClearGraspDataModule(DepthDataModule):
         skip_corrupt: skip frames with missing / corrupt files (see :class:`FrameDataset`).
         image_size, batch_size, num_workers, pin_memory: see :class:`DepthDataModule`.
     """
+
+    dataset_class = ClearGraspDataset
 
     def __init__(
         self,
@@ -251,22 +215,7 @@ class ClearGraspDataModule(DepthDataModule):
         num_workers: int = 4,
         pin_memory: bool = False,
     ) -> None:
-        super().__init__(image_size, depth_min, depth_max, batch_size, num_workers, pin_memory)
-        for key, value in (("val_split", val_split), ("split", split)):
-            if value not in SPLITS[1:]:
-                raise UserInputError(f"data.{key}: ClearGrasp splits are {SPLITS[1:]}, got {value!r}")
-        self.root = check_root(root)
-        self.splits = {"train": "train", "val": val_split, "test": split}
-        self.augment = bool(augment)
-        self.skip_corrupt = bool(skip_corrupt)
-
-    def build_dataset(self, stage: Stage) -> ClearGraspDataset:
-        return ClearGraspDataset(
-            self.root,
-            self.splits[stage],
-            image_size=self.image_size,
-            depth_min=self.depth_min,
-            depth_max=self.depth_max,
-            augment=transcg_augmentation() if stage == "train" and self.augment else None,
-            skip_corrupt=self.skip_corrupt,
+        super().__init__(
+            root, {"train": "train", "val": val_split, "test": split}, SPLITS[1:], augment, skip_corrupt,
+            image_size, depth_min, depth_max, batch_size, num_workers, pin_memory,
         )

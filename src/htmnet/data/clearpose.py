@@ -37,17 +37,18 @@ from pathlib import Path
 import numpy as np
 import scipy.io
 
-from htmnet.data.datamodule import DepthDataModule, Stage
 from htmnet.data.io import CorruptFileError, DatasetLayout, read_depth_png, read_label_map, read_rgb
-from htmnet.data.transforms import Augmentation, FrameDataset, transcg_augmentation
-from htmnet.core.errors import UserInputError
+from htmnet.data.real import FrameDataset, RealDataModule
+from htmnet.data.transforms import Augmentation
 
 SOURCE = "the ClearPose repository, github.com/opipari/ClearPose (Chen et al., ECCV 2022, 'ClearPose')"
 EXPECTED = (
     "set1/ ... set9/, each with scene{M}/ folders holding metadata.mat and per frame NNNNNN-color.png, "
     "NNNNNN-depth.png, NNNNNN-depth_true.png and NNNNNN-label.png"
 )
-LAYOUT = DatasetLayout("ClearPose", EXPECTED, SOURCE)
+LAYOUT = DatasetLayout(
+    "ClearPose", EXPECTED, SOURCE, markers=tuple(f"set{n}/" for n in range(1, 10)), absent="no set1/ ... set9/ folder is there"
+)
 
 ALL_SCENES = None
 """In a split's scene list: every scene folder of that set."""
@@ -83,14 +84,6 @@ class FrameCamera:
 
     intrinsics: np.ndarray
     factor_depth: float
-
-
-def check_root(root: str | Path) -> Path:
-    """``root`` as a Path if it is a directory holding at least one ``set{N}/`` folder, else a layout error."""
-    root = LAYOUT.existing_root(root)
-    if not any((root / f"set{n}").is_dir() for n in range(1, 10)):
-        raise LAYOUT.error(root, "no set1/ ... set9/ folder is there")
-    return root
 
 
 @lru_cache(maxsize=8)
@@ -138,6 +131,10 @@ class ClearPoseDataset(FrameDataset):
     otherwise change the metrics silently).
     """
 
+    layout = LAYOUT
+    splits = tuple(SPLITS)
+    split_hint = " (data.split)"
+
     def __init__(
         self,
         root: str | Path,
@@ -149,11 +146,7 @@ class ClearPoseDataset(FrameDataset):
         augment: Augmentation | None = None,
         skip_corrupt: bool = False,
     ) -> None:
-        super().__init__(image_size, depth_min, depth_max, augment, skip_corrupt)
-        if split not in SPLITS:
-            raise UserInputError(f"ClearPose split must be one of {tuple(SPLITS)}, got {split!r} (data.split)")
-        self.root = check_root(root)
-        self.split = split
+        super().__init__(root, split, image_size, depth_min, depth_max, augment, skip_corrupt)
         self.opaque_ids = tuple(int(i) for i in opaque_ids)
         self.frames = self._index_frames()
 
@@ -181,14 +174,9 @@ class ClearPoseDataset(FrameDataset):
     def _index_frames(self) -> list[ClearPoseFrame]:
         frames = []
         for scene in self._scene_folders():
-            colours = sorted(scene.glob("*-color.png"))
-            if not colours:
-                raise LAYOUT.error(self.root, f"no NNNNNN-color.png frames in {scene.relative_to(self.root)}/")
-            frames += [ClearPoseFrame(scene, path.name.removesuffix("-color.png")) for path in colours]
+            stems = self.frame_stems(scene, "-color.png", "NNNNNN-color.png", f"{scene.relative_to(self.root)}/")
+            frames += [ClearPoseFrame(scene, stem) for stem in stems]
         return frames
-
-    def frame_name(self, index: int) -> str:
-        return self.frames[index].name
 
     def frame_paths(self, index: int) -> dict[str, Path]:
         """The rgb, depth, depth_gt and label files of frame ``index`` and its scene's metadata.mat."""
@@ -220,7 +208,7 @@ class ClearPoseDataset(FrameDataset):
         )
 
 
-class ClearPoseDataModule(DepthDataModule):
+class ClearPoseDataModule(RealDataModule):
     """ClearPose loaders: train on the ``train`` split, validate and test on chosen splits.
 
     Args:
@@ -235,6 +223,8 @@ class ClearPoseDataModule(DepthDataModule):
         skip_corrupt: skip frames with missing / corrupt files (see :class:`FrameDataset`).
         image_size, batch_size, num_workers, pin_memory: see :class:`DepthDataModule`.
     """
+
+    dataset_class = ClearPoseDataset
 
     def __init__(
         self,
@@ -251,24 +241,11 @@ class ClearPoseDataModule(DepthDataModule):
         num_workers: int = 4,
         pin_memory: bool = False,
     ) -> None:
-        super().__init__(image_size, depth_min, depth_max, batch_size, num_workers, pin_memory)
-        for key, value in (("split", split), ("val_split", val_split)):
-            if value not in SPLITS:
-                raise UserInputError(f"data.{key}: ClearPose splits are {tuple(SPLITS)}, got {value!r}")
-        self.root = check_root(root)
-        self.splits = {"train": "train", "val": val_split, "test": split}
-        self.opaque_ids = tuple(int(i) for i in opaque_ids)
-        self.augment = bool(augment)
-        self.skip_corrupt = bool(skip_corrupt)
-
-    def build_dataset(self, stage: Stage) -> ClearPoseDataset:
-        return ClearPoseDataset(
-            self.root,
-            self.splits[stage],
-            opaque_ids=self.opaque_ids,
-            image_size=self.image_size,
-            depth_min=self.depth_min,
-            depth_max=self.depth_max,
-            augment=transcg_augmentation() if stage == "train" and self.augment else None,
-            skip_corrupt=self.skip_corrupt,
+        super().__init__(
+            root, {"train": "train", "val": val_split, "test": split}, tuple(SPLITS), augment, skip_corrupt,
+            image_size, depth_min, depth_max, batch_size, num_workers, pin_memory,
         )
+        self.opaque_ids = tuple(int(i) for i in opaque_ids)
+
+    def dataset_options(self) -> dict:
+        return {"opaque_ids": self.opaque_ids}

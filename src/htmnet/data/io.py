@@ -42,20 +42,32 @@ class DatasetLayoutError(FileNotFoundError):
 
 @dataclass(frozen=True)
 class DatasetLayout:
-    """What a dataset's root must hold and where the dataset comes from: its layout errors' text."""
+    """What a dataset's root must hold and where the dataset comes from: its layout errors' text.
+
+    Attributes:
+        name, expected, source: the dataset, what its root holds, where it is downloaded from.
+        markers: entries of which the root holds at least one (a trailing ``/``: a folder,
+            else a file); empty: any existing folder will do.
+        absent: the problem to report when no marker is there.
+    """
 
     name: str
     expected: str
     source: str
+    markers: tuple[str, ...] = ()
+    absent: str = ""
 
     def error(self, root: PathLike, problem: str) -> DatasetLayoutError:
         return DatasetLayoutError(self.name, root, problem, self.expected, self.source)
 
     def existing_root(self, root: PathLike) -> Path:
-        """``root`` as a Path if it is a directory, else a layout error."""
+        """``root`` as a Path if it is a directory holding one of :attr:`markers`, else a layout error."""
         root = Path(root).expanduser()
         if not root.is_dir():
             raise self.error(root, "the folder does not exist")
+        found = [(root / marker).is_dir() if marker.endswith("/") else (root / marker).is_file() for marker in self.markers]
+        if self.markers and not any(found):
+            raise self.error(root, self.absent)
         return root
 
 

@@ -33,16 +33,11 @@ from pathlib import Path
 
 import numpy as np
 
-from htmnet.data.datamodule import DepthDataModule, Stage
-from htmnet.data.io import (
-    CorruptFileError,
-    DatasetLayout,
-    read_exr_depth,
-    read_label_map,
-    read_rgb,
-)
-from htmnet.data.transforms import Augmentation, FrameDataset, transcg_augmentation
+from htmnet.core.camera import camera_matrix
 from htmnet.core.errors import UserInputError
+from htmnet.data.io import CorruptFileError, DatasetLayout, read_exr_depth, read_label_map, read_rgb
+from htmnet.data.real import FrameDataset, RealDataModule, chosen_subset
+from htmnet.data.transforms import Augmentation
 
 SOURCE = (
     "the DREDS / STD project page, github.com/PKU-EPIC/DREDS "
@@ -55,7 +50,7 @@ EXPECTED = (
 SUBSETS = {"catknown-train": "STD-CatKnown", "catknown-test": "STD-CatKnown", "catnovel-test": "STD-CatNovel"}
 SPLITS = tuple(SUBSETS)
 MATERIAL_CODES = {"transparent": (2,), "specular": (3,), "diffuse": (0, 1)}
-D415_INTRINSICS = np.array([[918.295, 0.0, 1280 / 2 - 0.5], [0.0, 917.544, 720 / 2 - 0.5], [0.0, 0.0, 1.0]])
+D415_INTRINSICS = camera_matrix(918.295, 917.544, 1280 / 2 - 0.5, 720 / 2 - 0.5)
 D415_HW = (720, 1280)
 ScenesSpec = str | Sequence[str]
 
@@ -68,15 +63,10 @@ class STDFrame:
     name: str
 
 
-LAYOUT = DatasetLayout("STD", EXPECTED, SOURCE)
-
-
-def check_root(root: str | Path) -> Path:
-    """``root`` as a Path if it is a directory holding STD-CatKnown/ or STD-CatNovel/, else a layout error."""
-    root = LAYOUT.existing_root(root)
-    if not any((root / subset).is_dir() for subset in set(SUBSETS.values())):
-        raise LAYOUT.error(root, "neither STD-CatKnown/ nor STD-CatNovel/ is there")
-    return root
+LAYOUT = DatasetLayout(
+    "STD", EXPECTED, SOURCE, markers=("STD-CatKnown/", "STD-CatNovel/"),
+    absent="neither STD-CatKnown/ nor STD-CatNovel/ is there",
+)
 
 
 def natural_key(name: str) -> list:
@@ -134,6 +124,9 @@ class STDDataset(FrameDataset):
         image_size, depth_min, depth_max, augment, skip_corrupt: see :class:`FrameDataset`.
     """
 
+    layout = LAYOUT
+    splits = SPLITS
+
     def __init__(
         self,
         root: str | Path,
@@ -147,17 +140,9 @@ class STDDataset(FrameDataset):
         augment: Augmentation | None = None,
         skip_corrupt: bool = False,
     ) -> None:
-        super().__init__(image_size, depth_min, depth_max, augment, skip_corrupt)
-        if split not in SPLITS:
-            raise UserInputError(f"STD split must be one of {SPLITS}, got {split!r}")
-        materials = tuple(str(material) for material in materials)
-        unknown = [material for material in materials if material not in MATERIAL_CODES]
-        if unknown or not materials:
-            raise UserInputError(f"STD materials must be a non-empty subset of {tuple(MATERIAL_CODES)}, got {materials}")
-        self.root = check_root(root)
-        self.split = split
-        self.materials = materials
-        self.material_codes = frozenset(code for material in materials for code in MATERIAL_CODES[material])
+        super().__init__(root, split, image_size, depth_min, depth_max, augment, skip_corrupt)
+        self.materials = chosen_subset("STD materials", materials, tuple(MATERIAL_CODES))
+        self.material_codes = frozenset(code for material in self.materials for code in MATERIAL_CODES[material])
         scenes_spec = {"catknown-train": catknown_train_scenes, "catknown-test": catknown_test_scenes}.get(split, "*")
         self.frames = self._index_frames(scenes_spec)
 
@@ -176,16 +161,9 @@ class STDDataset(FrameDataset):
             )
         frames = []
         for scene in scenes:
-            colours = sorted((subset_folder / scene).glob("*_color.png"), key=lambda path: natural_key(path.name))
-            if not colours:
-                raise LAYOUT.error(self.root, f"no NNNN_color.png frames in {subset}/{scene}/")
-            for colour in colours:
-                frame_id = colour.name.removesuffix("_color.png")
-                frames.append(STDFrame(colour.with_name(frame_id), f"{subset}/{scene}/{frame_id}"))
+            stems = self.frame_stems(subset_folder / scene, "_color.png", "NNNN_color.png", f"{subset}/{scene}/", natural_key)
+            frames += [STDFrame(subset_folder / scene / stem, f"{subset}/{scene}/{stem}") for stem in stems]
         return frames
-
-    def frame_name(self, index: int) -> str:
-        return self.frames[index].name
 
     def frame_paths(self, index: int) -> dict[str, Path]:
         """The rgb, depth, depth_gt, mask and meta files of frame ``index``."""
@@ -220,7 +198,7 @@ class STDDataset(FrameDataset):
         )
 
 
-class STDDataModule(DepthDataModule):
+class STDDataModule(RealDataModule):
     """STD loaders: train on STD-CatKnown's train scenes, validate / test on chosen splits.
 
     Args:
@@ -234,6 +212,8 @@ class STDDataModule(DepthDataModule):
         skip_corrupt: skip frames with missing / corrupt files (see :class:`FrameDataset`).
         image_size, batch_size, num_workers, pin_memory: see :class:`DepthDataModule`.
     """
+
+    dataset_class = STDDataset
 
     def __init__(
         self,
@@ -252,28 +232,17 @@ class STDDataModule(DepthDataModule):
         num_workers: int = 4,
         pin_memory: bool = False,
     ) -> None:
-        super().__init__(image_size, depth_min, depth_max, batch_size, num_workers, pin_memory)
-        for key, value in (("val_split", val_split), ("split", split)):
-            if value not in SPLITS:
-                raise UserInputError(f"data.{key}: STD splits are {SPLITS}, got {value!r}")
-        self.root = check_root(root)
+        super().__init__(
+            root, {"train": "catknown-train", "val": val_split, "test": split}, SPLITS, augment, skip_corrupt,
+            image_size, depth_min, depth_max, batch_size, num_workers, pin_memory,
+        )
         self.catknown_train_scenes = _plain_scenes(catknown_train_scenes)
         self.catknown_test_scenes = _plain_scenes(catknown_test_scenes)
         self.materials = tuple(str(material) for material in materials)
-        self.splits = {"train": "catknown-train", "val": val_split, "test": split}
-        self.augment = bool(augment)
-        self.skip_corrupt = bool(skip_corrupt)
 
-    def build_dataset(self, stage: Stage) -> STDDataset:
-        return STDDataset(
-            self.root,
-            self.splits[stage],
-            catknown_train_scenes=self.catknown_train_scenes,
-            catknown_test_scenes=self.catknown_test_scenes,
-            materials=self.materials,
-            image_size=self.image_size,
-            depth_min=self.depth_min,
-            depth_max=self.depth_max,
-            augment=transcg_augmentation() if stage == "train" and self.augment else None,
-            skip_corrupt=self.skip_corrupt,
-        )
+    def dataset_options(self) -> dict:
+        return {
+            "catknown_train_scenes": self.catknown_train_scenes,
+            "catknown_test_scenes": self.catknown_test_scenes,
+            "materials": self.materials,
+        }

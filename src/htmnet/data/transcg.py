@@ -24,17 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-from htmnet.data.datamodule import DepthDataModule, Stage
-from htmnet.data.io import (
-    CorruptFileError,
-    DatasetLayout,
-    read_depth_png,
-    read_json,
-    read_mask,
-    read_rgb,
-)
-from htmnet.data.transforms import Augmentation, FrameDataset, transcg_augmentation
-from htmnet.core.errors import UserInputError
+from htmnet.core.camera import read_camera_npy
+from htmnet.data.io import CorruptFileError, DatasetLayout, read_depth_png, read_json, read_mask, read_rgb
+from htmnet.data.real import FrameDataset, RealDataModule, chosen_subset
+from htmnet.data.transforms import Augmentation
 
 SOURCE = "the TransCG project page, graspnet.net/transcg (Fang et al. 2022, 'TransCG')"
 EXPECTED = (
@@ -68,29 +61,19 @@ class TransCGFrame:
     camera: str
     isolated: bool
 
+    @property
+    def name(self) -> str:
+        return f"scene{self.scene}/{self.perspective}/{self.camera}"
 
-LAYOUT = DatasetLayout("TransCG", EXPECTED, SOURCE)
 
-
-def check_root(root: str | Path) -> Path:
-    """``root`` as a Path if it is a directory with TransCG's root metadata.json, else a layout error."""
-    root = LAYOUT.existing_root(root)
-    if not (root / "metadata.json").is_file():
-        raise LAYOUT.error(root, "metadata.json is missing")
-    return root
+LAYOUT = DatasetLayout("TransCG", EXPECTED, SOURCE, markers=("metadata.json",), absent="metadata.json is missing")
 
 
 def _load_intrinsics(root: Path, camera: TransCGCamera) -> np.ndarray:
     path = root / "camera_intrinsics" / camera.intrinsics_file
     if not path.is_file():
         raise LAYOUT.error(root, f"camera_intrinsics/{camera.intrinsics_file} is missing")
-    try:
-        intrinsics = np.load(path, allow_pickle=False)
-    except (ValueError, OSError, EOFError) as error:
-        raise CorruptFileError(path, f"cannot read .npy ({error})") from error
-    if intrinsics.shape != (3, 3):
-        raise CorruptFileError(path, f"expected a 3x3 camera matrix, found shape {intrinsics.shape}")
-    return intrinsics.astype(np.float64)
+    return read_camera_npy(path)
 
 
 class TransCGDataset(FrameDataset):
@@ -109,6 +92,10 @@ class TransCGDataset(FrameDataset):
             TODE, default); False follows the official TransCG loader.
     """
 
+    layout = LAYOUT
+    splits = SPLITS
+    split_hint = " (TransCG has no validation split)"
+
     def __init__(
         self,
         root: str | Path,
@@ -121,16 +108,8 @@ class TransCGDataset(FrameDataset):
         skip_corrupt: bool = False,
         treat_all_cluttered: bool = True,
     ) -> None:
-        super().__init__(image_size, depth_min, depth_max, augment, skip_corrupt)
-        if split not in SPLITS:
-            raise UserInputError(f"TransCG split must be one of {SPLITS}, got {split!r} (TransCG has no validation split)")
-        cameras = tuple(str(camera) for camera in cameras)
-        unknown = [camera for camera in cameras if camera not in CAMERAS]
-        if unknown or not cameras:
-            raise UserInputError(f"TransCG cameras must be a non-empty subset of {tuple(CAMERAS)}, got {cameras}")
-        self.root = check_root(root)
-        self.split = split
-        self.cameras = cameras
+        super().__init__(root, split, image_size, depth_min, depth_max, augment, skip_corrupt)
+        self.cameras = chosen_subset("TransCG cameras", cameras, tuple(CAMERAS))
         self.treat_all_cluttered = bool(treat_all_cluttered)
         self.intrinsics = {camera: _load_intrinsics(self.root, CAMERAS[camera]) for camera in cameras}
         self.frames = self._index_frames()
@@ -175,10 +154,6 @@ class TransCGDataset(FrameDataset):
                 )
         return frames
 
-    def frame_name(self, index: int) -> str:
-        frame = self.frames[index]
-        return f"scene{frame.scene}/{frame.perspective}/{frame.camera}"
-
     def frame_paths(self, index: int) -> dict[str, Path]:
         """The rgb, depth, depth_gt and mask files of frame ``index``."""
         frame = self.frames[index]
@@ -209,7 +184,7 @@ class TransCGDataset(FrameDataset):
         )
 
 
-class TransCGDataModule(DepthDataModule):
+class TransCGDataModule(RealDataModule):
     """TransCG train / val / test loaders.
 
     TransCG has no validation split: ``val`` is the test split unless ``val_split="train"``.
@@ -228,6 +203,8 @@ class TransCGDataModule(DepthDataModule):
         image_size, batch_size, num_workers, pin_memory: see :class:`DepthDataModule`.
     """
 
+    dataset_class = TransCGDataset
+
     def __init__(
         self,
         root: str | Path,
@@ -243,26 +220,12 @@ class TransCGDataModule(DepthDataModule):
         num_workers: int = 4,
         pin_memory: bool = False,
     ) -> None:
-        super().__init__(image_size, depth_min, depth_max, batch_size, num_workers, pin_memory)
-        if val_split not in SPLITS:
-            raise UserInputError(f"TransCG val_split must be one of {SPLITS}, got {val_split!r}")
-        self.root = check_root(root)
-        self.cameras = tuple(str(camera) for camera in cameras)
-        self.augment = bool(augment)
-        self.treat_all_cluttered = bool(treat_all_cluttered)
-        self.skip_corrupt = bool(skip_corrupt)
-        self.val_split = val_split
-
-    def build_dataset(self, stage: Stage) -> TransCGDataset:
-        split = {"train": "train", "val": self.val_split, "test": "test"}[stage]
-        return TransCGDataset(
-            self.root,
-            split,
-            cameras=self.cameras,
-            image_size=self.image_size,
-            depth_min=self.depth_min,
-            depth_max=self.depth_max,
-            augment=transcg_augmentation() if stage == "train" and self.augment else None,
-            skip_corrupt=self.skip_corrupt,
-            treat_all_cluttered=self.treat_all_cluttered,
+        super().__init__(
+            root, {"train": "train", "val": val_split, "test": "test"}, SPLITS, augment, skip_corrupt,
+            image_size, depth_min, depth_max, batch_size, num_workers, pin_memory,
         )
+        self.cameras = tuple(str(camera) for camera in cameras)
+        self.treat_all_cluttered = bool(treat_all_cluttered)
+
+    def dataset_options(self) -> dict:
+        return {"cameras": self.cameras, "treat_all_cluttered": self.treat_all_cluttered}

@@ -1,35 +1,30 @@
-"""Sample building shared by the real-dataset loaders.
+"""Sample building shared by the real-dataset loaders, and the train-time augmentations.
 
 * :func:`make_sample` turns the maps read from disk into the common sample of
-  :mod:`htmnet.data.sample`: each map is resized to the working size on its own (rgb bilinear,
-  depth / ground truth / masks nearest), the intrinsics are rescaled (:func:`scale_intrinsics`),
-  depth outside ``[depth_min, depth_max]`` and NaN / Inf become 0, an optional train-time
-  augmentation runs on the resized maps, and the maps become tensors.
+  :mod:`htmnet.data.sample`: the network's inputs go through the preprocessing inference uses
+  too (:func:`htmnet.data.preprocess.prepare_frame`: each map resized to the working size on
+  its own, rgb bilinear, depth and masks nearest; depth outside ``[depth_min, depth_max]`` and
+  NaN / Inf set to 0; the intrinsics rescaled), the ground truth and the loss mask are resized
+  and range-checked the same way, an optional train-time augmentation runs on the resized maps,
+  and the maps become tensors (:func:`htmnet.data.sample.build_sample`).
 * The augmentations are small composable callables ``(Frame, Generator) -> Frame``;
   :func:`transcg_augmentation` assembles the official TransCG recipe (HLS colour jitter, then
   Gaussian noise or motion blur, together with probability 0.8; vertical and horizontal flips
   with probability 0.5 each). Flips also move the principal point so that back-projection
   stays consistent. All randomness comes from the numpy ``Generator`` passed in.
-* :class:`FrameDataset` is the base of the loaders: frames are indexed once at construction,
-  read lazily in ``__getitem__``, and a missing or corrupt file either raises (naming it) or,
-  with ``skip_corrupt=True``, is skipped with a warning.
 """
 from __future__ import annotations
 
 import dataclasses
-import warnings
 from collections.abc import Callable, Sequence
 from typing import Literal
 
 import cv2
 import numpy as np
-import torch
-from torch.utils.data import Dataset
 
-from htmnet.data.io import CorruptFileError
 from htmnet.core.errors import UserInputError
-
-HW = tuple[int, int]
+from htmnet.data.preprocess import prepare_frame, resize_mask, resize_map, rgb_tensor, valid_depth
+from htmnet.data.sample import build_sample
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,37 +49,6 @@ class Frame:
 
 
 Augmentation = Callable[[Frame, np.random.Generator], Frame]
-
-
-def scale_intrinsics(intrinsics: np.ndarray, from_hw: Sequence[int], to_hw: Sequence[int]) -> np.ndarray:
-    """Camera matrix of an image resized from ``from_hw`` to ``to_hw`` (both ``(H, W)``).
-
-    fx and cx scale by ``W' / W``, fy and cy by ``H' / H``; the result is float64.
-    """
-    intrinsics = np.asarray(intrinsics, dtype=np.float64)
-    if intrinsics.shape != (3, 3):
-        raise UserInputError(f"intrinsics must be a 3x3 matrix, got shape {intrinsics.shape}")
-    scaled = intrinsics.copy()
-    scaled[0, [0, 2]] *= to_hw[1] / from_hw[1]
-    scaled[1, [1, 2]] *= to_hw[0] / from_hw[0]
-    return scaled
-
-
-def valid_depth(depth: np.ndarray, depth_min: float, depth_max: float) -> np.ndarray:
-    """Pixels whose depth is positive and inside ``[depth_min, depth_max]``.
-
-    NaN fails every comparison and +Inf the upper bound, so neither is ever valid.
-    """
-    return (depth > 0) & (depth >= depth_min) & (depth <= depth_max)
-
-
-def _resize(array: np.ndarray, size_hw: HW, interpolation: int) -> np.ndarray:
-    if array.shape[:2] == tuple(size_hw):
-        return array
-    if array.dtype == np.bool_:
-        resized = cv2.resize(array.view(np.uint8), (size_hw[1], size_hw[0]), interpolation=interpolation)
-        return resized.view(np.bool_)
-    return cv2.resize(array, (size_hw[1], size_hw[0]), interpolation=interpolation)
 
 
 def _check_map(name: str, key: str, array: np.ndarray, ndim: int) -> None:
@@ -132,36 +96,22 @@ def make_sample(
         _check_map(name, key, array, 2)
     if augment is not None and rng is None:
         raise UserInputError(f"frame {name!r}: an augmentation needs a numpy Generator (rng=...)")
-    size = rgb_u8.shape[:2] if image_size is None else (int(image_size[0]), int(image_size[1]))
-    from_hw = tuple(intrinsics_hw) if intrinsics_hw is not None else rgb_u8.shape[:2]
-
-    rgb = _resize(rgb_u8, size, cv2.INTER_LINEAR)
-    depth = _resize(np.asarray(depth, dtype=np.float32), size, cv2.INTER_NEAREST)
-    depth_gt = _resize(np.asarray(depth_gt, dtype=np.float32), size, cv2.INTER_NEAREST)
-    mask = _resize(np.asarray(mask).astype(bool, copy=False), size, cv2.INTER_NEAREST)
-    region = mask
-    if loss_mask is not None:
-        region = _resize(np.asarray(loss_mask).astype(bool, copy=False), size, cv2.INTER_NEAREST)
-
-    depth = np.where(valid_depth(depth, depth_min, depth_max), depth, np.float32(0))
+    inputs = prepare_frame(
+        rgb_u8, depth, image_size, depth_min, depth_max, mask=mask, intrinsics=intrinsics, intrinsics_hw=intrinsics_hw
+    )
+    size = inputs.depth.shape
+    depth_gt = resize_map(np.asarray(depth_gt, dtype=np.float32), size, cv2.INTER_NEAREST)
     gt_valid = valid_depth(depth_gt, depth_min, depth_max)
-    depth_gt = np.where(gt_valid, depth_gt, np.float32(0))
-    frame = Frame(rgb, depth, depth_gt, mask, region & gt_valid, scale_intrinsics(intrinsics, from_hw, size))
+    region = inputs.mask if loss_mask is None else resize_mask(loss_mask, size)
+    frame = Frame(
+        inputs.rgb, inputs.depth, np.where(gt_valid, depth_gt, np.float32(0)), inputs.mask, region & gt_valid,
+        inputs.intrinsics,
+    )
     if augment is not None:
         frame = augment(frame, rng)
-
-    def plane(array: np.ndarray) -> torch.Tensor:
-        return torch.from_numpy(np.ascontiguousarray(array)[None])
-
-    return {
-        "rgb": torch.from_numpy(np.ascontiguousarray(frame.rgb.transpose(2, 0, 1))).float().div_(255.0),
-        "depth": plane(frame.depth.astype(np.float32, copy=False)),
-        "depth_gt": plane(frame.depth_gt.astype(np.float32, copy=False)),
-        "mask": plane(frame.mask),
-        "loss_mask": plane(frame.loss_mask),
-        "intrinsics": torch.from_numpy(frame.intrinsics.astype(np.float32)),
-        "name": name,
-    }
+    return build_sample(
+        rgb_tensor(frame.rgb), frame.depth, frame.depth_gt, frame.mask, frame.loss_mask, frame.intrinsics, name
+    )
 
 
 class Compose:
@@ -301,103 +251,3 @@ def transcg_augmentation(rgb_p: float = 0.8, flip_p: float = 0.5) -> Compose:
             RandomFlip("horizontal", p=flip_p),
         ]
     )
-
-
-class FrameDataset(Dataset):
-    """Base of the real-dataset loaders: an index of frames built once, files read lazily.
-
-    Subclasses fill :attr:`frames` (one entry per frame, cheap to build: paths and flags) in
-    their constructor, and implement :meth:`load_frame`, which reads one frame's files and
-    returns :meth:`build_sample`'s result.
-
-    A missing or corrupt file raises :class:`FileNotFoundError` / :class:`CorruptFileError`
-    naming it. With ``skip_corrupt=True`` such a frame is instead skipped with a
-    ``warnings.warn`` and the next frame in index order (wrapping round at the end) is tried,
-    until a good one is found; frames found bad are remembered, so they are warned about once
-    and passed over at once afterwards. :attr:`skipped` counts them. With DataLoader workers
-    each worker process keeps its own count.
-
-    Args:
-        image_size: working size ``(H, W)``, or ``None`` for every frame at its native size.
-        depth_min, depth_max: valid depth range in metres.
-        augment: train-time augmentation (see :func:`transcg_augmentation`) or None. Its random
-            generator is seeded from torch's RNG per call, so ``torch.manual_seed`` / Lightning's
-            ``seed_everything`` and the per-worker seeds make it reproducible.
-        skip_corrupt: skip frames with missing / corrupt files instead of raising.
-    """
-
-    frames: list
-
-    def __init__(
-        self,
-        image_size: Sequence[int] = (240, 320),
-        depth_min: float = 0.3,
-        depth_max: float = 1.5,
-        augment: Augmentation | None = None,
-        skip_corrupt: bool = False,
-    ) -> None:
-        super().__init__()
-        self.image_size = None if image_size is None else (int(image_size[0]), int(image_size[1]))
-        self.depth_min = float(depth_min)
-        self.depth_max = float(depth_max)
-        if not self.depth_max > self.depth_min:
-            raise UserInputError(f"depth_max ({depth_max}) must be greater than depth_min ({depth_min})")
-        self.augment = augment
-        self.skip_corrupt = bool(skip_corrupt)
-        self.bad_frames: set[int] = set()
-        self.frames = []
-
-    @property
-    def skipped(self) -> int:
-        """How many frames were skipped for a missing or corrupt file (in this process)."""
-        return len(self.bad_frames)
-
-    def __len__(self) -> int:
-        return len(self.frames)
-
-    def frame_name(self, index: int) -> str:
-        """Identifier of frame ``index`` (used in warnings and as the sample's ``name``)."""
-        raise NotImplementedError(f"{type(self).__name__} must implement frame_name()")
-
-    def load_frame(self, index: int) -> dict:
-        """Read frame ``index`` from disk and return its sample."""
-        raise NotImplementedError(f"{type(self).__name__} must implement load_frame()")
-
-    def build_sample(
-        self,
-        index: int,
-        rgb_u8: np.ndarray,
-        depth: np.ndarray,
-        depth_gt: np.ndarray,
-        mask: np.ndarray,
-        intrinsics: np.ndarray,
-        intrinsics_hw: Sequence[int],
-        loss_mask: np.ndarray | None = None,
-    ) -> dict:
-        """:func:`make_sample` with this dataset's size, depth range and augmentation."""
-        rng = None
-        if self.augment is not None:
-            rng = np.random.default_rng(int(torch.randint(0, 2**62, ()).item()))
-        return make_sample(
-            rgb_u8, depth, depth_gt, mask, intrinsics, self.image_size, self.depth_min, self.depth_max,
-            loss_mask=loss_mask, name=self.frame_name(index), intrinsics_hw=intrinsics_hw,
-            augment=self.augment, rng=rng,
-        )
-
-    def __getitem__(self, index: int) -> dict:
-        count = len(self)
-        if not 0 <= index < count:
-            raise IndexError(f"{type(self).__name__}: index {index} out of range for {count} frames")
-        if not self.skip_corrupt:
-            return self.load_frame(index)
-        for offset in range(count):
-            candidate = (index + offset) % count
-            if candidate in self.bad_frames:
-                continue
-            try:
-                return self.load_frame(candidate)
-            except (FileNotFoundError, CorruptFileError) as error:
-                self.bad_frames.add(candidate)
-                message = f"{type(self).__name__}: skipping frame {self.frame_name(candidate)}: {error}"
-                warnings.warn(message, stacklevel=2)
-        raise RuntimeError(f"{type(self).__name__}: all {count} frames have missing or corrupt files")

@@ -11,7 +11,7 @@
   :meth:`DepthCompleter.onnx_max_abs_difference` are ``export.py``.
 
 The network runs at the checkpoint's working size ``data.image_size`` (overridable) and sees its
-input prepared as in training (:func:`htmnet.data.transforms.make_sample`): RGB resized
+input prepared as in training (:func:`htmnet.data.preprocess.prepare_frame`): RGB resized
 bilinearly, depth and mask by nearest neighbour, and depth that is NaN, Inf, <= 0 or outside the
 training range ``[data.depth_min, data.depth_max]`` set to 0, "no reading". How a frame of
 another aspect ratio reaches the working size follows the checkpoint's ``data.aspect``:
@@ -20,8 +20,8 @@ another aspect ratio reaches the working size follows the checkpoint's ``data.as
   training): the frame is stretched to ``image_size``.
 * ``keep`` (the built-in scenes, rendered unstretched with a focal length of about one image
   width): the frame is resized by its short side to the short side of ``image_size``, the long
-  side rounded to a multiple of 16 (:func:`working_size`). Objects keep their shape and their
-  size in pixels per metre: a 1280x720 frame runs at 96x176 and a 640x480 one at 96x128 for a
+  side rounded to a multiple of 16 (:func:`htmnet.data.preprocess.working_size`). Objects keep
+  their shape and their size in pixels per metre: a 1280x720 frame runs at 96x176 and a 640x480 one at 96x128 for a
   96x128 model.
 
 The completed depth is resized back to the input size bilinearly. For a network with a
@@ -54,7 +54,7 @@ from torch import nn
 
 from htmnet.core.files import atomic_write_bytes
 from htmnet.data.io import read_depth_any, read_mask, read_rgb
-from htmnet.data.transforms import valid_depth
+from htmnet.data.preprocess import ASPECTS, network_batch, prepare_frame, valid_depth
 from htmnet.infer.domain import DomainWatch, TrainingDomain
 from htmnet.core.errors import USER_ERRORS, UserInputError
 from htmnet.infer.frames import CameraFrame, CompletedFrame
@@ -68,9 +68,6 @@ log = logging.getLogger("htmnet")
 RGB_SUFFIXES = (".png", ".jpg", ".jpeg")
 DEPTH_SUFFIXES = (".png", ".exr", ".npy")
 MASK_SUFFIXES = (".png",)
-ASPECTS = ("stretch", "keep")
-INPUT_MULTIPLE = 16
-"""Side lengths of a kept-aspect working size are multiples of this (HTMNet's largest stride)."""
 PNG_DEPTH_SCALE = 1000.0
 """Units per metre of the ``<stem>_depth.png`` files predict writes (millimetres)."""
 
@@ -82,18 +79,6 @@ def _resolve_device(device: str | torch.device) -> torch.device:
         return torch.device(device)
     except RuntimeError as error:
         raise UserInputError(f"device={device!r} is not a torch device; use cpu, cuda, cuda:N or auto") from error
-
-
-def working_size(frame_hw: Sequence[int], image_size: Sequence[int], aspect: str) -> tuple[int, int]:
-    """The ``(h, w)`` a ``frame_hw`` frame runs at, for a network trained at ``image_size``.
-
-    ``stretch``: ``image_size`` itself. ``keep``: scaled by ``min(image_size) / min(frame_hw)``,
-    each side rounded to the nearest multiple of :data:`INPUT_MULTIPLE` (at least one).
-    """
-    if aspect == "stretch":
-        return int(image_size[0]), int(image_size[1])
-    scale = min(image_size) / min(frame_hw)
-    return tuple(max(INPUT_MULTIPLE, INPUT_MULTIPLE * round(side * scale / INPUT_MULTIPLE)) for side in frame_hw)
 
 
 class _RgbDepthGraph(nn.Module):
@@ -117,7 +102,7 @@ class DepthCompleter:
             outside it are given to the network as 0 (no reading), as in training.
         device: ``"cpu"``, ``"cuda"``, ``"cuda:N"`` or ``"auto"``.
         aspect: ``"stretch"`` or ``"keep"``, how a frame is brought to the working size (see
-            :func:`working_size`).
+            :func:`htmnet.data.preprocess.working_size`).
     """
 
     def __init__(
@@ -236,18 +221,12 @@ class DepthCompleter:
         masks: Sequence[np.ndarray] | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """Checked frames of one size -> the network's ``(rgb, depth, mask)`` batch at their working size."""
-        height, width = working_size(depths[0].shape, self.image_size, self.aspect)
-        size = (width, height)
-        rgb = np.stack([cv2.resize(image, size, interpolation=cv2.INTER_LINEAR) for image in rgbs])
-        depth = np.stack([cv2.resize(d, size, interpolation=cv2.INTER_NEAREST) for d in depths])
-        depth = np.where(valid_depth(depth, self.depth_min, self.depth_max), depth, np.float32(0))
-        rgb_t = torch.from_numpy(rgb).permute(0, 3, 1, 2).float().div_(255.0)
-        depth_t = torch.from_numpy(np.ascontiguousarray(depth))[:, None]
-        mask_t = None
-        if masks is not None:
-            mask = np.stack([cv2.resize(m.view(np.uint8), size, interpolation=cv2.INTER_NEAREST) for m in masks])
-            mask_t = torch.from_numpy(mask.astype(bool))[:, None].to(self.device)
-        return rgb_t.to(self.device), depth_t.to(self.device), mask_t
+        inputs = [
+            prepare_frame(rgb, depth, self.image_size, self.depth_min, self.depth_max, aspect=self.aspect, mask=mask)
+            for rgb, depth, mask in zip(rgbs, depths, masks or [None] * len(rgbs))
+        ]
+        rgb_t, depth_t, mask_t = network_batch(inputs)
+        return rgb_t.to(self.device), depth_t.to(self.device), None if mask_t is None else mask_t.to(self.device)
 
     @torch.inference_mode()
     def complete_batch(

@@ -14,7 +14,7 @@ import logging
 
 import numpy as np
 
-from htmnet.data.transforms import valid_depth
+from htmnet.data.preprocess import valid_depth
 
 log = logging.getLogger("htmnet")
 
@@ -31,7 +31,7 @@ class TrainingDomain:
             of range) — far more holes than a training frame has.
         max_aspect_change: largest acceptable relative difference of W/H to the working size's.
         max_upsampling: largest acceptable factor by which a frame's side is enlarged.
-        aspect: how frames reach the working size (:func:`htmnet.infer.completer.working_size`):
+        aspect: how frames reach the working size (:func:`htmnet.data.preprocess.working_size`):
             ``stretch`` to ``image_size`` (another aspect ratio is distorted), or ``keep`` (scaled
             by the short side: any aspect ratio is fine).
     """

@@ -27,16 +27,15 @@ EXR holes are 0 or NaN; both become invalid.
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from htmnet.core.camera import intrinsics_from_fov, read_camera_yaml
 from htmnet.data.io import CorruptFileError, DatasetLayout, read_exr_depth, read_json, read_mask, read_rgb
 from htmnet.data.real import FrameDataset, RealDataModule
-from htmnet.data.transforms import Augmentation
 
 SOURCE = "the ClearGrasp project page, sites.google.com/view/cleargrasp (Sajjan et al. 2020, 'ClearGrasp')"
 EXPECTED = (
@@ -50,6 +49,18 @@ REAL_CAMERAS = {"real-test": ("d415", "d435"), "real-val": ("d435",)}
 SYNTHETIC_SUFFIX = {"train": "train", "synthetic-val": "val", "synthetic-test": "test"}
 SPLITS = ("train", "real-test", "real-val", "synthetic-val", "synthetic-test")
 TEST_VAL_FOLDER = "cleargrasp-dataset-test-val"
+REAL_FILES = {
+    "rgb": "{stem}-transparent-rgb-img.jpg",
+    "depth": "{stem}-transparent-depth-img.exr",
+    "depth_gt": "{stem}-opaque-depth-img.exr",
+    "mask": "{stem}-mask.png",
+}
+SYNTHETIC_FILES = {
+    "rgb": "rgb-imgs/{stem}-rgb.jpg",
+    "depth_gt": "depth-imgs-rectified/{stem}-depth-rectified.exr",
+    "mask": "segmentation-masks/{stem}-segmentation-mask.png",
+    "camera": "json-files/{stem}-masks.json",
+}
 TRAIN_FOLDER = "cleargrasp-dataset-train"
 
 
@@ -101,23 +112,15 @@ class ClearGraspDataset(FrameDataset):
         root: dataset root (see the module docstring for the accepted layouts).
         split: ``"train"`` (synthetic train objects), ``"real-test"`` (d415 + d435),
             ``"real-val"`` (d435), ``"synthetic-val"`` or ``"synthetic-test"``.
-        image_size, depth_min, depth_max, augment, skip_corrupt: see :class:`FrameDataset`.
+        **settings: ``image_size``, ``depth_min``, ``depth_max``, ``augment``, ``skip_corrupt`` (see
+            :class:`~htmnet.data.real.FrameDataset`).
     """
 
     layout = LAYOUT
     splits = SPLITS
 
-    def __init__(
-        self,
-        root: str | Path,
-        split: str,
-        image_size: Sequence[int] = (240, 320),
-        depth_min: float = 0.0,
-        depth_max: float = 10.0,
-        augment: Augmentation | None = None,
-        skip_corrupt: bool = False,
-    ) -> None:
-        super().__init__(root, split, image_size, depth_min, depth_max, augment, skip_corrupt)
+    def __init__(self, root: str | Path, split: str, **settings: Any) -> None:
+        super().__init__(root, split, **settings)
         self.camera_intrinsics: dict[Path, tuple[np.ndarray, tuple[int, int]]] = {}
         folder = split_folder(self.root, split)
         self.frames = self._index_real(folder) if split in REAL_CAMERAS else self._index_synthetic(folder)
@@ -152,20 +155,8 @@ class ClearGraspDataset(FrameDataset):
     def frame_paths(self, index: int) -> dict[str, Path]:
         """The files of frame ``index``: rgb, depth_gt, mask and (real) depth or (synthetic) camera json."""
         frame = self.frames[index]
-        folder, stem = frame.folder, frame.stem
-        if frame.synthetic:
-            return {
-                "rgb": folder / "rgb-imgs" / f"{stem}-rgb.jpg",
-                "depth_gt": folder / "depth-imgs-rectified" / f"{stem}-depth-rectified.exr",
-                "mask": folder / "segmentation-masks" / f"{stem}-segmentation-mask.png",
-                "camera": folder / "json-files" / f"{stem}-masks.json",
-            }
-        return {
-            "rgb": folder / f"{stem}-transparent-rgb-img.jpg",
-            "depth": folder / f"{stem}-transparent-depth-img.exr",
-            "depth_gt": folder / f"{stem}-opaque-depth-img.exr",
-            "mask": folder / f"{stem}-mask.png",
-        }
+        files = SYNTHETIC_FILES if frame.synthetic else REAL_FILES
+        return {key: frame.folder / name.format(stem=frame.stem) for key, name in files.items()}
 
     def load_frame(self, index: int) -> dict:
         frame = self.frames[index]
@@ -193,29 +184,18 @@ class ClearGraspDataModule(RealDataModule):
         root: dataset root (see :mod:`htmnet.data.cleargrasp`).
         val_split, split: the ClearGrasp splits for validation and test (``"real-test"``,
             ``"real-val"``, ``"synthetic-val"``, ``"synthetic-test"``).
-        depth_min, depth_max: valid depth range in metres (TransCG's ClearGrasp configs: 0 - 10).
-        augment: use :func:`transcg_augmentation` on the train split.
-        skip_corrupt: skip frames with missing / corrupt files (see :class:`FrameDataset`).
-        image_size, batch_size, num_workers, pin_memory: see :class:`DepthDataModule`.
+        **settings: see :class:`~htmnet.data.real.RealDataModule` (the depth range 0 - 10 m is
+            that of TransCG's ClearGrasp configs).
     """
 
     dataset_class = ClearGraspDataset
+    split_choices = SPLITS[1:]
 
     def __init__(
         self,
         root: str | Path,
         val_split: str = "real-val",
         split: str = "real-test",
-        depth_min: float = 0.0,
-        depth_max: float = 10.0,
-        augment: bool = True,
-        skip_corrupt: bool = False,
-        image_size: Sequence[int] = (240, 320),
-        batch_size: int = 8,
-        num_workers: int = 4,
-        pin_memory: bool = False,
+        **settings: Any,
     ) -> None:
-        super().__init__(
-            root, {"train": "train", "val": val_split, "test": split}, SPLITS[1:], augment, skip_corrupt,
-            image_size, depth_min, depth_max, batch_size, num_workers, pin_memory,
-        )
+        super().__init__(root, val_split, split, **settings)

@@ -33,13 +33,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import scipy.io
 
 from htmnet.data.io import CorruptFileError, DatasetLayout, read_depth_png, read_label_map, read_rgb
 from htmnet.data.real import FrameDataset, RealDataModule
-from htmnet.data.transforms import Augmentation
 
 SOURCE = "the ClearPose repository, github.com/opipari/ClearPose (Chen et al., ECCV 2022, 'ClearPose')"
 EXPECTED = (
@@ -124,7 +124,8 @@ class ClearPoseDataset(FrameDataset):
         root: dataset root (see the module docstring).
         split: one of :data:`SPLITS`.
         opaque_ids: label ids of opaque objects, left out of the object mask.
-        image_size, depth_min, depth_max, augment, skip_corrupt: see :class:`FrameDataset`.
+        **settings: ``image_size``, ``depth_min``, ``depth_max``, ``augment``, ``skip_corrupt`` (see
+            :class:`~htmnet.data.real.FrameDataset`).
 
     Frames are listed from the ``NNNNNN-color.png`` files of the split's scene folders; a scene
     folder the split lists but the root lacks is a layout error (an incomplete download would
@@ -135,18 +136,8 @@ class ClearPoseDataset(FrameDataset):
     splits = tuple(SPLITS)
     split_hint = " (data.split)"
 
-    def __init__(
-        self,
-        root: str | Path,
-        split: str,
-        opaque_ids: Sequence[int] = (),
-        image_size: Sequence[int] = (240, 320),
-        depth_min: float = 0.0,
-        depth_max: float = 10.0,
-        augment: Augmentation | None = None,
-        skip_corrupt: bool = False,
-    ) -> None:
-        super().__init__(root, split, image_size, depth_min, depth_max, augment, skip_corrupt)
+    def __init__(self, root: str | Path, split: str, opaque_ids: Sequence[int] = (), **settings: Any) -> None:
+        super().__init__(root, split, **settings)
         self.opaque_ids = tuple(int(i) for i in opaque_ids)
         self.frames = self._index_frames()
 
@@ -217,14 +208,12 @@ class ClearPoseDataModule(RealDataModule):
             e.g. ``new-background``; ``train`` evaluates on the training scenes.
         val_split: the validation split (default ``new-background``).
         opaque_ids: label ids of opaque objects, left out of the object mask.
-        depth_min, depth_max: valid depth range in metres (0 - 10, as the lineage's configs for
-            real datasets other than the paper-era TransCG one).
-        augment: use :func:`transcg_augmentation` on the train split.
-        skip_corrupt: skip frames with missing / corrupt files (see :class:`FrameDataset`).
-        image_size, batch_size, num_workers, pin_memory: see :class:`DepthDataModule`.
+        **settings: see :class:`~htmnet.data.real.RealDataModule` (the depth range 0 - 10 m, as
+            the lineage's configs for real datasets other than the paper-era TransCG one).
     """
 
     dataset_class = ClearPoseDataset
+    split_choices = tuple(SPLITS)
 
     def __init__(
         self,
@@ -232,19 +221,9 @@ class ClearPoseDataModule(RealDataModule):
         split: str = "test",
         val_split: str = "new-background",
         opaque_ids: Sequence[int] = (),
-        depth_min: float = 0.0,
-        depth_max: float = 10.0,
-        augment: bool = True,
-        skip_corrupt: bool = False,
-        image_size: Sequence[int] = (240, 320),
-        batch_size: int = 8,
-        num_workers: int = 4,
-        pin_memory: bool = False,
+        **settings: Any,
     ) -> None:
-        super().__init__(
-            root, {"train": "train", "val": val_split, "test": split}, tuple(SPLITS), augment, skip_corrupt,
-            image_size, depth_min, depth_max, batch_size, num_workers, pin_memory,
-        )
+        super().__init__(root, val_split, split, **settings)
         self.opaque_ids = tuple(int(i) for i in opaque_ids)
 
     def dataset_options(self) -> dict:

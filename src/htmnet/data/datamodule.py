@@ -59,12 +59,12 @@ class DepthDataModule(L.LightningDataModule):
 
     def __init__(
         self,
-        image_size: tuple[int, int] = (240, 320),
-        depth_min: float = 0.3,
-        depth_max: float = 1.5,
-        batch_size: int = 8,
-        num_workers: int = 2,
-        pin_memory: bool = False,
+        image_size: tuple[int, int] | None,
+        depth_min: float,
+        depth_max: float,
+        batch_size: int,
+        num_workers: int,
+        pin_memory: bool,
     ) -> None:
         super().__init__()
         _check_settings(image_size, depth_min, depth_max, batch_size, num_workers)

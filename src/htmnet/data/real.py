@@ -71,9 +71,9 @@ class FrameDataset(Dataset):
         self,
         root: str | Path,
         split: str,
-        image_size: Sequence[int] = (240, 320),
-        depth_min: float = 0.3,
-        depth_max: float = 1.5,
+        image_size: Sequence[int] | None = (240, 320),
+        depth_min: float = 0.0,
+        depth_max: float = 10.0,
         augment: Augmentation | None = None,
         skip_corrupt: bool = False,
     ) -> None:
@@ -161,42 +161,48 @@ class FrameDataset(Dataset):
 class RealDataModule(DepthDataModule):
     """Train / val / test loaders of one :class:`FrameDataset` subclass (:attr:`dataset_class`).
 
-    Subclasses keep their own ``__init__`` signature (the ``data.*`` keys of their config) and
-    return their dataset's own arguments from :meth:`dataset_options`.
+    Subclasses set :attr:`dataset_class`, :attr:`split_choices` (and :attr:`train_split`), take
+    their own ``data.*`` keys (cameras, materials...), pass the loader settings below on as
+    ``**settings`` and return their dataset's own arguments from :meth:`dataset_options`.
 
     Args:
         root: the dataset root, checked now against the dataset's layout.
-        splits: the dataset split of each stage, ``{"train": ..., "val": ..., "test": ...}``.
-        split_choices: the splits ``val`` and ``test`` may be (``data.val_split``, ``data.split``).
+        val_split, split: the dataset splits validated and tested on (``data.val_split``,
+            ``data.split``), each one of :attr:`split_choices`.
+        depth_min, depth_max: valid depth range in metres (0 - 10: the TransCG-lineage configs).
         augment: use :func:`~htmnet.data.transforms.transcg_augmentation` on the train split.
         skip_corrupt: skip frames with missing / corrupt files (see :class:`FrameDataset`).
-        image_size, depth_min, depth_max, batch_size, num_workers, pin_memory: see
+        image_size, batch_size, num_workers, pin_memory: see
             :class:`~htmnet.data.datamodule.DepthDataModule`.
     """
 
     dataset_class: ClassVar[type[FrameDataset]]
+    split_choices: ClassVar[Sequence[str]]
+    """The splits ``data.val_split`` and ``data.split`` may name."""
+    train_split: ClassVar[str] = "train"
 
     def __init__(
         self,
         root: str | Path,
-        splits: dict[Stage, str],
-        split_choices: Sequence[str],
-        augment: bool,
-        skip_corrupt: bool,
-        image_size: Sequence[int],
-        depth_min: float,
-        depth_max: float,
-        batch_size: int,
-        num_workers: int,
-        pin_memory: bool,
+        val_split: str,
+        split: str,
+        *,
+        depth_min: float = 0.0,
+        depth_max: float = 10.0,
+        augment: bool = True,
+        skip_corrupt: bool = False,
+        image_size: Sequence[int] | None = (240, 320),
+        batch_size: int = 8,
+        num_workers: int = 4,
+        pin_memory: bool = False,
     ) -> None:
         super().__init__(image_size, depth_min, depth_max, batch_size, num_workers, pin_memory)
         layout = self.dataset_class.layout
-        for stage, key in (("val", "val_split"), ("test", "split")):
-            if splits[stage] not in split_choices:
-                raise UserInputError(f"data.{key}: {layout.name} splits are {tuple(split_choices)}, got {splits[stage]!r}")
+        for key, value in (("val_split", val_split), ("split", split)):
+            if value not in self.split_choices:
+                raise UserInputError(f"data.{key}: {layout.name} splits are {tuple(self.split_choices)}, got {value!r}")
         self.root = layout.existing_root(root)
-        self.splits = dict(splits)
+        self.splits: dict[Stage, str] = {"train": self.train_split, "val": val_split, "test": split}
         self.augment = bool(augment)
         self.skip_corrupt = bool(skip_corrupt)
 

@@ -30,6 +30,7 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -37,7 +38,6 @@ from htmnet.core.camera import camera_matrix
 from htmnet.core.errors import UserInputError
 from htmnet.data.io import CorruptFileError, DatasetLayout, read_exr_depth, read_label_map, read_rgb
 from htmnet.data.real import FrameDataset, RealDataModule, chosen_subset
-from htmnet.data.transforms import Augmentation
 
 SOURCE = (
     "the DREDS / STD project page, github.com/PKU-EPIC/DREDS "
@@ -121,7 +121,8 @@ class STDDataset(FrameDataset):
             train and test splits: a glob pattern on the folder names or a list of names.
         materials: materials whose instances form the object mask, among ``"transparent"``,
             ``"specular"`` and ``"diffuse"`` (default all: the paper trains on all categories).
-        image_size, depth_min, depth_max, augment, skip_corrupt: see :class:`FrameDataset`.
+        **settings: ``image_size``, ``depth_min``, ``depth_max``, ``augment``, ``skip_corrupt`` (see
+            :class:`~htmnet.data.real.FrameDataset`).
     """
 
     layout = LAYOUT
@@ -134,13 +135,9 @@ class STDDataset(FrameDataset):
         catknown_train_scenes: ScenesSpec = "train_*",
         catknown_test_scenes: ScenesSpec = "test_*",
         materials: Sequence[str] = ("transparent", "specular", "diffuse"),
-        image_size: Sequence[int] = (240, 320),
-        depth_min: float = 0.0,
-        depth_max: float = 10.0,
-        augment: Augmentation | None = None,
-        skip_corrupt: bool = False,
+        **settings: Any,
     ) -> None:
-        super().__init__(root, split, image_size, depth_min, depth_max, augment, skip_corrupt)
+        super().__init__(root, split, **settings)
         self.materials = chosen_subset("STD materials", materials, tuple(MATERIAL_CODES))
         self.material_codes = frozenset(code for material in self.materials for code in MATERIAL_CODES[material])
         scenes_spec = {"catknown-train": catknown_train_scenes, "catknown-test": catknown_test_scenes}.get(split, "*")
@@ -206,14 +203,13 @@ class STDDataModule(RealDataModule):
         catknown_train_scenes, catknown_test_scenes: see :class:`STDDataset`.
         materials: materials forming the object mask (default all).
         val_split, split: the ``"catknown-test"`` or ``"catnovel-test"`` (or ``"catknown-train"``).
-        depth_min, depth_max: valid depth range in metres (STD gives none; 0 - 10 as in the
-            TransCG-lineage configs for other datasets).
-        augment: use :func:`transcg_augmentation` on the train split.
-        skip_corrupt: skip frames with missing / corrupt files (see :class:`FrameDataset`).
-        image_size, batch_size, num_workers, pin_memory: see :class:`DepthDataModule`.
+        **settings: see :class:`~htmnet.data.real.RealDataModule` (STD gives no depth range;
+            0 - 10 m as in the TransCG-lineage configs for other datasets).
     """
 
     dataset_class = STDDataset
+    split_choices = SPLITS
+    train_split = "catknown-train"
 
     def __init__(
         self,
@@ -223,19 +219,9 @@ class STDDataModule(RealDataModule):
         materials: Sequence[str] = ("transparent", "specular", "diffuse"),
         val_split: str = "catknown-test",
         split: str = "catknown-test",
-        depth_min: float = 0.0,
-        depth_max: float = 10.0,
-        augment: bool = True,
-        skip_corrupt: bool = False,
-        image_size: Sequence[int] = (240, 320),
-        batch_size: int = 8,
-        num_workers: int = 4,
-        pin_memory: bool = False,
+        **settings: Any,
     ) -> None:
-        super().__init__(
-            root, {"train": "catknown-train", "val": val_split, "test": split}, SPLITS, augment, skip_corrupt,
-            image_size, depth_min, depth_max, batch_size, num_workers, pin_memory,
-        )
+        super().__init__(root, val_split, split, **settings)
         self.catknown_train_scenes = _plain_scenes(catknown_train_scenes)
         self.catknown_test_scenes = _plain_scenes(catknown_test_scenes)
         self.materials = tuple(str(material) for material in materials)

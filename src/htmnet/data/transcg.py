@@ -21,13 +21,13 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from htmnet.core.camera import read_camera_npy
 from htmnet.data.io import CorruptFileError, DatasetLayout, read_depth_png, read_json, read_mask, read_rgb
 from htmnet.data.real import FrameDataset, RealDataModule, chosen_subset
-from htmnet.data.transforms import Augmentation
 
 SOURCE = "the TransCG project page, graspnet.net/transcg (Fang et al. 2022, 'TransCG')"
 EXPECTED = (
@@ -51,6 +51,8 @@ CAMERAS = {
     "L515": TransCGCamera(2, 4000.0, "2-camIntrinsics-L515.npy"),
 }
 INTRINSICS_HW = (720, 1280)
+FILES = {"rgb": "rgb{c}.png", "depth": "depth{c}.png", "depth_gt": "depth{c}-gt.png", "mask": "depth{c}-gt-mask.png"}
+"""A frame's files in its perspective folder, for camera index ``c``."""
 SPLITS = ("train", "test")
 
 
@@ -87,7 +89,8 @@ class TransCGDataset(FrameDataset):
         root: dataset root (see the module docstring).
         split: ``"train"`` or ``"test"`` (TransCG has no validation split).
         cameras: which cameras' frames to use, among ``"D435"`` and ``"L515"``.
-        image_size, depth_min, depth_max, augment, skip_corrupt: see :class:`FrameDataset`.
+        **settings: ``image_size``, ``depth_min``, ``depth_max``, ``augment``, ``skip_corrupt`` (see
+            :class:`~htmnet.data.real.FrameDataset`).
         treat_all_cluttered: use the object mask for the loss in isolated scenes too (TDCNet /
             TODE, default); False follows the official TransCG loader.
     """
@@ -101,17 +104,13 @@ class TransCGDataset(FrameDataset):
         root: str | Path,
         split: str,
         cameras: Sequence[str] = ("D435", "L515"),
-        image_size: Sequence[int] = (240, 320),
-        depth_min: float = 0.0,
-        depth_max: float = 10.0,
-        augment: Augmentation | None = None,
-        skip_corrupt: bool = False,
         treat_all_cluttered: bool = True,
+        **settings: Any,
     ) -> None:
-        super().__init__(root, split, image_size, depth_min, depth_max, augment, skip_corrupt)
+        super().__init__(root, split, **settings)
         self.cameras = chosen_subset("TransCG cameras", cameras, tuple(CAMERAS))
         self.treat_all_cluttered = bool(treat_all_cluttered)
-        self.intrinsics = {camera: _load_intrinsics(self.root, CAMERAS[camera]) for camera in cameras}
+        self.intrinsics = {camera: _load_intrinsics(self.root, CAMERAS[camera]) for camera in self.cameras}
         self.frames = self._index_frames()
 
     def _index_frames(self) -> list[TransCGFrame]:
@@ -158,13 +157,7 @@ class TransCGDataset(FrameDataset):
         """The rgb, depth, depth_gt and mask files of frame ``index``."""
         frame = self.frames[index]
         folder = self.root / f"scene{frame.scene}" / str(frame.perspective)
-        c = CAMERAS[frame.camera].index
-        return {
-            "rgb": folder / f"rgb{c}.png",
-            "depth": folder / f"depth{c}.png",
-            "depth_gt": folder / f"depth{c}-gt.png",
-            "mask": folder / f"depth{c}-gt-mask.png",
-        }
+        return {key: folder / name.format(c=CAMERAS[frame.camera].index) for key, name in FILES.items()}
 
     def load_frame(self, index: int) -> dict:
         frame = self.frames[index]
@@ -193,37 +186,25 @@ class TransCGDataModule(RealDataModule):
     Args:
         root: dataset root (see :mod:`htmnet.data.transcg`).
         cameras: cameras to use, among ``"D435"`` and ``"L515"``.
-        depth_min, depth_max: valid depth range in metres (TDCNet's TransCG config: 0 - 10;
-            TransCG's early default config: 0.3 - 1.5).
-        augment: use :func:`transcg_augmentation` on the train split.
         treat_all_cluttered: object-mask loss in isolated scenes too (TDCNet / TODE, default);
             False: every valid pixel of isolated scenes (official TransCG).
-        skip_corrupt: skip frames with missing / corrupt files (see :class:`FrameDataset`).
         val_split: TransCG split used for validation, ``"test"`` or ``"train"``.
-        image_size, batch_size, num_workers, pin_memory: see :class:`DepthDataModule`.
+        **settings: see :class:`~htmnet.data.real.RealDataModule` (the depth range 0 - 10 m is
+            TDCNet's TransCG config; TransCG's early default config is 0.3 - 1.5).
     """
 
     dataset_class = TransCGDataset
+    split_choices = SPLITS
 
     def __init__(
         self,
         root: str | Path,
         cameras: Sequence[str] = ("D435", "L515"),
-        depth_min: float = 0.0,
-        depth_max: float = 10.0,
-        augment: bool = True,
         treat_all_cluttered: bool = True,
-        skip_corrupt: bool = False,
         val_split: str = "test",
-        image_size: Sequence[int] = (240, 320),
-        batch_size: int = 8,
-        num_workers: int = 4,
-        pin_memory: bool = False,
+        **settings: Any,
     ) -> None:
-        super().__init__(
-            root, {"train": "train", "val": val_split, "test": "test"}, SPLITS, augment, skip_corrupt,
-            image_size, depth_min, depth_max, batch_size, num_workers, pin_memory,
-        )
+        super().__init__(root, val_split, "test", **settings)
         self.cameras = tuple(str(camera) for camera in cameras)
         self.treat_all_cluttered = bool(treat_all_cluttered)
 

@@ -1,8 +1,8 @@
 """Camera matrices: building, rescaling and parsing the pinhole intrinsics ``K``.
 
 Every 3x3 camera matrix of htmnet is built here (:func:`camera_matrix`,
-:func:`intrinsics_from_fov`), rescaled here (:func:`scale_intrinsics`) and read from a camera
-file here (:func:`read_camera_yaml`, :func:`read_camera_npy`); the dataset loaders read their own
+:func:`intrinsics_from_fov`), rescaled or mirrored here (:func:`scale_intrinsics`,
+:func:`mirror_intrinsics`) and read from a camera file here (:func:`read_camera_yaml`, :func:`read_camera_npy`); the dataset loaders read their own
 metadata and call these.
 
 Three forms are accepted (:func:`parse_intrinsics`):
@@ -85,6 +85,18 @@ def scale_intrinsics(intrinsics: np.ndarray, from_hw: Sequence[int], to_hw: Sequ
     scaled[0, [0, 2]] *= to_hw[1] / from_hw[1]
     scaled[1, [1, 2]] *= to_hw[0] / from_hw[0]
     return scaled
+
+
+def mirror_intrinsics(intrinsics: np.ndarray, size_hw: Sequence[int], horizontal: bool) -> np.ndarray:
+    """Camera matrix of a ``size_hw = (H, W)`` image mirrored horizontally (or vertically).
+
+    A horizontal flip sends column ``u`` to ``W - 1 - u`` and so ``cx`` to ``W - 1 - cx``;
+    a vertical one ``cy`` to ``H - 1 - cy``. The result is a float64 copy.
+    """
+    mirrored = np.array(intrinsics, dtype=np.float64)
+    row, side = (0, size_hw[1]) if horizontal else (1, size_hw[0])
+    mirrored[row, 2] = side - 1 - mirrored[row, 2]
+    return mirrored
 
 
 def read_camera_yaml(path: Path) -> tuple[np.ndarray, tuple[int, int]]:

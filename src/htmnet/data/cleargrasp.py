@@ -172,7 +172,7 @@ class ClearGraspDataset(FrameDataset):
         else:
             depth = read_exr_depth(paths["depth"])
             intrinsics, intrinsics_hw = self.camera_intrinsics[frame.folder]
-        return self.build_sample(index, rgb, depth, depth_gt, mask, intrinsics, intrinsics_hw)
+        return self.sample_from_maps(index, rgb, depth, depth_gt, mask, intrinsics, intrinsics_hw)
 
 
 class ClearGraspDataModule(RealDataModule):

@@ -188,7 +188,7 @@ class ClearPoseDataset(FrameDataset):
         paths = self.frame_paths(index)
         camera = self.camera(index)
         rgb = read_rgb(paths["rgb"])
-        return self.build_sample(
+        return self.sample_from_maps(
             index,
             rgb,
             read_depth_png(paths["depth"], camera.factor_depth),

@@ -41,7 +41,7 @@ class FrameDataset(Dataset):
 
     Subclasses set :attr:`layout` and :attr:`splits`, fill :attr:`frames` (one entry per frame,
     cheap to build: paths and flags, with a ``name``) in their constructor, and implement
-    :meth:`load_frame`, which reads one frame's files and returns :meth:`build_sample`'s result.
+    :meth:`load_frame`, which reads one frame's files and returns :meth:`sample_from_maps`'s result.
 
     A missing or corrupt file raises :class:`FileNotFoundError` / :class:`CorruptFileError`
     naming it. With ``skip_corrupt=True`` such a frame is instead skipped with a
@@ -118,7 +118,7 @@ class FrameDataset(Dataset):
         """Read frame ``index`` from disk and return its sample."""
         raise NotImplementedError(f"{type(self).__name__} must implement load_frame()")
 
-    def build_sample(
+    def sample_from_maps(
         self,
         index: int,
         rgb_u8: np.ndarray,

@@ -184,7 +184,7 @@ class STDDataset(FrameDataset):
     def load_frame(self, index: int) -> dict:
         paths = self.frame_paths(index)
         mask = self.object_mask(read_label_map(paths["mask"]), parse_meta(paths["meta"]))
-        return self.build_sample(
+        return self.sample_from_maps(
             index,
             read_rgb(paths["rgb"]),
             read_exr_depth(paths["depth"]),

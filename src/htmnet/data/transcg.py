@@ -165,7 +165,7 @@ class TransCGDataset(FrameDataset):
         scale = CAMERAS[frame.camera].depth_scale
         mask = read_mask(paths["mask"])
         loss_region = np.ones_like(mask) if frame.isolated and not self.treat_all_cluttered else None
-        return self.build_sample(
+        return self.sample_from_maps(
             index,
             read_rgb(paths["rgb"]),
             read_depth_png(paths["depth"], scale),

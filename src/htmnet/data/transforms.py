@@ -22,6 +22,7 @@ from typing import Literal
 import cv2
 import numpy as np
 
+from htmnet.core.camera import mirror_intrinsics
 from htmnet.core.errors import UserInputError
 from htmnet.data.preprocess import prepare_frame, resize_mask, resize_map, rgb_tensor, valid_depth
 from htmnet.data.sample import build_sample
@@ -207,8 +208,7 @@ class GaussianNoiseOrMotionBlur:
 class RandomFlip:
     """Mirror every map horizontally or vertically with probability ``p``.
 
-    The principal point moves with the pixels: a horizontal flip sends column ``u`` to
-    ``W - 1 - u`` and so ``cx`` to ``W - 1 - cx`` (vertical: ``cy`` to ``H - 1 - cy``); the
+    The principal point moves with the pixels (:func:`htmnet.core.camera.mirror_intrinsics`); the
     back-projected point cloud is then the mirror image of the original one.
     """
 
@@ -222,16 +222,13 @@ class RandomFlip:
         if rng.random() >= self.p:
             return frame
         axis = 1 if self.direction == "horizontal" else 0
-        intrinsics = frame.intrinsics.copy()
-        row = 0 if axis == 1 else 1
-        intrinsics[row, 2] = frame.rgb.shape[axis] - 1 - intrinsics[row, 2]
         return Frame(
             rgb=np.flip(frame.rgb, axis),
             depth=np.flip(frame.depth, axis),
             depth_gt=np.flip(frame.depth_gt, axis),
             mask=np.flip(frame.mask, axis),
             loss_mask=np.flip(frame.loss_mask, axis),
-            intrinsics=intrinsics,
+            intrinsics=mirror_intrinsics(frame.intrinsics, frame.rgb.shape[:2], horizontal=axis == 1),
         )
 
     def __repr__(self) -> str:

@@ -2,8 +2,8 @@
 
 Every 3x3 camera matrix of htmnet is built here (:func:`camera_matrix`,
 :func:`intrinsics_from_fov`), rescaled or mirrored here (:func:`scale_intrinsics`,
-:func:`mirror_intrinsics`) and read from a camera file here (:func:`read_camera_yaml`, :func:`read_camera_npy`); the dataset loaders read their own
-metadata and call these.
+:func:`mirror_intrinsics`) and read from a camera file here (:func:`read_camera_yaml`,
+:func:`read_camera_npy`); the dataset loaders read their own metadata and call these.
 
 Three forms are accepted (:func:`parse_intrinsics`):
 

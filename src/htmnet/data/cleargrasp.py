@@ -147,7 +147,8 @@ class ClearGraspDataset(FrameDataset):
             raise LAYOUT.error(self.root, f"no <object>-{suffix}/ folders in {folder}")
         frames = []
         for object_folder in objects:
-            stems = self.frame_stems(object_folder / "rgb-imgs", "-rgb.jpg", "rgb-imgs/NNNNNNNNN-rgb.jpg", str(object_folder))
+            stems = self.frame_stems(
+                object_folder / "rgb-imgs", "-rgb.jpg", "rgb-imgs/NNNNNNNNN-rgb.jpg", str(object_folder))
             name = f"{self.split}/{object_folder.name}"
             frames += [ClearGraspFrame(object_folder, stem, True, f"{name}/{stem}") for stem in stems]
         return frames

@@ -47,7 +47,8 @@ EXPECTED = (
     "NNNNNN-depth.png, NNNNNN-depth_true.png and NNNNNN-label.png"
 )
 LAYOUT = DatasetLayout(
-    "ClearPose", EXPECTED, SOURCE, markers=tuple(f"set{n}/" for n in range(1, 10)), absent="no set1/ ... set9/ folder is there"
+    "ClearPose", EXPECTED, SOURCE,
+    markers=tuple(f"set{n}/" for n in range(1, 10)), absent="no set1/ ... set9/ folder is there",
 )
 
 ALL_SCENES = None

@@ -65,8 +65,8 @@ class DatasetLayout:
         root = Path(root).expanduser()
         if not root.is_dir():
             raise self.error(root, "the folder does not exist")
-        found = [(root / marker).is_dir() if marker.endswith("/") else (root / marker).is_file() for marker in self.markers]
-        if self.markers and not any(found):
+        present = [(root / m).is_dir() if m.endswith("/") else (root / m).is_file() for m in self.markers]
+        if self.markers and not any(present):
             raise self.error(root, self.absent)
         return root
 

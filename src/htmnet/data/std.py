@@ -158,7 +158,8 @@ class STDDataset(FrameDataset):
             )
         frames = []
         for scene in scenes:
-            stems = self.frame_stems(subset_folder / scene, "_color.png", "NNNN_color.png", f"{subset}/{scene}/", natural_key)
+            where = f"{subset}/{scene}/"
+            stems = self.frame_stems(subset_folder / scene, "_color.png", "NNNN_color.png", where, natural_key)
             frames += [STDFrame(subset_folder / scene / stem, f"{subset}/{scene}/{stem}") for stem in stems]
         return frames
 

@@ -33,21 +33,23 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import scipy.io
 
-from htmnet.data.datamodule import DepthDataModule, Stage
 from htmnet.data.io import CorruptFileError, DatasetLayout, read_depth_png, read_label_map, read_rgb
-from htmnet.data.transforms import Augmentation, FrameDataset, transcg_augmentation
-from htmnet.core.errors import UserInputError
+from htmnet.data.real import FrameDataset, RealDataModule
 
 SOURCE = "the ClearPose repository, github.com/opipari/ClearPose (Chen et al., ECCV 2022, 'ClearPose')"
 EXPECTED = (
     "set1/ ... set9/, each with scene{M}/ folders holding metadata.mat and per frame NNNNNN-color.png, "
     "NNNNNN-depth.png, NNNNNN-depth_true.png and NNNNNN-label.png"
 )
-LAYOUT = DatasetLayout("ClearPose", EXPECTED, SOURCE)
+LAYOUT = DatasetLayout(
+    "ClearPose", EXPECTED, SOURCE,
+    markers=tuple(f"set{n}/" for n in range(1, 10)), absent="no set1/ ... set9/ folder is there",
+)
 
 ALL_SCENES = None
 """In a split's scene list: every scene folder of that set."""
@@ -83,14 +85,6 @@ class FrameCamera:
 
     intrinsics: np.ndarray
     factor_depth: float
-
-
-def check_root(root: str | Path) -> Path:
-    """``root`` as a Path if it is a directory holding at least one ``set{N}/`` folder, else a layout error."""
-    root = LAYOUT.existing_root(root)
-    if not any((root / f"set{n}").is_dir() for n in range(1, 10)):
-        raise LAYOUT.error(root, "no set1/ ... set9/ folder is there")
-    return root
 
 
 @lru_cache(maxsize=8)
@@ -131,29 +125,20 @@ class ClearPoseDataset(FrameDataset):
         root: dataset root (see the module docstring).
         split: one of :data:`SPLITS`.
         opaque_ids: label ids of opaque objects, left out of the object mask.
-        image_size, depth_min, depth_max, augment, skip_corrupt: see :class:`FrameDataset`.
+        **settings: ``image_size``, ``depth_min``, ``depth_max``, ``augment``, ``skip_corrupt`` (see
+            :class:`~htmnet.data.real.FrameDataset`).
 
     Frames are listed from the ``NNNNNN-color.png`` files of the split's scene folders; a scene
     folder the split lists but the root lacks is a layout error (an incomplete download would
     otherwise change the metrics silently).
     """
 
-    def __init__(
-        self,
-        root: str | Path,
-        split: str,
-        opaque_ids: Sequence[int] = (),
-        image_size: Sequence[int] = (240, 320),
-        depth_min: float = 0.0,
-        depth_max: float = 10.0,
-        augment: Augmentation | None = None,
-        skip_corrupt: bool = False,
-    ) -> None:
-        super().__init__(image_size, depth_min, depth_max, augment, skip_corrupt)
-        if split not in SPLITS:
-            raise UserInputError(f"ClearPose split must be one of {tuple(SPLITS)}, got {split!r} (data.split)")
-        self.root = check_root(root)
-        self.split = split
+    layout = LAYOUT
+    splits = tuple(SPLITS)
+    split_hint = " (data.split)"
+
+    def __init__(self, root: str | Path, split: str, opaque_ids: Sequence[int] = (), **settings: Any) -> None:
+        super().__init__(root, split, **settings)
         self.opaque_ids = tuple(int(i) for i in opaque_ids)
         self.frames = self._index_frames()
 
@@ -181,14 +166,9 @@ class ClearPoseDataset(FrameDataset):
     def _index_frames(self) -> list[ClearPoseFrame]:
         frames = []
         for scene in self._scene_folders():
-            colours = sorted(scene.glob("*-color.png"))
-            if not colours:
-                raise LAYOUT.error(self.root, f"no NNNNNN-color.png frames in {scene.relative_to(self.root)}/")
-            frames += [ClearPoseFrame(scene, path.name.removesuffix("-color.png")) for path in colours]
+            stems = self.frame_stems(scene, "-color.png", "NNNNNN-color.png", f"{scene.relative_to(self.root)}/")
+            frames += [ClearPoseFrame(scene, stem) for stem in stems]
         return frames
-
-    def frame_name(self, index: int) -> str:
-        return self.frames[index].name
 
     def frame_paths(self, index: int) -> dict[str, Path]:
         """The rgb, depth, depth_gt and label files of frame ``index`` and its scene's metadata.mat."""
@@ -209,7 +189,7 @@ class ClearPoseDataset(FrameDataset):
         paths = self.frame_paths(index)
         camera = self.camera(index)
         rgb = read_rgb(paths["rgb"])
-        return self.build_sample(
+        return self.sample_from_maps(
             index,
             rgb,
             read_depth_png(paths["depth"], camera.factor_depth),
@@ -220,7 +200,7 @@ class ClearPoseDataset(FrameDataset):
         )
 
 
-class ClearPoseDataModule(DepthDataModule):
+class ClearPoseDataModule(RealDataModule):
     """ClearPose loaders: train on the ``train`` split, validate and test on chosen splits.
 
     Args:
@@ -229,12 +209,12 @@ class ClearPoseDataModule(DepthDataModule):
             e.g. ``new-background``; ``train`` evaluates on the training scenes.
         val_split: the validation split (default ``new-background``).
         opaque_ids: label ids of opaque objects, left out of the object mask.
-        depth_min, depth_max: valid depth range in metres (0 - 10, as the lineage's configs for
-            real datasets other than the paper-era TransCG one).
-        augment: use :func:`transcg_augmentation` on the train split.
-        skip_corrupt: skip frames with missing / corrupt files (see :class:`FrameDataset`).
-        image_size, batch_size, num_workers, pin_memory: see :class:`DepthDataModule`.
+        **settings: see :class:`~htmnet.data.real.RealDataModule` (the depth range 0 - 10 m, as
+            the lineage's configs for real datasets other than the paper-era TransCG one).
     """
+
+    dataset_class = ClearPoseDataset
+    split_choices = tuple(SPLITS)
 
     def __init__(
         self,
@@ -242,33 +222,10 @@ class ClearPoseDataModule(DepthDataModule):
         split: str = "test",
         val_split: str = "new-background",
         opaque_ids: Sequence[int] = (),
-        depth_min: float = 0.0,
-        depth_max: float = 10.0,
-        augment: bool = True,
-        skip_corrupt: bool = False,
-        image_size: Sequence[int] = (240, 320),
-        batch_size: int = 8,
-        num_workers: int = 4,
-        pin_memory: bool = False,
+        **settings: Any,
     ) -> None:
-        super().__init__(image_size, depth_min, depth_max, batch_size, num_workers, pin_memory)
-        for key, value in (("split", split), ("val_split", val_split)):
-            if value not in SPLITS:
-                raise UserInputError(f"data.{key}: ClearPose splits are {tuple(SPLITS)}, got {value!r}")
-        self.root = check_root(root)
-        self.splits = {"train": "train", "val": val_split, "test": split}
+        super().__init__(root, val_split, split, **settings)
         self.opaque_ids = tuple(int(i) for i in opaque_ids)
-        self.augment = bool(augment)
-        self.skip_corrupt = bool(skip_corrupt)
 
-    def build_dataset(self, stage: Stage) -> ClearPoseDataset:
-        return ClearPoseDataset(
-            self.root,
-            self.splits[stage],
-            opaque_ids=self.opaque_ids,
-            image_size=self.image_size,
-            depth_min=self.depth_min,
-            depth_max=self.depth_max,
-            augment=transcg_augmentation() if stage == "train" and self.augment else None,
-            skip_corrupt=self.skip_corrupt,
-        )
+    def dataset_options(self) -> dict:
+        return {"opaque_ids": self.opaque_ids}

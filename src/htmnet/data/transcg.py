@@ -21,20 +21,13 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from htmnet.data.datamodule import DepthDataModule, Stage
-from htmnet.data.io import (
-    CorruptFileError,
-    DatasetLayout,
-    read_depth_png,
-    read_json,
-    read_mask,
-    read_rgb,
-)
-from htmnet.data.transforms import Augmentation, FrameDataset, transcg_augmentation
-from htmnet.core.errors import UserInputError
+from htmnet.core.camera import read_camera_npy
+from htmnet.data.io import CorruptFileError, DatasetLayout, read_depth_png, read_json, read_mask, read_rgb
+from htmnet.data.real import FrameDataset, RealDataModule, chosen_subset
 
 SOURCE = "the TransCG project page, graspnet.net/transcg (Fang et al. 2022, 'TransCG')"
 EXPECTED = (
@@ -58,6 +51,8 @@ CAMERAS = {
     "L515": TransCGCamera(2, 4000.0, "2-camIntrinsics-L515.npy"),
 }
 INTRINSICS_HW = (720, 1280)
+FILES = {"rgb": "rgb{c}.png", "depth": "depth{c}.png", "depth_gt": "depth{c}-gt.png", "mask": "depth{c}-gt-mask.png"}
+"""A frame's files in its perspective folder, for camera index ``c``."""
 SPLITS = ("train", "test")
 
 
@@ -68,29 +63,19 @@ class TransCGFrame:
     camera: str
     isolated: bool
 
+    @property
+    def name(self) -> str:
+        return f"scene{self.scene}/{self.perspective}/{self.camera}"
 
-LAYOUT = DatasetLayout("TransCG", EXPECTED, SOURCE)
 
-
-def check_root(root: str | Path) -> Path:
-    """``root`` as a Path if it is a directory with TransCG's root metadata.json, else a layout error."""
-    root = LAYOUT.existing_root(root)
-    if not (root / "metadata.json").is_file():
-        raise LAYOUT.error(root, "metadata.json is missing")
-    return root
+LAYOUT = DatasetLayout("TransCG", EXPECTED, SOURCE, markers=("metadata.json",), absent="metadata.json is missing")
 
 
 def _load_intrinsics(root: Path, camera: TransCGCamera) -> np.ndarray:
     path = root / "camera_intrinsics" / camera.intrinsics_file
     if not path.is_file():
         raise LAYOUT.error(root, f"camera_intrinsics/{camera.intrinsics_file} is missing")
-    try:
-        intrinsics = np.load(path, allow_pickle=False)
-    except (ValueError, OSError, EOFError) as error:
-        raise CorruptFileError(path, f"cannot read .npy ({error})") from error
-    if intrinsics.shape != (3, 3):
-        raise CorruptFileError(path, f"expected a 3x3 camera matrix, found shape {intrinsics.shape}")
-    return intrinsics.astype(np.float64)
+    return read_camera_npy(path)
 
 
 class TransCGDataset(FrameDataset):
@@ -104,35 +89,28 @@ class TransCGDataset(FrameDataset):
         root: dataset root (see the module docstring).
         split: ``"train"`` or ``"test"`` (TransCG has no validation split).
         cameras: which cameras' frames to use, among ``"D435"`` and ``"L515"``.
-        image_size, depth_min, depth_max, augment, skip_corrupt: see :class:`FrameDataset`.
+        **settings: ``image_size``, ``depth_min``, ``depth_max``, ``augment``, ``skip_corrupt`` (see
+            :class:`~htmnet.data.real.FrameDataset`).
         treat_all_cluttered: use the object mask for the loss in isolated scenes too (TDCNet /
             TODE, default); False follows the official TransCG loader.
     """
+
+    layout = LAYOUT
+    splits = SPLITS
+    split_hint = " (TransCG has no validation split)"
 
     def __init__(
         self,
         root: str | Path,
         split: str,
         cameras: Sequence[str] = ("D435", "L515"),
-        image_size: Sequence[int] = (240, 320),
-        depth_min: float = 0.0,
-        depth_max: float = 10.0,
-        augment: Augmentation | None = None,
-        skip_corrupt: bool = False,
         treat_all_cluttered: bool = True,
+        **settings: Any,
     ) -> None:
-        super().__init__(image_size, depth_min, depth_max, augment, skip_corrupt)
-        if split not in SPLITS:
-            raise UserInputError(f"TransCG split must be one of {SPLITS}, got {split!r} (TransCG has no validation split)")
-        cameras = tuple(str(camera) for camera in cameras)
-        unknown = [camera for camera in cameras if camera not in CAMERAS]
-        if unknown or not cameras:
-            raise UserInputError(f"TransCG cameras must be a non-empty subset of {tuple(CAMERAS)}, got {cameras}")
-        self.root = check_root(root)
-        self.split = split
-        self.cameras = cameras
+        super().__init__(root, split, **settings)
+        self.cameras = chosen_subset("TransCG cameras", cameras, tuple(CAMERAS))
         self.treat_all_cluttered = bool(treat_all_cluttered)
-        self.intrinsics = {camera: _load_intrinsics(self.root, CAMERAS[camera]) for camera in cameras}
+        self.intrinsics = {camera: _load_intrinsics(self.root, CAMERAS[camera]) for camera in self.cameras}
         self.frames = self._index_frames()
 
     def _index_frames(self) -> list[TransCGFrame]:
@@ -175,21 +153,11 @@ class TransCGDataset(FrameDataset):
                 )
         return frames
 
-    def frame_name(self, index: int) -> str:
-        frame = self.frames[index]
-        return f"scene{frame.scene}/{frame.perspective}/{frame.camera}"
-
     def frame_paths(self, index: int) -> dict[str, Path]:
         """The rgb, depth, depth_gt and mask files of frame ``index``."""
         frame = self.frames[index]
         folder = self.root / f"scene{frame.scene}" / str(frame.perspective)
-        c = CAMERAS[frame.camera].index
-        return {
-            "rgb": folder / f"rgb{c}.png",
-            "depth": folder / f"depth{c}.png",
-            "depth_gt": folder / f"depth{c}-gt.png",
-            "mask": folder / f"depth{c}-gt-mask.png",
-        }
+        return {key: folder / name.format(c=CAMERAS[frame.camera].index) for key, name in FILES.items()}
 
     def load_frame(self, index: int) -> dict:
         frame = self.frames[index]
@@ -197,7 +165,7 @@ class TransCGDataset(FrameDataset):
         scale = CAMERAS[frame.camera].depth_scale
         mask = read_mask(paths["mask"])
         loss_region = np.ones_like(mask) if frame.isolated and not self.treat_all_cluttered else None
-        return self.build_sample(
+        return self.sample_from_maps(
             index,
             read_rgb(paths["rgb"]),
             read_depth_png(paths["depth"], scale),
@@ -209,7 +177,7 @@ class TransCGDataset(FrameDataset):
         )
 
 
-class TransCGDataModule(DepthDataModule):
+class TransCGDataModule(RealDataModule):
     """TransCG train / val / test loaders.
 
     TransCG has no validation split: ``val`` is the test split unless ``val_split="train"``.
@@ -218,51 +186,27 @@ class TransCGDataModule(DepthDataModule):
     Args:
         root: dataset root (see :mod:`htmnet.data.transcg`).
         cameras: cameras to use, among ``"D435"`` and ``"L515"``.
-        depth_min, depth_max: valid depth range in metres (TDCNet's TransCG config: 0 - 10;
-            TransCG's early default config: 0.3 - 1.5).
-        augment: use :func:`transcg_augmentation` on the train split.
         treat_all_cluttered: object-mask loss in isolated scenes too (TDCNet / TODE, default);
             False: every valid pixel of isolated scenes (official TransCG).
-        skip_corrupt: skip frames with missing / corrupt files (see :class:`FrameDataset`).
         val_split: TransCG split used for validation, ``"test"`` or ``"train"``.
-        image_size, batch_size, num_workers, pin_memory: see :class:`DepthDataModule`.
+        **settings: see :class:`~htmnet.data.real.RealDataModule` (the depth range 0 - 10 m is
+            TDCNet's TransCG config; TransCG's early default config is 0.3 - 1.5).
     """
+
+    dataset_class = TransCGDataset
+    split_choices = SPLITS
 
     def __init__(
         self,
         root: str | Path,
         cameras: Sequence[str] = ("D435", "L515"),
-        depth_min: float = 0.0,
-        depth_max: float = 10.0,
-        augment: bool = True,
         treat_all_cluttered: bool = True,
-        skip_corrupt: bool = False,
         val_split: str = "test",
-        image_size: Sequence[int] = (240, 320),
-        batch_size: int = 8,
-        num_workers: int = 4,
-        pin_memory: bool = False,
+        **settings: Any,
     ) -> None:
-        super().__init__(image_size, depth_min, depth_max, batch_size, num_workers, pin_memory)
-        if val_split not in SPLITS:
-            raise UserInputError(f"TransCG val_split must be one of {SPLITS}, got {val_split!r}")
-        self.root = check_root(root)
+        super().__init__(root, val_split, "test", **settings)
         self.cameras = tuple(str(camera) for camera in cameras)
-        self.augment = bool(augment)
         self.treat_all_cluttered = bool(treat_all_cluttered)
-        self.skip_corrupt = bool(skip_corrupt)
-        self.val_split = val_split
 
-    def build_dataset(self, stage: Stage) -> TransCGDataset:
-        split = {"train": "train", "val": self.val_split, "test": "test"}[stage]
-        return TransCGDataset(
-            self.root,
-            split,
-            cameras=self.cameras,
-            image_size=self.image_size,
-            depth_min=self.depth_min,
-            depth_max=self.depth_max,
-            augment=transcg_augmentation() if stage == "train" and self.augment else None,
-            skip_corrupt=self.skip_corrupt,
-            treat_all_cluttered=self.treat_all_cluttered,
-        )
+    def dataset_options(self) -> dict:
+        return {"cameras": self.cameras, "treat_all_cluttered": self.treat_all_cluttered}

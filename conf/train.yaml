@@ -34,8 +34,10 @@ sweep:
   resume: null
 
 # Settings of the Transformer-Mamba fusion block (paper eq. 4-6), shared by fusion=bottleneck
-# and fusion=layerwise. depth = number of blocks in the network: stacked at the bottleneck
-# (paper: 2, 4 or 6) or spread over the stages deepest-first (layerwise: 4 = one per stage).
+# and fusion=layerwise. depth = number of blocks in the network (the fusions' num_blocks): stacked
+# at the bottleneck (paper: 2, 4 or 6) or spread over the stages deepest-first (layerwise: 4 = one
+# per stage). Set the block by the keys above `block`; `block` is the factory both fusions call
+# at each block's width (htmnet.models.bfm.transmamba_block), wired from them once, here.
 bfm:
   depth: 4
   head_dim: 24        # width of one attention head; a block of width C has C / head_dim heads
@@ -45,6 +47,16 @@ bfm:
   expand: 2           # Mamba expansion E
   mamba_residual: false   # eq. 5 has no residual around the Mamba step; true adds X + Mamba(X)
   dropout: 0.0
+  block:
+    _target_: htmnet.models.bfm.transmamba_block
+    _partial_: true
+    head_dim: ${..head_dim}
+    mlp_ratio: ${..mlp_ratio}
+    d_state: ${..d_state}
+    d_conv: ${..d_conv}
+    expand: ${..expand}
+    mamba_residual: ${..mamba_residual}
+    dropout: ${..dropout}
 
 # Which pixels the six metrics use: tdcnet (resize to 256x144, the lineage HTMNet builds on) or
 # transcg (official TransCG code, at the working size). See htmnet.train.metrics.DepthMetrics.

@@ -16,20 +16,17 @@ import argparse
 import statistics
 
 import torch
-from hydra import compose, initialize_config_dir
-from hydra.utils import instantiate
 
 from htmnet.perf.benchmark import count_forward_flops, device_name, resolve_device, synthetic_inputs, time_calls
-from htmnet.train.module import count_parameters
-from htmnet.models.summary import CONF_DIR
+from htmnet.models.parameters import count_parameters
+from htmnet.models.variants import VARIANTS
 
 LABELS = {"bottleneck": "BF", "layerwise": "LWF", "none": "no fusion"}
+VARIANT_OF = {"bottleneck": "bf4", "layerwise": "lwf4", "none": "no_fusion"}  # the fusion= option at its default depth
 
 
 def build(fusion: str, image_size: tuple[int, int], device: torch.device) -> torch.nn.Module:
-    overrides = [f"fusion={fusion}", f"data.image_size=[{image_size[0]},{image_size[1]}]"]
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        return instantiate(compose(config_name="train", overrides=overrides).model).to(device).eval()
+    return VARIANTS[VARIANT_OF[fusion]].build(image_size).to(device).eval()
 
 
 def main() -> None:

@@ -76,10 +76,10 @@ def test_baselines_build_from_config(model: str):
 
 def test_paper_command_sets_depth():
     cfg = compose_train(["fusion=layerwise", "bfm.depth=6"])
-    assert cfg.bfm.depth == 6 and cfg.fusion.depth == 6  # the layer-wise fusion reads it too
+    assert cfg.bfm.depth == 6 and cfg.fusion.num_blocks == 6  # the layer-wise fusion reads it too
     assert cfg.fusion._target_.endswith("LayerwiseFusion")
     cfg = compose_train(["bfm.depth=6"])
-    assert cfg.fusion.depth == 6
+    assert cfg.fusion.num_blocks == 6
 
 
 def test_unknown_option_and_key_fail_clearly():
@@ -127,3 +127,40 @@ def test_bfm_overrides_that_change_nothing_are_refused():
     with pytest.raises(UserInputError, match=r"eval.py takes the network from ckpt_path"):
         check_bfm_overrides(compose_train(overrides, config_name="eval"), overrides)
     check_bfm_overrides(compose_train(["fusion=none"]), ["fusion=none"])
+
+
+# A fusion node as checkpoints stored it before the block factory (conf/fusion/*.yaml listed the
+# block settings field by field and called the block count depth).
+OLD_FUSION_NODE = {"channels": [24, 48, 96, 192], "depth": 2, "head_dim": 24, "mlp_ratio": 4.0, "d_state": 16,
+                   "d_conv": 4, "expand": 2, "mamba_residual": False, "dropout": 0.0}
+
+
+@pytest.mark.parametrize("fusion", ["bottleneck", "layerwise"])
+def test_an_old_stored_fusion_node_upgrades_to_todays_config(fusion):
+    from htmnet.models import upgrade_fusion_config
+
+    cfg = resolve(compose_train(["model=htmnet", f"fusion={fusion}", "bfm.depth=2"]))
+    target = cfg["fusion"]["_target_"]
+    old = {"model": {**cfg["model"], "fusion": {"_target_": target, **OLD_FUSION_NODE}}, "seed": 42}
+    upgraded = upgrade_fusion_config(old)
+    assert upgraded == {"model": cfg["model"], "seed": 42}
+    assert old["model"]["fusion"]["depth"] == 2  # the stored config itself is left as it was
+    assert upgrade_fusion_config(cfg) == cfg  # today's config comes back equal
+    wrapped = {"model": {"_target_": "htmnet.models.SensorMergeNet", "net": old["model"]}}  # the default job's model
+    assert upgrade_fusion_config(wrapped)["model"]["net"] == cfg["model"]
+
+
+def test_a_checkpoint_written_before_the_block_factory_loads(tmp_path):
+    from htmnet.train.module import DepthCompletionModule
+
+    cfg = compose_train(["model=htmnet", "fusion=layerwise", "bfm.depth=2", "data.image_size=[32,48]"])
+    config = resolve(cfg)
+    net = instantiate(cfg.model)
+    config["model"]["fusion"] = {"_target_": "htmnet.models.LayerwiseFusion", **OLD_FUSION_NODE}
+    path = tmp_path / "old.ckpt"
+    torch.save({"hyper_parameters": {"config": config},
+                "state_dict": {f"net.{key}": value for key, value in net.state_dict().items()}}, path)
+    loaded = DepthCompletionModule.from_checkpoint(path).net
+    assert loaded.fusion.blocks_per_stage == (0, 0, 1, 1)
+    for key, value in net.state_dict().items():
+        assert torch.equal(loaded.state_dict()[key], value), key

@@ -1,6 +1,11 @@
 """HTMNet's modules: composition of every variant, shapes, parameter counts, MSFM, baselines."""
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from functools import partial
+
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
@@ -19,16 +24,18 @@ from htmnet.models import (
     MultiScaleFusionModule,
     RawDepthBaseline,
     TransMambaBlock,
+    transmamba_block,
 )
 from htmnet.models.decoder import UpsampleBlock
 from htmnet.models.fusion import layerwise_placement
 from htmnet.models.msfm import interleave_channels
+from htmnet.models.variants import DECODERS, Variant
+from htmnet.models.variants import VARIANTS as PAPER_VARIANTS
 
 VARIANTS = [  # (fusion, bfm.depth or None where the fusion has no blocks, decoder)
-    (fusion, depth, decoder)
-    for fusion, depth in (("none", None), ("bottleneck", 2), ("bottleneck", 4), ("bottleneck", 6), ("layerwise", 4),
-                          ("layerwise", 6))
-    for decoder in ("msfm", "plain")
+    (PAPER_VARIANTS[name].fusion, PAPER_VARIANTS[name].num_blocks or None, decoder)
+    for name in ("no_fusion", "bf2", "bf4", "bf6", "lwf4", "lwf6")
+    for decoder in DECODERS
 ]
 
 
@@ -84,7 +91,7 @@ def test_every_variant_composes_and_trains_one_step(fusion, depth, decoder):
 @pytest.fixture(scope="module")
 def bottleneck_net() -> HTMNet:
     encoder = DualBranchEncoder(img_size=(240, 320))
-    return HTMNet(encoder, BottleneckFusion(encoder.channels, depth=4), FusionDecoder()).eval()
+    return HTMNet(encoder, BottleneckFusion(encoder.channels, num_blocks=4), FusionDecoder()).eval()
 
 
 def test_paper_size_feature_shapes(bottleneck_net):
@@ -107,7 +114,7 @@ def narrow_net() -> HTMNet:
     """The same architecture at a third of the widths: the size handling at a fraction of the cost."""
     channels = (8, 16, 32, 64)
     encoder = DualBranchEncoder(img_size=(240, 320), channels=channels, swin_num_heads=(1, 2, 4, 8))
-    fusion = BottleneckFusion(channels, depth=1, head_dim=16)
+    fusion = BottleneckFusion(channels, num_blocks=1, block=partial(transmamba_block, head_dim=16))
     return HTMNet(encoder, fusion, FusionDecoder(channels, up_channels=(32, 32, 32, 16))).eval()
 
 
@@ -143,7 +150,7 @@ def test_bfm_block_parameter_count_by_hand():
 def test_fusion_and_decoder_parameter_counts_by_hand():
     channels = (24, 48, 96, 192)
     for depth in (2, 4, 6):
-        assert n_params(BottleneckFusion(channels, depth=depth)) == depth * transmamba_block_params(192)
+        assert n_params(BottleneckFusion(channels, num_blocks=depth)) == depth * transmamba_block_params(192)
     assert n_params(LayerwiseFusion(channels)) == sum(transmamba_block_params(c) for c in channels)
     assert n_params(MultiScaleFusionModule(48, 24)) == msfm_params(48)
     assert n_params(UpsampleBlock(224, 128)) == upsample_block_params(224, 128)
@@ -157,7 +164,7 @@ def test_fusion_and_decoder_parameter_counts_by_hand():
 
 
 def test_bottleneck_fusion_module_sums_then_mixes_tokens():
-    module = BottleneckFusionModule(16, depth=1, num_heads=2).eval()
+    module = BottleneckFusionModule(16, num_blocks=1, block=partial(TransMambaBlock, num_heads=2)).eval()
     rgbd, depth = torch.randn(2, 16, 3, 5), torch.randn(2, 16, 3, 5)
     out = module(rgbd, depth)
     assert out.shape == (2, 16, 3, 5)
@@ -250,17 +257,17 @@ def test_bad_configurations_fail_with_clear_errors():
     with pytest.raises(UserInputError, match=r"encoder.channels must be \(c, 2c, 4c, 8c\)"):
         DualBranchEncoder(channels=(24, 48, 96, 100))
     with pytest.raises(UserInputError, match=r"bfm.depth must be >= 1"):
-        LayerwiseFusion((24, 48, 96, 192), depth=0)
+        LayerwiseFusion((24, 48, 96, 192), num_blocks=0)
     with pytest.raises(UserInputError, match=r"bfm.head_dim=16 must divide every fused width \(here 24\)"):
-        LayerwiseFusion((24, 48, 96, 192), head_dim=16)
+        LayerwiseFusion((24, 48, 96, 192), block=partial(transmamba_block, head_dim=16))
     with pytest.raises(UserInputError, match="must divide dim"):
         TransMambaBlock(20, num_heads=8)
     with pytest.raises(UserInputError, match="bfm.depth"):
-        BottleneckFusionModule(16, depth=0)
+        BottleneckFusionModule(16, num_blocks=0)
     with pytest.raises(UserInputError, match="multiple of prev_channels"):
         MultiScaleFusionModule(48, 20)
     with pytest.raises(UserInputError, match="stage 4"):
-        BottleneckFusion((24, 48, 96, 192), depth=1)(
+        BottleneckFusion((24, 48, 96, 192), num_blocks=1)(
             [torch.zeros(1, c, 2, 2) for c in (24, 48, 96, 192)],
             [torch.zeros(1, c, 2, 2) for c in (24, 48, 96, 64)],
         )
@@ -377,8 +384,61 @@ def test_bfm_depth_counts_the_blocks_of_both_fusions():
     with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
         default = instantiate(compose(config_name="train", overrides=["fusion=layerwise"]).fusion)
     assert default.blocks_per_stage == (1, 1, 1, 1)
-    two = LayerwiseFusion((24, 48, 96, 192), depth=2)
+    two = LayerwiseFusion((24, 48, 96, 192), num_blocks=2)
     features = [torch.randn(1, c, 4, 4) for c in (24, 48, 96, 192)]
     out = two(features, features)
     assert torch.equal(out[0], 2 * features[0]) and torch.equal(out[1], 2 * features[1])
     assert layerwise_placement(9, 4) == (2, 2, 2, 3) and layerwise_placement(1, 4) == (0, 0, 0, 1)
+
+
+def test_parameter_summary_prints_the_hand_counts_without_hydra_or_the_training_layer():
+    # `python -m htmnet.models.summary`: every fusion variant with each decoder, at 240x320; then
+    # the modules it loaded: no config composition (hydra, omegaconf), no training layer
+    code = ("import runpy, sys; runpy.run_module('htmnet.models.summary', run_name='__main__'); "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('hydra', 'omegaconf', 'lightning') "
+            "or m.startswith(('htmnet.train', 'htmnet.app', 'htmnet.sweeps'))))")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                            env={**os.environ, "PYTHONPATH": str(REPO_ROOT / "src")})
+    assert result.returncode == 0, result.stderr
+    *lines, loaded = result.stdout.strip().splitlines()
+    assert loaded == "[]"
+    header = [cell.strip() for cell in lines[0].strip("|").split("|")]
+    rows = [dict(zip(header, (cell.strip() for cell in line.strip("|").split("|")))) for line in lines[2:]]
+    assert [(r["fusion"], r["BFM depth"], r["decoder"]) for r in rows] == [
+        (fusion, depth, decoder) for fusion, depth in [("none", "-")] + [(f, str(n)) for f in ("bottleneck", "layerwise")
+                                                                         for n in (2, 4, 6)]
+        for decoder in ("msfm", "plain")]
+    block = {c: transmamba_block_params(c) for c in (24, 48, 96, 192)}
+    fusion = {("none", "-"): 0, **{("bottleneck", str(n)): n * block[192] for n in (2, 4, 6)},
+              ("layerwise", "2"): block[96] + block[192], ("layerwise", "4"): sum(block.values()),
+              ("layerwise", "6"): block[24] + block[48] + 2 * block[96] + 2 * block[192]}
+    up_path = (upsample_block_params(192, 128) + upsample_block_params(128 + 96, 128)
+               + upsample_block_params(128 + 48, 128) + upsample_block_params(128 + 24, 64))
+    head = (9 * 64 * 64 + 64) + 2 * 64 + (9 * 64 + 1)
+    decoder = {"plain": up_path + head, "msfm": up_path + head + msfm_params(48) + msfm_params(96) + msfm_params(192)}
+    for row in rows:
+        assert row["fusion (M)"] == f"{fusion[row['fusion'], row['BFM depth']] / 1e6:.3f}", row
+        assert row["decoder (M)"] == f"{decoder[row['decoder']] / 1e6:.3f}", row
+    totals = {(r["fusion"], r["BFM depth"]): r["total (M)"] for r in rows if r["decoder"] == "msfm"}
+    assert [totals["layerwise", n] for n in "246"] == ["7.292", "7.353", "8.229"]
+    assert [totals["bottleneck", n] for n in "246"] == ["7.808", "9.201", "10.593"]
+    papers = {(r["fusion"], r["BFM depth"], r["decoder"]): r["paper (M)"] for r in rows if r["paper (M)"] != "-"}
+    assert papers == {("bottleneck", "4", "msfm"): "11.31", ("layerwise", "4", "msfm"): "8.57"}
+
+
+def test_each_variant_builds_what_it_names():
+    # the registry's words are the config groups' (fusion=, bfm.depth=, decoder=)
+    for name, variant in PAPER_VARIANTS.items():
+        with torch.device("meta"):
+            net = variant.build((32, 48))
+        if variant.model != "htmnet":
+            assert n_params(net) == 0, name
+            continue
+        blocks = (len(net.fusion.bottleneck.blocks) if variant.fusion == "bottleneck"
+                  else sum(net.fusion.blocks_per_stage) if variant.fusion == "layerwise" else 0)
+        assert (type(net.fusion).__name__, blocks) == (
+            {"none": "AdditionFusion", "bottleneck": "BottleneckFusion", "layerwise": "LayerwiseFusion"}[variant.fusion],
+            variant.num_blocks), name
+        assert (net.decoder.msfm is not None) == (variant.decoder == "msfm"), name
+    with pytest.raises(UserInputError, match="fusion=none has 0 blocks"):
+        Variant("odd", fusion="none", num_blocks=2)

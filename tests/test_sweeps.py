@@ -20,7 +20,7 @@ from omegaconf import OmegaConf
 
 from tests.helpers import REPO_ROOT
 from htmnet.perf.benchmark import write_bench_json
-from htmnet.train.module import count_parameters
+from htmnet.models.parameters import count_parameters
 from htmnet.sweeps.callback import SweepTables, error_summary, write_job_status
 from htmnet.sweeps.tables import LAYOUTS, build_table, detect_sweep, expected_overrides, latex_escape, write_tables
 
@@ -83,7 +83,7 @@ def test_fusion_sweep_jobs():
 
 def test_bfm_depth_sweep_crosses_fusion_and_depth_with_a_no_fusion_row():
     jobs = [compose_job(o) for o in sweep_jobs("bfm_depth")]
-    built = [(cfg.fusion._target_.rsplit(".", 1)[-1], cfg.fusion.get("depth")) for cfg in jobs]
+    built = [(cfg.fusion._target_.rsplit(".", 1)[-1], cfg.fusion.get("num_blocks")) for cfg in jobs]
     assert built == [("AdditionFusion", None)] + [("BottleneckFusion", d) for d in (2, 4, 6)] + [
         ("LayerwiseFusion", d) for d in (2, 4, 6)]
     sizes = [count_parameters(instantiate(cfg.model)) for cfg in jobs]

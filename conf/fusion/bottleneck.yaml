@@ -3,11 +3,5 @@
 # is the number of blocks in the network in fusion=layerwise too. Block settings: the bfm node.
 _target_: htmnet.models.BottleneckFusion
 channels: ${encoder.channels}
-depth: ${bfm.depth}
-head_dim: ${bfm.head_dim}
-mlp_ratio: ${bfm.mlp_ratio}
-d_state: ${bfm.d_state}
-d_conv: ${bfm.d_conv}
-expand: ${bfm.expand}
-mamba_residual: ${bfm.mamba_residual}
-dropout: ${bfm.dropout}
+num_blocks: ${bfm.depth}
+block: ${bfm.block}

@@ -2,14 +2,8 @@
 # bfm.depth is the number of blocks in the network, as in fusion=bottleneck, spread over the
 # stages deepest-first: 4 (default) = one per stage, the paper's LWF; 6 = two at stages 3 and 4,
 # one at stages 1 and 2; 2 = one at stages 3 and 4, stages 1 and 2 add their branches.
-# The other bfm settings are shared with the bottleneck (bfm.head_dim: C / head_dim heads).
+# The block is the bottleneck's, from the bfm node (bfm.head_dim: C / head_dim heads).
 _target_: htmnet.models.LayerwiseFusion
 channels: ${encoder.channels}
-depth: ${bfm.depth}
-head_dim: ${bfm.head_dim}
-mlp_ratio: ${bfm.mlp_ratio}
-d_state: ${bfm.d_state}
-d_conv: ${bfm.d_conv}
-expand: ${bfm.expand}
-mamba_residual: ${bfm.mamba_residual}
-dropout: ${bfm.dropout}
+num_blocks: ${bfm.depth}
+block: ${bfm.block}

@@ -28,7 +28,10 @@ from htmnet.core.errors import USER_ERRORS, UserInputError
 
 # what a component's constructor raises for wrong values in its config node
 CONFIG_VALUE_ERRORS = (ValueError, TypeError, ImportError, MisconfigurationException)
-from htmnet.train.module import METRIC_NAMES, DepthCompletionModule, count_parameters
+from htmnet.models.config_upgrade import upgrade_fusion_config
+from htmnet.models.fusion import FUSIONS_WITH_BLOCKS
+from htmnet.models.parameters import count_parameters
+from htmnet.train.module import METRIC_NAMES, DepthCompletionModule
 from htmnet.core.files import write_new_json
 from htmnet.sweeps.resume import job_resume_point, register_resolver
 
@@ -55,9 +58,6 @@ def _in_multirun() -> bool:
 
 def _overrides() -> list[str]:
     return list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else []
-
-
-FUSIONS_WITH_BLOCKS = ("BottleneckFusion", "LayerwiseFusion")
 
 
 def check_bfm_overrides(cfg: DictConfig, overrides: list[str]) -> None:
@@ -171,7 +171,7 @@ def check_resumable(cfg: DictConfig, ckpt_path: str | Path) -> None:
     """Raise a one-line error unless ``ckpt_path`` is a whole checkpoint of the configured network."""
     if not Path(ckpt_path).is_file():
         raise FileNotFoundError(f"ckpt_path={ckpt_path}: no such checkpoint to resume from")
-    stored = read_checkpoint(ckpt_path, resumable=True)["hyper_parameters"]["config"]["model"]
+    stored = upgrade_fusion_config(read_checkpoint(ckpt_path, resumable=True)["hyper_parameters"]["config"])["model"]
     if stored != OmegaConf.to_container(cfg.model, resolve=True):
         raise UserInputError(
             f"{ckpt_path} was trained with another network (its stored model config differs from this run's): "

@@ -2,7 +2,7 @@
 
 Paper Sec. III-B, eq. 3-6. The RGB-D map X_r and the depth map X_d (B, C, H, W) are summed
 (eq. 3), flattened to tokens X (B, L, C) with L = H * W in row-major order, and passed through
-``depth`` blocks, each::
+``num_blocks`` blocks, each::
 
     X = LN(X + MHA(X))            eq. 4, post-norm multi-head self-attention
     X = Mamba(X) [+ X]            eq. 5, no residual in the paper (``mamba_residual`` adds one)
@@ -11,8 +11,15 @@ Paper Sec. III-B, eq. 3-6. The RGB-D map X_r and the depth map X_d (B, C, H, W) 
 and reshaped back to (B, C, H, W). The Mamba scan runs causally along the row-major token order.
 Attention and MLP are timm's (``timm.layers.Attention`` with a biased qkv projection, which
 calls ``F.scaled_dot_product_attention``, and ``timm.layers.Mlp`` with GELU).
+
+The block settings are given once, as a *block factory*: a callable that builds one block of a
+given width (:data:`BlockFactory`). :func:`transmamba_block` is the paper's, with one attention
+head width everywhere; the config passes it as ``functools.partial(transmamba_block, head_dim=...,
+...)`` (``bfm.block``, ``_partial_: true``), and both fusions call it at each block's width.
 """
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import torch
 from timm.layers import Attention, Mlp
@@ -64,23 +71,49 @@ class TransMambaBlock(nn.Module):
         return self.norm2(tokens + self.mlp(tokens))
 
 
+BlockFactory = Callable[[int], nn.Module]
+"""Builds one fusion block of the given width: (B, L, C) tokens -> (B, L, C)."""
+
+
+def heads_for(width: int, head_dim: int) -> int:
+    """Attention heads of a block of ``width`` channels: ``width / head_dim`` (``bfm.head_dim``)."""
+    if head_dim < 1 or width % head_dim:
+        raise UserInputError(
+            f"bfm.head_dim={head_dim} must divide every fused width (here {width}); "
+            "choose a divisor of the encoder's first width, e.g. 24, 12 or 8"
+        )
+    return width // head_dim
+
+
+def transmamba_block(dim: int, head_dim: int = 24, **settings) -> TransMambaBlock:
+    """The paper's block factory: a :class:`TransMambaBlock` of width ``dim`` with ``dim / head_dim``
+    heads of width ``head_dim`` (default 24: 8 heads at C = 192, 1/2/4/8 at the four stages), so
+    the same settings give the same block at the same width in both fusions.
+
+    ``settings``: the other :class:`TransMambaBlock` arguments (mlp_ratio, d_state, d_conv,
+    expand, mamba_residual, dropout).
+    """
+    return TransMambaBlock(dim, num_heads=heads_for(dim, head_dim), **settings)
+
+
 class BottleneckFusionModule(nn.Module):
-    """Fuse two (B, C, H, W) maps: sum (eq. 3), ``depth`` TransMambaBlocks on tokens, reshape back.
+    """Fuse two (B, C, H, W) maps: sum (eq. 3), ``num_blocks`` blocks on tokens, reshape back.
 
     Args:
         dim: channels C of both maps.
-        depth: number of blocks (the paper's best is 4 at the bottleneck).
-        **block_kwargs: :class:`TransMambaBlock` settings.
+        num_blocks: number of blocks (the paper's best is 4 at the bottleneck).
+        block: the block factory, called once per block with ``dim``.
     """
 
-    def __init__(self, dim: int, depth: int, **block_kwargs) -> None:
+    def __init__(self, dim: int, num_blocks: int, block: BlockFactory = transmamba_block) -> None:
         super().__init__()
-        if depth < 1:
-            raise UserInputError(f"BottleneckFusionModule: depth must be >= 1 (bfm.depth), got {depth}")
+        if num_blocks < 1:
+            raise UserInputError(f"BottleneckFusionModule: num_blocks must be >= 1 (bfm.depth), got {num_blocks}")
         self.dim = dim
-        self.blocks = nn.Sequential(*(TransMambaBlock(dim, **block_kwargs) for _ in range(depth)))
+        self.blocks = nn.Sequential(*(block(dim) for _ in range(num_blocks)))
 
     def forward(self, rgbd: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        """``rgbd``: the RGB-D branch's map X_r; ``depth``: the depth branch's map X_d (eq. 3)."""
         if rgbd.shape != depth.shape or rgbd.dim() != 4 or rgbd.shape[1] != self.dim:
             raise UserInputError(
                 f"BottleneckFusionModule expects two (B, {self.dim}, H, W) maps of one shape, "

@@ -1,34 +1,28 @@
 """Parameter count of every HTMNet variant, in millions, as a markdown table.
 
-``python -m htmnet.models.summary`` composes the run config (conf/train.yaml) with Hydra for each
-fusion (none; bottleneck and layerwise, each with bfm.depth 2/4/6) and decoder (msfm, plain) at
-``data.image_size`` = the paper's 240x320 (the Swin's window sizes, and so its relative-position
-tables, depend on the size it is built for), instantiates ``model`` and counts the parameters of
-the whole network and of its encoder, fusion and decoder. The paper's figures stand beside the two
-variants it reports (Tab. "fusion methods").
+``python -m htmnet.models.summary`` builds each fusion variant of :data:`~htmnet.models.variants.VARIANTS`
+(none; bottleneck and layerwise, each with 2/4/6 blocks) with each decoder (msfm, plain) at the
+paper's 240x320 (the Swin's window sizes, and so its relative-position tables, depend on the size
+it is built for) and counts the parameters of the whole network and of its encoder, fusion and
+decoder. The paper's figures stand beside the two variants it reports (Tab. "fusion methods").
+Plain code: no config composition, no training layer. The networks are built on the meta device:
+a parameter count needs the shapes only, and the weight initialisation (seconds per network on a
+CPU) is skipped.
 """
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass
-from pathlib import Path
+from dataclasses import dataclass, replace
 
-from hydra import compose, initialize_config_dir
-from hydra.utils import instantiate
+import torch
 
-from htmnet.train.module import count_parameters
-
-CONF_DIR = Path(__file__).resolve().parents[3] / "conf"
-FUSIONS = (("none", None), *((fusion, depth) for fusion in ("bottleneck", "layerwise") for depth in (2, 4, 6)))
-DECODERS = ("msfm", "plain")
-PAPER_MILLIONS = {("bottleneck", 4, "msfm"): 11.31, ("layerwise", 4, "msfm"): 8.57}
+from htmnet.models.parameters import count_parameters
+from htmnet.models.variants import DECODERS, PAPER_IMAGE_SIZE, VARIANTS, Variant
 
 
 @dataclass(frozen=True)
 class VariantCount:
-    fusion: str
-    bfm_depth: int | None
-    decoder: str
+    variant: Variant
     encoder_params: int
     fusion_params: int
     decoder_params: int
@@ -38,28 +32,21 @@ class VariantCount:
         return self.encoder_params + self.fusion_params + self.decoder_params
 
 
-def count_variants(conf_dir: Path = CONF_DIR, image_size: tuple[int, int] = (240, 320)) -> list[VariantCount]:
-    """Build each fusion x decoder variant from the Hydra configs and count its parameters."""
-    if not (conf_dir / "train.yaml").is_file():
-        raise FileNotFoundError(f"no train.yaml in {conf_dir}: run from a checkout of the repository (conf/ beside src/)")
+def summary_variants() -> list[Variant]:
+    """Every HTMNet fusion variant of the registry with each decoder (the paper's size only on its own decoder)."""
+    fusions = [v for v in VARIANTS.values() if v.model == "htmnet" and v.decoder == "msfm"]
+    return [variant if decoder == variant.decoder else replace(variant, decoder=decoder, paper_params_m=None)
+            for variant in fusions for decoder in DECODERS]
+
+
+def count_variants(image_size: tuple[int, int] = PAPER_IMAGE_SIZE) -> list[VariantCount]:
+    """Build each variant of :func:`summary_variants` (shapes only) and count its parameters."""
     counts = []
-    with initialize_config_dir(config_dir=str(conf_dir), version_base="1.3"):
-        for fusion, depth in FUSIONS:
-            for decoder in DECODERS:
-                overrides = [f"fusion={fusion}", f"decoder={decoder}", f"data.image_size=[{image_size[0]},{image_size[1]}]"]
-                if depth is not None:
-                    overrides.append(f"bfm.depth={depth}")
-                model = instantiate(compose(config_name="train", overrides=overrides).model)
-                counts.append(
-                    VariantCount(
-                        fusion,
-                        depth,
-                        decoder,
-                        count_parameters(model.encoder),
-                        count_parameters(model.fusion),
-                        count_parameters(model.decoder),
-                    )
-                )
+    for variant in summary_variants():
+        with torch.device("meta"):
+            net = variant.build(image_size)
+        counts.append(VariantCount(variant, count_parameters(net.encoder), count_parameters(net.fusion),
+                                   count_parameters(net.decoder)))
     return counts
 
 
@@ -70,21 +57,21 @@ def markdown_table(counts: list[VariantCount]) -> str:
     )
     rows = []
     for c in counts:
-        paper = PAPER_MILLIONS.get((c.fusion, c.bfm_depth, c.decoder))
+        v = c.variant
         rows.append(
-            f"| {c.fusion} | {c.bfm_depth if c.bfm_depth is not None else '-'} | {c.decoder} "
+            f"| {v.fusion} | {v.num_blocks if v.num_blocks else '-'} | {v.decoder} "
             f"| {c.encoder_params / 1e6:.3f} | {c.fusion_params / 1e6:.3f} | {c.decoder_params / 1e6:.3f} "
-            f"| {c.total_params / 1e6:.3f} | {paper if paper is not None else '-'} |"
+            f"| {c.total_params / 1e6:.3f} | {v.paper_params_m if v.paper_params_m is not None else '-'} |"
         )
     return "\n".join([header, *rows])
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--conf-dir", type=Path, default=CONF_DIR, help="Hydra config folder (default: the repo's conf/)")
-    parser.add_argument("--image-size", type=int, nargs=2, default=(240, 320), metavar=("H", "W"), help="data.image_size")
+    parser.add_argument("--image-size", type=int, nargs=2, default=PAPER_IMAGE_SIZE, metavar=("H", "W"),
+                        help="the size the Swin is built for (data.image_size; default 240 320)")
     args = parser.parse_args(argv)
-    print(markdown_table(count_variants(args.conf_dir, tuple(args.image_size))))
+    print(markdown_table(count_variants(tuple(args.image_size))))
 
 
 if __name__ == "__main__":

@@ -39,6 +39,7 @@ from torch.utils.flop_counter import FlopCounterMode, flop_registry, register_fl
 
 from htmnet.core.errors import UserInputError
 from htmnet.core.files import write_new_json
+from htmnet.models.parameters import count_parameters
 
 PRECISIONS = {"fp32": torch.float32, "bf16": torch.bfloat16}
 DEVICES = ("auto", "cpu", "cuda")
@@ -284,7 +285,7 @@ def benchmark(
     inference = _timing_record(inference_times, batch_size, peak.record)
     del model, runner
 
-    trainable = sum(p.numel() for p in net.parameters() if p.requires_grad)
+    trainable = count_parameters(net, trainable_only=True)
     training = None
     if train_step and trainable > 0:
         model, runner = _prepare(net, target, compile, channels_last, scan_backend)
@@ -306,7 +307,7 @@ def benchmark(
     gflops_per_image = flops / 1e9
     achieved = gflops_per_image * inference["images_per_s"]
     matmul = matmul_gflops_per_s(target, dtype)
-    params = sum(p.numel() for p in net.parameters())
+    params = count_parameters(net)
     return {
         "model": type(net).__name__,
         "params": params,

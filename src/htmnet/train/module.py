@@ -19,6 +19,8 @@ import lightning as L
 import torch
 from torch import nn
 
+from htmnet.models.config_upgrade import upgrade_fusion_config
+from htmnet.models.parameters import count_parameters
 from htmnet.train.checkpointing import read_checkpoint
 from htmnet.core.errors import TrainingDivergedError, UserInputError
 from htmnet.train.metrics import DepthMetrics
@@ -30,11 +32,6 @@ def _factory_settings(group: str, factory: Callable) -> str:
     """``group.key=value, ...`` of a Hydra partial (its config values), for error messages."""
     keywords = getattr(factory, "keywords", {}) or {}
     return ", ".join(f"{group}.{key}={value!r}" for key, value in keywords.items()) or f"the {group}.* settings"
-
-
-def count_parameters(module: nn.Module, trainable_only: bool = False) -> int:
-    """Number of parameters of ``module`` (all, or only those with ``requires_grad``)."""
-    return sum(p.numel() for p in module.parameters() if p.requires_grad or not trainable_only)
 
 
 def parameter_groups(module: nn.Module) -> list[dict[str, Any]]:
@@ -205,7 +202,7 @@ class DepthCompletionModule(L.LightningModule):
         path = Path(path)
         checkpoint = read_checkpoint(path, map_location=map_location)
         hparams = checkpoint["hyper_parameters"]
-        config = hparams["config"]
+        config = upgrade_fusion_config(hparams["config"])  # a checkpoint of before the block factory loads too
         net = instantiate(config["model"])
         module = cls(
             net,

@@ -36,8 +36,9 @@ sweep:
 # Settings of the Transformer-Mamba fusion block (paper eq. 4-6), shared by fusion=bottleneck
 # and fusion=layerwise. depth = number of blocks in the network (the fusions' num_blocks): stacked
 # at the bottleneck (paper: 2, 4 or 6) or spread over the stages deepest-first (layerwise: 4 = one
-# per stage). Set the block by the keys above `block`; `block` is the factory both fusions call
-# at each block's width (htmnet.models.bfm.transmamba_block), wired from them once, here.
+# per stage). `block` is the factory both fusions call at each block's width
+# (htmnet.models.bfm.transmamba_block as a partial): the settings above, wired into it once here;
+# set them by their own keys (bfm.head_dim=12), not under `block`.
 bfm:
   depth: 4
   head_dim: 24        # width of one attention head; a block of width C has C / head_dim heads

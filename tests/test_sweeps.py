@@ -10,10 +10,12 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 from hydra import compose, initialize_config_dir
 from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.utils import JobReturn, JobStatus
+from hydra.errors import HydraException
 from hydra.types import RunMode
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
@@ -21,8 +23,12 @@ from omegaconf import OmegaConf
 from tests.helpers import REPO_ROOT
 from htmnet.perf.benchmark import write_bench_json
 from htmnet.models.parameters import count_parameters
+from htmnet.core.errors import UserInputError
+from htmnet.models.variants import VARIANTS
 from htmnet.sweeps.callback import SweepTables, error_summary, write_job_status
-from htmnet.sweeps.tables import LAYOUTS, build_table, detect_sweep, expected_overrides, latex_escape, write_tables
+from htmnet.sweeps.jobs import detect_sweep, expand_overrides, expected_overrides
+from htmnet.sweeps.layout import layout_from_config, load_layout, sweep_layouts
+from htmnet.sweeps.tables import build_table, latex_escape, write_tables
 
 CONF = REPO_ROOT / "conf"
 ENV = {**os.environ, "OMP_NUM_THREADS": "2", "PYTHONUNBUFFERED": "1", "WANDB_MODE": "offline"}
@@ -114,10 +120,70 @@ def test_main_sweep_jobs_and_a_command_line_override_wins():
 
 
 def test_every_sweep_has_a_table_layout_naming_each_of_its_rows():
-    assert sorted(LAYOUTS) == sorted(path.stem for path in (REPO_ROOT / "sweeps").glob("*.yaml"))
-    for name, layout in LAYOUTS.items():
+    layouts = sweep_layouts()
+    assert sorted(layouts) == sorted(path.stem for path in (REPO_ROOT / "sweeps").glob("*.yaml"))
+    for name, layout in layouts.items():
         values = [dict(o.split("=", 1) for o in job)[layout.row_key] for job in sweep_jobs(name)]
         assert sorted(values) == sorted(layout.labels), name
+
+
+def architecture(net: torch.nn.Module) -> tuple[str, dict[str, tuple[int, ...]]]:
+    """What a network is: the paper's network inside the default job's SensorMergeNet, its weights' names and shapes."""
+    net = getattr(net, "net", net)
+    return type(net).__name__, {name: tuple(value.shape) for name, value in net.state_dict().items()}
+
+
+def test_each_sweep_row_builds_the_network_its_variant_names():
+    for name, layout in sweep_layouts().items():
+        for job in sweep_jobs(name):
+            value = dict(o.split("=", 1) for o in job)[layout.row_key]
+            cfg = compose_job(job)
+            with torch.device("meta"):
+                built = instantiate(cfg.model)
+                named = VARIANTS[layout.variants[value]].build(tuple(cfg.data.image_size))
+            assert architecture(built) == architecture(named), (name, value)
+
+
+def test_the_sweeper_expansion_is_the_basic_sweepers():
+    parser = OverridesParser.create()
+    for arguments in (["fusion=layerwise,bottleneck,none", "sweep=fusion", "seed=1,2"],
+                      ["bfm.depth=2,4,6", "sweep=bfm_depth", "bfm.depth=4,6", "seed=7", "+extra=range(1,4)"],
+                      ["sweep/main_variant=raw_depth,htmnet", "optimizer.lr=0.001,0.0001", "~callbacks.x",
+                       "data=choice(transcg,std)"]):
+        (reference,) = BasicSweeper.split_arguments(parser.parse_overrides(arguments), None)
+        assert expand_overrides(arguments) == reference, arguments
+    for unsweepable in (["optimizer.lr=interval(0.1,1)"], ["fusion=[a,"]):
+        with pytest.raises(HydraException):
+            BasicSweeper.split_arguments(parser.parse_overrides(unsweepable), None)
+        with pytest.raises(HydraException):
+            expand_overrides(unsweepable)
+
+
+def test_the_callback_takes_its_layout_from_the_sweep_file():
+    for name in sweep_layouts():
+        with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+            cfg = compose("train", overrides=[f"sweep={name}"], return_hydra_config=True)
+        callback = instantiate(cfg.hydra.callbacks.sweep_tables)
+        assert callback.layout == load_layout(name), name
+    with pytest.raises(UserInputError, match="needs the name of its sweep"):
+        SweepTables(table={"title": "t"})
+
+
+def test_a_broken_table_layout_is_named_in_one_line():
+    good = {"title": "t", "row_key": "fusion", "label_headers": ["Model"], "columns": ["rmse"],
+            "rows": {"bottleneck": {"variant": "bf4", "label": ["BF"]}},
+            "paper": {"transcg": {"caption": "c", "rows": [{"label": ["BF"], "values": [0.012]}]}}}
+    assert layout_from_config("x", good).paper["transcg"].rows == ((("BF",), (0.012,)),)
+    cases = {
+        "columns": (["rmse", "speed"], r"unknown column\(s\) \['speed'\]"),
+        "rows": ({"bottleneck": {"variant": "bf5", "label": ["BF"]}}, r"rows.bottleneck.variant must name one of"),
+        "label_headers": (["Model", "Num."], r"rows.bottleneck.label needs 2 label cell\(s\)"),
+        "paper": ({"transcg": {"rows": [{"label": ["BF"], "values": [1, 2]}]}},
+                  r"paper.transcg.rows\[0\].values needs 1 numbers"),
+    }
+    for key, (value, message) in cases.items():
+        with pytest.raises(UserInputError, match=f"^sweeps/x.yaml: {message}"):
+            layout_from_config("x", {**good, key: value}, "sweeps/x.yaml")
 
 
 # ---------------------------------------------------------------- tables from fake sweep folders

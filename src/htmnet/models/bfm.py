@@ -36,9 +36,10 @@ class TransMambaBlock(nn.Module):
         dim: token width C.
         num_heads: attention heads (must divide ``dim``).
         mlp_ratio: MLP hidden width / C.
-        d_state, d_conv, expand: Mamba mixer settings (state N, causal conv kernel, expansion E).
         mamba_residual: add X around the Mamba step; False is the paper's eq. 5.
         dropout: dropout on attention weights, attention output and MLP activations.
+        **mamba_settings: the :class:`~htmnet.models.mamba.Mamba` mixer's (``d_state`` N,
+            ``d_conv`` causal conv kernel, ``expand`` E; its defaults 16, 4, 2).
     """
 
     def __init__(
@@ -46,11 +47,9 @@ class TransMambaBlock(nn.Module):
         dim: int,
         num_heads: int = 8,
         mlp_ratio: float = 4.0,
-        d_state: int = 16,
-        d_conv: int = 4,
-        expand: int = 2,
         mamba_residual: bool = False,
         dropout: float = 0.0,
+        **mamba_settings,
     ) -> None:
         super().__init__()
         if dim % num_heads:
@@ -60,7 +59,7 @@ class TransMambaBlock(nn.Module):
         self.mamba_residual = mamba_residual
         self.attn = Attention(dim, num_heads=num_heads, qkv_bias=True, attn_drop=dropout, proj_drop=dropout)
         self.norm1 = nn.LayerNorm(dim)
-        self.mamba = Mamba(dim, d_state=d_state, d_conv=d_conv, expand=expand)
+        self.mamba = Mamba(dim, **mamba_settings)
         self.mlp = Mlp(dim, hidden_features=int(dim * mlp_ratio), drop=dropout)
         self.norm2 = nn.LayerNorm(dim)
 
@@ -90,8 +89,8 @@ def transmamba_block(dim: int, head_dim: int = 24, **settings) -> TransMambaBloc
     heads of width ``head_dim`` (default 24: 8 heads at C = 192, 1/2/4/8 at the four stages), so
     the same settings give the same block at the same width in both fusions.
 
-    ``settings``: the other :class:`TransMambaBlock` arguments (mlp_ratio, d_state, d_conv,
-    expand, mamba_residual, dropout).
+    ``settings``: the other :class:`TransMambaBlock` arguments (mlp_ratio, mamba_residual,
+    dropout, and the Mamba mixer's d_state, d_conv, expand).
     """
     return TransMambaBlock(dim, num_heads=heads_for(dim, head_dim), **settings)
 

@@ -4,7 +4,8 @@ Hydra's basic sweeper re-raises a failed job's exception once its batch is done,
 ``on_multirun_end`` does not run after a failure; everything a partial sweep needs is therefore
 written in ``on_job_end``: the job's ``status.json`` (COMPLETED, or FAILED with the error's first
 line and the traceback) and the sweep's ``table.md`` / ``table.tex`` re-rendered
-(:func:`htmnet.sweeps.tables.write_tables`). ``on_job_start`` marks the job RUNNING, so a job that was
+(:func:`htmnet.sweeps.tables.write_tables`, in the layout of the ``table`` node beside the callback
+in the sweep's file, :mod:`htmnet.sweeps.layout`). ``on_job_start`` marks the job RUNNING, so a job that was
 killed shows as unfinished rather than missing. The callback runs where the job runs (a joblib
 worker, a SLURM node), and only on rank 0 of a multi-process job.
 
@@ -34,8 +35,10 @@ from omegaconf import DictConfig, OmegaConf
 
 from htmnet.core.files import atomic_write_text
 from htmnet.core.errors import UserInputError
+from htmnet.sweeps.jobs import COMPLETED, FAILED, RUNNING, STATUS_FILE
+from htmnet.sweeps.layout import TableLayout, layout_from_config
 from htmnet.sweeps.resume import archive_failed_attempt, check_same_sweep, is_completed, resume_folder
-from htmnet.sweeps.tables import COMPLETED, FAILED, RUNNING, STATUS_FILE, SweepTable, render_markdown, write_tables
+from htmnet.sweeps.tables import SweepTable, render_markdown, write_tables
 
 log = logging.getLogger("htmnet")
 
@@ -66,12 +69,17 @@ class SweepTables(Callback):
     """Keeps a sweep's job states and tables on disk while it runs.
 
     Args:
-        sweep: the table layout (``fusion``, ``bfm_depth``, ``modules``, ``main``); None detects
+        sweep: the sweep's name (``fusion``, ``bfm_depth``, ``modules``, ``main``); None detects
             it from the sweep folder.
+        table: the table layout (the sweep file's ``table`` node, :func:`~htmnet.sweeps.layout.layout_from_config`);
+            None reads it from ``sweeps/<sweep>.yaml``.
     """
 
-    def __init__(self, sweep: str | None = None) -> None:
+    def __init__(self, sweep: str | None = None, table: DictConfig | dict[str, Any] | None = None) -> None:
+        if table is not None and sweep is None:
+            raise UserInputError("SweepTables: a table layout needs the name of its sweep (sweep: NAME beside table:)")
         self.sweep = sweep
+        self.layout: TableLayout | None = None if table is None else layout_from_config(sweep, table)
 
     @staticmethod
     def _active(config: DictConfig) -> bool:
@@ -80,7 +88,7 @@ class SweepTables(Callback):
     def _render(self, sweep_dir: str) -> SweepTable | None:
         """Write the sweep's tables; a damaged job folder is logged, never fails the job itself."""
         try:
-            table, paths = write_tables(sweep_dir, self.sweep)
+            table, paths = write_tables(sweep_dir, self.sweep, self.layout)
         except (OSError, ValueError) as error:
             log.error("could not render the sweep's tables in %s: %s", sweep_dir, error)
             return None

@@ -13,7 +13,7 @@ where it stood, judged by the ``status.json`` of :class:`htmnet.sweeps.callback.
   result files are moved to ``failed-<n>/`` in the job folder first, so nothing is lost.
 
 The tables are re-rendered after every job as in any sweep. The override itself is left out of
-the job lists the tables compare (:func:`htmnet.sweeps.tables.without_resume`), so a resumed sweep
+the job lists the tables compare (:func:`htmnet.sweeps.jobs.without_resume`), so a resumed sweep
 renders the same table as an uninterrupted one.
 """
 from __future__ import annotations
@@ -26,8 +26,8 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from htmnet.core.errors import UserInputError
-from htmnet.sweeps.tables import (COMPLETED, FAILED, METRICS_FILE, RESUME_KEY, expected_overrides, read_job_status,
-                           sweep_overrides)
+from htmnet.sweeps.jobs import (COMPLETED, FAILED, METRICS_FILE, RESUME_KEY, expected_overrides, read_job_status,
+                                sweep_overrides)
 
 log = logging.getLogger("htmnet")
 

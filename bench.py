@@ -8,7 +8,8 @@ import hydra
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from htmnet.perf.benchmark import format_bench_report, measure as measure_network, write_bench_json
+from htmnet.perf.benchmark import measure as measure_network
+from htmnet.perf.report import format_bench_report, write_bench_json
 from htmnet.train.module import DepthCompletionModule
 from htmnet.app.pipeline import run_cli, run_entry_point
 

@@ -12,17 +12,9 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 from torch import nn
 
-from htmnet.perf.benchmark import (
-    LEVERS,
-    benchmark,
-    benchmark_levers,
-    count_forward_flops,
-    format_bench_report,
-    measure,
-    read_bench_json,
-    write_bench_json,
-)
 from htmnet.core.errors import UserInputError
+from htmnet.perf.benchmark import LEVERS, benchmark, benchmark_levers, count_forward_flops, measure
+from htmnet.perf.report import format_bench_report, read_bench_json, write_bench_json
 from htmnet.models import Mamba
 from tests.helpers import REPO_ROOT
 

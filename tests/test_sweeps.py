@@ -21,7 +21,7 @@ from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
 from tests.helpers import REPO_ROOT
-from htmnet.perf.benchmark import write_bench_json
+from htmnet.perf.report import write_bench_json
 from htmnet.models.parameters import count_parameters
 from htmnet.core.errors import UserInputError
 from htmnet.models.variants import VARIANTS

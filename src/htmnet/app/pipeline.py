@@ -215,7 +215,8 @@ def train(cfg: DictConfig) -> dict[str, float]:
     path = write_metrics_json(cfg, module, checkpoint)
     log.info("test metrics written to %s\n%s", path, format_table_row(module.test_results))
     if cfg.get("bench") and cfg.bench.enabled:
-        from htmnet.perf.benchmark import measure, write_bench_json
+        from htmnet.perf.benchmark import measure
+        from htmnet.perf.report import write_bench_json
 
         bench_path = write_bench_json(_output_dir(cfg), measure(module.net, **OmegaConf.to_container(cfg.bench, resolve=True)))
         log.info("size and speed written to %s", bench_path)

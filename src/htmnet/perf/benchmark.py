@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import copy
 import functools
-import json
 import platform
 import resource
 import statistics
@@ -38,7 +37,6 @@ from torch import nn
 from torch.utils.flop_counter import FlopCounterMode, flop_registry, register_flop_formula
 
 from htmnet.core.errors import UserInputError
-from htmnet.core.files import write_new_json
 from htmnet.models.parameters import count_parameters
 
 PRECISIONS = {"fp32": torch.float32, "bf16": torch.bfloat16}
@@ -57,7 +55,6 @@ LEVERS = {
 }
 MATMUL_SIZE = 2048
 MATMUL_REPEATS = 5
-BENCH_FILE = "bench.json"
 
 # FlopCounterMode has formulas for the CUDA attention kernels only; the CPU's fused kernel, which
 # F.scaled_dot_product_attention runs on the CPU (timm's Swin and Attention use it), would count
@@ -260,7 +257,7 @@ def benchmark(
         scan_backend: the Mamba mixers' selective scan, ``auto`` (as built), ``parallel`` or ``cuda``.
 
     Returns:
-        The record written as ``bench.json`` (see :func:`write_bench_json`).
+        The record written as ``bench.json`` (see :func:`htmnet.perf.report.write_bench_json`).
     """
     _check_settings(image_size, batch_size, warmup, repeats, precision, compile, scan_backend)
     image_size = [int(side) for side in image_size]
@@ -372,71 +369,3 @@ def measure(net: nn.Module, enabled: bool = True, levers: bool = False, **settin
     rows = benchmark_levers(net, **settings)
     fastest = max(rows, key=lambda row: row["inference"]["images_per_s"])
     return {**fastest, "levers": rows}
-
-
-def format_levers_table(records: Sequence[dict[str, Any]]) -> str:
-    """The rows of :func:`benchmark_levers` as a Markdown table (gain of each lever visible)."""
-    lines = [
-        "| lever | inference img/s | x first row | % of matmul bound | train img/s | x first row |",
-        "| --- | ---: | ---: | ---: | ---: | ---: |",
-    ]
-    for record in records:
-        training, speedup = record["train_step"], record["speedup"]
-        train = f"{training['images_per_s']:.2f} | {speedup['train_step']:.2f}" if training else "- | -"
-        lines.append(
-            f"| {record['lever']} | {record['inference']['images_per_s']:.2f} | {speedup['inference']:.2f} | "
-            f"{100 * record['fraction_of_matmul']:.1f} | {train} |"
-        )
-    return "\n".join(lines)
-
-
-def write_bench_json(folder: str | Path, record: dict[str, Any]) -> Path:
-    """Write ``record`` as ``folder/bench.json`` (never over an existing one: a numbered name instead)."""
-    return write_new_json(folder, Path(BENCH_FILE).stem, record)
-
-
-def read_bench_json(path: str | Path) -> dict[str, Any]:
-    """Read a ``bench.json`` written by :func:`write_bench_json`, checking the fields the tables use."""
-    path = Path(path)
-    try:
-        record = json.loads(path.read_text())
-    except json.JSONDecodeError as error:
-        raise UserInputError(f"{path}: not valid JSON ({error}); delete it and rerun `python bench.py`") from error
-    missing = [key for key in ("params_m", "inference", "device_name", "precision") if key not in record]
-    if missing or "images_per_s" not in record.get("inference", {}):
-        raise UserInputError(f"{path}: not a bench.json of htmnet.perf.benchmark (missing {missing or ['inference.images_per_s']})")
-    return record
-
-
-def _megabytes(memory: dict[str, Any]) -> str:
-    return f"{memory['peak_bytes'] / 2**20:.0f} MiB ({memory['scope']})"
-
-
-def format_bench_report(record: dict[str, Any]) -> str:
-    """The record as a few readable lines: device, size, FLOPs, throughput against the matmul peak."""
-    height, width = record["image_size"]
-    inference = record["inference"]
-    matmul = record["matmul"]
-    lines = [
-        f"device:      {record['device_name']} [{record['device']}], precision {record['precision']}, "
-        f"compile={record['compile']}, channels_last={record['channels_last']}, torch {record['torch_version']}",
-        f"model:       {record['model']}, {record['params_m']:.3f} M parameters ({record['trainable_params']:,} trainable)",
-        f"input:       {width}x{height}, batch {record['batch_size']}, median of {record['repeats']} after {record['warmup']} warm-up",
-        f"forward:     {record['gflops_per_image']:.2f} GFLOPs/image (FlopCounterMode)"
-        + "".join(f", {name} {value:.2f}" for name, value in record["gflops_by_module"].items()),
-        f"inference:   {inference['images_per_s']:.2f} img/s ({inference['seconds_per_batch'] * 1e3:.1f} ms/batch), "
-        f"peak memory {_megabytes(inference['memory'])}",
-        f"arithmetic:  {record['achieved_gflops_per_s']:.1f} GFLOP/s achieved vs {matmul['gflops_per_s']:.1f} GFLOP/s "
-        f"dense {matmul['size']}x{matmul['size']} {matmul['dtype']} matmul ({100 * record['fraction_of_matmul']:.1f} %)",
-    ]
-    training = record["train_step"]
-    if training is None:
-        lines.append("training:    not measured (train_step=false or no trainable parameters)")
-    else:
-        lines.append(
-            f"training:    {training['images_per_s']:.2f} img/s ({training['seconds_per_batch'] * 1e3:.1f} ms/step, "
-            f"forward+backward+AdamW), peak memory {_megabytes(training['memory'])}"
-        )
-    if "levers" in record:
-        lines += [f"levers (the lines above are the fastest, {record['lever']!r}):", format_levers_table(record["levers"])]
-    return "\n".join(lines)

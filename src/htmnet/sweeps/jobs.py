@@ -24,7 +24,7 @@ from hydra.errors import HydraException
 from omegaconf import OmegaConf
 
 from htmnet.core.errors import UserInputError
-from htmnet.perf.benchmark import BENCH_FILE, read_bench_json
+from htmnet.perf.report import BENCH_FILE, read_bench_json
 from htmnet.sweeps.layout import METRIC_COLUMNS, PARAMS_COLUMN, THROUGHPUT_COLUMN, sweep_names
 
 STATUS_FILE = "status.json"

@@ -78,6 +78,7 @@ bench:
   precision: fp32     # fp32 | bf16 (autocast)
   compile: false      # torch.compile
   channels_last: false
+  fold_bn: false       # batch norms folded into their convolutions (inference timing only)
   train_step: true    # also time one optimisation step
   scan_backend: auto  # auto | parallel | cuda: the Mamba scan (parallel = pure PyTorch even where mamba_ssm imports)
   levers: false       # true: one row per speed lever (channels_last, compile, bf16, ...), bench.json keeps the fastest

@@ -274,3 +274,30 @@ def test_profile_train_step_attributes_the_step_to_components(monkeypatch, capsy
     assert rows["optimizer"] > 0 and "loss forward" in rows
     assert sum(rows.values()) == pytest.approx(100.0, abs=0.5)
     assert rows.get("unattributed backward", 0.0) < 5.0
+
+
+def test_folded_batch_norms_give_the_same_depth_and_leave_the_network_alone():
+    """Every conv-BN pair of BF-4 (timm's ResNet branch, the decoder's units and upsampling) is
+    folded; with non-trivial BN statistics the output matches the unfolded network's."""
+    from htmnet.models.variants import VARIANTS
+    from htmnet.perf.fold import fold_batch_norms
+
+    torch.manual_seed(0)
+    net = VARIANTS["bf4"].build().eval()
+    norms = [m for m in net.modules() if isinstance(m, nn.BatchNorm2d)]
+    for norm in norms:
+        norm.running_mean.uniform_(-0.5, 0.5)
+        norm.running_var.uniform_(0.5, 2.0)
+        norm.weight.data.uniform_(0.5, 1.5)
+        norm.bias.data.uniform_(-0.2, 0.2)
+    nn.init.normal_(net.decoder.head[3].weight, std=0.05)  # the head starts at zero: make the output depend on the features
+    folded, count = fold_batch_norms(net)
+    assert count == len(norms) == 34
+    assert not any(isinstance(m, nn.BatchNorm2d) for m in folded.modules())
+    assert sum(isinstance(m, nn.BatchNorm2d) for m in net.modules()) == 34
+    rgb, depth = torch.rand(2, 3, 64, 96), 0.3 + torch.rand(2, 1, 64, 96)
+    mask = torch.zeros_like(depth)
+    with torch.inference_mode():
+        expected, actual = net(rgb, depth, mask), folded(rgb, depth, mask)
+    assert expected.std() > 0.05
+    assert torch.allclose(actual, expected, atol=1e-5, rtol=1e-5)

@@ -38,6 +38,7 @@ from torch.utils.flop_counter import FlopCounterMode, flop_registry, register_fl
 
 from htmnet.core.errors import UserInputError
 from htmnet.models.parameters import count_parameters
+from htmnet.perf.fold import fold_batch_norms
 
 PRECISIONS = {"fp32": torch.float32, "bf16": torch.bfloat16}
 DEVICES = ("auto", "cpu", "cuda")
@@ -49,6 +50,8 @@ LEVERS = {
     "fp32 channels_last": {"channels_last": True},
     "fp32 compile": {"compile": True},
     "fp32 channels_last + compile": {"channels_last": True, "compile": True},
+    "fp32 fold_bn": {"fold_bn": True},
+    "fp32 channels_last + fold_bn": {"channels_last": True, "fold_bn": True},
     "bf16 eager": {"precision": "bf16"},
     "bf16 channels_last": {"precision": "bf16", "channels_last": True},
     "bf16 channels_last + compile": {"precision": "bf16", "channels_last": True, "compile": True},
@@ -206,14 +209,17 @@ def _check_settings(image_size: Sequence[int], batch_size: int, warmup: int, rep
 
 
 def _prepare(net: nn.Module, device: torch.device, compile: bool, channels_last: bool,
-             scan_backend: str) -> tuple[nn.Module, nn.Module]:
+             scan_backend: str, fold_bn: bool = False) -> tuple[nn.Module, nn.Module]:
     """A copy of ``net`` on ``device`` (and its compiled form, or the copy itself).
+
+    ``fold_bn`` merges the batch norms into their convolutions (:func:`htmnet.perf.fold.fold_batch_norms`;
+    inference only).
 
     ``scan_backend`` other than ``auto`` is set on every module of the copy that has a
     ``scan_backend`` (the Mamba mixers): ``parallel`` times the pure-PyTorch scan where
     mamba_ssm's kernel would be used, ``cuda`` insists on the kernel.
     """
-    model = copy.deepcopy(net).to(device)
+    model = fold_batch_norms(net)[0].to(device) if fold_bn else copy.deepcopy(net).to(device)
     if scan_backend != "auto":
         for module in model.modules():
             if hasattr(module, "scan_backend"):
@@ -238,6 +244,7 @@ def benchmark(
     precision: str = "fp32",
     compile: bool = False,
     channels_last: bool = False,
+    fold_bn: bool = False,
     train_step: bool = True,
     scan_backend: str = "auto",
 ) -> dict[str, Any]:
@@ -253,6 +260,8 @@ def benchmark(
         precision: ``fp32``, or ``bf16`` autocast.
         compile: run the network through ``torch.compile``.
         channels_last: network and inputs in channels-last memory format.
+        fold_bn: fold the batch norms into their convolutions for the inference timing (the
+            training step keeps them: their statistics move there).
         train_step: also time forward + backward + AdamW step (skipped for a parameter-free net).
         scan_backend: the Mamba mixers' selective scan, ``auto`` (as built), ``parallel`` or ``cuda``.
 
@@ -269,7 +278,7 @@ def benchmark(
     def autocast():
         return torch.autocast(target.type, dtype=dtype, enabled=dtype != torch.float32)
 
-    model, runner = _prepare(net, target, compile, channels_last, scan_backend)
+    model, runner = _prepare(net, target, compile, channels_last, scan_backend, fold_bn)
     model.eval()
     flops, flops_by_module = count_forward_flops(model, (rgb[:1], depth[:1], mask[:1]))
 
@@ -319,6 +328,7 @@ def benchmark(
         "precision": precision,
         "compile": bool(compile),
         "channels_last": bool(channels_last),
+        "fold_bn": bool(fold_bn),
         "scan_backend": scan_backend,
         "torch_version": torch.__version__,
         "gflops_per_image": gflops_per_image,

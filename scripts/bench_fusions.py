@@ -19,7 +19,8 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from htmnet.perf.benchmark import count_forward_flops, device_name, resolve_device, synthetic_inputs, time_calls
+from htmnet.core.device import resolve_device
+from htmnet.perf.benchmark import count_forward_flops, device_name, synthetic_inputs, time_calls
 from htmnet.train.module import count_parameters
 from htmnet.models.summary import CONF_DIR
 
@@ -43,7 +44,7 @@ def main() -> None:
     parser.add_argument("--device", default="cpu", choices=["auto", "cpu", "cuda"])
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    device = resolve_device(args.device)
+    device = resolve_device(args.device, setting="--device")
     size = (args.height, args.width)
     inputs = synthetic_inputs(args.batch, size, device)
     nets = {name: build(name, size, device) for name in args.variants}

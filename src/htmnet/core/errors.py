@@ -5,12 +5,45 @@ traceback. Messages name the file or setting and say how to fix it.
 """
 from __future__ import annotations
 
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from os import PathLike
 from pathlib import Path
 
 
 class UserInputError(ValueError):
     """Bad input: a wrong file, value, shape or setting. The message says what and how to fix it."""
+
+
+class ArgumentError(UserInputError):
+    """Bad input carried by named arguments of a library call.
+
+    ``template`` writes each argument as ``{name}``; the message shows the argument names, and
+    an entry point restates it with the config keys that set them (:func:`named_by_config`):
+    ``ArgumentError("give both {check_rgb}= and {check_depth}=", "check_rgb", "check_depth")``.
+    """
+
+    def __init__(self, template: str, *arguments: str) -> None:
+        self.template = template
+        self.arguments = arguments
+        super().__init__(self.naming({}))
+
+    def naming(self, keys: Mapping[str, str]) -> str:
+        """The message with each argument written as its key in ``keys`` (or as itself)."""
+        text = self.template
+        for name in self.arguments:
+            text = text.replace("{" + name + "}", keys.get(name, name))
+        return text
+
+
+@contextmanager
+def named_by_config(keys: Mapping[str, str]) -> Iterator[None]:
+    """Re-raise an :class:`ArgumentError` of the block naming the config keys (``keys``: argument ->
+    key) that set its arguments, as a :class:`UserInputError`."""
+    try:
+        yield
+    except ArgumentError as error:
+        raise UserInputError(error.naming(keys)) from error
 
 
 class TrainingDivergedError(UserInputError):

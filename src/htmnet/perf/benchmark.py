@@ -37,11 +37,11 @@ import torch
 from torch import nn
 from torch.utils.flop_counter import FlopCounterMode, flop_registry, register_flop_formula
 
+from htmnet.core.device import resolve_device
 from htmnet.core.errors import UserInputError
 from htmnet.core.files import write_new_json
 
 PRECISIONS = {"fp32": torch.float32, "bf16": torch.bfloat16}
-DEVICES = ("auto", "cpu", "cuda")
 SCAN_BACKENDS = ("auto", "parallel", "cuda")
 # The speed levers `bench.levers=true` measures one by one, each row against the first: which
 # memory format, compilation and precision a network runs fastest with on the device at hand.
@@ -64,17 +64,6 @@ BENCH_FILE = "bench.json"
 _CPU_ATTENTION = torch.ops.aten._scaled_dot_product_flash_attention_for_cpu
 if _CPU_ATTENTION not in flop_registry:
     register_flop_formula(_CPU_ATTENTION, get_raw=True)(flop_registry[torch.ops.aten._scaled_dot_product_flash_attention])
-
-
-def resolve_device(name: str) -> torch.device:
-    """``auto`` -> the GPU when there is one, else the CPU; ``cuda`` must be available."""
-    if name not in DEVICES:
-        raise UserInputError(f"device={name!r} (bench.device): choose one of {', '.join(DEVICES)}")
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise UserInputError("device='cuda' (bench.device) but torch.cuda.is_available() is False: use bench.device=cpu or auto")
-    return torch.device(name)
 
 
 def device_name(device: torch.device) -> str:
@@ -263,7 +252,7 @@ def benchmark(
     """
     _check_settings(image_size, batch_size, warmup, repeats, precision, compile, scan_backend)
     image_size = [int(side) for side in image_size]
-    target = resolve_device(device)
+    target = resolve_device(device, setting="bench.device")
     dtype = PRECISIONS[precision]
     memory_format = torch.channels_last if channels_last else torch.contiguous_format
     rgb, depth, mask = (t.contiguous(memory_format=memory_format) for t in synthetic_inputs(batch_size, image_size, target))

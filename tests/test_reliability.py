@@ -21,7 +21,7 @@ import torch
 from omegaconf import OmegaConf
 
 from tests.helpers import REPO_ROOT
-from htmnet.core.files import atomic_open, atomic_write_text, temporary_path
+from htmnet.core.files import PendingFile, atomic_open, atomic_path, atomic_write_text, temporary_path
 from htmnet.train.checkpointing import read_checkpoint
 from htmnet.data.resumable import EpochShuffleSampler, ResumableDataLoader
 from htmnet.core.errors import UserInputError
@@ -73,6 +73,25 @@ def test_atomic_open_replaces_only_a_whole_file(tmp_path: Path):
     atomic_write_text(path, "new")
     assert path.read_text() == "new" and not stale.exists()
     assert temporary_path(path).name == f".status.json.{os.getpid()}.tmp"
+
+
+def test_atomic_path_renames_a_whole_file_and_keeps_its_suffix_when_asked(tmp_path: Path):
+    video = tmp_path / "completed.mp4"
+    video.write_bytes(b"old")
+    with pytest.raises(RuntimeError, match="encoder died"):
+        with atomic_path(video, keep_suffix=True) as tmp:
+            assert tmp.name == f".completed.mp4.{os.getpid()}.tmp.mp4"  # a writer that picks the format by suffix
+            tmp.write_bytes(b"half")
+            raise RuntimeError("encoder died")
+    assert video.read_bytes() == b"old" and [p.name for p in tmp_path.iterdir()] == ["completed.mp4"]
+    stale = tmp_path / ".completed.mp4.999999999.tmp.mp4"  # left by a killed process
+    stale.write_bytes(b"half")
+    pending = PendingFile(video, keep_suffix=True)  # written piece by piece over a run, renamed at the end
+    assert not stale.exists()
+    pending.tmp.write_bytes(b"new")
+    assert video.read_bytes() == b"old"
+    assert pending.commit() == video and video.read_bytes() == b"new"
+    assert [p.name for p in tmp_path.iterdir()] == ["completed.mp4"]
 
 
 def test_sigkill_while_writing_a_checkpoint_keeps_the_previous_one(tmp_path: Path):

@@ -2,10 +2,13 @@
 result files (``metrics.json``, ``bench.json``) that never overwrite older ones.
 
 Every file htmnet writes that a later step reads back (checkpoints, ``metrics.json``,
-``bench.json``, a sweep's ``status.json`` and tables, predicted depth maps and point clouds)
-goes through :func:`atomic_open`. A process killed during the write leaves the previous file
-untouched and, at most, its hidden temporary ``.<name>.<pid>.tmp`` beside it, which the next
-write of the same file removes.
+``bench.json``, a sweep's ``status.json`` and tables, predicted depth maps and point clouds, the
+ONNX export and the stream's video) is written under its hidden temporary name
+``.<name>.<pid>.tmp`` and renamed over the file once it is whole: :func:`atomic_open` for data
+written through a file handle, :func:`atomic_path` for a writer that wants a path (the ONNX
+exporter), :class:`PendingFile` for one written piece by piece over a run (the MP4 of a camera
+stream). A process killed during the write leaves the previous file untouched and, at most, its
+temporary beside it, which the next write of the same file removes.
 """
 from __future__ import annotations
 
@@ -19,10 +22,11 @@ from typing import IO, Any
 from htmnet.core.errors import UserInputError
 
 
-def temporary_path(path: str | os.PathLike) -> Path:
-    """The hidden temporary name ``path`` is written under by this process: ``.<name>.<pid>.tmp``."""
+def temporary_path(path: str | os.PathLike, keep_suffix: bool = False) -> Path:
+    """The hidden temporary name ``path`` is written under by this process: ``.<name>.<pid>.tmp``,
+    with ``keep_suffix`` followed by ``path``'s suffix (for writers that choose the format by it)."""
     path = Path(path)
-    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    return path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix if keep_suffix else ''}")
 
 
 def _pid_alive(pid: int) -> bool:
@@ -39,12 +43,44 @@ def remove_stale_temporaries(path: str | os.PathLike) -> list[Path]:
     """Delete the temporaries of ``path`` left by processes that no longer run; returns them."""
     path = Path(path)
     removed = []
-    for tmp in path.parent.glob(f".{path.name}.*.tmp"):
-        pid = tmp.name[len(path.name) + 2 : -len(".tmp")]
-        if pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid)):
+    for tmp in path.parent.glob(f".{path.name}.*.tmp*"):
+        pid, _, rest = tmp.name[len(path.name) + 2 :].partition(".")
+        if rest in ("tmp", f"tmp{path.suffix}") and pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid)):
             tmp.unlink(missing_ok=True)
             removed.append(tmp)
     return removed
+
+
+class PendingFile:
+    """``path`` while it is being written: the data goes to :attr:`tmp` (:func:`temporary_path`),
+    :meth:`commit` renames it over ``path`` (``os.replace``, atomic on POSIX and Windows) and
+    :meth:`discard` removes what is left of it. Making one creates ``path``'s folder and removes
+    the temporaries of dead processes."""
+
+    def __init__(self, path: str | os.PathLike, keep_suffix: bool = False) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        remove_stale_temporaries(self.path)
+        self.tmp = temporary_path(self.path, keep_suffix)
+
+    def commit(self) -> Path:
+        os.replace(self.tmp, self.path)
+        return self.path
+
+    def discard(self) -> None:
+        self.tmp.unlink(missing_ok=True)
+
+
+@contextmanager
+def atomic_path(path: str | os.PathLike, keep_suffix: bool = False) -> Iterator[Path]:
+    """The temporary path to write ``path`` to; renamed over ``path`` once the ``with`` block has
+    finished, removed (``path`` left as it was) when the block raises. See :class:`PendingFile`."""
+    pending = PendingFile(path, keep_suffix)
+    try:
+        yield pending.tmp
+        pending.commit()
+    finally:
+        pending.discard()
 
 
 @contextmanager
@@ -52,23 +88,15 @@ def atomic_open(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
     """Open ``path`` for writing so that it is replaced only once the ``with`` block has finished.
 
     The data goes to :func:`temporary_path`, is flushed to the disk and renamed over ``path``
-    (``os.replace``, atomic on POSIX and Windows). An exception inside the block removes the
-    temporary and leaves ``path`` as it was.
+    (:func:`atomic_path`). An exception inside the block removes the temporary and leaves
+    ``path`` as it was.
     """
     if mode not in ("wb", "w"):
         raise UserInputError(f"atomic_open: mode must be 'wb' or 'w', got {mode!r}")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries(path)
-    tmp = temporary_path(path)
-    try:
-        with open(tmp, mode) as handle:
-            yield handle
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    with atomic_path(path) as tmp, open(tmp, mode) as handle:
+        yield handle
+        handle.flush()
+        os.fsync(handle.fileno())
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:

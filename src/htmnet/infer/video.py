@@ -1,18 +1,18 @@
 """An MP4 of RGB pictures (OpenCV's ``mp4v`` writer, which needs no display and no system codec).
 
-Frames are written as they come, under a hidden temporary name that :meth:`PanelVideo.close`
-moves into place, so the file a person opens is always a finished one: after a camera was
+Frames are written as they come, under a hidden temporary name
+(:class:`htmnet.core.files.PendingFile`) that :meth:`PanelVideo.close` renames into place, so the file a person opens is always a finished one: after a camera was
 unplugged mid-run too, since ``predict.py`` closes the video on every exit.
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from htmnet.core.errors import UserInputError
+from htmnet.core.files import PendingFile
 
 
 class PanelVideo:
@@ -28,7 +28,7 @@ class PanelVideo:
         self.path = Path(path)
         self.fps = float(fps)
         self.frames = 0
-        self._partial = self.path.with_name(f".{self.path.stem}.partial{self.path.suffix}")
+        self._pending: PendingFile | None = None
         self._writer = None
         self._size = None
 
@@ -36,9 +36,11 @@ class PanelVideo:
         height, width = rgb.shape[:2]
         if self._writer is None:
             self._size = (width + width % 2, height + height % 2)
-            self._writer = cv2.VideoWriter(str(self._partial), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, self._size)
+            self._pending = PendingFile(self.path, keep_suffix=True)  # OpenCV picks the container by the suffix
+            self._writer = cv2.VideoWriter(str(self._pending.tmp), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, self._size)
             if not self._writer.isOpened():
-                raise RuntimeError(f"OpenCV cannot write an mp4v video to {self._partial}")
+                self._writer = None
+                raise RuntimeError(f"OpenCV cannot write an mp4v video to {self._pending.tmp}")
         elif (width + width % 2, height + height % 2) != self._size:
             raise UserInputError(f"{self.path}: picture {width}x{height} after {self._size[0]}x{self._size[1]} ones")
         bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
@@ -53,5 +55,4 @@ class PanelVideo:
             return None
         writer, self._writer = self._writer, None
         writer.release()
-        os.replace(self._partial, self.path)
-        return self.path
+        return self._pending.commit()

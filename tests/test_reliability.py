@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -22,7 +23,7 @@ from omegaconf import OmegaConf
 
 from tests.helpers import REPO_ROOT
 from htmnet.core.files import PendingFile, atomic_open, atomic_path, atomic_write_text, temporary_path
-from htmnet.train.checkpointing import read_checkpoint
+from htmnet.core.checkpoint import load_network, read_checkpoint
 from htmnet.data.resumable import EpochShuffleSampler, ResumableDataLoader
 from htmnet.core.errors import UserInputError
 from htmnet.sweeps.callback import SweepTables
@@ -137,6 +138,35 @@ def test_truncated_and_foreign_checkpoints_are_one_line_errors(smoke_checkpoint:
     assert read_checkpoint(weights_only)["state_dict"]
     with pytest.raises(UserInputError, match="no training state"):
         read_checkpoint(weights_only, resumable=True)
+
+
+def test_checkpoint_loader_gives_the_trained_weights_and_refuses_other_networks(smoke_checkpoint: Path,
+                                                                                 tmp_path: Path):
+    from htmnet.train.module import DepthCompletionModule
+
+    full = torch.load(smoke_checkpoint, map_location="cpu", weights_only=False)
+    stored = load_network(smoke_checkpoint)
+    assert stored.data["image_size"] == [64, 80] and stored.hyper_parameters["metrics_protocol"] == "tdcnet"
+    weights = {f"net.{key}": value for key, value in stored.net.state_dict().items()}
+    assert weights.keys() == full["state_dict"].keys()
+    assert all(torch.equal(value, full["state_dict"][key]) for key, value in weights.items())
+    module = DepthCompletionModule.from_checkpoint(smoke_checkpoint)  # eval.py's module wraps the same network
+    assert all(torch.equal(value, full["state_dict"][key]) for key, value in module.state_dict().items())
+
+    reshaped = {**full, "state_dict": dict(full["state_dict"])}
+    last_bias = [key for key in full["state_dict"] if key.endswith(".bias")][-1]
+    reshaped["state_dict"][last_bias] = torch.zeros(3, *full["state_dict"][last_bias].shape)
+    foreign_model = {**full, "hyper_parameters": {**full["hyper_parameters"], "config": {
+        **full["hyper_parameters"]["config"], "model": {"_target_": "htmnet.models.NoSuchNet"}}}}
+    for name, checkpoint, expected in (
+        ("reshaped", reshaped, "weights do not match the network its config describes (RuntimeError"),
+        ("foreign-model", foreign_model, "its stored model config does not build with this version of htmnet"),
+    ):
+        path = tmp_path / f"{name}.ckpt"
+        torch.save(checkpoint, path)
+        with pytest.raises(UserInputError, match=re.escape(expected)) as error:
+            load_network(path)
+        assert str(error.value).startswith(f"{path}: ") and "\n" not in str(error.value)
 
 
 # ---------------------------------------------------------------- exact resume

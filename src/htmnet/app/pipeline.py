@@ -23,7 +23,8 @@ from lightning.fabric.utilities.exceptions import MisconfigurationException
 from lightning.pytorch.callbacks import LearningRateMonitor
 from omegaconf import DictConfig, OmegaConf
 
-from htmnet.train.checkpointing import AtomicCheckpointIO, read_checkpoint
+from htmnet.core.checkpoint import read_checkpoint
+from htmnet.train.checkpointing import AtomicCheckpointIO
 from htmnet.core.errors import USER_ERRORS, UserInputError
 
 # what a component's constructor raises for wrong values in its config node

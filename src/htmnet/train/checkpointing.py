@@ -3,8 +3,9 @@
 * :class:`AtomicCheckpointIO` (the Trainer's checkpoint plugin, see
   :func:`htmnet.app.pipeline.build_trainer`) writes every ``.ckpt`` under a temporary name and renames
   it into place (:mod:`htmnet.core.files`): a kill during the write leaves the previous
-  ``last.ckpt`` loadable. It reads checkpoints through :func:`read_checkpoint`, so a truncated
-  or foreign file is one line naming it rather than a traceback.
+  ``last.ckpt`` loadable. It reads checkpoints through
+  :func:`htmnet.core.checkpoint.read_checkpoint`, so a truncated or foreign file is one line
+  naming it rather than a traceback.
 * :class:`RunCheckpoint` is Lightning's ``ModelCheckpoint`` that keeps tracking the best model
   when a run is resumed into a new run folder (Lightning forgets the best score there, and the
   resumed run then tests the best of the epochs after the restart only).
@@ -28,58 +29,13 @@ import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
-from htmnet.core.files import atomic_open
+from htmnet.core.checkpoint import read_checkpoint
 from htmnet.core.errors import UserInputError
-
-TRAINING_STATE_KEYS = ("epoch", "global_step", "loops", "optimizer_states")
-
-
-def _first_line(error: BaseException) -> str:
-    text = next((line.strip() for line in str(error).splitlines() if line.strip()), "")
-    return f"{type(error).__name__}: {text}" if text else type(error).__name__
-
-
-def read_checkpoint(path: str | Path, map_location: Any = "cpu", resumable: bool = False) -> dict[str, Any]:
-    """Load a ``.ckpt`` written by ``train.py`` and check that it is one.
-
-    Args:
-        path: the file.
-        map_location: as for ``torch.load``.
-        resumable: also require the training state (optimiser, loop progress) that ``ckpt_path=``
-            resumes from.
-
-    Raises:
-        FileNotFoundError: no such file.
-        UserInputError: the file is truncated, damaged, not a torch file, or holds something else
-            than an htmnet checkpoint; the message names it.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint not found: {path} (pass ckpt_path=PATH to a .ckpt written by train.py)")
-    try:
-        checkpoint = torch.load(path, map_location=map_location, weights_only=False)
-    except Exception as error:  # torch and pickle raise many types for a damaged file
-        raise UserInputError(
-            f"{path}: cannot read checkpoint ({_first_line(error)}); it is truncated or damaged, "
-            "use another .ckpt (e.g. the epoch checkpoint beside it)"
-        ) from error
-    config = checkpoint.get("hyper_parameters", {}).get("config") if isinstance(checkpoint, dict) else None
-    if not isinstance(config, dict) or "model" not in config or "state_dict" not in checkpoint:
-        raise UserInputError(
-            f"{path} is not an htmnet checkpoint (no stored model config or weights); "
-            "use a checkpoint written by `python train.py`"
-        )
-    missing = [key for key in TRAINING_STATE_KEYS if key not in checkpoint] if resumable else []
-    if missing:
-        raise UserInputError(
-            f"{path}: holds weights but no training state ({', '.join(missing)}), so training cannot resume "
-            "from it; resume from a last.ckpt, or evaluate it with eval.py"
-        )
-    return checkpoint
+from htmnet.core.files import atomic_open
 
 
 class AtomicCheckpointIO(TorchCheckpointIO):
-    """``torch.save`` to a temporary file renamed into place; reads through :func:`read_checkpoint`."""
+    """``torch.save`` to a temporary file renamed into place; reads through :func:`htmnet.core.checkpoint.read_checkpoint`."""
 
     def save_checkpoint(self, checkpoint: dict[str, Any], path: str | Path, storage_options: Any = None) -> None:
         if storage_options is not None:

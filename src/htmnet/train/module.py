@@ -5,8 +5,8 @@ The network is any ``nn.Module`` with ``forward(rgb, depth, mask=None) -> depth`
 owns what training adds around it: the loss (paper eq. 9, :mod:`htmnet.train.losses`), the six metrics
 (:mod:`htmnet.train.metrics`), AdamW + MultiStepLR (parameter groups: :func:`parameter_groups`), and
 the resolved config, stored in every checkpoint
-so that :meth:`DepthCompletionModule.from_checkpoint` rebuilds the exact network without Hydra's
-config folder.
+so that :func:`htmnet.core.checkpoint.load_network` (and :meth:`DepthCompletionModule.from_checkpoint`)
+rebuilds the exact network without Hydra's config folder.
 """
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ import lightning as L
 import torch
 from torch import nn
 
-from htmnet.train.checkpointing import read_checkpoint
+from htmnet.core.checkpoint import load_network
 from htmnet.core.errors import TrainingDivergedError, UserInputError
 from htmnet.train.metrics import DepthMetrics
 
@@ -199,26 +199,13 @@ class DepthCompletionModule(L.LightningModule):
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, map_location: str | torch.device = "cpu") -> "DepthCompletionModule":
-        """Rebuild the network from the config stored in a checkpoint and load its weights."""
-        from hydra.utils import instantiate
-
-        path = Path(path)
-        checkpoint = read_checkpoint(path, map_location=map_location)
-        hparams = checkpoint["hyper_parameters"]
-        config = hparams["config"]
-        net = instantiate(config["model"])
-        module = cls(
-            net,
-            metrics_protocol=hparams.get("metrics_protocol", "tdcnet"),
-            depth_min=hparams.get("depth_min", 0.3),
-            depth_max=hparams.get("depth_max", 1.5),
-            config=config,
-        )
-        missing, unexpected = module.load_state_dict(checkpoint["state_dict"], strict=False)
-        wrong = [k for k in missing if k.startswith("net.")] + [k for k in unexpected if k.startswith("net.")]
-        if wrong:
-            raise UserInputError(
-                f"{path}: weights do not match the network its config describes ({len(wrong)} keys differ, "
-                f"e.g. {wrong[0]}); the checkpoint was written by another version or config"
-            )
-        return module.eval()
+        """The network of a checkpoint (:func:`htmnet.core.checkpoint.load_network`: rebuilt from its
+        stored config, its weights loaded) with the metric settings it was trained with."""
+        stored = load_network(path, map_location=map_location)
+        return cls(
+            stored.net,
+            metrics_protocol=stored.hyper_parameters.get("metrics_protocol", "tdcnet"),
+            depth_min=stored.hyper_parameters.get("depth_min", 0.3),
+            depth_max=stored.hyper_parameters.get("depth_max", 1.5),
+            config=stored.config,
+        ).eval()

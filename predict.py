@@ -8,9 +8,9 @@ stream. See conf/predict.yaml and the README ("Using a trained model").
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from htmnet.core.errors import UserInputError
-from htmnet.infer.completer import predict_files
 from htmnet.app.pipeline import run_cli, run_entry_point
+from htmnet.core.errors import UserInputError, named_by_config
+from htmnet.infer.frame_files import predict_files
 
 STREAM_SETTINGS = {"camera": None, "recording": None, "skip_frames": None, "every": 1, "max_frames": None,
                    "duration": None, "video": True}
@@ -24,7 +24,8 @@ def predict(cfg: DictConfig) -> dict[str, int]:
     if stream["camera"] is not None or stream["recording"] is not None:
         from htmnet.infer.stream import predict_stream
 
-        return predict_stream(**stream, **options)
+        with named_by_config({key: f"camera.{key}" for key in stream["camera"] or {}}):  # RealSenseCamera's arguments
+            return predict_stream(**stream, **options)
     changed = [key for key, default in STREAM_SETTINGS.items() if stream[key] != default]
     if changed:
         raise UserInputError(f"{changed[0]}= applies to a RealSense stream: add camera=realsense or recording=FILE")

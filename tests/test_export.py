@@ -22,7 +22,8 @@ import pytest
 import torch
 
 from htmnet.data.io import read_exr_depth, read_rgb
-from htmnet.infer.completer import _parity_inputs, load
+from htmnet.infer.completer import load
+from htmnet.infer.onnx_export import _parity_inputs
 from tests.helpers import REPO_ROOT
 
 
@@ -128,8 +129,10 @@ def test_parity_frame_defaults_to_shared_cleargrasp_else_synthetic(smoke_checkpo
         ({"output": "{tmp}/no/such/folder/model.onnx"}, "output={tmp}/no/such/folder/model.onnx: folder"),
         ({"check.rgb": "{tmp}/missing.jpg", "check.depth": "{tmp}/missing.exr"}, "{tmp}/missing.jpg: file not found"),
         ({"check.rgb": "{tmp}/missing.jpg"}, "give both check.rgb= and check.depth="),
+        ({"check.depth_scale": "0"}, "check.depth_scale must be > 0"),
+        ({"check.tolerance": "-1"}, "check.tolerance must be a number of metres >= 0"),
     ],
-    ids=["missing-ckpt", "height-only", "no-folder", "missing-frame", "rgb-only"],
+    ids=["missing-ckpt", "height-only", "no-folder", "missing-frame", "rgb-only", "depth-scale", "tolerance"],
 )
 def test_export_bad_input_one_line_exit_2_nothing_written(overrides, message, smoke_checkpoint, tmp_path):
     settings = {"ckpt_path": str(smoke_checkpoint), "output": f"{tmp_path}/model.onnx",

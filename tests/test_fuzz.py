@@ -29,7 +29,9 @@ import torch
 
 from tests.helpers import REPO_ROOT
 from htmnet.data.io import write_exr_depth
-from htmnet.train.module import DepthCompletionModule
+import htmnet.infer.completer
+import htmnet.train.module
+from htmnet.core.checkpoint import load_network
 
 HW = (48, 64)
 
@@ -309,15 +311,15 @@ def test_at_least_200_malformed_inputs_each_exit_2_with_one_line_naming_it(fuzz_
                                                                              monkeypatch, capsys):
     cases, run_dir = fuzz_cases
     assert len(cases) >= 200, len(cases)
-    real = DepthCompletionModule.from_checkpoint.__func__
-    cached = functools.lru_cache(maxsize=None)(lambda cls, path, map_location: real(cls, path, map_location))
+    cached = functools.lru_cache(maxsize=None)(lambda path, map_location: load_network(path, map_location))
 
-    def from_checkpoint(cls, path, map_location="cpu"):
+    def load_network_once(path, map_location="cpu"):
         if Path(path) == smoke_checkpoint:  # the good checkpoint: read once, its network reused
-            return cached(cls, str(path), str(map_location))
-        return real(cls, path, map_location)
+            return cached(str(path), str(map_location))
+        return load_network(path, map_location)
 
-    monkeypatch.setattr(DepthCompletionModule, "from_checkpoint", classmethod(from_checkpoint))
+    for user in (htmnet.infer.completer, htmnet.train.module):  # the loader's callers: predict.py's and eval.py's
+        monkeypatch.setattr(user, "load_network", load_network_once)
     monkeypatch.setenv("PYTHONWARNINGS", "ignore")
     failures = []
     for number, case in enumerate(cases):

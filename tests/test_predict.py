@@ -9,6 +9,7 @@ stderr and nothing written.
 from __future__ import annotations
 
 import os
+import re
 import runpy
 import subprocess
 import sys
@@ -18,11 +19,14 @@ import cv2
 import numpy as np
 import pytest
 import torch
+from torch import nn
 
 import htmnet
 from htmnet.data.io import read_depth_png, read_exr_depth, read_mask, read_rgb
+from htmnet.core.device import resolve_device
 from htmnet.core.errors import UserInputError
-from htmnet.infer.completer import DepthCompleter, frame_number, pair_frame_files
+from htmnet.infer.completer import DepthCompleter
+from htmnet.infer.frame_files import frame_number, pair_frame_files
 from htmnet.core.camera import parse_intrinsics
 from htmnet.core.pointcloud import depth_to_points, write_ply
 
@@ -167,6 +171,19 @@ def test_api_refuses_bad_frames(completer, frame80, change, message):
         completer.complete(rgb, depth)
 
 
+def test_device_is_resolved_in_one_place_and_a_missing_one_is_one_line():
+    assert resolve_device("auto") == torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    assert resolve_device("cpu") == torch.device("cpu")
+    with pytest.raises(UserInputError, match=re.escape("device='tpu' is not a torch device; use cpu, cuda, cuda:N")):
+        resolve_device("tpu")
+    with pytest.raises(UserInputError, match=re.escape("bench.device='tpu' is not a torch device")):
+        resolve_device("tpu", setting="bench.device")
+    count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+    missing = f"cuda:{count}"  # one past the last GPU: on a machine without one, cuda:0
+    with pytest.raises(UserInputError, match=re.escape(f"device='{missing}' but this machine has")):
+        DepthCompleter(nn.Identity(), (16, 16), 0.1, 2.0, device=missing)
+
+
 # ----------------------------------------------------------------------------- predict.py
 @pytest.fixture(scope="session")
 def depth_formats(tmp_path_factory, cleargrasp_sample) -> Path:
@@ -210,6 +227,20 @@ def test_predict_one_frame_writes_every_output(smoke_checkpoint, frame80, comple
         np.testing.assert_allclose([vertices[i][c] for c in "xyz"], expected_xyz, rtol=1e-5)
         rgb = read_rgb(frame80["rgb"])[v, u]
         assert [vertices[i][c] for c in ("red", "green", "blue")] == list(rgb)
+
+
+def test_predict_runs_without_the_lightning_module(smoke_checkpoint, frame80, completer, tmp_path, monkeypatch, capsys):
+    from htmnet.train.module import DepthCompletionModule
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("predict.py built a DepthCompletionModule")
+
+    monkeypatch.setattr(DepthCompletionModule, "__init__", refuse)
+    status, stderr = _run_predict(monkeypatch, capsys, f"ckpt_path={smoke_checkpoint}", f"rgb={frame80['rgb']}",
+                                  f"depth={frame80['depth']}", f"out_dir={tmp_path}")
+    assert status == 0, stderr
+    expected = completer.complete(read_rgb(frame80["rgb"]), read_exr_depth(frame80["depth"]))
+    np.testing.assert_allclose(np.load(tmp_path / f"{FRAME}-transparent-rgb-img_depth.npy"), expected, atol=1e-5)
 
 
 def test_predict_folder_of_mixed_depth_formats(smoke_checkpoint, cleargrasp_sample, depth_formats, completer, tmp_path,

@@ -140,6 +140,24 @@ def test_truncated_and_foreign_checkpoints_are_one_line_errors(smoke_checkpoint:
         read_checkpoint(weights_only, resumable=True)
 
 
+def test_inference_loads_a_checkpoint_without_the_lightning_module(smoke_checkpoint: Path):
+    """``htmnet.load`` builds the network from the stored config through the one loader: the
+    training layer (the LightningModule, its losses and metrics) is not even imported."""
+    script = textwrap.dedent(f"""
+        import sys, numpy as np, htmnet
+        completer = htmnet.load({str(smoke_checkpoint)!r})
+        depth = np.full((48, 64), 0.8, np.float32)
+        depth[10:20, 10:30] = 0
+        completed = completer.complete(np.full((48, 64, 3), 128, np.uint8), depth)
+        print(completed.shape, bool(np.isfinite(completed).all()), type(completer.net).__name__,
+              sorted(name for name in sys.modules if name.startswith("htmnet.train")))
+    """)
+    result = subprocess.run([sys.executable, "-c", script], cwd=REPO_ROOT, env={**ENV, "PYTHONPATH": "src"},
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.split() == ["(48,", "64)", "True", "SensorMergeNet", "[]"]
+
+
 def test_checkpoint_loader_gives_the_trained_weights_and_refuses_other_networks(smoke_checkpoint: Path,
                                                                                  tmp_path: Path):
     from htmnet.train.module import DepthCompletionModule
@@ -360,7 +378,7 @@ def write_frames(folder: Path, count: int, bad: set[int] = frozenset(), hw: tupl
 
 
 def test_predict_streams_a_folder_batch_by_batch(smoke_checkpoint: Path, tmp_path: Path, monkeypatch):
-    from htmnet.infer import completer as inference
+    from htmnet.infer import frame_files as inference
 
     frames = write_frames(tmp_path / "frames", 7)
     events = []

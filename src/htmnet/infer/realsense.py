@@ -31,7 +31,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from htmnet.core.errors import UserInputError
+from htmnet.core.errors import ArgumentError, UserInputError
 from htmnet.infer.frames import CameraFrame
 from htmnet.core.camera import camera_matrix
 
@@ -212,7 +212,7 @@ class RealSenseCamera(RealSenseSource):
         super().__init__(timeout_s)
         for key, size in (("color_size", color_size), ("depth_size", depth_size)):
             if size is not None and (len(size) != 2 or min(int(s) for s in size) < 1):
-                raise UserInputError(f"camera.{key} must be [H, W] in pixels or null, got {list(size)}")
+                raise ArgumentError(f"{{{key}}} must be [H, W] in pixels or null, got {list(size)}", key)
         self.serial = None if serial is None else str(serial)
         self.color_size = color_size
         self.depth_size = depth_size
@@ -227,7 +227,7 @@ class RealSenseCamera(RealSenseSource):
                 "(`rs-enumerate-devices` lists what librealsense sees), or play a recording with recording=FILE.db3"
             )
         if self.serial is not None and self.serial not in devices:
-            raise UserInputError(f"camera.serial={self.serial}: no such camera connected; connected: {', '.join(devices)}")
+            raise ArgumentError(f"{{serial}}={self.serial}: no such camera connected; connected: {', '.join(devices)}", "serial")
         serial = self.serial or next(iter(devices))
         self.description = f"RealSense {devices[serial].get_info(rs.camera_info.name)} (serial {serial})"
         config.enable_device(serial)

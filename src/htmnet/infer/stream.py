@@ -1,7 +1,7 @@
 """``predict.py camera=realsense`` / ``recording=FILE``: complete a RealSense stream and write it down.
 
 Per frame, named by its place in the run (``000000``, ``000001``, ...): the outputs of
-:func:`htmnet.infer.completer.write_frame_outputs` (uint16 mm PNG, float32 npy, the panel
+:func:`htmnet.infer.frame_files.write_frame_outputs` (uint16 mm PNG, float32 npy, the panel
 rgb | raw | completed | change, the coloured ``.ply`` with the colour stream's intrinsics),
 one row of ``frames.csv`` (the device's frame number and timestamp), and one frame of
 ``completed.mp4`` (the panels at the stream's frame rate / ``every``). The run ends with one
@@ -27,7 +27,8 @@ from htmnet.data.io import read_mask
 from htmnet.infer.domain import DomainWatch
 from htmnet.core.errors import UserInputError
 from htmnet.infer.frames import CameraFrame, select_frames
-from htmnet.infer.completer import PNG_DEPTH_SCALE, DepthCompleter, write_frame_outputs
+from htmnet.infer.completer import DepthCompleter
+from htmnet.infer.frame_files import PNG_DEPTH_SCALE, write_frame_outputs
 from htmnet.infer.realsense import RealSenseCamera, RealSenseRecording, RealSenseSource
 from htmnet.infer.video import PanelVideo
 from htmnet.core.visualize import depth_panel

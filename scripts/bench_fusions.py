@@ -17,9 +17,10 @@ import statistics
 
 import torch
 
-from htmnet.perf.benchmark import count_forward_flops, device_name, resolve_device, synthetic_inputs, time_calls
+from htmnet.core.device import resolve_device
 from htmnet.models.parameters import count_parameters
 from htmnet.models.variants import VARIANTS
+from htmnet.perf.benchmark import count_forward_flops, device_name, synthetic_inputs, time_calls
 
 LABELS = {"bottleneck": "BF", "layerwise": "LWF", "none": "no fusion"}
 VARIANT_OF = {"bottleneck": "bf4", "layerwise": "lwf4", "none": "no_fusion"}  # the fusion= option at its default depth
@@ -40,7 +41,7 @@ def main() -> None:
     parser.add_argument("--device", default="cpu", choices=["auto", "cpu", "cuda"])
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    device = resolve_device(args.device)
+    device = resolve_device(args.device, setting="--device")
     size = (args.height, args.width)
     inputs = synthetic_inputs(args.batch, size, device)
     nets = {name: build(name, size, device) for name in args.variants}

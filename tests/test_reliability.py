@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -21,8 +22,8 @@ import torch
 from omegaconf import OmegaConf
 
 from tests.helpers import REPO_ROOT
-from htmnet.core.files import atomic_open, atomic_write_text, temporary_path
-from htmnet.train.checkpointing import read_checkpoint
+from htmnet.core.files import PendingFile, atomic_open, atomic_path, atomic_write_text, temporary_path
+from htmnet.core.checkpoint import load_network, read_checkpoint
 from htmnet.data.resumable import EpochShuffleSampler, ResumableDataLoader
 from htmnet.core.errors import UserInputError
 from htmnet.sweeps.callback import SweepTables
@@ -75,6 +76,25 @@ def test_atomic_open_replaces_only_a_whole_file(tmp_path: Path):
     assert temporary_path(path).name == f".status.json.{os.getpid()}.tmp"
 
 
+def test_atomic_path_renames_a_whole_file_and_keeps_its_suffix_when_asked(tmp_path: Path):
+    video = tmp_path / "completed.mp4"
+    video.write_bytes(b"old")
+    with pytest.raises(RuntimeError, match="encoder died"):
+        with atomic_path(video, keep_suffix=True) as tmp:
+            assert tmp.name == f".completed.mp4.{os.getpid()}.tmp.mp4"  # a writer that picks the format by suffix
+            tmp.write_bytes(b"half")
+            raise RuntimeError("encoder died")
+    assert video.read_bytes() == b"old" and [p.name for p in tmp_path.iterdir()] == ["completed.mp4"]
+    stale = tmp_path / ".completed.mp4.999999999.tmp.mp4"  # left by a killed process
+    stale.write_bytes(b"half")
+    pending = PendingFile(video, keep_suffix=True)  # written piece by piece over a run, renamed at the end
+    assert not stale.exists()
+    pending.tmp.write_bytes(b"new")
+    assert video.read_bytes() == b"old"
+    assert pending.commit() == video and video.read_bytes() == b"new"
+    assert [p.name for p in tmp_path.iterdir()] == ["completed.mp4"]
+
+
 def test_sigkill_while_writing_a_checkpoint_keeps_the_previous_one(tmp_path: Path):
     """A process writes last.ckpt through the Trainer's checkpoint plugin, then starts a second
     write that stalls half-way (a slow disk); SIGKILL then leaves the first checkpoint whole."""
@@ -118,6 +138,53 @@ def test_truncated_and_foreign_checkpoints_are_one_line_errors(smoke_checkpoint:
     assert read_checkpoint(weights_only)["state_dict"]
     with pytest.raises(UserInputError, match="no training state"):
         read_checkpoint(weights_only, resumable=True)
+
+
+def test_inference_loads_a_checkpoint_without_the_lightning_module(smoke_checkpoint: Path):
+    """``htmnet.load`` builds the network from the stored config through the one loader: the
+    training layer (the LightningModule, its losses and metrics) is not even imported."""
+    script = textwrap.dedent(f"""
+        import sys, numpy as np, htmnet
+        completer = htmnet.load({str(smoke_checkpoint)!r})
+        depth = np.full((48, 64), 0.8, np.float32)
+        depth[10:20, 10:30] = 0
+        completed = completer.complete(np.full((48, 64, 3), 128, np.uint8), depth)
+        print(completed.shape, bool(np.isfinite(completed).all()), type(completer.net).__name__,
+              sorted(name for name in sys.modules if name.startswith("htmnet.train")))
+    """)
+    result = subprocess.run([sys.executable, "-c", script], cwd=REPO_ROOT, env={**ENV, "PYTHONPATH": "src"},
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.split() == ["(48,", "64)", "True", "SensorMergeNet", "[]"]
+
+
+def test_checkpoint_loader_gives_the_trained_weights_and_refuses_other_networks(smoke_checkpoint: Path,
+                                                                                 tmp_path: Path):
+    from htmnet.train.module import DepthCompletionModule
+
+    full = torch.load(smoke_checkpoint, map_location="cpu", weights_only=False)
+    stored = load_network(smoke_checkpoint)
+    assert stored.data["image_size"] == [64, 80] and stored.hyper_parameters["metrics_protocol"] == "tdcnet"
+    weights = {f"net.{key}": value for key, value in stored.net.state_dict().items()}
+    assert weights.keys() == full["state_dict"].keys()
+    assert all(torch.equal(value, full["state_dict"][key]) for key, value in weights.items())
+    module = DepthCompletionModule.from_checkpoint(smoke_checkpoint)  # eval.py's module wraps the same network
+    assert all(torch.equal(value, full["state_dict"][key]) for key, value in module.state_dict().items())
+
+    reshaped = {**full, "state_dict": dict(full["state_dict"])}
+    last_bias = [key for key in full["state_dict"] if key.endswith(".bias")][-1]
+    reshaped["state_dict"][last_bias] = torch.zeros(3, *full["state_dict"][last_bias].shape)
+    foreign_model = {**full, "hyper_parameters": {**full["hyper_parameters"], "config": {
+        **full["hyper_parameters"]["config"], "model": {"_target_": "htmnet.models.NoSuchNet"}}}}
+    for name, checkpoint, expected in (
+        ("reshaped", reshaped, "weights do not match the network its config describes (RuntimeError"),
+        ("foreign-model", foreign_model, "its stored model config does not build with this version of htmnet"),
+    ):
+        path = tmp_path / f"{name}.ckpt"
+        torch.save(checkpoint, path)
+        with pytest.raises(UserInputError, match=re.escape(expected)) as error:
+            load_network(path)
+        assert str(error.value).startswith(f"{path}: ") and "\n" not in str(error.value)
 
 
 # ---------------------------------------------------------------- exact resume
@@ -311,7 +378,7 @@ def write_frames(folder: Path, count: int, bad: set[int] = frozenset(), hw: tupl
 
 
 def test_predict_streams_a_folder_batch_by_batch(smoke_checkpoint: Path, tmp_path: Path, monkeypatch):
-    from htmnet.infer import completer as inference
+    from htmnet.infer import frame_files as inference
 
     frames = write_frames(tmp_path / "frames", 7)
     events = []

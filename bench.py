@@ -10,13 +10,13 @@ from omegaconf import DictConfig, OmegaConf
 
 from htmnet.perf.benchmark import measure as measure_network
 from htmnet.perf.report import format_bench_report, write_bench_json
-from htmnet.train.module import DepthCompletionModule
 from htmnet.app.pipeline import run_cli, run_entry_point
+from htmnet.core.checkpoint import load_network
 
 
 def measure(cfg: DictConfig) -> dict[str, float]:
     """Benchmark the configured network (or the checkpoint's) and write bench.json."""
-    net = DepthCompletionModule.from_checkpoint(cfg.ckpt_path).net if cfg.ckpt_path else instantiate(cfg.model)
+    net = load_network(cfg.ckpt_path).net if cfg.ckpt_path else instantiate(cfg.model)
     record = measure_network(net, **OmegaConf.to_container(cfg.bench, resolve=True))
     path = write_bench_json(cfg.paths.output_dir, record)
     print(format_bench_report(record))

@@ -21,6 +21,7 @@ import onnxruntime
 import pytest
 import torch
 
+from htmnet.core.errors import UserInputError
 from htmnet.data.io import read_exr_depth, read_rgb
 from htmnet.infer.completer import load
 from htmnet.infer.onnx_export import _parity_inputs
@@ -143,3 +144,13 @@ def test_export_bad_input_one_line_exit_2_nothing_written(overrides, message, sm
     assert len(lines) == 1 and lines[0].startswith("error: ") and message.format(tmp=tmp_path) in lines[0], stderr
     assert list(tmp_path.iterdir()) == []
     assert not any(p.suffix == ".onnx" for p in smoke_checkpoint.parent.iterdir())
+
+
+def test_export_without_the_export_extra_is_one_line(monkeypatch):
+    from htmnet.infer import onnx_export
+
+    real_find_spec = onnx_export.importlib.util.find_spec
+    monkeypatch.setattr(onnx_export.importlib.util, "find_spec",
+                        lambda name, *args: None if name == "onnxscript" else real_find_spec(name, *args))
+    with pytest.raises(UserInputError, match=r'^ONNX export needs onnxscript: pip install -e "\.\[export\]"'):
+        onnx_export.export_checkpoint("model.ckpt")

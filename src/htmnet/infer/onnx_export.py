@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import io
 import logging
 import warnings
@@ -28,6 +29,16 @@ from htmnet.infer.completer import DepthCompleter
 from htmnet.infer.frame_files import FrameFiles, check_depth_scale, read_frame
 
 log = logging.getLogger("htmnet")
+
+EXPORT_PACKAGES = ("onnx", "onnxscript", "onnxruntime")
+"""What torch's ONNX exporter and the parity check import: the ``export`` extra."""
+
+
+def check_export_packages() -> None:
+    """Refuse, in one line, to export where the ``export`` extra is not installed."""
+    missing = [name for name in EXPORT_PACKAGES if importlib.util.find_spec(name) is None]
+    if missing:
+        raise UserInputError(f"ONNX export needs {', '.join(missing)}: pip install -e \".[export]\" (dev includes it)")
 
 
 class _RgbDepthGraph(nn.Module):
@@ -164,6 +175,7 @@ def export_checkpoint(
     """
     if ckpt_path is None:
         raise UserInputError("ckpt_path= is required: python export.py ckpt_path=CKPT [output=MODEL.onnx]")
+    check_export_packages()
     if (height is None) != (width is None):
         raise UserInputError(f"give both height= and width= (or neither, for the trained size), got height={height} width={width}")
     if (check_rgb is None) != (check_depth is None):

@@ -301,3 +301,22 @@ def test_folded_batch_norms_give_the_same_depth_and_leave_the_network_alone():
         expected, actual = net(rgb, depth, mask), folded(rgb, depth, mask)
     assert expected.std() > 0.05
     assert torch.allclose(actual, expected, atol=1e-5, rtol=1e-5)
+
+
+def test_bench_py_measures_a_checkpoints_network(smoke_checkpoint, tmp_path):
+    """``ckpt_path=`` measures the trained network, loaded without the LightningModule."""
+    from htmnet.core.checkpoint import load_network
+
+    spec = importlib.util.spec_from_file_location("bench_cli", REPO_ROOT / "bench.py")
+    bench_cli = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench_cli)
+    stored = load_network(smoke_checkpoint)
+    height, width = stored.data["image_size"]
+    overrides = ["debug=smoke", f"ckpt_path={smoke_checkpoint}", f"bench.image_size=[{height},{width}]", "bench.batch_size=1",
+                 "bench.repeats=1", "bench.warmup=0", "bench.train_step=false", f"paths.output_dir={tmp_path}"]
+    with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
+        cfg = compose("bench", overrides=overrides)
+    bench_cli.measure(cfg)
+    record = read_bench_json(tmp_path / "bench.json")
+    assert record["model"] == type(stored.net).__name__ == "SensorMergeNet"
+    assert record["params"] == sum(p.numel() for p in stored.net.parameters())

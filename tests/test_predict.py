@@ -304,7 +304,7 @@ def _bad_inputs(tmp: Path, frame80: dict[str, Path], checkpoint: Path) -> dict[s
     np.save(tmp / "skewed.npy", np.array([[900.0, 5, 640], [0, 900, 360], [0, 0, 1]]))
     checkpoint_data = torch.load(checkpoint, map_location="cpu", weights_only=False)
     model = checkpoint_data["hyper_parameters"]["config"]["model"]
-    model.get("net", model)["fusion"]["depth"] += 1  # HTMNet, alone or inside the default job's model
+    model.get("net", model)["fusion"]["num_blocks"] += 1  # HTMNet, alone or inside the default job's model
     torch.save(checkpoint_data, tmp / "other_config.ckpt")
     (tmp / "garbage.ckpt").write_bytes(b"not a checkpoint")
     folder = tmp / "folder"

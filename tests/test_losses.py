@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from htmnet.core.errors import UserInputError
-from htmnet.train.losses import DepthCompletionLoss, away_from_holes, surface_normals
+from htmnet.train.losses import DepthCompletionLoss, away_from_holes, surface_normals, trust_target
 
 NAN = float("nan")
 FX, FY, CX, CY = 50.0, 40.0, 4.5, 3.5
@@ -196,3 +196,45 @@ def test_bad_inputs_raise_clear_errors():
         loss(depth, depth, mask.float(), intrinsics(1, torch.float32))
     with pytest.raises(UserInputError, match="must be >= 0"):
         DepthCompletionLoss(alpha=-0.1)
+
+
+# ----------------------------------------------------------------------------- the trust term
+def test_trust_target_is_one_within_the_sensor_noise_that_grows_with_depth_squared():
+    # tolerance 1 cm at 1 m: 2.25 mm at 0.5 m... 4 cm at 2 m; at least 1 mm (0.25 m: 0.625 mm)
+    gt = torch.tensor([1.0, 1.0, 1.0, 2.0, 2.0, 0.5, 0.25, 1.0, 0.0, 1.0], dtype=torch.float64)
+    reading = torch.tensor([1.0, 1.009, 1.03, 2.03, 2.05, 0.503, 0.2509, 0.0, 1.0, NAN], dtype=torch.float64)
+    valid = torch.isfinite(gt) & (gt >= 0.01)
+    target, judged = trust_target(reading.view(1, 1, 1, -1), gt.view(1, 1, 1, -1), valid.view(1, 1, 1, -1), 0.01)
+    # no reading (0, NaN) or no ground truth: not judged
+    assert judged.flatten().tolist() == [True] * 7 + [False] * 3
+    assert target.flatten().tolist() == [True, True, False, True, False, False, True, False, False, False]
+
+
+def test_trust_term_is_the_weighted_cross_entropy_over_the_judged_readings():
+    gt = torch.tensor([[1.0, 1.0, 1.0, 0.0]], dtype=torch.float64).view(1, 1, 1, 4)
+    reading = torch.tensor([[1.0, 1.2, 0.0, 1.0]], dtype=torch.float64).view(1, 1, 1, 4)
+    logit = torch.tensor([[2.0, 1.0, -3.0, 5.0]], dtype=torch.float64).view(1, 1, 1, 4)
+    mask = torch.zeros_like(gt, dtype=torch.bool)
+    base = DepthCompletionLoss(alpha=0.0, outside_weight=0.0)(gt, gt, mask, intrinsics())
+    out = DepthCompletionLoss(alpha=0.0, outside_weight=0.0, trust_weight=0.5)(
+        gt, gt, mask, intrinsics(), trust_logit=logit, reading=reading
+    )
+    # judged: pixels 0 (good: target 1) and 1 (20 cm off: target 0); BCE = log(1 + e^-2), log(1 + e^1)
+    expected = (np.log1p(np.exp(-2.0)) + np.log1p(np.exp(1.0))) / 2
+    assert float(out["trust"]) == pytest.approx(expected, rel=1e-9)
+    assert float(out["loss"]) == pytest.approx(float(base["loss"]) + 0.5 * expected, rel=1e-9)
+    assert "trust" not in base
+    # its gradient raises the trust in the good reading and lowers it in the bad one
+    logit.requires_grad_(True)
+    DepthCompletionLoss(trust_weight=1.0)(gt, gt, mask, intrinsics(), trust_logit=logit, reading=reading)["loss"].backward()
+    assert logit.grad[0, 0, 0, 0] < 0 < logit.grad[0, 0, 0, 1]
+    assert logit.grad[0, 0, 0, 2:].abs().max() == 0
+
+
+def test_trust_term_refuses_a_trust_without_its_reading():
+    depth = torch.ones(1, 1, 4, 4)
+    mask = torch.ones(1, 1, 4, 4, dtype=torch.bool)
+    with pytest.raises(UserInputError, match="trust_logit .* and reading None must both be given"):
+        DepthCompletionLoss()(depth, depth, mask, intrinsics(1, torch.float32), trust_logit=depth)
+    with pytest.raises(UserInputError, match="loss.trust_weight"):
+        DepthCompletionLoss(trust_weight=-1.0)

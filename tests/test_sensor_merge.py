@@ -1,13 +1,16 @@
 """The default model's output design (SensorMergeNet) and the working size of camera frames."""
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 import torch
 from torch import nn
 
 from htmnet.infer.completer import DepthCompleter, working_size
-from htmnet.models.sensor_merge import SensorMergeNet, fill_holes, median_valid_depth
+from htmnet.models.sensor_merge import SensorMergeNet, fill_holes, median_valid_depth, upsample_by_reading
+from htmnet.train.losses import DepthCompletionLoss
+from htmnet.train.module import DepthCompletionModule
 
 
 class Constant(nn.Module):
@@ -105,6 +108,89 @@ def test_depth_loss_alone_teaches_trust_in_good_readings_and_distrust_in_glass()
     near = torch.zeros_like(glass)
     near[..., 1:7, 1:7] = True
     assert (trust[~near] > 0.9).all() and (trust[glass] < 0.1).all()
+
+
+def test_trust_term_teaches_full_trust_where_the_depth_loss_gives_no_signal():
+    # ground truth built from the readings off the glass (as ClearPose's, data.gt_from_readings)
+    # and a completion that agrees with them there: the blend's error does not depend on the
+    # trust, so the depth loss alone leaves it where it starts; the trust term takes it to 1
+    gt = torch.full((4, 1, 8, 8), 1.0)
+    glass = torch.zeros_like(gt, dtype=torch.bool)
+    glass[..., 2:6, 2:6] = True
+    raw = torch.where(glass, gt + 0.2, gt)
+    loss = DepthCompletionLoss(alpha=0.0, outside_weight=1.0, trust_weight=1.0)
+    everywhere = torch.ones_like(glass)
+    intrinsics = torch.eye(3).expand(4, 3, 3)
+    trusts = {}
+    for weight in (0.0, 1.0):
+        torch.manual_seed(0)
+        net = merge_net(1.0)
+        net.net.cue = glass.float()
+        loss.trust_weight = weight
+        optimiser = torch.optim.Adam(net.confidence.parameters(), lr=0.2)
+        for _ in range(40):
+            optimiser.zero_grad()
+            pred = net(torch.rand(4, 3, 8, 8), raw)
+            pred = torch.where(glass, gt, pred)  # the completion is right on the glass
+            loss(pred, gt, everywhere, intrinsics, trust_logit=net.take_trust_logit(), reading=raw)["loss"].backward()
+            optimiser.step()
+        trusts[weight] = net.completion_and_trust(torch.rand(4, 3, 8, 8), raw)[1]
+    near = torch.zeros_like(glass)
+    near[..., 1:7, 1:7] = True
+    assert trusts[0.0][~near].max() < 0.9
+    assert (trusts[1.0][~near] > 0.99).all() and (trusts[1.0][glass] < 0.1).all()
+
+
+def test_forward_keeps_its_trust_logits_for_the_loss_once():
+    net = merge_net(0.9)
+    depth = torch.rand(2, 1, 8, 8) + 0.5
+    rgb = torch.rand(2, 3, 8, 8)
+    out = net(rgb, depth)
+    logit = net.take_trust_logit()
+    completed, trust = net.completion_and_trust(rgb, depth)
+    assert torch.allclose(torch.sigmoid(logit), trust)
+    assert torch.allclose(out, trust * depth + (1 - trust) * completed)
+    assert net.take_trust_logit() is None
+
+
+def test_training_step_adds_the_trust_term_of_a_sensor_merge_network():
+    torch.manual_seed(0)
+    net = merge_net(1.0)
+    module = DepthCompletionModule(net, DepthCompletionLoss(alpha=0.0, outside_weight=0.0, trust_weight=0.5))
+    depth = torch.full((1, 1, 8, 8), 1.0)
+    depth[..., :4] = 1.5  # half the readings 50 cm off the ground truth
+    batch = {"rgb": torch.rand(1, 3, 8, 8), "depth": depth, "depth_gt": torch.ones(1, 1, 8, 8),
+             "mask": torch.zeros(1, 1, 8, 8, dtype=torch.bool), "loss_mask": torch.zeros(1, 1, 8, 8, dtype=torch.bool),
+             "intrinsics": torch.eye(3)[None]}
+    parts = module._loss(module._predict(batch), batch)
+    with torch.no_grad():
+        logit = torch.logit(net.completion_and_trust(batch["rgb"], depth)[1])
+    expected = torch.nn.functional.binary_cross_entropy_with_logits(logit, (depth == 1.0).float())
+    assert float(parts["trust"]) == pytest.approx(float(expected), rel=1e-5)
+    assert float(parts["loss"].detach()) == pytest.approx(0.5 * float(expected), rel=1e-5)
+
+
+def test_upsampling_by_reading_is_bilinear_on_one_surface_and_follows_depth_edges():
+    rng = np.random.default_rng(0)
+    values = rng.random((6, 9)).astype(np.float32)
+    flat = np.full((6, 9), 0.8, np.float32)
+    for size in ((6, 9), (13, 20), (48, 72)):
+        native = torch.full(size, 0.8)
+        bilinear = cv2.resize(values, size[::-1], interpolation=cv2.INTER_LINEAR)
+        for native_reading in (native, torch.zeros(size)):  # one surface, or no native reading
+            out = upsample_by_reading(torch.from_numpy(values), torch.from_numpy(flat), native_reading)
+            np.testing.assert_allclose(out.numpy(), bilinear, atol=1e-6)
+    # a table at 0.6 m trusted (1) left of a glass read through at 0.75 m (trust 0), at 2 x 4
+    trust = torch.tensor([[1.0, 1.0, 0.0, 0.0]]).repeat(2, 1)
+    reading = torch.tensor([[0.6, 0.6, 0.75, 0.75]]).repeat(2, 1)
+    native = torch.tensor([0.6] * 9 + [0.75] * 7).repeat(8, 1)  # the edge between native columns 8 and 9
+    out = upsample_by_reading(trust, reading, native)
+    bilinear = cv2.resize(trust.numpy(), (16, 8), interpolation=cv2.INTER_LINEAR)
+    assert bilinear[:, 7:9].max() < 0.7  # a bilinear trust blurs the table's next to the edge
+    assert out[:, :9].min() > 0.999 and out[:, 9:].max() < 1e-3
+    # a native reading of no surface near it (a flying pixel at 0.68 m, 20 sigma from both): bilinear
+    native[:, 8] = 0.68
+    assert torch.allclose(upsample_by_reading(trust, reading, native)[:, 8], torch.from_numpy(bilinear[:, 8]))
 
 
 def test_a_factor_pulls_glass_read_through_forward():

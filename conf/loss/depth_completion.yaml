@@ -3,3 +3,8 @@
 _target_: htmnet.train.losses.DepthCompletionLoss
 alpha: 0.1            # TODE/TDCNet 0.1, TransCG 0.001; the paper does not give it
 outside_weight: 0.01
+# A network that blends the reading back by a learned trust (model=sensor_merge) also gets a
+# binary cross-entropy of that trust against t* = 1 where the reading is within the sensor's noise
+# of the ground truth, 0 where it is wrong (htmnet.train.losses.trust_target); model=htmnet has none.
+trust_weight: 0.05
+trust_tolerance: 0.01 # metres at 1 m, grows with depth squared (about 2 sigma of a D4xx's noise)

@@ -12,6 +12,12 @@ Valid ground truth is the official zero mask (``gt >= 0.01`` m, TransCG / TODE /
 their ``smooth_loss`` does (``loss_mask_dilated`` / ``zero_mask_dilated``: the hole mask
 ``gt < 0.01`` dilated by a 3 x 3 kernel with ``cv2.dilate``): a normal next to a hole is built
 from a forward difference across the hole's border and is not trained on.
+
+A network that blends the sensor's reading back by a learned trust (the default job's
+:class:`htmnet.models.SensorMergeNet`) adds its trust logits; ``trust_weight`` x a binary
+cross-entropy then supervises the trust directly (:func:`trust_target`): 1 where the reading
+lies within the sensor's noise of the ground truth, 0 where it is wrong (glass read through,
+flying pixels).
 """
 from __future__ import annotations
 
@@ -25,6 +31,8 @@ from htmnet.train.metrics import GT_MIN_VALID
 NORMAL_EPS = 1e-8
 HOLE_DILATION = 3
 """Side of the square kernel the holes are dilated by for the normal term (``DILATION_KERNEL``)."""
+DEPTH_UNIT = 0.001
+"""Metres; the finest step a RealSense depth map resolves (D4xx: 1 mm units), the trust tolerance's floor."""
 
 
 def surface_normals(depth: torch.Tensor, intrinsics: torch.Tensor) -> torch.Tensor:
@@ -66,6 +74,12 @@ class DepthCompletionLoss(nn.Module):
             use 0.1, TransCG 0.001).
         outside_weight: weight of the terms over all pixels with valid ground truth (TDCNet 0.01;
             0 trains on the loss mask alone).
+        trust_weight: weight of the trust term (binary cross-entropy of the network's trust in
+            the reading against :func:`trust_target`); 0, or a network without a trust, leaves it out.
+        trust_tolerance: metres at 1 m depth: a reading within ``trust_tolerance * z^2`` (at
+            least :data:`DEPTH_UNIT`) of the ground truth ``z`` is a good one. Stereo and
+            time-of-flight noise grow with depth squared; 0.01 is about 2 sigma of the
+            noisiest D4xx (5 mm at 1 m).
 
     Valid ground truth is finite and ``>= 0.01`` m; NaN, Inf and holes are left out of every
     term, and the smoothness terms also leave out the pixels within one pixel of a hole
@@ -80,15 +94,19 @@ class DepthCompletionLoss(nn.Module):
     every step); a NaN prediction gives a NaN loss.
     """
 
-    def __init__(self, alpha: float = 0.1, outside_weight: float = 0.01) -> None:
+    def __init__(
+        self, alpha: float = 0.1, outside_weight: float = 0.01, trust_weight: float = 0.0, trust_tolerance: float = 0.01
+    ) -> None:
         super().__init__()
-        if alpha < 0 or outside_weight < 0:
+        if min(alpha, outside_weight, trust_weight, trust_tolerance) < 0:
             raise UserInputError(
-                f"DepthCompletionLoss: alpha and outside_weight must be >= 0, got alpha={alpha}, "
-                f"outside_weight={outside_weight}"
+                f"DepthCompletionLoss: loss.alpha, loss.outside_weight, loss.trust_weight and loss.trust_tolerance "
+                f"must be >= 0, got {alpha}, {outside_weight}, {trust_weight} and {trust_tolerance}"
             )
         self.alpha = float(alpha)
         self.outside_weight = float(outside_weight)
+        self.trust_weight = float(trust_weight)
+        self.trust_tolerance = float(trust_tolerance)
 
     def forward(
         self,
@@ -96,6 +114,8 @@ class DepthCompletionLoss(nn.Module):
         gt: torch.Tensor,
         loss_mask: torch.Tensor,
         intrinsics: torch.Tensor,
+        trust_logit: torch.Tensor | None = None,
+        reading: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
         """Loss of predicted depth ``pred`` against ``gt`` (both ``(B, 1, H, W)``, metres).
 
@@ -103,10 +123,14 @@ class DepthCompletionLoss(nn.Module):
             loss_mask: bool ``(B, 1, H, W)``, the pixels trained with full weight (the sample's
                 ``loss_mask``; pixels without valid ground truth are dropped from it here too).
             intrinsics: ``(B, 3, 3)`` pinhole matrices for the ``(H, W)`` of the maps.
+            trust_logit, reading: the network's trust in the reading before its sigmoid and the
+                raw depth it was given (metres, 0 = none), both ``(B, 1, H, W)``; with them
+                the trust term is added.
 
         Returns:
             ``loss`` (the differentiable total) and the detached parts ``mse``, ``smooth`` (on
-            the loss mask) and ``mse_all``, ``smooth_all`` (on all valid pixels).
+            the loss mask) and ``mse_all``, ``smooth_all`` (on all valid pixels), and ``trust``
+            when a trust was given.
         """
         if pred.ndim != 4 or pred.shape[1] != 1:
             raise UserInputError(
@@ -139,13 +163,42 @@ class DepthCompletionLoss(nn.Module):
         mse_all = _masked_mean(squared_error, valid)
         smooth_all = _masked_mean(normal_error, normal_valid)
         loss = mse + self.alpha * smooth + self.outside_weight * (mse_all + self.alpha * smooth_all)
-        return {
-            "loss": loss,
+        parts = {
             "mse": mse.detach(),
             "smooth": smooth.detach(),
             "mse_all": mse_all.detach(),
             "smooth_all": smooth_all.detach(),
         }
+        if trust_logit is not None:
+            if reading is None or trust_logit.shape != pred.shape or reading.shape != pred.shape:
+                raise UserInputError(
+                    f"DepthCompletionLoss: trust_logit {None if trust_logit is None else tuple(trust_logit.shape)} "
+                    f"and reading {None if reading is None else tuple(reading.shape)} must both be given, of the "
+                    f"shape of pred {tuple(pred.shape)}"
+                )
+            target, judged = trust_target(reading, gt, valid, self.trust_tolerance)
+            bce = F.binary_cross_entropy_with_logits(trust_logit, target.to(trust_logit.dtype), reduction="none")
+            trust = _masked_mean(bce, judged)
+            loss = loss + self.trust_weight * trust
+            parts["trust"] = trust.detach()
+        return {"loss": loss, **parts}
+
+
+def trust_target(
+    reading: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor, tolerance: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The trust a reading deserves: ``(target, judged)``, both bool ``(B, 1, H, W)``.
+
+    ``judged``: pixels with a reading (finite, > 0) and valid ground truth; ``target``: those
+    whose reading lies within ``max(tolerance * gt^2, DEPTH_UNIT)`` metres of the ground truth
+    (the sensor's noise, which grows with depth squared). A glass pixel read through to the
+    table behind, or a flying pixel at an edge, is judged and not a target.
+    """
+    has_reading = torch.isfinite(reading) & (reading > 0)
+    judged = has_reading & valid
+    allowed = (tolerance * gt.square()).clamp(min=DEPTH_UNIT)
+    target = judged & ((torch.where(has_reading, reading, 0.0) - gt).abs() <= allowed)
+    return target, judged
 
 
 def away_from_holes(valid: torch.Tensor) -> torch.Tensor:

@@ -103,7 +103,9 @@ class DepthCompletionModule(L.LightningModule):
     def _loss(self, pred: torch.Tensor, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
         if self.loss_fn is None:
             raise UserInputError("this model was built without a loss: set `loss=` to train or validate it")
-        return self.loss_fn(pred, batch["depth_gt"], batch["loss_mask"], batch["intrinsics"])
+        take_trust_logit = getattr(self.net, "take_trust_logit", None)  # a network that keeps readings by a trust
+        trust = {} if take_trust_logit is None else {"trust_logit": take_trust_logit(), "reading": batch["depth"]}
+        return self.loss_fn(pred, batch["depth_gt"], batch["loss_mask"], batch["intrinsics"], **trust)
 
     def _log_losses(self, stage: str, parts: dict[str, torch.Tensor], batch_size: int) -> None:
         on_step = stage == "train"

@@ -23,7 +23,6 @@ import htmnet
 from htmnet.data.io import read_depth_png, read_exr_depth, read_mask, read_rgb
 from htmnet.core.errors import UserInputError
 from htmnet.infer.completer import DepthCompleter, frame_number, pair_frame_files
-from htmnet.models.sensor_merge import upsample_by_reading
 from htmnet.core.camera import parse_intrinsics
 from htmnet.core.pointcloud import depth_to_points, write_ply
 
@@ -130,15 +129,14 @@ def test_api_completes_at_input_resolution(completer, frame80):
     assert pred.shape == (720, 1280) and pred.dtype == np.float32
     assert np.isfinite(pred).all() and (pred >= 0).all()
     # the default model's completion and trust at the working size (this 16:9 frame by the short
-    # side of a 64x80 model: 64x112), brought back (the completion bilinearly, the trust guided by
-    # the readings) and blended with the frame's own readings at 1280x720, are what complete returns
+    # side of a 64x80 model: 64x112), resized back bilinearly and blended with the frame's own
+    # readings at 1280x720, are what complete returns
     inputs = completer.network_inputs([rgb], [depth], [mask])
     assert inputs[1].shape[-2:] == (64, 112)
     with torch.inference_mode():
-        completed, trust = (m[0, 0] for m in completer.net.completion_and_trust(*inputs))
-    completed = cv2.resize(completed.numpy(), (1280, 720), interpolation=cv2.INTER_LINEAR)
-    reading = np.where(np.isfinite(depth) & (depth > 0), depth, 0).astype(np.float32)
-    trust = upsample_by_reading(trust, inputs[1][0, 0], torch.from_numpy(reading)).numpy()
+        completed, trust = (m[0, 0].numpy() for m in completer.net.completion_and_trust(*inputs))
+    completed, trust = (cv2.resize(m, (1280, 720), interpolation=cv2.INTER_LINEAR) for m in (completed, trust))
+    reading = np.where(np.isfinite(depth) & (depth > 0), depth, 0)
     expected = np.where(reading > 0, trust * reading + (1 - trust) * completed, completed)
     np.testing.assert_allclose(pred, expected, atol=1e-6)
     # a frame of another size in the same batch gets its own size back; NaN counts as "no reading"

@@ -1,14 +1,13 @@
 """The default model's output design (SensorMergeNet) and the working size of camera frames."""
 from __future__ import annotations
 
-import cv2
 import numpy as np
 import pytest
 import torch
 from torch import nn
 
 from htmnet.infer.completer import DepthCompleter, working_size
-from htmnet.models.sensor_merge import SensorMergeNet, fill_holes, median_valid_depth, upsample_by_reading
+from htmnet.models.sensor_merge import SensorMergeNet, fill_holes, median_valid_depth
 from htmnet.train.losses import DepthCompletionLoss
 from htmnet.train.module import DepthCompletionModule
 
@@ -168,29 +167,6 @@ def test_training_step_adds_the_trust_term_of_a_sensor_merge_network():
     expected = torch.nn.functional.binary_cross_entropy_with_logits(logit, (depth == 1.0).float())
     assert float(parts["trust"]) == pytest.approx(float(expected), rel=1e-5)
     assert float(parts["loss"].detach()) == pytest.approx(0.5 * float(expected), rel=1e-5)
-
-
-def test_upsampling_by_reading_is_bilinear_on_one_surface_and_follows_depth_edges():
-    rng = np.random.default_rng(0)
-    values = rng.random((6, 9)).astype(np.float32)
-    flat = np.full((6, 9), 0.8, np.float32)
-    for size in ((6, 9), (13, 20), (48, 72)):
-        native = torch.full(size, 0.8)
-        bilinear = cv2.resize(values, size[::-1], interpolation=cv2.INTER_LINEAR)
-        for native_reading in (native, torch.zeros(size)):  # one surface, or no native reading
-            out = upsample_by_reading(torch.from_numpy(values), torch.from_numpy(flat), native_reading)
-            np.testing.assert_allclose(out.numpy(), bilinear, atol=1e-6)
-    # a table at 0.6 m trusted (1) left of a glass read through at 0.75 m (trust 0), at 2 x 4
-    trust = torch.tensor([[1.0, 1.0, 0.0, 0.0]]).repeat(2, 1)
-    reading = torch.tensor([[0.6, 0.6, 0.75, 0.75]]).repeat(2, 1)
-    native = torch.tensor([0.6] * 9 + [0.75] * 7).repeat(8, 1)  # the edge between native columns 8 and 9
-    out = upsample_by_reading(trust, reading, native)
-    bilinear = cv2.resize(trust.numpy(), (16, 8), interpolation=cv2.INTER_LINEAR)
-    assert bilinear[:, 7:9].max() < 0.7  # a bilinear trust blurs the table's next to the edge
-    assert out[:, :9].min() > 0.999 and out[:, 9:].max() < 1e-3
-    # a native reading of no surface near it (a flying pixel at 0.68 m, 20 sigma from both): bilinear
-    native[:, 8] = 0.68
-    assert torch.allclose(upsample_by_reading(trust, reading, native)[:, 8], torch.from_numpy(bilinear[:, 8]))
 
 
 def test_a_factor_pulls_glass_read_through_forward():

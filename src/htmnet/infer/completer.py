@@ -293,13 +293,13 @@ class DepthCompleter:
         if split is None:
             completed = self._to_native(self.net(rgb_t, depth_t, mask_t), checked)
         else:
-            # the completion and the trust in the reading are brought back (the trust guided by the
-            # readings), then blended with the frame's own readings at its native resolution
+            # the completion and the trust in the reading are resized back, then blended with the
+            # frame's own readings at its native resolution
             completion, trust = split(rgb_t, depth_t, mask_t)
             readings = [np.where(valid_depth(c[1], self.depth_min, self.depth_max), c[1], np.float32(0)) for c in checked]
             completed = [
-                self.net.merge_at_native(torch.from_numpy(d), t[0], w[0], torch.from_numpy(r)).numpy()
-                for d, t, w, r in zip(self._to_native(completion, checked), trust.float().cpu(), depth_t.cpu(), readings)
+                self.net.merge_reading(torch.from_numpy(d), torch.from_numpy(t), torch.from_numpy(r)).numpy()
+                for d, t, r in zip(self._to_native(completion, checked), self._to_native(trust, checked), readings)
             ]
         if not keep_valid:
             return completed

@@ -22,10 +22,8 @@ the default of ``train.py``) and changes three things around it:
    through to the table behind, flying pixels), so ``t`` is the probability that the reading is
    right and the blend the expected depth. :meth:`SensorMergeNet.forward` keeps the logits of
    ``t`` for that term (:meth:`SensorMergeNet.take_trust_logit`). ``htmnet.infer.completer``
-   brings the completion (bilinearly) and ``t`` (guided by the readings: each native pixel takes
-   the trust of the working pixels that read its surface, :func:`upsample_by_reading`) back to
-   the frame's native resolution and blends there (:meth:`SensorMergeNet.merge_at_native`), so
-   the sensor's good pixels come back sharp, at depth edges too.
+   resizes the completion and ``t`` back to the frame's native resolution and blends there, so
+   the sensor's good pixels come back sharp.
 """
 from __future__ import annotations
 
@@ -75,49 +73,6 @@ def fill_holes(depth: torch.Tensor) -> torch.Tensor:
         coarse = F.interpolate(filled, size=value.shape[-2:], mode="nearest")
         filled = torch.where(weight > 0, value, coarse)
     return filled
-
-
-SAME_SURFACE_AT_1M = 0.01
-"""Metres at 1 m depth (grows with depth squared, as sensor noise): the range scale at which two
-readings count as the same surface in :func:`upsample_by_reading`."""
-
-
-def upsample_by_reading(values: torch.Tensor, reading: torch.Tensor, native_reading: torch.Tensor) -> torch.Tensor:
-    """Bring ``values`` (h, w) at the working size to the native (H, W) of ``native_reading``,
-    each native pixel taking the values of the working pixels that read the same surface.
-
-    A joint bilateral upsampling (Kopf et al. 2007) guided by the depth readings themselves: a
-    native pixel's value is the mean of its four bilinear neighbours at the working size (the
-    coordinates of ``cv2.resize``'s ``INTER_LINEAR``), each weighted by its bilinear weight times
-    ``exp(-(r_native - r_work)^2 / (2 sigma^2))``, ``sigma = SAME_SURFACE_AT_1M * r_native^2``
-    (at least 1 mm). At a depth edge a pixel of the table thus takes the trust of the table
-    beside it, not a blur of the table's and the glass's. Neighbours with no reading (0) get no
-    weight; where the native pixel has no reading, or no neighbour reads a surface near its own,
-    the value is the plain bilinear one. ``reading`` is the working-size reading ``values`` was
-    computed from (metres, 0 = none), ``native_reading`` the frame's (metres, 0 = none).
-    """
-    (height, width), (low_h, low_w) = native_reading.shape[-2:], values.shape[-2:]
-
-    def neighbours(size: int, low: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        source = ((torch.arange(size, dtype=torch.float64) + 0.5) * (low / size) - 0.5).clamp(0, low - 1)
-        first = source.floor().long()
-        return first, (first + 1).clamp(max=low - 1), (source - first).to(values.dtype)
-
-    (y0, y1, fy), (x0, x1, fx) = neighbours(height, low_h), neighbours(width, low_w)
-    fy, fx = fy[:, None], fx[None, :]
-    corners = [(y0, x0, (1 - fy) * (1 - fx)), (y0, x1, (1 - fy) * fx), (y1, x0, fy * (1 - fx)), (y1, x1, fy * fx)]
-    sigma = (SAME_SURFACE_AT_1M * native_reading.square()).clamp(min=1e-3)
-    bilinear = torch.zeros_like(native_reading, dtype=values.dtype)
-    guided = torch.zeros_like(bilinear)
-    weights = torch.zeros_like(bilinear)
-    for rows, cols, weight in corners:
-        value, seen = values[rows[:, None], cols[None, :]], reading[rows[:, None], cols[None, :]]
-        bilinear += weight * value
-        similarity = torch.exp(-0.5 * ((native_reading - seen) / sigma).square()) * (seen > 0)
-        guided += weight * similarity * value
-        weights += weight * similarity
-    usable = (native_reading > 0) & (weights > 1e-6)
-    return torch.where(usable, guided / weights.clamp(min=1e-6), bilinear)
 
 
 class SensorMergeNet(nn.Module):
@@ -180,15 +135,6 @@ class SensorMergeNet(nn.Module):
     def merge_reading(completed: torch.Tensor, trust: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         """``trust * depth + (1 - trust) * completed`` where there is a reading, else ``completed``."""
         return torch.where(depth > 0, trust * depth + (1 - trust) * completed, completed)
-
-    @classmethod
-    def merge_at_native(
-        cls, completed: torch.Tensor, trust: torch.Tensor, reading: torch.Tensor, native_reading: torch.Tensor
-    ) -> torch.Tensor:
-        """One frame's output at its native resolution (H, W): ``completed`` already resized to it,
-        ``trust`` (h, w) at the working size with the ``reading`` (h, w) it was computed from, brought
-        up by :func:`upsample_by_reading`, and blended with the frame's own ``native_reading``."""
-        return cls.merge_reading(completed, upsample_by_reading(trust, reading, native_reading), native_reading)
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
         completed, self._trust_logit = self.completion_and_trust_logit(rgb, depth, mask)

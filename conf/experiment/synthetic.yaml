@@ -2,7 +2,7 @@
 # The default job: on the built-in synthetic scenes (data=synthetic: 400 training scenes at
 # 96x128), HTMNet inside the sensor-merge output design (model=sensor_merge: scale-free residual
 # completion that keeps the trustworthy readings; model=htmnet is the paper's network alone),
-# 8 epochs, the lr decayed x0.1 after epochs 5 and 7; sized to finish within 15 minutes on a
+# 5 epochs, the lr decayed x0.1 after epochs 3 and 4; sized to finish within 15 minutes on a
 # 2-core CPU (the README gives the measured time and figures). The paper presets are
 # experiment=transcg | cleargrasp | std.
 defaults:
@@ -13,6 +13,6 @@ task_name: train
 loss:
   outside_weight: 0.2
 trainer:
-  max_epochs: 8
+  max_epochs: 5
 scheduler:
-  milestones: [5, 7]
+  milestones: [3, 4]

@@ -15,11 +15,15 @@ the default of ``train.py``) and changes three things around it:
    ``g = 1`` (its constant output), so the untrained model already returns the filled reading.
 3. **Trust.** A confidence head on the network's last features predicts, per pixel, how far
    to trust the reading: the output is ``t * raw + (1 - t) * completion`` where there is a
-   reading and the completion elsewhere (:meth:`SensorMergeNet.merge_reading`). Nothing but the
-   depth loss trains ``t``: where the reading is right (off the objects) it beats the
-   completion and ``t`` goes to 1, where it is wrong (glass read through to the table behind,
-   flying pixels) to 0. ``htmnet.infer.completer`` resizes the completion and ``t`` back to the
-   frame's native resolution and blends there, so the sensor's good pixels come back sharp.
+   reading and the completion elsewhere (:meth:`SensorMergeNet.merge_reading`). The depth loss
+   trains ``t`` through the blend, and the loss's trust term supervises it directly
+   (``loss.trust_weight``, :func:`htmnet.train.losses.trust_target`): ``t*`` = 1 where the
+   reading lies within the sensor's noise of the ground truth, 0 where it is wrong (glass read
+   through to the table behind, flying pixels), so ``t`` is the probability that the reading is
+   right and the blend the expected depth. :meth:`SensorMergeNet.forward` keeps the logits of
+   ``t`` for that term (:meth:`SensorMergeNet.take_trust_logit`). ``htmnet.infer.completer``
+   resizes the completion and ``t`` back to the frame's native resolution and blends there, so
+   the sensor's good pixels come back sharp.
 """
 from __future__ import annotations
 
@@ -98,13 +102,14 @@ class SensorMergeNet(nn.Module):
         self.feature_layer = feature_layer
         self.confidence = nn.Conv2d(int(feature_channels), 1, kernel_size=3, padding=1)
         self._features: torch.Tensor | None = None
+        self._trust_logit: torch.Tensor | None = None
         layer.register_forward_pre_hook(self._keep_features)
 
     def _keep_features(self, module: nn.Module, inputs: tuple[torch.Tensor, ...]) -> None:
         self._features = inputs[0]
 
-    def completion_and_trust(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None):
-        """The completion (B, 1, H, W) metres and the trust in the reading (B, 1, H, W) in [0, 1]."""
+    def completion_and_trust_logit(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None):
+        """The completion (B, 1, H, W) metres and the logit of the trust in the reading (B, 1, H, W)."""
         if depth.dim() != 4 or depth.shape[1] != 1:
             raise UserInputError(f"SensorMergeNet expects depth (B, 1, H, W), got {tuple(depth.shape)}")
         depth = _readings(depth)
@@ -112,9 +117,19 @@ class SensorMergeNet(nn.Module):
         normalised = depth / scale
         factor = self.net(rgb, normalised, mask)
         height, width = depth.shape[-2:]
-        trust = torch.sigmoid(self.confidence(self._features)[..., :height, :width])
+        logit = self.confidence(self._features)[..., :height, :width]
         self._features = None
-        return fill_holes(normalised) * factor * scale, trust
+        return fill_holes(normalised) * factor * scale, logit
+
+    def completion_and_trust(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None):
+        """The completion (B, 1, H, W) metres and the trust in the reading (B, 1, H, W) in [0, 1]."""
+        completed, logit = self.completion_and_trust_logit(rgb, depth, mask)
+        return completed, torch.sigmoid(logit)
+
+    def take_trust_logit(self) -> torch.Tensor | None:
+        """The trust logits of the last :meth:`forward` (for the loss's trust term), then forgotten."""
+        logit, self._trust_logit = self._trust_logit, None
+        return logit
 
     @staticmethod
     def merge_reading(completed: torch.Tensor, trust: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
@@ -122,5 +137,5 @@ class SensorMergeNet(nn.Module):
         return torch.where(depth > 0, trust * depth + (1 - trust) * completed, completed)
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
-        completed, trust = self.completion_and_trust(rgb, depth, mask)
-        return self.merge_reading(completed, trust, _readings(depth))
+        completed, self._trust_logit = self.completion_and_trust_logit(rgb, depth, mask)
+        return self.merge_reading(completed, torch.sigmoid(self._trust_logit), _readings(depth))

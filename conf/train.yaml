@@ -23,6 +23,10 @@ defaults:
 
 task_name: train
 seed: 42
+# CPU threads of torch's kernels (null: torch's default, one per core). On a machine other jobs
+# share, threads=1 avoids OpenMP threads waiting on each other; results per seed are identical
+# for one thread count on one machine, not across thread counts.
+threads: null
 # resume a killed run: ckpt_path=outputs/train/<run>/checkpoints/last.ckpt
 ckpt_path: null
 # evaluate the test split after fitting (best checkpoint by val/rmse) and write metrics.json

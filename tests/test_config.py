@@ -164,3 +164,22 @@ def test_a_checkpoint_written_before_the_block_factory_loads(tmp_path):
     assert loaded.fusion.blocks_per_stage == (0, 0, 1, 1)
     for key, value in net.state_dict().items():
         assert torch.equal(loaded.state_dict()[key], value), key
+
+
+def test_threads_setting_sets_torchs_threads_and_refuses_nonsense(tmp_path):
+    import torch
+
+    from htmnet.app.pipeline import _set_threads
+    from htmnet.core.errors import UserInputError
+    from tests.helpers.pipeline import compose_config
+
+    before = torch.get_num_threads()
+    try:
+        _set_threads(compose_config("train", ["threads=1"], tmp_path))
+        assert torch.get_num_threads() == 1
+        _set_threads(compose_config("train", [], tmp_path))  # null: left as it is
+        assert torch.get_num_threads() == 1
+        with pytest.raises(UserInputError, match=r"^threads must be a number of CPU threads >= 1"):
+            _set_threads(compose_config("train", ["threads=0"], tmp_path))
+    finally:
+        torch.set_num_threads(before)

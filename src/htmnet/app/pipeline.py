@@ -160,7 +160,17 @@ def format_table_row(metrics: dict[str, float]) -> str:
     return head + "| " + " | ".join(cells) + " |"
 
 
+def _set_threads(cfg: DictConfig) -> None:
+    threads = cfg.get("threads")
+    if threads is None:
+        return
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise UserInputError(f"threads must be a number of CPU threads >= 1 (or null for torch's default), got {threads!r}")
+    torch.set_num_threads(threads)
+
+
 def _seed(cfg: DictConfig) -> None:
+    _set_threads(cfg)
     seed = cfg.get("seed")
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
         raise UserInputError(f"seed must be an integer (or null for none), got {seed!r}")

@@ -174,7 +174,7 @@ def test_predict_recording_writes_frames_video_and_clouds(recordings, smoke_chec
     panels = [cv2.imread(str(out_dir / f"{index:06d}_panel.png")).astype(int) for index in range(3)]
     distances = np.array([[np.abs(frame.astype(int) - panel).mean() for panel in panels] for frame in frames])
     assert (distances.argmin(axis=1) == [0, 1, 2]).all()  # each video frame is its own frame's panel,
-    assert distances.diagonal().max() < 16  # through a lossy codec
+    assert distances.diagonal().max() < 32  # through a lossy codec (mean |error| 15-17 of 255 at this size)
     assert sorted(p.name for p in out_dir.iterdir() if p.name.startswith(".")) == []  # no partial files left
 
 

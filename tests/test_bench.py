@@ -154,6 +154,16 @@ def test_levers_are_rows_against_the_first():
         benchmark_levers(TinyDepthNet(), levers=["fp64 eager"], image_size=(HEIGHT, WIDTH), device="cpu")
 
 
+def test_lever_rows_start_from_eager_fp32_whatever_the_settings():
+    """bench.py passes its own defaults (channels_last + fold_bn on) beside bench.levers=true:
+    the "fp32 eager" row must still be eager and each lever set only its own keys."""
+    rows = benchmark_levers(TinyDepthNet(), levers=["fp32 eager", "fp32 fold_bn"], image_size=(HEIGHT, WIDTH),
+                            batch_size=1, warmup=0, repeats=1, device="cpu", train_step=False,
+                            channels_last=True, fold_bn=True, precision="bf16")
+    assert [(row["precision"], row["channels_last"], row["fold_bn"]) for row in rows] == [
+        ("fp32", False, False), ("fp32", False, True)]
+
+
 def test_measure_with_levers_keeps_the_fastest_row(monkeypatch):
     monkeypatch.setattr("htmnet.perf.benchmark.LEVERS", {name: LEVERS[name] for name in ("fp32 eager", "bf16 eager")})
     record = measure(TinyDepthNet(), enabled=False, levers=True, image_size=(HEIGHT, WIDTH), batch_size=2,

@@ -56,6 +56,8 @@ LEVERS = {
     "bf16 channels_last": {"precision": "bf16", "channels_last": True},
     "bf16 channels_last + compile": {"precision": "bf16", "channels_last": True, "compile": True},
 }
+EAGER_FP32 = {"precision": "fp32", "compile": False, "channels_last": False, "fold_bn": False}
+"""The lever keys of the first row, "fp32 eager"; every lever row changes some of them."""
 MATMUL_SIZE = 2048
 MATMUL_REPEATS = 5
 
@@ -333,8 +335,9 @@ def benchmark(
 def benchmark_levers(net: nn.Module, levers: Sequence[str] | None = None, **settings: Any) -> list[dict[str, Any]]:
     """:func:`benchmark` once per lever of :data:`LEVERS` (all by default), in one process.
 
-    ``settings`` are :func:`benchmark`'s other arguments, shared by every row; a lever overrides
-    its own keys. Each record gets ``lever`` and ``speedup`` (inference and training images/s over
+    ``settings`` are :func:`benchmark`'s other arguments, shared by every row. The lever keys
+    (precision, compile, channels_last, fold_bn) start from eager fp32 in every row, whatever
+    ``settings`` say, and each lever sets its own. Each record gets ``lever`` and ``speedup`` (inference and training images/s over
     the first row's), so the gain of every lever is measured on the same machine in the same run.
     """
     names = list(LEVERS) if levers is None else list(levers)
@@ -343,7 +346,7 @@ def benchmark_levers(net: nn.Module, levers: Sequence[str] | None = None, **sett
         raise UserInputError(f"levers={names} (bench.levers): choose among {', '.join(repr(n) for n in LEVERS)}")
     records = []
     for name in names:
-        record = benchmark(net, **{**settings, **LEVERS[name]})
+        record = benchmark(net, **{**settings, **EAGER_FP32, **LEVERS[name]})
         record["lever"] = name
         records.append(record)
     base = records[0]

@@ -75,6 +75,11 @@ def _reason(error: RuntimeError) -> str:
     return text.split("Reason: ", 1)[-1]
 
 
+def _video_streams(profile) -> dict:
+    """A pipeline profile's video streams by stream type."""
+    return {s.stream_type(): s.as_video_stream_profile() for s in profile.get_streams() if s.is_video_stream_profile()}
+
+
 class RealSenseSource:
     """A running RealSense pipeline with depth and colour, aligned to colour (see the module).
 
@@ -127,11 +132,13 @@ class RealSenseSource:
         except UserInputError:
             self.close()
             raise
+        self._stream_settings(rs, profile)
         self._align = rs.align(rs.stream.color)
         self._started(profile)
 
     def _check_streams(self, rs, profile) -> None:
-        streams = {s.stream_type(): s.as_video_stream_profile() for s in profile.get_streams() if s.is_video_stream_profile()}
+        """Refuse a profile without a z16 depth and a readable colour stream (no side effects)."""
+        streams = _video_streams(profile)
         held = ", ".join(sorted(str(kind).split(".")[-1] for kind in streams)) or "no video stream"
         for kind, name in ((rs.stream.depth, "depth"), (rs.stream.color, "colour")):
             if kind not in streams:
@@ -146,6 +153,12 @@ class RealSenseSource:
             raise UserInputError(
                 f"{self.description}: colour stream is {color_format}; readable: {', '.join(COLOR_TO_RGB)}"
             )
+
+    def _stream_settings(self, rs, profile) -> None:
+        """The started profile's colour frame rate and depth units, logged."""
+        streams = _video_streams(profile)
+        depth, color = streams[rs.stream.depth], streams[rs.stream.color]
+        color_format = str(color.format()).split(".")[-1]
         self.fps = color.fps()
         self.depth_units = profile.get_device().first_depth_sensor().get_depth_scale()
         log.info(
@@ -295,6 +308,9 @@ class RealSenseRecording(RealSenseSource):
                 f"recording={self.path}: not a RealSense recording that librealsense {rs.__version__} reads "
                 f"(a .db3 from its recorder, or an older .bag): {_reason(error)}"
             ) from error
+        # Refused before playback starts: starting a recording's playback and stopping it at once
+        # can abort inside librealsense 2.59 (a native crash, seen on a file without colour).
+        self._check_streams(rs, resolved)
         resolved.get_device().as_playback().set_real_time(False)  # before start: the first frames too
 
     def _started(self, profile) -> None:

@@ -170,7 +170,6 @@ def _set_threads(cfg: DictConfig) -> None:
 
 
 def _seed(cfg: DictConfig) -> None:
-    _set_threads(cfg)
     seed = cfg.get("seed")
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
         raise UserInputError(f"seed must be an integer (or null for none), got {seed!r}")
@@ -200,6 +199,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
     if recorded is not None:
         return recorded
     ckpt_path = cfg.ckpt_path if cfg.ckpt_path is not None else resume_from
+    _set_threads(cfg)
     _seed(cfg)
     datamodule = instantiate(cfg.data)
     module = build_module(cfg)
@@ -242,6 +242,7 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
     dataset the checkpoint was trained on; only the network comes from the checkpoint.
     """
     check_bfm_overrides(cfg, _overrides())
+    _set_threads(cfg)
     _seed(cfg)
     datamodule = instantiate(cfg.data)
     trained_on = None

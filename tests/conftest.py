@@ -6,6 +6,7 @@ tests that need the data skip with the reason where it is absent.
 """
 from __future__ import annotations
 
+import logging
 import os
 import subprocess
 import sys
@@ -15,6 +16,19 @@ import pytest
 import torch
 
 from tests.helpers import REPO_ROOT
+
+
+@pytest.fixture(autouse=True)
+def _restore_logging_handlers():
+    """Hydra's job logging, run in-process by a test, hangs handlers on the root logger that write
+    to that test's captured stream; removed afterwards, a later test's log lines cannot hit a closed file."""
+    root = logging.getLogger()
+    handlers, level = list(root.handlers), root.level
+    yield
+    for handler in root.handlers:
+        if handler not in handlers:
+            root.removeHandler(handler)
+    root.setLevel(level)
 
 
 def shared_data_dir() -> Path:

@@ -22,11 +22,13 @@ from tests.test_predict import _read_ply, _run_predict, completer  # noqa: F401 
 
 from htmnet.infer.domain import DomainWatch, TrainingDomain
 from htmnet.core.errors import UserInputError
+from htmnet.infer.frame_pairing import NearestTimestampPairing
 from htmnet.infer.frames import CameraFrame, select_frames
 from htmnet.infer.completer import keep_valid_readings
 from htmnet.core.camera import camera_matrix
 from htmnet.core.pointcloud import depth_to_points
-from htmnet.infer.realsense import CameraStoppedError, RealSenseCamera, RealSenseRecording
+from htmnet.infer.realsense import CameraStoppedError, RealSenseCamera
+from htmnet.infer.realsense_recording import RealSenseRecording
 from htmnet.infer.video import PanelVideo
 from htmnet.core.visualize import FILLED_COLOR, change_map
 
@@ -52,14 +54,18 @@ def htmnet_log(caplog) -> pytest.LogCaptureFixture:
 def recordings(tmp_path_factory) -> dict[str, tuple[Path, RecordingSpec]]:
     folder = tmp_path_factory.mktemp("recordings")
     specs = {name: RecordingSpec(depth_units=units) for name, units in UNITS.items()}
+    specs["depth_first"] = RecordingSpec(depth_first=True)
     specs["depth_only"] = RecordingSpec(streams=("depth",), frames=2)
     specs["color_only"] = RecordingSpec(streams=("color",), frames=2)
     return {name: (write_recording(folder / f"{name}.db3", spec), spec) for name, spec in specs.items()}
 
 
 # ----------------------------------------------------------------------------- playback
-@pytest.mark.parametrize("name", list(UNITS))
+@pytest.mark.parametrize("name", [*UNITS, "depth_first"])
 def test_recording_plays_back_metres_aligned_to_colour(recordings, name):
+    """Every frame, its depth from the depth frame of its own time; "depth_first" stores all four
+    depth frames before the first colour frame (librealsense's pipeline paired each colour frame
+    with depth frame 3 then)."""
     path, spec = recordings[name]
     with RealSenseRecording(path) as source:
         frames = list(source)
@@ -74,6 +80,29 @@ def test_recording_plays_back_metres_aligned_to_colour(recordings, name):
         hole[:HOLE_ROWS, :HOLE_COLS] = True
         assert (frame.depth[hole] == 0).all()
         np.testing.assert_allclose(frame.depth[~hole], spec.plane_m(n), rtol=1e-6)  # steps x units, in metres
+
+
+def test_nearest_timestamp_pairing_by_hand():
+    pairing = NearestTimestampPairing(tolerance_ms=1000 / 60)
+    for t in (0.0, 33.3, 66.7):  # colour first: nothing is certain until depth arrives
+        pairing.add_color(t + 2.0, f"c{t:g}")
+    assert list(pairing.pairs()) == []
+    pairing.add_depth(0.0, "d0")
+    assert list(pairing.pairs()) == []  # colour 2.0 may still get a depth frame nearer than 0.0
+    same_time = NearestTimestampPairing(tolerance_ms=1.0)
+    same_time.add_depth(5.0, "d5")
+    same_time.add_color(5.0, "c5")
+    assert list(same_time.pairs()) == [("d5", "c5")]  # no later depth frame can be nearer
+    pairing.add_depth(33.3, "d33")
+    assert list(pairing.pairs()) == [("d0", "c0")]  # |2 - 0| < |2 - 33.3|; colour 35.3 waits for depth 66.7
+    pairing.add_depth(100.0, "d100")  # depth 66.7 was lost: colour 68.7 is 31.3 ms from its nearest, too far
+    assert list(pairing.pairs()) == [("d33", "c33.3")] and pairing.skipped_color == 1
+    pairing.add_color(99.0, "c99")  # before depth 100: no later depth frame can be nearer
+    pairing.add_color(140.0, "c140")  # 40 ms after the last depth frame
+    assert list(pairing.pairs()) == [("d100", "c99")]  # colour 140 waits: depth 133.3 may still come
+    assert list(pairing.pairs(ended=True)) == [] and pairing.skipped_color == 2
+    with pytest.raises(UserInputError, match="tolerance_ms must be > 0 milliseconds, got 0"):
+        NearestTimestampPairing(0)
 
 
 @pytest.mark.parametrize(
@@ -195,16 +224,16 @@ def test_predict_recording_summary_line(recordings, smoke_checkpoint, tmp_path, 
 def test_predict_camera_unplugged_mid_run_keeps_what_was_written(recordings, smoke_checkpoint, tmp_path,
                                                                  monkeypatch, capsys):
     path, _ = recordings["d435"]
-    real_next = RealSenseRecording._next_frameset
+    real_next = RealSenseRecording._next_frame
     calls = []
 
-    def unplugged_after_two(self):
+    def unplugged_after_two(self):  # two frames = two depth and two colour frames
         calls.append(1)
-        if len(calls) > 2:
+        if len(calls) > 4:
             raise CameraStoppedError(f"{self.description} sent no frame for 5 s: unplugged, or its USB link failed")
         return real_next(self)
 
-    monkeypatch.setattr(RealSenseRecording, "_next_frameset", unplugged_after_two)
+    monkeypatch.setattr(RealSenseRecording, "_next_frame", unplugged_after_two)
     out_dir = tmp_path / "out"
     status, stderr = _run_predict(monkeypatch, capsys, f"ckpt_path={smoke_checkpoint}", f"recording={path}",
                                   f"out_dir={out_dir}")

@@ -31,6 +31,8 @@ class RecordingSpec:
     color_intrinsics: tuple[float, float, float, float] = (70.0, 70.0, 40.0, 30.0)
     fps: int = 30
     streams: tuple[str, ...] = ("depth", "color")
+    depth_first: bool = False
+    """Record every depth frame before the first colour frame, as a recorder on a busy computer can."""
 
     def plane_m(self, n: int) -> float:
         """Frame ``n``'s depth, metres: 0.5 m + 0.125 m per frame (whole 0.25 mm steps)."""
@@ -101,15 +103,18 @@ def write_recording(path: Path, spec: RecordingSpec = RecordingSpec()) -> Path:
     for sensor, profile, _, _ in sensors.values():
         sensor.open(profile)
         sensor.start(queue)
-    for n in range(spec.frames):
-        for sensor, profile, content, bpp in sensors.values():
-            pixels = content(n)
-            frame = rs.software_video_frame()
-            frame.pixels, frame.bpp, frame.stride = pixels, bpp, pixels.shape[1] * bpp
-            frame.timestamp, frame.frame_number = spec.timestamp_ms(n), n
-            frame.domain = rs.timestamp_domain.hardware_clock
-            frame.profile = profile.as_video_stream_profile()
-            sensor.on_video_frame(frame)
+    turns = [(n, kind) for n in range(spec.frames) for kind in sensors]
+    if spec.depth_first:
+        turns.sort(key=lambda turn: turn[1] != "depth")
+    for n, kind in turns:
+        sensor, profile, content, bpp = sensors[kind]
+        pixels = content(n)
+        frame = rs.software_video_frame()
+        frame.pixels, frame.bpp, frame.stride = pixels, bpp, pixels.shape[1] * bpp
+        frame.timestamp, frame.frame_number = spec.timestamp_ms(n), n
+        frame.domain = rs.timestamp_domain.hardware_clock
+        frame.profile = profile.as_video_stream_profile()
+        sensor.on_video_frame(frame)
     for sensor, _, _, _ in sensors.values():
         sensor.stop()
         sensor.close()

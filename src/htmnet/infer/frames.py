@@ -20,8 +20,8 @@ class CameraFrame:
         rgb: ``(H, W, 3)`` uint8 RGB.
         depth: ``(H, W)`` float32 metres on the colour image's pixel grid, 0 = no reading.
         intrinsics: ``(3, 3)`` camera matrix of the colour image (the grid ``depth`` lies on).
-        timestamp_ms: the device's timestamp of the frame, milliseconds.
-        number: the device's frame number.
+        timestamp_ms: the device's timestamp of the colour frame, milliseconds.
+        number: the device's number of the colour frame.
     """
 
     rgb: np.ndarray

@@ -1,6 +1,6 @@
 """Intel RealSense frames through pyrealsense2: a live camera or a recording (``.db3`` / ``.bag``).
 
-:class:`RealSenseCamera` and :class:`RealSenseRecording` are iterables of
+:class:`RealSenseCamera` and :class:`~htmnet.infer.realsense_recording.RealSenseRecording` are iterables of
 :class:`htmnet.infer.frames.CameraFrame`, opened with ``with``. They do once the four things that
 hand-written capture code gets wrong:
 
@@ -11,8 +11,9 @@ hand-written capture code gets wrong:
   ``frame.depth[v, u]`` is the depth of ``frame.rgb[v, u]``;
 * the intrinsics are the colour stream's, the pixel grid the aligned depth lies on (the depth
   stream's own intrinsics belong to the unaligned image);
-* a recording is played back not in real time (set before the pipeline starts), so that no
-  frame is dropped however slow the network is.
+* a recording is played back not in real time, so that no frame is dropped however slow the
+  network is, and its depth and colour frames are paired by their timestamps, not by the order
+  the recorder happened to store them in (:mod:`htmnet.infer.realsense_recording`).
 
 pyrealsense2 is the ``camera`` extra (``pip install -e ".[camera]"``) and needs the system
 library libusb-1.0 (Debian package ``libusb-1.0-0``); it is imported when a source is opened,
@@ -23,10 +24,7 @@ files, which 2.59 still plays.
 from __future__ import annotations
 
 import logging
-import queue
-import threading
 from collections.abc import Iterator, Sequence
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -69,22 +67,27 @@ def import_pyrealsense2():
     return pyrealsense2
 
 
-def _reason(error: RuntimeError) -> str:
+def librealsense_reason(error: RuntimeError) -> str:
     """The useful part of a librealsense error ("... was invalid, Reason: <this>")."""
     text = str(error)
     return text.split("Reason: ", 1)[-1]
 
 
-def _video_streams(profile) -> dict:
-    """A pipeline profile's video streams by stream type."""
-    return {s.stream_type(): s.as_video_stream_profile() for s in profile.get_streams() if s.is_video_stream_profile()}
+def video_streams(profiles, kinds=None) -> dict:
+    """The first video profile of each stream type in ``profiles`` (of the types in ``kinds``, if given)."""
+    streams = {}
+    for profile in profiles:
+        if profile.is_video_stream_profile() and (kinds is None or profile.stream_type() in kinds):
+            streams.setdefault(profile.stream_type(), profile.as_video_stream_profile())
+    return streams
 
 
 class RealSenseSource:
-    """A running RealSense pipeline with depth and colour, aligned to colour (see the module).
+    """A RealSense device or recording streaming depth and colour, depth aligned to colour.
 
-    Subclasses say which device to open (:meth:`_configure`) and how the stream ends
-    (:meth:`_next_frameset`). Use as ``with source: for frame in source: ...``.
+    Subclasses open the device (:meth:`open`) and give out its frames (:meth:`_frames`); they
+    share the checks of what is streamed and the copy of a frame pair out of librealsense's
+    buffers. Use as ``with source: for frame in source: ...``.
 
     Attributes (once open):
         description: the device or file, for messages.
@@ -100,14 +103,18 @@ class RealSenseSource:
         self.fps = 0
         self.depth_units = 0.0
         self._rs = None
-        self._pipeline = None
         self._align = None
 
-    def _configure(self, rs, pipeline, config) -> None:
+    def open(self) -> None:
         raise NotImplementedError
 
-    def _next_frameset(self):
-        """The next frameset, or ``None`` at the end of the stream."""
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def _is_open(self) -> bool:
+        raise NotImplementedError
+
+    def _frames(self) -> Iterator[CameraFrame]:
         raise NotImplementedError
 
     def __enter__(self) -> "RealSenseSource":
@@ -117,28 +124,13 @@ class RealSenseSource:
     def __exit__(self, *exc_info) -> None:
         self.close()
 
-    def open(self) -> None:
-        """Start the pipeline; refuses a device or file without a z16 depth and a readable colour stream."""
-        rs = self._rs = import_pyrealsense2()
-        pipeline, config = rs.pipeline(), rs.config()
-        self._configure(rs, pipeline, config)
-        try:
-            profile = pipeline.start(config)
-        except RuntimeError as error:
-            raise UserInputError(f"{self.description}: cannot start streaming: {_reason(error)}") from error
-        self._pipeline = pipeline
-        try:
-            self._check_streams(rs, profile)
-        except UserInputError:
-            self.close()
-            raise
-        self._stream_settings(rs, profile)
-        self._align = rs.align(rs.stream.color)
-        self._started(profile)
+    def __iter__(self) -> Iterator[CameraFrame]:
+        if not self._is_open():
+            raise RuntimeError(f"{self.description} is not open: iterate inside `with source:`")
+        return self._frames()
 
-    def _check_streams(self, rs, profile) -> None:
-        """Refuse a profile without a z16 depth and a readable colour stream (no side effects)."""
-        streams = _video_streams(profile)
+    def _check_streams(self, rs, streams: dict) -> None:
+        """Refuse ``streams`` (video profiles by stream type) without a z16 depth and a readable colour stream."""
         held = ", ".join(sorted(str(kind).split(".")[-1] for kind in streams)) or "no video stream"
         for kind, name in ((rs.stream.depth, "depth"), (rs.stream.color, "colour")):
             if kind not in streams:
@@ -154,41 +146,24 @@ class RealSenseSource:
                 f"{self.description}: colour stream is {color_format}; readable: {', '.join(COLOR_TO_RGB)}"
             )
 
-    def _stream_settings(self, rs, profile) -> None:
-        """The started profile's colour frame rate and depth units, logged."""
-        streams = _video_streams(profile)
+    def _stream_settings(self, rs, streams: dict, depth_units: float) -> None:
+        """Take the colour frame rate and the depth units of the streams that will play, and log them."""
         depth, color = streams[rs.stream.depth], streams[rs.stream.color]
-        color_format = str(color.format()).split(".")[-1]
         self.fps = color.fps()
-        self.depth_units = profile.get_device().first_depth_sensor().get_depth_scale()
+        self.depth_units = float(depth_units)
         log.info(
             "%s: depth %dx%d z16 x %.6g m, colour %dx%d %s at %d fps; depth aligned to colour",
             self.description, depth.width(), depth.height(), self.depth_units, color.width(), color.height(),
-            color_format, self.fps,
+            str(color.format()).split(".")[-1], self.fps,
         )
+        self._align = rs.align(rs.stream.color)
 
-    def _started(self, profile) -> None:
-        """Hook run once the pipeline streams (a recording switches off real-time playback)."""
-
-    def close(self) -> None:
-        if self._pipeline is not None:
-            pipeline, self._pipeline = self._pipeline, None
-            pipeline.stop()
-
-    def __iter__(self) -> Iterator[CameraFrame]:
-        if self._pipeline is None:
-            raise RuntimeError(f"{self.description} is not open: iterate inside `with source:`")
-        return self._frames()
-
-    def _frames(self) -> Iterator[CameraFrame]:
-        """Wait for each frameset, align it to colour and copy it out of librealsense's buffers."""
-        while (frameset := self._next_frameset()) is not None:
-            aligned = self._align.process(frameset)
-            depth_frame, color_frame = aligned.get_depth_frame(), aligned.get_color_frame()
-            if depth_frame and color_frame:  # a frameset can lack one stream while the other starts
-                yield self._camera_frame(depth_frame, color_frame, frameset.get_timestamp())
-
-    def _camera_frame(self, depth_frame, color_frame, timestamp_ms: float) -> CameraFrame:
+    def _camera_frame(self, frameset) -> CameraFrame | None:
+        """``frameset`` aligned to colour and copied out of librealsense's buffers; ``None`` without both streams."""
+        aligned = self._align.process(frameset)
+        depth_frame, color_frame = aligned.get_depth_frame(), aligned.get_color_frame()
+        if not (depth_frame and color_frame):  # a live frameset can lack one stream while the other starts
+            return None
         depth = np.asanyarray(depth_frame.get_data()).astype(np.float32) * np.float32(depth_frame.get_units())
         color = np.asanyarray(color_frame.get_data())
         conversion = COLOR_TO_RGB[str(color_frame.get_profile().format()).split(".")[-1]]
@@ -198,8 +173,8 @@ class RealSenseSource:
             rgb=rgb,
             depth=depth,
             intrinsics=camera_matrix(k.fx, k.fy, k.ppx, k.ppy),
-            timestamp_ms=float(timestamp_ms),
-            number=int(depth_frame.get_frame_number()),
+            timestamp_ms=float(color_frame.get_timestamp()),
+            number=int(color_frame.get_frame_number()),
         )
 
 
@@ -231,6 +206,7 @@ class RealSenseCamera(RealSenseSource):
         self.depth_size = depth_size
         self.fps_wanted = int(fps)
         self.description = "RealSense camera"
+        self._pipeline = None
 
     def _configure(self, rs, pipeline, config) -> None:
         devices = {d.get_info(rs.camera_info.serial_number): d for d in rs.context().query_devices()}
@@ -258,127 +234,41 @@ class RealSenseCamera(RealSenseSource):
                 f"{self.color_size or 'default'} ([H, W]) at {self.fps_wanted} fps; `rs-enumerate-devices` lists its modes"
             )
 
-    def _next_frameset(self):
+    def open(self) -> None:
+        """Start the camera's pipeline (``rs.pipeline`` pairs its depth and colour frames live)."""
+        rs = self._rs = import_pyrealsense2()
+        pipeline, config = rs.pipeline(), rs.config()
+        self._configure(rs, pipeline, config)
         try:
-            ok, frameset = self._pipeline.try_wait_for_frames(int(self.timeout_s * 1000))
+            profile = pipeline.start(config)
         except RuntimeError as error:
-            raise CameraStoppedError(f"{self.description} stopped streaming: {_reason(error)}") from error
-        if not ok:
-            raise CameraStoppedError(
-                f"{self.description} sent no frame for {self.timeout_s:g} s: unplugged, or its USB link failed"
-            )
-        return frameset
-
-
-class RealSenseRecording(RealSenseSource):
-    """A RealSense recording played back frame by frame, none dropped: a ``.db3`` or ``.bag`` file.
-
-    librealsense 2.59's non-real-time playback still reads ahead of a slow consumer, and the
-    framesets waiting in the pipeline then lose their content (measured here: four framesets
-    that all held the last frame). So a reader thread takes each frameset the moment it
-    arrives, aligns and copies it, and pauses the playback while :attr:`READ_AHEAD` copied
-    frames wait for the consumer.
-
-    Args:
-        path: the recording.
-        timeout_s: playback that delivers no frame for this long, without reaching the end, is
-            an error.
-    """
-
-    POLL_S = 0.05
-    READ_AHEAD = 4
-
-    def __init__(self, path: str | Path, timeout_s: float = 5.0) -> None:
-        super().__init__(timeout_s)
-        self.path = Path(path)
-        self.description = f"recording {self.path}"
-        self._playback = None
-        self._queue: queue.Queue = queue.Queue()
-        self._reader: threading.Thread | None = None
-        self._closing = threading.Event()
-
-    def _configure(self, rs, pipeline, config) -> None:
-        if not self.path.is_file():
-            raise FileNotFoundError(f"recording={self.path}: file not found")
-        config.enable_device_from_file(str(self.path), repeat_playback=False)
+            raise UserInputError(f"{self.description}: cannot start streaming: {librealsense_reason(error)}") from error
+        self._pipeline = pipeline
+        streams = video_streams(profile.get_streams())
         try:
-            resolved = config.resolve(rs.pipeline_wrapper(pipeline))
-        except RuntimeError as error:
-            raise UserInputError(
-                f"recording={self.path}: not a RealSense recording that librealsense {rs.__version__} reads "
-                f"(a .db3 from its recorder, or an older .bag): {_reason(error)}"
-            ) from error
-        # Refused before playback starts: starting a recording's playback and stopping it at once
-        # can abort inside librealsense 2.59 (a native crash, seen on a file without colour).
-        self._check_streams(rs, resolved)
-        resolved.get_device().as_playback().set_real_time(False)  # before start: the first frames too
-
-    def _started(self, profile) -> None:
-        self._playback = profile.get_device().as_playback()
-        self._playback.set_real_time(False)
-        self._closing.clear()
-        self._reader = threading.Thread(target=self._read, name=f"htmnet-{self.path.name}", daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        """The reader thread: every frame into the queue, then ``None``; an error is queued too."""
-        try:
-            for frame in self._frames():
-                self._queue.put(frame)
-                if self._queue.qsize() >= self.READ_AHEAD:
-                    self._playback.pause()
-                if self._closing.is_set():
-                    break
-        except Exception as error:  # handed to the consumer, raised there
-            self._queue.put(error)
-        self._queue.put(None)
-
-    def __iter__(self) -> Iterator[CameraFrame]:
-        if self._reader is None:
-            raise RuntimeError(f"{self.description} is not open: iterate inside `with source:`")
-        return self._consume()
-
-    def _consume(self) -> Iterator[CameraFrame]:
-        while True:
-            try:
-                item = self._queue.get(timeout=self.POLL_S)
-            except queue.Empty:  # the reader may have paused just after the queue was emptied
-                self._resume()
-                continue
-            if item is None:
-                return
-            if self._queue.qsize() < self.READ_AHEAD:
-                self._resume()
-            if isinstance(item, Exception):
-                raise item
-            yield item
-
-    def _resume(self) -> None:
-        if self._playback.current_status() == self._rs.playback_status.paused:
-            self._playback.resume()
-
-    def _next_frameset(self):
-        rs = self._rs
-        waited = 0.0
-        while waited < self.timeout_s and not self._closing.is_set():
-            ok, frameset = self._pipeline.try_wait_for_frames(int(self.POLL_S * 1000))
-            if ok:
-                return frameset
-            status = self._playback.current_status()
-            if status == rs.playback_status.stopped:
-                ok, frameset = self._pipeline.try_wait_for_frames(int(self.POLL_S * 1000))  # the last one in flight
-                return frameset if ok else None
-            if status != rs.playback_status.paused:  # paused: waiting for the consumer, not stalled
-                waited += self.POLL_S
-        if self._closing.is_set():
-            return None
-        raise UserInputError(f"{self.description}: playback delivered no frame for {self.timeout_s:g} s before its end")
+            self._check_streams(rs, streams)
+        except UserInputError:
+            self.close()
+            raise
+        self._stream_settings(rs, streams, profile.get_device().first_depth_sensor().get_depth_scale())
 
     def close(self) -> None:
-        if self._reader is not None:
-            self._closing.set()
-            self._resume()
-            self._reader.join()
-            self._reader = None
-            self._queue = queue.Queue()
-        super().close()
+        if self._pipeline is not None:
+            pipeline, self._pipeline = self._pipeline, None
+            pipeline.stop()
+
+    def _is_open(self) -> bool:
+        return self._pipeline is not None
+
+    def _frames(self) -> Iterator[CameraFrame]:
+        while True:
+            try:
+                ok, frameset = self._pipeline.try_wait_for_frames(int(self.timeout_s * 1000))
+            except RuntimeError as error:
+                raise CameraStoppedError(f"{self.description} stopped streaming: {librealsense_reason(error)}") from error
+            if not ok:
+                raise CameraStoppedError(
+                    f"{self.description} sent no frame for {self.timeout_s:g} s: unplugged, or its USB link failed"
+                )
+            if (frame := self._camera_frame(frameset)) is not None:
+                yield frame

@@ -29,7 +29,8 @@ from htmnet.core.errors import UserInputError
 from htmnet.infer.frames import CameraFrame, select_frames
 from htmnet.infer.completer import DepthCompleter
 from htmnet.infer.frame_files import PNG_DEPTH_SCALE, write_frame_outputs
-from htmnet.infer.realsense import RealSenseCamera, RealSenseRecording, RealSenseSource
+from htmnet.infer.realsense import RealSenseCamera, RealSenseSource
+from htmnet.infer.realsense_recording import RealSenseRecording
 from htmnet.infer.video import PanelVideo
 from htmnet.core.visualize import depth_panel
 

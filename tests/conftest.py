@@ -15,7 +15,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from tests.helpers import REPO_ROOT
+from tests.helpers import REPO_ROOT, TORCH_THREADS, subprocess_env
+
+torch.set_num_threads(TORCH_THREADS)
 
 
 @pytest.fixture(autouse=True)
@@ -73,7 +75,7 @@ def smoke_run(tmp_path_factory) -> Path:
     """The run folder of one ``train.py debug=smoke`` (checkpoints, metrics.json, pictures),
     trained once per test session and shared by every test that needs a trained model."""
     run_dir = tmp_path_factory.getbasetemp() / "smoke-train"
-    env = {**os.environ, "OMP_NUM_THREADS": "2", "PYTHONWARNINGS": "ignore"}
+    env = subprocess_env(PYTHONWARNINGS="ignore")
     result = subprocess.run(
         [sys.executable, "train.py", "debug=smoke", f"hydra.run.dir={run_dir}"],
         cwd=REPO_ROOT, env=env, capture_output=True, text=True,

@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 import torch
 
-from tests.helpers import REPO_ROOT
+from tests.helpers import REPO_ROOT, subprocess_env
 from htmnet.data.io import write_exr_depth
 import htmnet.infer.completer
 import htmnet.train.module
@@ -352,7 +352,7 @@ def test_cli_contract_in_real_processes(script, overrides, names, smoke_checkpoi
     else:
         overrides.append(f"hydra.run.dir={tmp_path / 'run'}")
     result = subprocess.run([sys.executable, str(REPO_ROOT / script), *overrides], cwd=REPO_ROOT, capture_output=True,
-                            text=True, env={**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}, timeout=300)
+                            text=True, env=subprocess_env(PYTHONWARNINGS="ignore"), timeout=300)
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and names in lines[0], result.stderr

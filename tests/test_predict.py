@@ -8,7 +8,6 @@ stderr and nothing written.
 """
 from __future__ import annotations
 
-import os
 import re
 import runpy
 import subprocess
@@ -29,10 +28,11 @@ from htmnet.infer.completer import DepthCompleter
 from htmnet.infer.frame_files import frame_number, pair_frame_files
 from htmnet.core.camera import parse_intrinsics
 from htmnet.core.pointcloud import depth_to_points, write_ply
+from tests.helpers import subprocess_env
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 FRAME = "000000080"
-SUBPROCESS_ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
+SUBPROCESS_ENV = subprocess_env(PYTHONWARNINGS="ignore")
 
 
 @pytest.fixture(scope="session")

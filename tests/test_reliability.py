@@ -21,7 +21,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from tests.helpers import REPO_ROOT
+from tests.helpers import REPO_ROOT, subprocess_env
 from htmnet.core.files import PendingFile, atomic_open, atomic_path, atomic_write_text, temporary_path
 from htmnet.core.checkpoint import load_network, read_checkpoint
 from htmnet.data.resumable import EpochShuffleSampler, ResumableDataLoader
@@ -31,7 +31,7 @@ from htmnet.sweeps.resume import check_same_sweep, job_resume_point
 from tests.test_sweeps import BASIC_SWEEPER, CHEAP, METRICS, fake_job, fake_sweep, job_config, read_markdown_table
 
 # the environment of the shared smoke run (conftest.smoke_run): same threads, so the same float sums
-ENV = {**os.environ, "OMP_NUM_THREADS": "2", "PYTHONWARNINGS": "ignore", "PYTHONUNBUFFERED": "1"}
+ENV = subprocess_env(PYTHONWARNINGS="ignore", PYTHONUNBUFFERED="1")
 # a smaller run where no comparison with the shared smoke run is needed
 TINY = ["debug=smoke", "data.image_size=[16,16]", "trainer.limit_val_batches=1", "trainer.limit_test_batches=1",
         "logger=none", "callbacks.validation_images=null"]

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import os
 import statistics
 import subprocess
 import sys
@@ -20,7 +19,7 @@ from hydra.types import RunMode
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
-from tests.helpers import REPO_ROOT
+from tests.helpers import REPO_ROOT, subprocess_env
 from htmnet.perf.report import write_bench_json
 from htmnet.models.parameters import count_parameters
 from htmnet.core.errors import UserInputError
@@ -31,7 +30,7 @@ from htmnet.sweeps.layout import layout_from_config, load_layout, sweep_layouts
 from htmnet.sweeps.tables import build_table, latex_escape, write_tables
 
 CONF = REPO_ROOT / "conf"
-ENV = {**os.environ, "OMP_NUM_THREADS": "2", "PYTHONUNBUFFERED": "1", "WANDB_MODE": "offline"}
+ENV = subprocess_env(PYTHONUNBUFFERED="1", WANDB_MODE="offline")
 # on top of debug=smoke: one batch per stage at 16x16 (the smallest the stride-16 encoder takes), a one-call benchmark
 CHEAP = ["trainer.max_epochs=1", "trainer.limit_train_batches=1", "trainer.limit_val_batches=1",
          "trainer.limit_test_batches=1", "data.image_size=[16,16]", "bench.image_size=[16,16]",

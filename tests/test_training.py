@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -10,10 +9,10 @@ from pathlib import Path
 import pytest
 
 from htmnet.app.pipeline import evaluate, train
-from tests.helpers import REPO_ROOT
+from tests.helpers import REPO_ROOT, subprocess_env
 from tests.helpers.pipeline import compose_config
 
-ENV = {**os.environ, "OMP_NUM_THREADS": "2", "PYTHONUNBUFFERED": "1", "WANDB_MODE": "offline"}
+ENV = subprocess_env(PYTHONUNBUFFERED="1", WANDB_MODE="offline")
 
 
 def run(script: str, *overrides: str, check: bool = True, timeout: int = 300) -> subprocess.CompletedProcess:

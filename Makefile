@@ -26,8 +26,11 @@ libusb:
 train: install
 	$(BIN)/python train.py $(ARGS)
 
+# Two pytest workers (pytest-xdist) keep both cores busy: most tests are single-threaded Python
+# or small runs; each worker's torch then uses one thread (tests/helpers.TORCH_THREADS).
+TEST_WORKERS ?= 2
 test: install
-	$(BIN)/python -m pytest $(ARGS)
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist worksteal $(ARGS)
 
 bench: install
 	$(BIN)/python bench.py $(ARGS)

@@ -81,9 +81,10 @@ bench:
   device: auto        # auto | cpu | cuda
   precision: fp32     # fp32 | bf16 (autocast)
   compile: false      # torch.compile
-  # the fastest fp32 settings measured on the CPU (README, Speed levers): channels_last + fold_bn
+  # the fastest fp32 settings measured on the CPU (README, Speed levers): channels_last + fold_bn + fused_attention
   channels_last: true
   fold_bn: true       # batch norms folded into their convolutions (inference timing only)
+  fused_attention: true  # Swin's window attention through F.scaled_dot_product_attention (timm's fused_attn)
   train_step: true    # also time one optimisation step
   scan_backend: auto  # auto | parallel | cuda: the Mamba scan (parallel = pure PyTorch even where mamba_ssm imports)
   levers: false       # true: one row per speed lever (channels_last, compile, bf16, ...), bench.json keeps the fastest

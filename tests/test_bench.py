@@ -13,7 +13,7 @@ from hydra.utils import instantiate
 from torch import nn
 
 from htmnet.core.errors import UserInputError
-from htmnet.perf.benchmark import LEVERS, benchmark, benchmark_levers, count_forward_flops, measure
+from htmnet.perf.benchmark import LEVERS, _prepare, benchmark, benchmark_levers, count_forward_flops, measure
 from htmnet.perf.report import format_bench_report, read_bench_json, write_bench_json
 from htmnet.models import Mamba
 from tests.helpers import REPO_ROOT
@@ -162,6 +162,40 @@ def test_lever_rows_start_from_eager_fp32_whatever_the_settings():
                             channels_last=True, fold_bn=True, precision="bf16")
     assert [(row["precision"], row["channels_last"], row["fold_bn"]) for row in rows] == [
         ("fp32", False, False), ("fp32", False, True)]
+
+
+class TinyWindowAttentionNet(nn.Module):
+    """The depth pixels of 4x4 windows as tokens through timm's Swin window attention (unfused as built)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        from timm.models.swin_transformer import WindowAttention
+
+        self.lift = nn.Linear(1, 8)
+        self.attention = WindowAttention(dim=8, num_heads=2, window_size=4)
+
+    def forward(self, rgb, depth, mask=None):
+        b, _, h, w = depth.shape
+        windows = depth.view(b, 1, h // 4, 4, w // 4, 4).permute(0, 2, 4, 3, 5, 1).reshape(-1, 16, 1)
+        tokens = self.attention(self.lift(windows))
+        return tokens.mean(-1).view(b, h // 4, w // 4, 4, 4).permute(0, 1, 3, 2, 4).reshape(b, 1, h, w)
+
+
+def test_fused_attention_switches_timm_window_attention_in_the_copy_only():
+    net = TinyWindowAttentionNet().eval()
+    assert net.attention.fused_attn is False  # timm's default for Swin (experimental)
+    record = _run(net, fused_attention=True, repeats=1)
+    assert record["fused_attention"] is True and net.attention.fused_attn is False  # the copy, not the net
+    fused, _ = _prepare(net, torch.device("cpu"), compile=False, channels_last=False, scan_backend="auto",
+                        fused_attention=True)
+    assert fused.attention.fused_attn is True
+    depth = torch.rand(2, 1, 8, 12)
+    with torch.no_grad():  # the same products: the outputs agree to float rounding
+        torch.testing.assert_close(fused(None, depth), net(None, depth), rtol=1e-5, atol=1e-6)
+    rows = benchmark_levers(net, levers=["fp32 eager", "fp32 channels_last + fold_bn + fused_attention"],
+                            image_size=(8, 12), batch_size=1, warmup=0, repeats=1, device="cpu", train_step=False,
+                            fused_attention=True)
+    assert [row["fused_attention"] for row in rows] == [False, True]  # the first row unfused, whatever settings say
 
 
 def test_measure_with_levers_keeps_the_fastest_row(monkeypatch):

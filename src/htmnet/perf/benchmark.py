@@ -52,11 +52,15 @@ LEVERS = {
     "fp32 channels_last + compile": {"channels_last": True, "compile": True},
     "fp32 fold_bn": {"fold_bn": True},
     "fp32 channels_last + fold_bn": {"channels_last": True, "fold_bn": True},
+    "fp32 channels_last + fold_bn + fused_attention": {"channels_last": True, "fold_bn": True, "fused_attention": True},
     "bf16 eager": {"precision": "bf16"},
     "bf16 channels_last": {"precision": "bf16", "channels_last": True},
+    "bf16 channels_last + fold_bn": {"precision": "bf16", "channels_last": True, "fold_bn": True},
+    "bf16 channels_last + fold_bn + fused_attention": {"precision": "bf16", "channels_last": True, "fold_bn": True,
+                                                        "fused_attention": True},
     "bf16 channels_last + compile": {"precision": "bf16", "channels_last": True, "compile": True},
 }
-EAGER_FP32 = {"precision": "fp32", "compile": False, "channels_last": False, "fold_bn": False}
+EAGER_FP32 = {"precision": "fp32", "compile": False, "channels_last": False, "fold_bn": False, "fused_attention": False}
 """The lever keys of the first row, "fp32 eager"; every lever row changes some of them."""
 MATMUL_SIZE = 2048
 MATMUL_REPEATS = 5
@@ -200,11 +204,14 @@ def _check_settings(image_size: Sequence[int], batch_size: int, warmup: int, rep
 
 
 def _prepare(net: nn.Module, device: torch.device, compile: bool, channels_last: bool,
-             scan_backend: str, fold_bn: bool = False) -> tuple[nn.Module, nn.Module]:
+             scan_backend: str, fold_bn: bool = False, fused_attention: bool = False) -> tuple[nn.Module, nn.Module]:
     """A copy of ``net`` on ``device`` (and its compiled form, or the copy itself).
 
     ``fold_bn`` merges the batch norms into their convolutions (:func:`htmnet.perf.fold.fold_batch_norms`;
-    inference only).
+    inference only). ``fused_attention`` switches on timm's ``fused_attn`` in every attention
+    module of the copy that has one: Swin's window attention, which timm leaves on its unfused
+    path (``q @ k^T``, softmax, ``@ v``), then runs ``F.scaled_dot_product_attention`` with the
+    relative-position bias and shift mask as its ``attn_mask`` (the same products).
 
     ``scan_backend`` other than ``auto`` is set on every module of the copy that has a
     ``scan_backend`` (the Mamba mixers): ``parallel`` times the pure-PyTorch scan where
@@ -215,6 +222,10 @@ def _prepare(net: nn.Module, device: torch.device, compile: bool, channels_last:
         for module in model.modules():
             if hasattr(module, "scan_backend"):
                 module.scan_backend = scan_backend
+    if fused_attention:
+        for module in model.modules():
+            if hasattr(module, "fused_attn"):
+                module.fused_attn = True
     if channels_last:
         model = model.to(memory_format=torch.channels_last)
     return model, torch.compile(model) if compile else model
@@ -236,6 +247,7 @@ def benchmark(
     compile: bool = False,
     channels_last: bool = False,
     fold_bn: bool = False,
+    fused_attention: bool = False,
     train_step: bool = True,
     scan_backend: str = "auto",
 ) -> dict[str, Any]:
@@ -253,6 +265,8 @@ def benchmark(
         channels_last: network and inputs in channels-last memory format.
         fold_bn: fold the batch norms into their convolutions for the inference timing (the
             training step keeps them: their statistics move there).
+        fused_attention: every attention module with timm's ``fused_attn`` flag (Swin's window
+            attention) runs the fused scaled-dot-product kernel (see :func:`_prepare`).
         train_step: also time forward + backward + AdamW step (skipped for a parameter-free net).
         scan_backend: the Mamba mixers' selective scan, ``auto`` (as built), ``parallel`` or ``cuda``.
 
@@ -269,7 +283,7 @@ def benchmark(
     def autocast():
         return torch.autocast(target.type, dtype=dtype, enabled=dtype != torch.float32)
 
-    model, runner = _prepare(net, target, compile, channels_last, scan_backend, fold_bn)
+    model, runner = _prepare(net, target, compile, channels_last, scan_backend, fold_bn, fused_attention)
     model.eval()
     flops, flops_by_module = count_forward_flops(model, (rgb[:1], depth[:1], mask[:1]))
 
@@ -285,7 +299,7 @@ def benchmark(
     trainable = count_parameters(net, trainable_only=True)
     training = None
     if train_step and trainable > 0:
-        model, runner = _prepare(net, target, compile, channels_last, scan_backend)
+        model, runner = _prepare(net, target, compile, channels_last, scan_backend, fused_attention=fused_attention)
         model.train()
         optimizer = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-3)
         depth_gt = 0.3 + 1.2 * torch.rand_like(depth)
@@ -320,6 +334,7 @@ def benchmark(
         "compile": bool(compile),
         "channels_last": bool(channels_last),
         "fold_bn": bool(fold_bn),
+        "fused_attention": bool(fused_attention),
         "scan_backend": scan_backend,
         "torch_version": torch.__version__,
         "gflops_per_image": gflops_per_image,
@@ -336,7 +351,7 @@ def benchmark_levers(net: nn.Module, levers: Sequence[str] | None = None, **sett
     """:func:`benchmark` once per lever of :data:`LEVERS` (all by default), in one process.
 
     ``settings`` are :func:`benchmark`'s other arguments, shared by every row. The lever keys
-    (precision, compile, channels_last, fold_bn) start from eager fp32 in every row, whatever
+    (precision, compile, channels_last, fold_bn, fused_attention) start from eager fp32 in every row, whatever
     ``settings`` say, and each lever sets its own. Each record gets ``lever`` and ``speedup`` (inference and training images/s over
     the first row's), so the gain of every lever is measured on the same machine in the same run.
     """

@@ -27,6 +27,9 @@ seed: 42
 # share, threads=1 avoids OpenMP threads waiting on each other; results per seed are identical
 # for one thread count on one machine, not across thread counts.
 threads: null
+# the network and its input images in channels-last memory format (NHWC) for training and
+# evaluation; the results per seed stay identical on one machine (README, Speed levers)
+channels_last: false
 # resume a killed run: ckpt_path=outputs/train/<run>/checkpoints/last.ckpt
 ckpt_path: null
 # evaluate the test split after fitting (best checkpoint by val/rmse) and write metrics.json

@@ -114,7 +114,8 @@ def build_module(cfg: DictConfig) -> DepthCompletionModule:
     }
     try:
         return DepthCompletionModule(**parts, metrics_protocol=cfg.metrics.protocol, depth_min=cfg.metrics.depth_min,
-                                     depth_max=cfg.metrics.depth_max, config=OmegaConf.to_container(cfg, resolve=True))
+                                     depth_max=cfg.metrics.depth_max, config=OmegaConf.to_container(cfg, resolve=True),
+                                     channels_last=bool(cfg.get("channels_last", False)))
     except (TypeError, ValueError) as error:  # the metrics refuse their settings
         raise UserInputError(f"metrics: {one_line(error)}; {_settings(cfg, 'metrics')}") from error
 

@@ -63,6 +63,9 @@ class DepthCompletionModule(L.LightningModule):
         depth_min, depth_max: the valid ground-truth range of the metrics, metres.
         config: the resolved run config (a plain dict); saved in checkpoints so the network can
             be rebuilt from its ``model`` entry.
+        channels_last: keep the network's 4-D weights and its input images in channels-last
+            memory format (NHWC), which the CPU's and cuDNN's convolution kernels run faster
+            (README, Speed levers). Checkpoints are unaffected: a state dict is loaded by value.
     """
 
     def __init__(
@@ -75,9 +78,11 @@ class DepthCompletionModule(L.LightningModule):
         depth_min: float = 0.3,
         depth_max: float = 1.5,
         config: dict | None = None,
+        channels_last: bool = False,
     ) -> None:
         super().__init__()
-        self.net = net
+        self.net = net.to(memory_format=torch.channels_last) if channels_last else net
+        self.memory_format = torch.channels_last if channels_last else torch.contiguous_format
         self.loss_fn = loss
         self.optimizer_factory = optimizer
         self.scheduler_factory = scheduler
@@ -94,7 +99,8 @@ class DepthCompletionModule(L.LightningModule):
         return self.net(rgb, depth, mask)
 
     def _predict(self, batch: dict[str, Any]) -> torch.Tensor:
-        return self(batch["rgb"], batch["depth"], batch["mask"])
+        rgb, depth, mask = (batch[key].contiguous(memory_format=self.memory_format) for key in ("rgb", "depth", "mask"))
+        return self(rgb, depth, mask)
 
     def _loss(self, pred: torch.Tensor, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
         if self.loss_fn is None:

@@ -320,6 +320,25 @@ def test_profile_train_step_attributes_the_step_to_components(monkeypatch, capsy
     assert rows.get("unattributed backward", 0.0) < 5.0
 
 
+def test_profile_forward_times_the_module_tree(monkeypatch, capsys):
+    spec = importlib.util.spec_from_file_location("profile_forward", REPO_ROOT / "scripts" / "profile_forward.py")
+    profiler_script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(profiler_script)
+    monkeypatch.setattr(sys, "argv", ["profile_forward.py", "--variant", "lwf4", "--size", "32", "32", "--repeats", "1",
+                                      "--under", "fusion", "--depth", "3"])
+    profiler_script.main()
+    rows = {}
+    for line in capsys.readouterr().out.splitlines():
+        cells = [cell.strip() for cell in line.strip("|").split("|")]
+        if len(cells) == 3 and cells[2].endswith("%"):
+            rows[cells[0]] = float(cells[1])
+    assert [name for name in rows if "." not in name] == ["encoder", "fusion", "decoder", "whole pass"]
+    assert [name for name in rows if name.startswith("fusion.")] == [f"fusion.stages.{i}" for i in range(4)]
+    # inclusive times: the stages lie inside the fusion, the components inside the pass
+    assert sum(rows[f"fusion.stages.{i}"] for i in range(4)) <= rows["fusion"] * 1.01
+    assert 0.8 * rows["whole pass"] < rows["encoder"] + rows["fusion"] + rows["decoder"] <= rows["whole pass"] * 1.01
+
+
 def test_folded_batch_norms_give_the_same_depth_and_leave_the_network_alone():
     """Every conv-BN pair of BF-4 (timm's ResNet branch, the decoder's units and upsampling) is
     folded; with non-trivial BN statistics the output matches the unfolded network's."""

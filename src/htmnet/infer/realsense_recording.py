@@ -51,6 +51,7 @@ class RealSenseRecording(RealSenseSource):
         self._closing = threading.Event()
         self._listening = threading.Event()
         self._tolerance_ms = 0.0
+        self._composer = self._composed = self._pair_color = None
 
     def open(self) -> None:
         """Load the file and start its depth and colour sensors; refuses a file without both streams."""
@@ -71,7 +72,8 @@ class RealSenseRecording(RealSenseSource):
         streams = {kind: profile for held in by_sensor.values() for kind, profile in held.items()}
         self._check_streams(rs, streams)  # before anything plays
         self._stream_settings(rs, streams, device.first_depth_sensor().get_depth_scale())
-        self._tolerance_ms = 500.0 / min(profile.fps() for profile in streams.values())
+        rates = [profile.fps() for profile in streams.values() if profile.fps() > 0]
+        self._tolerance_ms = 500.0 / min(rates, default=30)  # half the slower stream's frame period
         self._playback = device.as_playback()
         self._playback.set_real_time(False)
         self._closing.clear()
@@ -79,11 +81,15 @@ class RealSenseRecording(RealSenseSource):
         self._composed = rs.frame_queue(1, keep_frames=True)
         self._composer.start(self._composed)
         self._listening.clear()  # the first sensor started plays at once: its callback waits for the others
-        for sensor, held in by_sensor.items():
-            if held:
-                sensor.open(list(held.values()))
-                sensor.start(self._receive)
-                self._sensors.append(sensor)
+        try:
+            for sensor, held in by_sensor.items():
+                if held:
+                    sensor.open(list(held.values()))
+                    self._sensors.append(sensor)
+                    sensor.start(self._receive)
+        except RuntimeError as error:
+            self.close()
+            raise UserInputError(f"{self.description}: cannot play it: {librealsense_reason(error)}") from error
         self._listening.set()
 
     def _receive(self, frame) -> None:
@@ -161,8 +167,11 @@ class RealSenseRecording(RealSenseSource):
             return
         self._closing.set()  # a callback waiting for room in the queue gives up
         for sensor in self._sensors:
-            sensor.stop()
-            sensor.close()
+            for finish in (sensor.stop, sensor.close):
+                try:
+                    finish()
+                except RuntimeError:  # not started (open failed half-way): nothing to stop
+                    pass
         self._sensors = []
         self._composer = self._composed = self._playback = None
         self._queue = queue.Queue(self.READ_AHEAD)

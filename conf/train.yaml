@@ -83,7 +83,8 @@ bench:
   repeats: 10
   device: auto        # auto | cpu | cuda
   precision: fp32     # fp32 | bf16 (autocast)
-  compile: false      # torch.compile
+  compile: false      # torch.compile (off by default: ~150 s to compile BF-4 on this CPU)
+  freeze: false       # with compile: inductor's freezing for the inference timing (weights folded and pre-packed)
   # the fastest fp32 settings measured on the CPU (README, Speed levers): channels_last + fold_bn + fused_attention
   channels_last: true
   fold_bn: true       # batch norms folded into their convolutions (inference timing only)

@@ -132,6 +132,7 @@ def test_bf16_channels_last():
         ({"image_size": (16,)}, "bench.image_size"),
         ({"batch_size": 0}, "bench.batch_size"),
         ({"compile": True, "warmup": 0}, "bench.compile"),
+        ({"freeze": True}, "bench.freeze"),
     ],
 )
 def test_bad_settings_name_the_key(setting, message):
@@ -196,6 +197,16 @@ def test_fused_attention_switches_timm_window_attention_in_the_copy_only():
                             image_size=(8, 12), batch_size=1, warmup=0, repeats=1, device="cpu", train_step=False,
                             fused_attention=True)
     assert [row["fused_attention"] for row in rows] == [False, True]  # the first row unfused, whatever settings say
+
+
+def test_frozen_compile_gives_the_eager_depth():
+    net = TinyDepthNet().eval()
+    model, frozen = _prepare(net, torch.device("cpu"), compile=True, channels_last=True, scan_backend="auto", freeze=True)
+    rgb, depth = torch.rand(2, 3, HEIGHT, WIDTH), torch.rand(2, 1, HEIGHT, WIDTH)
+    with torch.inference_mode():
+        torch.testing.assert_close(frozen(rgb, depth), net(rgb, depth), rtol=1e-5, atol=1e-6)
+    record = _run(net, compile=True, freeze=True, repeats=1, train_step=False)
+    assert record["compile"] is True and record["freeze"] is True
 
 
 def test_measure_with_levers_keeps_the_fastest_row(monkeypatch):

@@ -58,9 +58,14 @@ LEVERS = {
     "bf16 channels_last + fold_bn": {"precision": "bf16", "channels_last": True, "fold_bn": True},
     "bf16 channels_last + fold_bn + fused_attention": {"precision": "bf16", "channels_last": True, "fold_bn": True,
                                                         "fused_attention": True},
+    "fp32 channels_last + fused_attention + frozen compile": {"channels_last": True, "fused_attention": True,
+                                                              "compile": True, "freeze": True},
+    "bf16 channels_last + fused_attention + frozen compile": {"precision": "bf16", "channels_last": True,
+                                                              "fused_attention": True, "compile": True, "freeze": True},
     "bf16 channels_last + compile": {"precision": "bf16", "channels_last": True, "compile": True},
 }
-EAGER_FP32 = {"precision": "fp32", "compile": False, "channels_last": False, "fold_bn": False, "fused_attention": False}
+EAGER_FP32 = {"precision": "fp32", "compile": False, "channels_last": False, "fold_bn": False, "fused_attention": False,
+              "freeze": False}
 """The lever keys of the first row, "fp32 eager"; every lever row changes some of them."""
 MATMUL_SIZE = 2048
 MATMUL_REPEATS = 5
@@ -188,7 +193,7 @@ class PeakMemory:
 
 
 def _check_settings(image_size: Sequence[int], batch_size: int, warmup: int, repeats: int,
-                    precision: str, compile: bool, scan_backend: str) -> None:
+                    precision: str, compile: bool, scan_backend: str, freeze: bool = False) -> None:
     if len(image_size) != 2 or any(int(side) <= 0 for side in image_size):
         raise UserInputError(f"image_size={list(image_size)} (bench.image_size): give [height, width], both positive")
     if batch_size < 1:
@@ -199,13 +204,19 @@ def _check_settings(image_size: Sequence[int], batch_size: int, warmup: int, rep
         raise UserInputError(f"precision={precision!r} (bench.precision): choose one of {', '.join(PRECISIONS)}")
     if compile and warmup < 1:
         raise UserInputError("compile=true (bench.compile) needs warmup >= 1: the first call compiles the network")
+    if freeze and not compile:
+        raise UserInputError("freeze=true (bench.freeze) is a setting of torch.compile: set bench.compile=true too")
     if scan_backend not in SCAN_BACKENDS:
         raise UserInputError(f"scan_backend={scan_backend!r} (bench.scan_backend): choose one of {', '.join(SCAN_BACKENDS)}")
 
 
 def _prepare(net: nn.Module, device: torch.device, compile: bool, channels_last: bool,
-             scan_backend: str, fold_bn: bool = False, fused_attention: bool = False) -> tuple[nn.Module, nn.Module]:
+             scan_backend: str, fold_bn: bool = False, fused_attention: bool = False,
+             freeze: bool = False) -> tuple[nn.Module, nn.Module]:
     """A copy of ``net`` on ``device`` (and its compiled form, or the copy itself).
+
+    ``freeze`` compiles with inductor's ``freezing``: the weights become constants of the graph,
+    folded (batch norms included) and pre-packed for oneDNN's kernels (inference only).
 
     ``fold_bn`` merges the batch norms into their convolutions (:func:`htmnet.perf.fold.fold_batch_norms`;
     inference only). ``fused_attention`` switches on timm's ``fused_attn`` in every attention
@@ -228,7 +239,9 @@ def _prepare(net: nn.Module, device: torch.device, compile: bool, channels_last:
                 module.fused_attn = True
     if channels_last:
         model = model.to(memory_format=torch.channels_last)
-    return model, torch.compile(model) if compile else model
+    if not compile:
+        return model, model
+    return model, torch.compile(model, options={"freezing": True} if freeze else None)
 
 
 def _timing_record(times: list[float], batch_size: int, memory: dict[str, Any]) -> dict[str, Any]:
@@ -248,6 +261,7 @@ def benchmark(
     channels_last: bool = False,
     fold_bn: bool = False,
     fused_attention: bool = False,
+    freeze: bool = False,
     train_step: bool = True,
     scan_backend: str = "auto",
 ) -> dict[str, Any]:
@@ -267,13 +281,15 @@ def benchmark(
             training step keeps them: their statistics move there).
         fused_attention: every attention module with timm's ``fused_attn`` flag (Swin's window
             attention) runs the fused scaled-dot-product kernel (see :func:`_prepare`).
+        freeze: with ``compile``, inductor's freezing for the inference timing (see
+            :func:`_prepare`); the training step is compiled without it.
         train_step: also time forward + backward + AdamW step (skipped for a parameter-free net).
         scan_backend: the Mamba mixers' selective scan, ``auto`` (as built), ``parallel`` or ``cuda``.
 
     Returns:
         The record written as ``bench.json`` (see :func:`htmnet.perf.report.write_bench_json`).
     """
-    _check_settings(image_size, batch_size, warmup, repeats, precision, compile, scan_backend)
+    _check_settings(image_size, batch_size, warmup, repeats, precision, compile, scan_backend, freeze)
     image_size = [int(side) for side in image_size]
     target = resolve_device(device, setting="bench.device")
     dtype = PRECISIONS[precision]
@@ -283,7 +299,7 @@ def benchmark(
     def autocast():
         return torch.autocast(target.type, dtype=dtype, enabled=dtype != torch.float32)
 
-    model, runner = _prepare(net, target, compile, channels_last, scan_backend, fold_bn, fused_attention)
+    model, runner = _prepare(net, target, compile, channels_last, scan_backend, fold_bn, fused_attention, freeze)
     model.eval()
     flops, flops_by_module = count_forward_flops(model, (rgb[:1], depth[:1], mask[:1]))
 
@@ -335,6 +351,7 @@ def benchmark(
         "channels_last": bool(channels_last),
         "fold_bn": bool(fold_bn),
         "fused_attention": bool(fused_attention),
+        "freeze": bool(freeze),
         "scan_backend": scan_backend,
         "torch_version": torch.__version__,
         "gflops_per_image": gflops_per_image,
@@ -351,7 +368,7 @@ def benchmark_levers(net: nn.Module, levers: Sequence[str] | None = None, **sett
     """:func:`benchmark` once per lever of :data:`LEVERS` (all by default), in one process.
 
     ``settings`` are :func:`benchmark`'s other arguments, shared by every row. The lever keys
-    (precision, compile, channels_last, fold_bn, fused_attention) start from eager fp32 in every row, whatever
+    (precision, compile, channels_last, fold_bn, fused_attention, freeze) start from eager fp32 in every row, whatever
     ``settings`` say, and each lever sets its own. Each record gets ``lever`` and ``speedup`` (inference and training images/s over
     the first row's), so the gain of every lever is measured on the same machine in the same run.
     """

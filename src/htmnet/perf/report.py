@@ -60,7 +60,7 @@ def format_bench_report(record: dict[str, Any]) -> str:
     lines = [
         f"device:      {record['device_name']} [{record['device']}], precision {record['precision']}, "
         f"compile={record['compile']}, channels_last={record['channels_last']}, fold_bn={record.get('fold_bn', False)}, "
-        f"fused_attention={record.get('fused_attention', False)}, "
+        f"fused_attention={record.get('fused_attention', False)}, freeze={record.get('freeze', False)}, "
         f"torch {record['torch_version']}",
         f"model:       {record['model']}, {record['params_m']:.3f} M parameters ({record['trainable_params']:,} trainable)",
         f"input:       {width}x{height}, batch {record['batch_size']}, median of {record['repeats']} after {record['warmup']} warm-up",

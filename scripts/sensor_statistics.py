@@ -4,8 +4,9 @@
 
 Rows: the shared real frames (ClearGrasp real-val D435 x3 and the ClearPose L515 frame, with
 ground truth; the two kitchen captures without) and generated scenes (``data=synthetic``,
-the default job's settings). Columns, over the object mask M (ground truth valid) and the
-pixels off it:
+the default job's settings): their mean, and the means of the scenes seen by a stereo pair and
+by a lidar (``lidar_prob`` of them). Columns, over the object mask M (ground truth valid) and
+the pixels off it:
 
 * ``obj miss``: share of M with no reading;
 * ``obj raw-gt``: median of raw minus ground truth over the readings on M, mm (> 0: the
@@ -46,7 +47,10 @@ def camera_frames(root: Path):
 
 
 def synthetic_frames(count: int, image_size):
-    return dataset_frames(SyntheticTabletopDataset(count, image_size=image_size, split="val", **_synthetic_options()))
+    """The generated validation scenes as ``(sensor, rgb, raw, gt, mask)``."""
+    dataset = SyntheticTabletopDataset(count, image_size=image_size, split="val", **_synthetic_options())
+    for index, frame in enumerate(dataset_frames(dataset)):
+        yield (dataset.scene(index).sensor, *frame[1:])
 
 
 def _synthetic_options() -> dict:
@@ -123,10 +127,15 @@ def main(argv=None) -> int:
         if (args.shared / folder).is_dir():
             rows += [(f"{prefix}/{name}", frame_statistics(rgb, raw, gt, mask))
                      for name, rgb, raw, gt, mask in reader(args.shared / folder)]
-    synthetic = [frame_statistics(*frame[1:]) for frame in synthetic_frames(args.scenes, tuple(args.size))]
-    synthetic = [s for s in synthetic if s is not None]
-    mean = {key: float(np.nanmean([s.get(key, np.nan) for s in synthetic])) for key in synthetic[0]}
-    rows.append((f"synthetic (mean of {len(synthetic)} scenes, {args.size[0]}x{args.size[1]})", mean))
+    synthetic = [(frame[0], frame_statistics(*frame[1:])) for frame in synthetic_frames(args.scenes, tuple(args.size))]
+    synthetic = [(sensor, stats) for sensor, stats in synthetic if stats is not None]
+    size = f"{args.size[0]}x{args.size[1]}"
+    for label, sensors in (("synthetic", ("stereo", "lidar")), ("synthetic, stereo", ("stereo",)),
+                           ("synthetic, lidar", ("lidar",))):
+        group = [stats for sensor, stats in synthetic if sensor in sensors]
+        if group:
+            mean = {key: float(np.nanmean([s.get(key, np.nan) for s in group])) for key in group[0]}
+            rows.append((f"{label} (mean of {len(group)} scenes, {size})", mean))
     print(table(rows))
     return 0
 

@@ -8,8 +8,9 @@ import torch
 
 from htmnet.data.sample import SAMPLE_KEYS
 from htmnet.data.synthetic import SHAPES, LatheProfile, SyntheticDataModule, SyntheticTabletopDataset, TabletopObject
-from htmnet.data.synthetic.casting import camera_rays, cast_scene
+from htmnet.data.synthetic.casting import camera_rays, cast_back_walls, cast_scene
 from htmnet.data.synthetic.geometry import lathe_profile
+from htmnet.data.synthetic.multipath import fresnel_reflectance, lidar_glass_depth
 
 SIZE = (60, 80)
 
@@ -124,11 +125,97 @@ def test_glass_failure_modes_occur_at_their_configured_rates(lidar_prob):
     assert abs(np.mean(missing - configured)) < 0.08
     if not lidar_prob:  # the stereo shares span 0.1-0.9: each object follows its own
         assert np.corrcoef(configured, missing)[0, 1] > 0.6
+    if lidar_prob:  # a lidar reads the mix of its returns (test_lidar_reads_glass_as_the_mix_of_its_returns)
+        return
     # Read-through: the sensor reads the configured fraction of the way to the surface behind.
     through = np.array([(obj.read_through, fraction) for obj, _, fraction in rows if np.isfinite(fraction)])
     assert len(through) > 20
     assert abs(np.mean(through[:, 1] - through[:, 0])) < 0.08
     assert np.corrcoef(through[:, 0], through[:, 1])[0, 1] > 0.6
+
+
+
+def test_lidar_multipath_mix_by_hand():
+    # A solid glass plate seen head-on at 1.00 m, its back face at 1.05 m, a table at 1.30 m:
+    # n = 1.5 gives R = 0.04 at normal incidence; the glint returns in full (cos 0 = 1).
+    common = dict(refractive_index=1.5, shininess=100.0, backscatter=0.01, absorption=2.0, infrared_albedo=0.5)
+    one = np.ones(1)
+    reading = lidar_glass_depth(1.0 * one, one, 1.05 * one, one, 1.3 * one, one, wall=0.0, **common)
+    a_front = 0.04 + 0.01
+    to_back = 0.96 * np.exp(-2.0 * 0.05)                      # one interface, 5 cm of glass
+    a_back = to_back**2 * 0.05 / 1.05**2
+    a_behind = (to_back * 0.96) ** 2 * 0.5 / 1.3**2
+    expected = (a_front * 1.0 + a_back * 1.05 + a_behind * 1.3) / (a_front + a_back + a_behind)
+    assert reading[0] == pytest.approx(expected, rel=1e-6)
+    assert 1.2 < expected < 1.25                               # ~23 cm behind: mostly the table
+    # A hollow vessel (2 mm walls): two interfaces per wall, 2 mm of glass each way.
+    hollow = lidar_glass_depth(1.0 * one, one, 1.05 * one, one, 1.3 * one, one, wall=0.002, **common)
+    to_back = 0.96**2 * np.exp(-2.0 * 0.002)
+    a_back = to_back**2 * 0.05 / 1.05**2
+    a_behind = (to_back * 0.96**2 * np.exp(-2.0 * 0.002)) ** 2 * 0.5 / 1.3**2
+    expected = (a_front * 1.0 + a_back * 1.05 + a_behind * 1.3) / (a_front + a_back + a_behind)
+    assert hollow[0] == pytest.approx(expected, rel=1e-6)
+    # Frosted glass (back-scatter 0.5) reads near its surface; nothing behind: the glass alone.
+    frosted = lidar_glass_depth(1.0 * one, one, 1.05 * one, one, 1.3 * one, one, wall=0.0, **{**common, "backscatter": 0.5})
+    assert 1.0 < frosted[0] < 1.1
+    alone = lidar_glass_depth(1.0 * one, one, np.inf * one, one, np.inf * one, one, wall=0.0, **common)
+    assert alone[0] == pytest.approx(1.0)
+    # Schlick: 4% head-on, all of it at grazing incidence.
+    assert fresnel_reflectance(np.array([1.0, 0.0]), 1.5) == pytest.approx([0.04, 1.0])
+
+
+def test_back_walls_of_spheres_match_the_closed_form_far_intersection():
+    dataset = SyntheticTabletopDataset(4, SIZE, split="train", min_objects=1, max_objects=1, shapes=["sphere"],
+                                       transparent_prob=1.0, specular_prob=0.0)
+    for index in range(4):
+        scene = dataset.scene(index)
+        (sphere,) = scene.objects
+        radius = sphere.size[0]
+        centre = (sphere.origin + radius * scene.table_up).astype(np.float64)
+        rays = camera_rays(scene.intrinsics, *SIZE)
+        depth_opaque, _, _, depth_front, ids_front, _, _, _ = cast_scene(scene, rays)
+        depth_back, normals_back = cast_back_walls(scene, rays, depth_front, ids_front, depth_opaque)
+        flat = rays.reshape(3, -1).T.astype(np.float64)
+        along, square = flat @ centre, (flat**2).sum(-1)
+        far = ((along + np.sqrt(np.maximum(along**2 - square * (centre @ centre - radius**2), 0))) / square).reshape(SIZE)
+        found = np.isfinite(depth_back)
+        # the ray leaves the sphere before the table wherever the far root lies above it
+        assert found.sum() > 10
+        assert np.abs(depth_back[found] - far[found]).max() < 2e-4
+        assert (far[~found & (ids_front == 4)] >= depth_opaque[~found & (ids_front == 4)] - 2e-4).all()
+        # the exit normal is the sphere's radial direction there
+        points = rays[:, found].T * depth_back[found][:, None]
+        radial = (points - centre) / radius
+        assert np.abs(np.abs((radial * normals_back[:, found].T).sum(-1)) - 1).max() < 1e-3
+
+
+def test_lidar_reads_glass_as_the_mix_of_its_returns():
+    dataset = SyntheticTabletopDataset(30, (48, 64), split="val", lidar_prob=1.0, transparent_prob=1.0,
+                                       specular_prob=0.0, camera_distance=(0.6, 1.2))
+    offsets, gaps, scatter, fractions = [], [], [], []
+    for index in range(30):
+        sample, scene = dataset[index], dataset.scene(index)
+        depth_opaque, _, _, depth_front, ids_front, _, _, _ = cast_scene(scene, camera_rays(scene.intrinsics, 48, 64))
+        raw = sample["depth"][0].numpy()
+        for k, obj in enumerate(scene.objects):
+            read = (ids_front == 4 + k) & (depth_front < depth_opaque) & np.isfinite(depth_opaque) & (raw > 0)
+            if read.sum() < 10:
+                continue
+            offset, gap = raw[read] - depth_front[read], depth_opaque[read] - depth_front[read]
+            offsets.append(offset)
+            gaps.append(gap)
+            scatter.append(obj.backscatter)
+            fractions.append(np.median(offset / np.maximum(gap, 1e-3)))
+    offsets, gaps = np.concatenate(offsets), np.concatenate(gaps)
+    noise = 0.02  # 5 mm at 1 m, 1.2 m + quantisation: 4 sigma
+    # between the glass and the surface behind, never in front of the glass
+    assert (offsets > -noise).all() and (offsets < gaps + noise).all()
+    # mostly well behind the surface (the L515 frame: 88% > 1 cm), median a few centimetres
+    assert (offsets > 0.01).mean() > 0.75
+    assert 0.02 < np.median(offsets) < 0.12
+    # the more the glass scatters back, the nearer its surface the reading
+    assert len(scatter) > 20
+    assert np.corrcoef(np.log(scatter), fractions)[0, 1] < -0.5
 
 
 def test_ground_truth_from_readings_renders_only_the_glass_over_the_reading():

@@ -17,9 +17,12 @@ cannot be downloaded. Every sample is generated on the fly, deterministically fr
   stereo-occlusion shadows beside foreground edges (stereo only), dropped pixels on depth
   discontinuities and a few hole blobs. On transparent and specular objects the reading fails
   in the two ways of the paper's Fig. 1, at per-object rates: it is missing (0; most of the
-  glass for stereo, little for a lidar) or it reads behind the surface, a per-object fraction
-  of the way to the surface behind it along the same ray (table, wall or an opaque object),
-  varied smoothly across the object. The rates follow the real frames'
+  glass for stereo, little for a lidar) or it reads behind the surface: a stereo pair a
+  per-object fraction of the way to the surface behind it along the same ray (table, wall or
+  an opaque object), varied smoothly across the object; a lidar on glass the amplitude-weighted
+  mix of its returns from the front and back walls and the surface behind (Fresnel
+  reflectance and transmission at each pixel's incidence angle, wall thickness, back-scatter,
+  albedo, distance). The rates follow the real frames'
   statistics (``scripts/sensor_statistics.py``). With ``gt_from_readings`` the ground truth
   is built as real datasets build it (ClearPose: the objects rendered over the raw depth): the
   reading wherever there is one off the transparent / specular objects.
@@ -38,7 +41,8 @@ The package, one file per concept: :mod:`~htmnet.data.synthetic.geometry` (exact
 intersections, lathe profiles), :mod:`~htmnet.data.synthetic.scene` (objects, scene options,
 sampling), :mod:`~htmnet.data.synthetic.casting` (ray casting a whole scene),
 :mod:`~htmnet.data.synthetic.shading` (materials, textures, light, camera response),
-:mod:`~htmnet.data.synthetic.sensor` (what the depth camera reads) and
+:mod:`~htmnet.data.synthetic.sensor` (what the depth camera reads),
+:mod:`~htmnet.data.synthetic.multipath` (a lidar's reading on glass: the mix of its returns) and
 :mod:`~htmnet.data.synthetic.dataset` (the dataset and its DataModule).
 """
 from htmnet.data.synthetic.dataset import SPLIT_IDS, SyntheticDataModule, SyntheticTabletopDataset, render_sample

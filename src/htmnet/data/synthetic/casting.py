@@ -3,6 +3,8 @@
 :func:`cast_scene` returns the depth, surface ids and normals twice: of the opaque scene
 (background and diffuse objects) and of the full scene (front-most surface, transparent and
 specular objects included). Depth is exact: each object is cast inside its screen box only.
+:func:`cast_back_walls` finds where the rays leave the transparent and specular objects (their
+back walls, for the lidar's multipath returns).
 """
 from __future__ import annotations
 
@@ -104,3 +106,29 @@ def cast_scene(scene: TabletopScene, rays: np.ndarray):
     return depth, ids, normals, depth_front, ids_front, normals_front, a, b
 
 
+
+
+def cast_back_walls(scene: TabletopScene, rays: np.ndarray, depth_front: np.ndarray, ids_front: np.ndarray,
+                    depth_opaque: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where each pixel's ray leaves the transparent / specular object it meets first.
+
+    The ray is cast backwards from beyond the object's bounding sphere: its nearest hit is the
+    object's far (back) surface. Returns the depth of that exit (inf where the ray leaves
+    through the table, i.e. no back surface lies before the opaque scene, and off the objects)
+    and its unit normal, (H, W) and (3, H, W).
+    """
+    depth_back = np.full(depth_front.shape, np.inf, F32)
+    normals_back = np.zeros((3, *depth_front.shape), F32)
+    for k, obj in enumerate(scene.objects):
+        pixels = (ids_front == FIRST_OBJECT_ID + k) & (depth_front < depth_opaque)
+        if obj.material == "diffuse" or not pixels.any():
+            continue
+        centre, radius = obj.bounding_sphere
+        far = float(centre[2]) + radius + 0.01
+        sub = rays[:, pixels]
+        s, normal = obj.intersect(far * sub, -sub)
+        exit_depth = far - s
+        found = np.isfinite(s) & (exit_depth > depth_front[pixels] + 1e-4) & (exit_depth < depth_opaque[pixels])
+        depth_back[pixels] = np.where(found, exit_depth, np.inf)
+        normals_back[:, pixels] = normal
+    return depth_back, normals_back

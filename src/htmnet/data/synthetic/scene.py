@@ -47,10 +47,15 @@ class TabletopObject:
         distortion: refraction / reflection displacement, as a fraction of the image width.
         missing_fraction: share of the object's pixels whose raw depth is missing (0); the rest
             read the surface behind it (only transparent / specular objects).
-        read_through: where such an object has a reading, the fraction of the way from its
-            surface to the surface behind it that the sensor reads (1: the table through the
-            glass; small: a few millimetres to centimetres behind the surface).
+        read_through: where a stereo pair (and a lidar, on a specular object) has a reading,
+            the fraction of the way from its surface to the surface behind it that it reads (1:
+            the table through the glass; small: a few millimetres to centimetres behind).
         profile: the :class:`LatheProfile` of a ``lathe``.
+        refractive_index, backscatter, absorption: what a lidar's returns on a transparent
+            object depend on (:mod:`htmnet.data.synthetic.multipath`): the refractive index,
+            the surface's diffuse back-scatter at the lidar's wavelength (clean glass: well
+            under 1%; plastic, dust, frosting: a few to tens of percent) and the material's
+            absorption coefficient (1/m).
     """
 
     shape: str
@@ -64,6 +69,9 @@ class TabletopObject:
     missing_fraction: float
     read_through: float = 1.0
     profile: LatheProfile | None = None
+    refractive_index: float = 1.5
+    backscatter: float = 0.0
+    absorption: float = 0.0
 
     @property
     def footprint_radius(self) -> float:
@@ -177,6 +185,8 @@ class TabletopScene:
     edge_dropout: float
     hole_blob_count: int
     image_noise: float
+    infrared_albedo: float = 0.5
+    """Diffuse reflectance of the opaque surfaces at the lidar's wavelength (its multipath returns)."""
 
     @property
     def camera_height(self) -> float:
@@ -205,9 +215,11 @@ def _sample_object(rng, options: SceneOptions, origin, axes, material: str, sens
     else:
         size = (rng.uniform(0.03, 0.07), rng.uniform(0.06, 0.15))
     # Share of missing readings: a stereo pair (D4xx) loses most of the glass, a lidar (L515)
-    # little of it; where either reads, it reads behind the surface by ``read_through``.
+    # little of it; where a stereo pair reads, it reads behind the surface by ``read_through``,
+    # a lidar by the mix of its returns (``optics``, :mod:`htmnet.data.synthetic.multipath`).
     lidar = sensor == "lidar"
     read_through = rng.uniform(0.1, 0.9)
+    optics = (1.5, 0.0, 0.0)  # refractive index, back-scatter, absorption: transparent objects only
     if material == "diffuse":
         colour = _random_colour(rng, (0.3, 0.9), (0.3, 0.95))
         shininess, distortion, missing = rng.uniform(5, 40), 0.0, 0.0
@@ -215,6 +227,9 @@ def _sample_object(rng, options: SceneOptions, origin, axes, material: str, sens
         colour = (1.0 - rng.uniform(0.0, 0.25, 3) * rng.uniform()).astype(F32)
         shininess, distortion = rng.uniform(400, 2000), rng.uniform(0.03, 0.08)
         missing = rng.uniform(0.0, 0.15) if lidar else rng.uniform(0.1, 0.9)
+        if lidar:  # glass 1.45-1.55, acrylic 1.49, PET / polycarbonate 1.57-1.59; back-scatter
+            # log-uniform from polished glass to frosted or dusty plastic; clear to tinted glass
+            optics = (rng.uniform(1.45, 1.6), np.exp(rng.uniform(np.log(0.003), np.log(0.3))), rng.uniform(0.5, 20))
     else:
         metals = np.array([[0.92, 0.92, 0.95], [1.0, 0.8, 0.45], [0.95, 0.62, 0.48]], F32)
         colour = metals[rng.integers(3)] * rng.uniform(0.75, 1.0)
@@ -222,7 +237,7 @@ def _sample_object(rng, options: SceneOptions, origin, axes, material: str, sens
         missing = rng.uniform(0.1, 0.6) if lidar else rng.uniform(0.4, 1.0)
     return TabletopObject(shape, tuple(float(s) for s in size), origin.astype(F32), axes.astype(F32),
                           material, colour.astype(F32), float(shininess), float(distortion), float(missing),
-                          float(read_through), profile)
+                          float(read_through), profile, *(float(value) for value in optics))
 
 
 def _place_objects(rng, options: SceneOptions, image_size, intrinsics, origin, up, forward, right, extent, sensor):
@@ -322,6 +337,8 @@ def sample_scene(rng: np.random.Generator, image_size: tuple[int, int], options:
         edge_dropout=float(rng.uniform(0.0, 0.15 if sensor == "lidar" else 0.35)),
         hole_blob_count=int(rng.poisson(options.hole_blobs)),
         image_noise=float(rng.uniform(0.004, 0.02)),
+        # paper, wood, cloth and paint at ~860 nm: from dark cloth to white paint
+        infrared_albedo=float(rng.uniform(0.15, 0.9)) if sensor == "lidar" else 0.5,
     )
 
 

@@ -4,9 +4,11 @@ Raw depth is the ground truth with depth-dependent noise (sigma ~ k z^2), 1 mm q
 stereo-occlusion shadows beside foreground edges (stereo only), dropped pixels on depth
 discontinuities, a few hole blobs and far-range speckle. On transparent and specular objects
 the reading fails in the two ways of the paper's Fig. 1, at per-object rates: it is missing,
-or it reads behind the surface, a fraction of the way to the surface behind it along the same
-ray. With ``gt_from_readings`` the ground truth is built as ClearPose builds it: the reading
-wherever there is one off the transparent / specular objects.
+or it reads behind the surface. A stereo pair (and a lidar on metal) reads a per-object
+fraction of the way to the surface behind along the same ray; a lidar on glass reads the mix of
+its returns from the glass's front and back walls and the surface behind
+(:mod:`htmnet.data.synthetic.multipath`). With ``gt_from_readings`` the ground truth is built as
+ClearPose builds it: the reading wherever there is one off the transparent / specular objects.
 """
 from __future__ import annotations
 
@@ -15,8 +17,10 @@ import math
 import cv2
 import numpy as np
 
+from htmnet.data.synthetic.casting import camera_rays, cast_back_walls
 from htmnet.data.synthetic.geometry import F32
-from htmnet.data.synthetic.scene import TabletopScene, object_table
+from htmnet.data.synthetic.multipath import lidar_glass_depth
+from htmnet.data.synthetic.scene import FIRST_OBJECT_ID, MATERIALS, TabletopScene, object_table
 
 _DEPTH_QUANTUM_M = 1e-3
 
@@ -25,8 +29,8 @@ def sensor_depth(scene: TabletopScene, geometry, depth_min: float, depth_max: fl
                  rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Ground truth, raw reading and object mask, each (H, W)."""
     height, width = scene.image_size
-    depth_opaque, _, _, depth_front, ids_front, _, _, _ = geometry
-    _, _, _, missing_of, _, read_through_of = object_table(scene.objects)
+    depth_opaque, _, normals_opaque, depth_front, ids_front, normals_front, _, _ = geometry
+    _, _, _, missing_of, material_of, read_through_of = object_table(scene.objects)
 
     def in_range(d):
         return np.where(np.isfinite(d) & (d >= depth_min) & (d <= depth_max), d, 0).astype(F32)
@@ -42,6 +46,9 @@ def sensor_depth(scene: TabletopScene, geometry, depth_min: float, depth_max: fl
     fraction = np.clip(read_through_of[ids_front] * (0.6 + 0.8 * through), 0, 1)
     behind = np.where(np.isfinite(depth_opaque), depth_opaque, np.inf)
     sensed = np.where(mask, depth_front + fraction * (behind - depth_front), depth_front)
+    if scene.sensor == "lidar":
+        glass = mask & (material_of[ids_front] == MATERIALS.index("transparent"))
+        sensed[glass] = _lidar_glass(scene, glass, depth_opaque, normals_opaque, depth_front, ids_front, normals_front)
     sensed = np.where(np.isfinite(sensed), sensed, 0).astype(F32)
     noisy = sensed + scene.depth_noise_m * sensed ** 2 * rng.standard_normal(sensed.shape, F32)
     raw = np.round(noisy / _DEPTH_QUANTUM_M) * _DEPTH_QUANTUM_M
@@ -88,3 +95,22 @@ def sensor_depth(scene: TabletopScene, geometry, depth_min: float, depth_max: fl
     return gt, raw, mask
 
 
+
+
+def _lidar_glass(scene: TabletopScene, glass, depth_opaque, normals_opaque, depth_front, ids_front, normals_front):
+    """The lidar's reading on the ``glass`` pixels (N,): its multipath mix along each ray."""
+    height, width = scene.image_size
+    rays = camera_rays(scene.intrinsics, height, width)
+    depth_back, normals_back = cast_back_walls(scene, rays, depth_front, ids_front, depth_opaque)
+    view = rays[:, glass] / np.linalg.norm(rays[:, glass], axis=0)
+
+    def cosine(normals):
+        return np.abs((normals[:, glass] * view).sum(axis=0))
+
+    optics = np.array([(o.refractive_index, o.shininess, o.backscatter, o.absorption,
+                        o.profile.wall if o.profile is not None else 0.0) for o in scene.objects], F32)
+    index, shininess, backscatter, absorption, wall = optics[ids_front[glass] - FIRST_OBJECT_ID].T
+    return lidar_glass_depth(depth_front[glass], cosine(normals_front), depth_back[glass], cosine(normals_back),
+                             depth_opaque[glass], cosine(normals_opaque), refractive_index=index,
+                             shininess=shininess, backscatter=backscatter, absorption=absorption, wall=wall,
+                             infrared_albedo=scene.infrared_albedo)

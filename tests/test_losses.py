@@ -238,3 +238,24 @@ def test_trust_term_refuses_a_trust_without_its_reading():
         DepthCompletionLoss()(depth, depth, mask, intrinsics(1, torch.float32), trust_logit=depth)
     with pytest.raises(UserInputError, match="loss.trust_weight"):
         DepthCompletionLoss(trust_weight=-1.0)
+
+
+def test_completion_term_scores_the_completion_where_the_blend_returns_a_reading():
+    # pixels: object + reading, object + no reading, off the object + reading
+    gt = torch.tensor([1.0, 1.0, 1.0], dtype=torch.float64).view(1, 1, 1, 3)
+    reading = torch.tensor([1.1, 0.0, 1.0], dtype=torch.float64).view(1, 1, 1, 3)
+    completion = torch.tensor([0.9, 1.3, 1.5], dtype=torch.float64).view(1, 1, 1, 3)
+    mask = torch.tensor([True, True, False]).view(1, 1, 1, 3)
+    logit = torch.zeros_like(gt)
+    parts = dict(trust_logit=logit, reading=reading)
+    loss = DepthCompletionLoss(alpha=0.0, outside_weight=0.0, trust_weight=0.0, completion_weight=2.0)
+    base = loss(gt, gt, mask, intrinsics(1), **parts)
+    out = loss(gt, gt, mask, intrinsics(1), **parts, completion=completion)
+    # only pixel 0 is scored: (0.9 - 1.0)^2
+    assert float(out["completion"]) == pytest.approx(0.01, rel=1e-9)
+    assert float(out["loss"]) == pytest.approx(float(base["loss"]) + 2.0 * 0.01, rel=1e-9)
+    assert "completion" not in base
+    with pytest.raises(UserInputError, match="completion .* must have the shape of pred"):
+        loss(gt, gt, mask, intrinsics(1), **parts, completion=completion[..., :2])
+    with pytest.raises(UserInputError, match="loss.completion_weight"):
+        DepthCompletionLoss(completion_weight=-1.0)

@@ -170,6 +170,23 @@ def test_training_step_adds_the_trust_term_of_a_sensor_merge_network():
     assert float(parts["loss"].detach()) == pytest.approx(0.5 * float(expected), rel=1e-5)
 
 
+
+def test_training_step_scores_the_completion_under_the_readings_on_the_mask():
+    # a completion of 0.9 everywhere (factor 0.9 on readings of 1.0); the object's ground truth
+    # 0.8: the completion term is (0.9 - 0.8)^2 over the object pixels, whatever the trust
+    net = merge_net(0.9)
+    module = DepthCompletionModule(net, DepthCompletionLoss(alpha=0.0, outside_weight=0.0, trust_weight=0.0,
+                                                            completion_weight=1.0))
+    depth = torch.full((1, 1, 8, 8), 1.0)
+    mask = torch.zeros(1, 1, 8, 8, dtype=torch.bool)
+    mask[..., 2:6, 2:6] = True
+    batch = {"rgb": torch.rand(1, 3, 8, 8), "depth": depth, "depth_gt": torch.where(mask, 0.8, 1.0),
+             "mask": mask, "loss_mask": mask, "intrinsics": torch.eye(3)[None]}
+    parts = module._loss(module._predict(batch), batch)
+    assert float(parts["completion"]) == pytest.approx(0.01, rel=1e-5)
+    assert net.take_completion() is None  # taken once by the loss
+
+
 def test_a_factor_pulls_glass_read_through_forward():
     net = merge_net(0.9)
     depth = torch.full((1, 1, 8, 8), 1.0)

@@ -21,8 +21,11 @@ the default of ``train.py``) and changes three things around it:
    reading lies within the sensor's noise of the ground truth, 0 where it is wrong (glass read
    through to the table behind, flying pixels), so ``t`` is the probability that the reading is
    right and the blend the expected depth. :meth:`SensorMergeNet.forward` keeps the logits of
-   ``t`` for that term (:meth:`SensorMergeNet.take_trust_logit`). ``htmnet.infer.completer``
-   resizes the completion and ``t`` back to the frame's native resolution and blends there, so
+   ``t`` for that term (:meth:`SensorMergeNet.take_trust_logit`) and the completion for the
+   loss's completion term (:meth:`SensorMergeNet.take_completion`): where the blend returns a
+   reading, the depth loss reaches the completion only in proportion to ``1 - t``, so on glass
+   that the sensor reads behind the surface the completion was hardly taught to correct it.
+   ``htmnet.infer.completer`` resizes the completion and ``t`` back to the frame's native resolution and blends there, so
    the sensor's good pixels come back sharp.
 """
 from __future__ import annotations
@@ -103,6 +106,7 @@ class SensorMergeNet(nn.Module):
         self.confidence = nn.Conv2d(int(feature_channels), 1, kernel_size=3, padding=1)
         self._features: torch.Tensor | None = None
         self._trust_logit: torch.Tensor | None = None
+        self._completion: torch.Tensor | None = None
         layer.register_forward_pre_hook(self._keep_features)
 
     def _keep_features(self, module: nn.Module, inputs: tuple[torch.Tensor, ...]) -> None:
@@ -131,6 +135,11 @@ class SensorMergeNet(nn.Module):
         logit, self._trust_logit = self._trust_logit, None
         return logit
 
+    def take_completion(self) -> torch.Tensor | None:
+        """The completion (before the blend) of the last :meth:`forward`, then forgotten."""
+        completion, self._completion = self._completion, None
+        return completion
+
     @staticmethod
     def merge_reading(completed: torch.Tensor, trust: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         """``trust * depth + (1 - trust) * completed`` where there is a reading, else ``completed``."""
@@ -138,4 +147,5 @@ class SensorMergeNet(nn.Module):
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
         completed, self._trust_logit = self.completion_and_trust_logit(rgb, depth, mask)
+        self._completion = completed
         return self.merge_reading(completed, torch.sigmoid(self._trust_logit), _readings(depth))

@@ -17,7 +17,10 @@ A network that blends the sensor's reading back by a learned trust (the default 
 :class:`htmnet.models.SensorMergeNet`) adds its trust logits; ``trust_weight`` x a binary
 cross-entropy then supervises the trust directly (:func:`trust_target`): 1 where the reading
 lies within the sensor's noise of the ground truth, 0 where it is wrong (glass read through,
-flying pixels).
+flying pixels). Its completion before the blend adds ``completion_weight`` x its squared error
+over the object pixels that have a reading: there the blend shows the completion only in
+proportion to ``1 - t``, and a completion never taught to correct the glass readings gives the
+trust no reason to leave them.
 """
 from __future__ import annotations
 
@@ -80,6 +83,8 @@ class DepthCompletionLoss(nn.Module):
             least :data:`DEPTH_UNIT`) of the ground truth ``z`` is a good one. Stereo and
             time-of-flight noise grow with depth squared; 0.01 is about 2 sigma of the
             noisiest D4xx (5 mm at 1 m).
+        completion_weight: weight of the completion's own squared error over the object
+            pixels with a reading (a network that blends readings back; 0 leaves it out).
 
     Valid ground truth is finite and ``>= 0.01`` m; NaN, Inf and holes are left out of every
     term, and the smoothness terms also leave out the pixels within one pixel of a hole
@@ -95,18 +100,21 @@ class DepthCompletionLoss(nn.Module):
     """
 
     def __init__(
-        self, alpha: float = 0.1, outside_weight: float = 0.01, trust_weight: float = 0.0, trust_tolerance: float = 0.01
+        self, alpha: float = 0.1, outside_weight: float = 0.01, trust_weight: float = 0.0, trust_tolerance: float = 0.01,
+        completion_weight: float = 0.0,
     ) -> None:
         super().__init__()
-        if min(alpha, outside_weight, trust_weight, trust_tolerance) < 0:
+        if min(alpha, outside_weight, trust_weight, trust_tolerance, completion_weight) < 0:
             raise UserInputError(
-                f"DepthCompletionLoss: loss.alpha, loss.outside_weight, loss.trust_weight and loss.trust_tolerance "
-                f"must be >= 0, got {alpha}, {outside_weight}, {trust_weight} and {trust_tolerance}"
+                f"DepthCompletionLoss: loss.alpha, loss.outside_weight, loss.trust_weight, loss.trust_tolerance and "
+                f"loss.completion_weight must be >= 0, got {alpha}, {outside_weight}, {trust_weight}, "
+                f"{trust_tolerance} and {completion_weight}"
             )
         self.alpha = float(alpha)
         self.outside_weight = float(outside_weight)
         self.trust_weight = float(trust_weight)
         self.trust_tolerance = float(trust_tolerance)
+        self.completion_weight = float(completion_weight)
 
     def forward(
         self,
@@ -116,6 +124,7 @@ class DepthCompletionLoss(nn.Module):
         intrinsics: torch.Tensor,
         trust_logit: torch.Tensor | None = None,
         reading: torch.Tensor | None = None,
+        completion: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
         """Loss of predicted depth ``pred`` against ``gt`` (both ``(B, 1, H, W)``, metres).
 
@@ -126,11 +135,13 @@ class DepthCompletionLoss(nn.Module):
             trust_logit, reading: the network's trust in the reading before its sigmoid and the
                 raw depth it was given (metres, 0 = none), both ``(B, 1, H, W)``; with them
                 the trust term is added.
+            completion: the network's completion before the blend ``(B, 1, H, W)``, with
+                ``trust_logit`` and ``reading``; with it the completion term is added.
 
         Returns:
             ``loss`` (the differentiable total) and the detached parts ``mse``, ``smooth`` (on
-            the loss mask) and ``mse_all``, ``smooth_all`` (on all valid pixels), and ``trust``
-            when a trust was given.
+            the loss mask) and ``mse_all``, ``smooth_all`` (on all valid pixels), ``trust``
+            when a trust was given and ``completion`` when a completion was.
         """
         if pred.ndim != 4 or pred.shape[1] != 1:
             raise UserInputError(
@@ -181,6 +192,14 @@ class DepthCompletionLoss(nn.Module):
             trust = _masked_mean(bce, judged)
             loss = loss + self.trust_weight * trust
             parts["trust"] = trust.detach()
+            if completion is not None:
+                if completion.shape != pred.shape:
+                    raise UserInputError(f"DepthCompletionLoss: completion {tuple(completion.shape)} must have the "
+                                         f"shape of pred {tuple(pred.shape)}")
+                hidden = object_pixels & torch.isfinite(reading) & (reading > 0)
+                completion_mse = _masked_mean((completion - gt).square(), hidden)
+                loss = loss + self.completion_weight * completion_mse
+                parts["completion"] = completion_mse.detach()
         return {"loss": loss, **parts}
 
 

@@ -146,6 +146,7 @@ class SensorMergeNet(nn.Module):
         return torch.where(depth > 0, trust * depth + (1 - trust) * completed, completed)
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
-        completed, self._trust_logit = self.completion_and_trust_logit(rgb, depth, mask)
-        self._completion = completed
-        return self.merge_reading(completed, torch.sigmoid(self._trust_logit), _readings(depth))
+        completed, logit = self.completion_and_trust_logit(rgb, depth, mask)
+        if not torch.onnx.is_in_onnx_export():  # kept for the loss; an exported graph has no state
+            self._trust_logit, self._completion = logit, completed
+        return self.merge_reading(completed, torch.sigmoid(logit), _readings(depth))

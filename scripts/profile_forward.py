@@ -18,7 +18,7 @@ import torch
 from torch import nn
 
 from htmnet.models.variants import VARIANTS
-from htmnet.perf.benchmark import synthetic_inputs
+from htmnet.perf.benchmark import synthetic_inputs, use_fused_attention
 
 
 def add_timers(net: nn.Module, depth: int, under: str, device: torch.device) -> dict[str, list[float]]:
@@ -65,9 +65,7 @@ def main() -> None:
     device = torch.device(args.device)
     net = VARIANTS[args.variant].build().eval().to(device)
     if args.fused_attention:
-        for module in net.modules():
-            if hasattr(module, "fused_attn"):
-                module.fused_attn = True
+        use_fused_attention(net)
     inputs = synthetic_inputs(args.batch, args.size, device)
     with torch.inference_mode():
         for _ in range(args.warmup):

@@ -210,6 +210,13 @@ def _check_settings(image_size: Sequence[int], batch_size: int, warmup: int, rep
         raise UserInputError(f"scan_backend={scan_backend!r} (bench.scan_backend): choose one of {', '.join(SCAN_BACKENDS)}")
 
 
+def use_fused_attention(net: nn.Module) -> None:
+    """Switch on timm's ``fused_attn`` in every attention module of ``net`` that has the flag (in place)."""
+    for module in net.modules():
+        if hasattr(module, "fused_attn"):
+            module.fused_attn = True
+
+
 def _prepare(net: nn.Module, device: torch.device, compile: bool, channels_last: bool,
              scan_backend: str, fold_bn: bool = False, fused_attention: bool = False,
              freeze: bool = False) -> tuple[nn.Module, nn.Module]:
@@ -234,9 +241,7 @@ def _prepare(net: nn.Module, device: torch.device, compile: bool, channels_last:
             if hasattr(module, "scan_backend"):
                 module.scan_backend = scan_backend
     if fused_attention:
-        for module in model.modules():
-            if hasattr(module, "fused_attn"):
-                module.fused_attn = True
+        use_fused_attention(model)
     if channels_last:
         model = model.to(memory_format=torch.channels_last)
     if not compile:

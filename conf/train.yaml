@@ -28,8 +28,9 @@ seed: 42
 # for one thread count on one machine, not across thread counts.
 threads: null
 # the network and its input images in channels-last memory format (NHWC) for training and
-# evaluation; the results per seed stay identical on one machine (README, Speed levers)
-channels_last: false
+# evaluation: the CPU's and cuDNN's convolutions run faster so (README, Speed levers); false: NCHW.
+# The results per seed stay identical on one machine, not across the two formats
+channels_last: true
 # resume a killed run: ckpt_path=outputs/train/<run>/checkpoints/last.ckpt
 ckpt_path: null
 # evaluate the test split after fitting (best checkpoint by val/rmse) and write metrics.json

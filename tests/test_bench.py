@@ -10,10 +10,12 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
+from timm.models.swin_transformer import WindowAttention
 from torch import nn
 
 from htmnet.core.errors import UserInputError
 from htmnet.perf.benchmark import LEVERS, _prepare, benchmark, benchmark_levers, count_forward_flops, measure
+from htmnet.perf.window_attention import WindowAttentionSDPA
 from htmnet.perf.report import format_bench_report, read_bench_json, write_bench_json
 from htmnet.models import Mamba
 from tests.helpers import REPO_ROOT
@@ -170,8 +172,6 @@ class TinyWindowAttentionNet(nn.Module):
 
     def __init__(self) -> None:
         super().__init__()
-        from timm.models.swin_transformer import WindowAttention
-
         self.lift = nn.Linear(1, 8)
         self.attention = WindowAttention(dim=8, num_heads=2, window_size=4)
 
@@ -189,7 +189,7 @@ def test_fused_attention_switches_timm_window_attention_in_the_copy_only():
     assert record["fused_attention"] is True and net.attention.fused_attn is False  # the copy, not the net
     fused, _ = _prepare(net, torch.device("cpu"), compile=False, channels_last=False, scan_backend="auto",
                         fused_attention=True)
-    assert fused.attention.fused_attn is True
+    assert isinstance(fused.attention, WindowAttentionSDPA) and type(net.attention) is WindowAttention
     depth = torch.rand(2, 1, 8, 12)
     with torch.no_grad():  # the same products: the outputs agree to float rounding
         torch.testing.assert_close(fused(None, depth), net(None, depth), rtol=1e-5, atol=1e-6)

@@ -18,6 +18,7 @@ from mambapy.mamba import MambaBlock, MambaConfig
 
 from htmnet.core.errors import UserInputError
 from htmnet.models import Mamba
+from htmnet.models import mamba as mamba_module
 from htmnet.models.mamba import selective_scan, selective_scan_parallel, selective_scan_reference
 
 SCAN_INPUTS = ("u", "delta", "A", "B", "C", "D", "z", "delta_bias")
@@ -107,6 +108,30 @@ def test_parallel_scan_long_sequence_forward_matches_reference():
         out = selective_scan_parallel(**inputs, delta_softplus=True)
         ref = selective_scan_reference(**inputs, delta_softplus=True)
     assert relative_error(out, ref) < 1e-5
+
+
+@pytest.mark.parametrize("optional", [True, False])
+def test_scan_without_autograd_in_channel_blocks_matches_the_whole_scan(monkeypatch, optional):
+    """Under no_grad the channels go in blocks of SCAN_BLOCK_BYTES of states: 7 channels of
+    (L=20, batch 2, N=4) states are 640 bytes each, so 1500 bytes give blocks of 2, 2, 2, 1."""
+    inputs = scan_inputs(batch=2, channels=7, state=4, length=20, softplus=True)
+    if not optional:
+        inputs = {name: inputs[name] for name in ("u", "delta", "A", "B", "C")}
+    with torch.no_grad():
+        whole = selective_scan_parallel(**inputs, delta_softplus=optional, return_last_state=True)
+        blocks = []
+        real_scan = mamba_module._scan_channels
+        monkeypatch.setattr(mamba_module, "_scan_channels", lambda u, *rest: blocks.append(u.shape[1]) or real_scan(u, *rest))
+        monkeypatch.setattr(mamba_module, "SCAN_BLOCK_BYTES", 1500)
+        blocked = selective_scan_parallel(**inputs, delta_softplus=optional, return_last_state=True)
+        ref = selective_scan_reference(**inputs, delta_softplus=optional, return_last_state=True)
+    assert blocks == [2, 2, 2, 1]
+    torch.testing.assert_close(blocked[0], whole[0], rtol=1e-6, atol=1e-6)  # the contractions batch differently
+    torch.testing.assert_close(blocked[1], whole[1], rtol=1e-6, atol=1e-6)
+    assert relative_error(blocked[0], ref[0]) < 1e-5 and relative_error(blocked[1], ref[1]) < 1e-5
+    blocks.clear()
+    run_scan(selective_scan_parallel, inputs, torch.randn(2, 7, 20), torch.randn(2, 7, 4), delta_softplus=optional)
+    assert blocks == [7]  # with autograd, one scan over all channels (the states are kept for backward)
 
 
 def test_scan_keeps_the_input_dtype():

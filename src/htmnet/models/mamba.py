@@ -36,6 +36,11 @@ from torch.autograd.function import once_differentiable
 from htmnet.core.errors import UserInputError
 
 SCAN_BACKENDS = ("auto", "parallel", "reference", "cuda")
+SCAN_BLOCK_BYTES = 8 * 2**20
+"""Without autograd the parallel scan runs over blocks of channels whose states (L x batch x
+channels x N, fp32) take at most this many bytes. BF-4's bottleneck at 320x240 and batch 8 has
+(300, 8, 384, 16) states, 56 MiB: one scan over them took 135 ms of one CPU thread, over blocks of
+14 MiB or less 70-73 ms (at batch 2, 14 MiB whole: 17.8 ms against 16.6 ms in 7 MiB blocks)."""
 
 
 @functools.cache
@@ -181,9 +186,32 @@ def selective_scan_parallel(
     """Selective scan by a log-depth parallel scan (pure PyTorch, differentiable, any L).
 
     Same arguments and result as :func:`selective_scan`. The states are laid out
-    (L, batch, channels, N), time slowest, so the reduction slices whole blocks.
+    (L, batch, channels, N), time slowest, so the reduction slices whole blocks. When no input
+    needs a gradient, the channels are scanned in blocks of at most :data:`SCAN_BLOCK_BYTES` of
+    states (channels are independent; the result is the same to float rounding).
     """
     _check_scan_inputs(u, delta, A, B, C, D, z, delta_bias)
+    batch, channels, length = u.shape
+    inputs = (u, delta, A, B, C, D, z, delta_bias)
+    block = channels
+    if not (torch.is_grad_enabled() and any(t is not None and t.requires_grad for t in inputs)):
+        block = max(1, SCAN_BLOCK_BYTES // (4 * length * batch * A.shape[1]))
+    if block >= channels:
+        out, last_state = _scan_channels(*inputs, delta_softplus)
+    else:
+        def part(t, first, dim):
+            return None if t is None else t.narrow(dim, first, min(block, channels - first))
+
+        pieces = [_scan_channels(part(u, first, 1), part(delta, first, 1), part(A, first, 0), B, C, part(D, first, 0),
+                                 part(z, first, 1), part(delta_bias, first, 0), delta_softplus)
+                  for first in range(0, channels, block)]
+        out = torch.cat([piece[0] for piece in pieces], dim=1)
+        last_state = torch.cat([piece[1] for piece in pieces], dim=1)
+    return (out, last_state) if return_last_state else out
+
+
+def _scan_channels(u, delta, A, B, C, D, z, delta_bias, delta_softplus):
+    """:func:`selective_scan_parallel` over all the channels it is given: (out, last state)."""
     dtype_in = u.dtype
     u = u.float()
     delta = _discretisation_step(delta, delta_bias, delta_softplus)
@@ -195,8 +223,7 @@ def selective_scan_parallel(
         y, last_state = _SelectiveScan.apply(
             time_first(delta), A.float(), time_first(u), time_first(B), time_first(C)
         )
-    out = _scan_output(y.permute(1, 2, 0), u, D, z, dtype_in)
-    return (out, last_state) if return_last_state else out
+    return _scan_output(y.permute(1, 2, 0), u, D, z, dtype_in), last_state
 
 
 def selective_scan_reference(

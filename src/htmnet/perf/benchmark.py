@@ -40,6 +40,7 @@ from htmnet.core.device import resolve_device
 from htmnet.core.errors import UserInputError
 from htmnet.models.parameters import count_parameters
 from htmnet.perf.fold import fold_batch_norms
+from htmnet.perf.window_attention import use_window_attention_sdpa
 
 PRECISIONS = {"fp32": torch.float32, "bf16": torch.bfloat16}
 SCAN_BACKENDS = ("auto", "parallel", "cuda")
@@ -211,7 +212,10 @@ def _check_settings(image_size: Sequence[int], batch_size: int, warmup: int, rep
 
 
 def use_fused_attention(net: nn.Module) -> None:
-    """Switch on timm's ``fused_attn`` in every attention module of ``net`` that has the flag (in place)."""
+    """Every attention module of ``net`` through the fused kernel (in place): Swin's window
+    attention as :class:`~htmnet.perf.window_attention.WindowAttentionSDPA`, any other module
+    with timm's ``fused_attn`` flag with the flag on."""
+    use_window_attention_sdpa(net)
     for module in net.modules():
         if hasattr(module, "fused_attn"):
             module.fused_attn = True
@@ -226,10 +230,11 @@ def _prepare(net: nn.Module, device: torch.device, compile: bool, channels_last:
     folded (batch norms included) and pre-packed for oneDNN's kernels (inference only).
 
     ``fold_bn`` merges the batch norms into their convolutions (:func:`htmnet.perf.fold.fold_batch_norms`;
-    inference only). ``fused_attention`` switches on timm's ``fused_attn`` in every attention
-    module of the copy that has one: Swin's window attention, which timm leaves on its unfused
-    path (``q @ k^T``, softmax, ``@ v``), then runs ``F.scaled_dot_product_attention`` with the
-    relative-position bias and shift mask as its ``attn_mask`` (the same products).
+    inference only). ``fused_attention`` runs every attention module of the copy through
+    ``F.scaled_dot_product_attention`` (:func:`use_fused_attention`): Swin's window attention,
+    which timm leaves on its unfused path (``q @ k^T``, softmax, ``@ v``), with the
+    relative-position bias and shift mask as its ``attn_mask`` (the same products,
+    :mod:`htmnet.perf.window_attention`).
 
     ``scan_backend`` other than ``auto`` is set on every module of the copy that has a
     ``scan_backend`` (the Mamba mixers): ``parallel`` times the pure-PyTorch scan where
@@ -284,8 +289,8 @@ def benchmark(
         channels_last: network and inputs in channels-last memory format.
         fold_bn: fold the batch norms into their convolutions for the inference timing (the
             training step keeps them: their statistics move there).
-        fused_attention: every attention module with timm's ``fused_attn`` flag (Swin's window
-            attention) runs the fused scaled-dot-product kernel (see :func:`_prepare`).
+        fused_attention: every attention module (Swin's window attention included) runs the
+            fused scaled-dot-product kernel (see :func:`_prepare`).
         freeze: with ``compile``, inductor's freezing for the inference timing (see
             :func:`_prepare`); the training step is compiled without it.
         train_step: also time forward + backward + AdamW step (skipped for a parameter-free net).

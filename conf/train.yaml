@@ -31,6 +31,9 @@ threads: null
 # evaluation: the CPU's and cuDNN's convolutions run faster so (README, Speed levers); false: NCHW.
 # The results per seed stay identical on one machine, not across the two formats
 channels_last: true
+# keep the memory of freed large tensors in the heap for reuse instead of returning it to the system
+# (glibc's malloc settings, htmnet.perf.allocator; process-wide): fresh pages cost a fault each
+reuse_freed_memory: true
 # resume a killed run: ckpt_path=outputs/train/<run>/checkpoints/last.ckpt
 ckpt_path: null
 # evaluate the test split after fitting (best checkpoint by val/rmse) and write metrics.json
@@ -89,7 +92,8 @@ bench:
   # the fastest fp32 settings measured on the CPU (README, Speed levers): channels_last + fold_bn + fused_attention
   channels_last: true
   fold_bn: true       # batch norms folded into their convolutions (inference timing only)
-  fused_attention: true  # Swin's window attention through F.scaled_dot_product_attention (timm's fused_attn)
+  fused_attention: true  # Swin's window attention through F.scaled_dot_product_attention (htmnet.perf.window_attention)
+  reuse_freed_memory: true  # freed large tensors' memory kept in the heap (htmnet.perf.allocator; process-wide)
   train_step: true    # also time one optimisation step
   scan_backend: auto  # auto | parallel | cuda: the Mamba scan (parallel = pure PyTorch even where mamba_ssm imports)
   levers: false       # true: one row per speed lever (channels_last, compile, bf16, ...), bench.json keeps the fastest

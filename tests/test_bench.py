@@ -167,6 +167,23 @@ def test_lever_rows_start_from_eager_fp32_whatever_the_settings():
         ("fp32", False, False), ("fp32", False, True)]
 
 
+def test_lever_rows_that_reuse_freed_memory_run_last_and_keep_their_order(monkeypatch):
+    """The allocator setting cannot be undone in a process: its rows are measured after the others."""
+    calls = []
+
+    def fake_benchmark(net, **settings):
+        calls.append(settings["reuse_freed_memory"])
+        return {"reuse_freed_memory": settings["reuse_freed_memory"], "inference": {"images_per_s": 1.0 + len(calls)},
+                "train_step": None}
+
+    monkeypatch.setattr("htmnet.perf.benchmark.benchmark", fake_benchmark)
+    names = ["fp32 eager", "fp32 channels_last + fold_bn + fused_attention + reuse_freed_memory", "bf16 eager"]
+    rows = benchmark_levers(TinyDepthNet(), levers=names)
+    assert calls == [False, False, True]
+    assert [row["lever"] for row in rows] == names and [row["reuse_freed_memory"] for row in rows] == [False, True, False]
+    assert [row["speedup"]["inference"] for row in rows] == [1.0, 4.0 / 2.0, 3.0 / 2.0]
+
+
 class TinyWindowAttentionNet(nn.Module):
     """The depth pixels of 4x4 windows as tokens through timm's Swin window attention (unfused as built)."""
 

@@ -169,17 +169,19 @@ def test_a_checkpoint_written_before_the_block_factory_loads(tmp_path):
 def test_threads_setting_sets_torchs_threads_and_refuses_nonsense(tmp_path):
     import torch
 
-    from htmnet.app.pipeline import _set_threads
+    from htmnet.app.pipeline import _set_process
     from htmnet.core.errors import UserInputError
     from tests.helpers.pipeline import compose_config
 
     before = torch.get_num_threads()
     try:
-        _set_threads(compose_config("train", ["threads=1"], tmp_path))
+        _set_process(compose_config("train", ["threads=1"], tmp_path))
         assert torch.get_num_threads() == 1
-        _set_threads(compose_config("train", [], tmp_path))  # null: left as it is
+        _set_process(compose_config("train", [], tmp_path))  # null: left as it is
         assert torch.get_num_threads() == 1
         with pytest.raises(UserInputError, match=r"^threads must be a number of CPU threads >= 1"):
-            _set_threads(compose_config("train", ["threads=0"], tmp_path))
+            _set_process(compose_config("train", ["threads=0"], tmp_path))
+        with pytest.raises(UserInputError, match=r"^reuse_freed_memory must be true or false, got 'yes'"):
+            _set_process(compose_config("train", ["reuse_freed_memory='yes'"], tmp_path))
     finally:
         torch.set_num_threads(before)

@@ -32,6 +32,7 @@ CONFIG_VALUE_ERRORS = (ValueError, TypeError, ImportError, MisconfigurationExcep
 from htmnet.models.config_upgrade import upgrade_fusion_config
 from htmnet.models.fusion import FUSIONS_WITH_BLOCKS
 from htmnet.models.parameters import count_parameters
+from htmnet.perf.allocator import reuse_freed_memory
 from htmnet.train.module import METRIC_NAMES, DepthCompletionModule
 from htmnet.core.files import write_new_json
 from htmnet.sweeps.resume import job_resume_point, register_resolver
@@ -161,7 +162,13 @@ def format_table_row(metrics: dict[str, float]) -> str:
     return head + "| " + " | ".join(cells) + " |"
 
 
-def _set_threads(cfg: DictConfig) -> None:
+def _set_process(cfg: DictConfig) -> None:
+    """The process-wide settings of a run: torch's CPU threads and the allocator's reuse of freed memory."""
+    reuse = cfg.get("reuse_freed_memory", False)
+    if not isinstance(reuse, bool):
+        raise UserInputError(f"reuse_freed_memory must be true or false, got {reuse!r}")
+    if reuse:
+        reuse_freed_memory()
     threads = cfg.get("threads")
     if threads is None:
         return
@@ -200,7 +207,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
     if recorded is not None:
         return recorded
     ckpt_path = cfg.ckpt_path if cfg.ckpt_path is not None else resume_from
-    _set_threads(cfg)
+    _set_process(cfg)
     _seed(cfg)
     datamodule = instantiate(cfg.data)
     module = build_module(cfg)
@@ -243,7 +250,7 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
     dataset the checkpoint was trained on; only the network comes from the checkpoint.
     """
     check_bfm_overrides(cfg, _overrides())
-    _set_threads(cfg)
+    _set_process(cfg)
     _seed(cfg)
     datamodule = instantiate(cfg.data)
     trained_on = None

@@ -39,6 +39,7 @@ from torch.utils.flop_counter import FlopCounterMode, flop_registry, register_fl
 from htmnet.core.device import resolve_device
 from htmnet.core.errors import UserInputError
 from htmnet.models.parameters import count_parameters
+from htmnet.perf import allocator
 from htmnet.perf.fold import fold_batch_norms
 from htmnet.perf.window_attention import use_window_attention_sdpa
 
@@ -64,9 +65,13 @@ LEVERS = {
     "bf16 channels_last + fused_attention + frozen compile": {"precision": "bf16", "channels_last": True,
                                                               "fused_attention": True, "compile": True, "freeze": True},
     "bf16 channels_last + compile": {"precision": "bf16", "channels_last": True, "compile": True},
+    "fp32 channels_last + fold_bn + fused_attention + reuse_freed_memory": {
+        "channels_last": True, "fold_bn": True, "fused_attention": True, "reuse_freed_memory": True},
+    "bf16 channels_last + fold_bn + fused_attention + reuse_freed_memory": {
+        "precision": "bf16", "channels_last": True, "fold_bn": True, "fused_attention": True, "reuse_freed_memory": True},
 }
 EAGER_FP32 = {"precision": "fp32", "compile": False, "channels_last": False, "fold_bn": False, "fused_attention": False,
-              "freeze": False}
+              "freeze": False, "reuse_freed_memory": False}
 """The lever keys of the first row, "fp32 eager"; every lever row changes some of them."""
 MATMUL_SIZE = 2048
 MATMUL_REPEATS = 5
@@ -272,6 +277,7 @@ def benchmark(
     fold_bn: bool = False,
     fused_attention: bool = False,
     freeze: bool = False,
+    reuse_freed_memory: bool = False,
     train_step: bool = True,
     scan_backend: str = "auto",
 ) -> dict[str, Any]:
@@ -293,6 +299,10 @@ def benchmark(
             fused scaled-dot-product kernel (see :func:`_prepare`).
         freeze: with ``compile``, inductor's freezing for the inference timing (see
             :func:`_prepare`); the training step is compiled without it.
+        reuse_freed_memory: keep freed large blocks in the heap for reuse
+            (:func:`htmnet.perf.allocator.reuse_freed_memory`): a process-wide setting that stays
+            on for the process's lifetime; the record's ``reuse_freed_memory`` says whether it was
+            in effect (False is only honoured while no earlier call set it).
         train_step: also time forward + backward + AdamW step (skipped for a parameter-free net).
         scan_backend: the Mamba mixers' selective scan, ``auto`` (as built), ``parallel`` or ``cuda``.
 
@@ -300,6 +310,8 @@ def benchmark(
         The record written as ``bench.json`` (see :func:`htmnet.perf.report.write_bench_json`).
     """
     _check_settings(image_size, batch_size, warmup, repeats, precision, compile, scan_backend, freeze)
+    if reuse_freed_memory:
+        allocator.reuse_freed_memory()
     image_size = [int(side) for side in image_size]
     target = resolve_device(device, setting="bench.device")
     dtype = PRECISIONS[precision]
@@ -362,6 +374,7 @@ def benchmark(
         "fold_bn": bool(fold_bn),
         "fused_attention": bool(fused_attention),
         "freeze": bool(freeze),
+        "reuse_freed_memory": allocator.freed_memory_is_reused(),
         "scan_backend": scan_backend,
         "torch_version": torch.__version__,
         "gflops_per_image": gflops_per_image,
@@ -378,19 +391,20 @@ def benchmark_levers(net: nn.Module, levers: Sequence[str] | None = None, **sett
     """:func:`benchmark` once per lever of :data:`LEVERS` (all by default), in one process.
 
     ``settings`` are :func:`benchmark`'s other arguments, shared by every row. The lever keys
-    (precision, compile, channels_last, fold_bn, fused_attention, freeze) start from eager fp32 in every row, whatever
-    ``settings`` say, and each lever sets its own. Each record gets ``lever`` and ``speedup`` (inference and training images/s over
-    the first row's), so the gain of every lever is measured on the same machine in the same run.
+    (precision, compile, channels_last, fold_bn, fused_attention, freeze, reuse_freed_memory) start from eager fp32 in every
+    row, whatever ``settings`` say, and each lever sets its own. Each record gets ``lever`` and ``speedup`` (inference and
+    training images/s over the first row's), so the gain of every lever is measured on the same machine in the same run.
+    ``reuse_freed_memory`` cannot be undone in a process, so the rows with it are measured after all the others (and
+    listed in the order asked for).
     """
     names = list(LEVERS) if levers is None else list(levers)
     unknown = [name for name in names if name not in LEVERS]
     if unknown or not names:
         raise UserInputError(f"levers={names} (bench.levers): choose among {', '.join(repr(n) for n in LEVERS)}")
-    records = []
-    for name in names:
-        record = benchmark(net, **{**settings, **EAGER_FP32, **LEVERS[name]})
-        record["lever"] = name
-        records.append(record)
+    by_name = {}
+    for name in sorted(names, key=lambda name: LEVERS[name].get("reuse_freed_memory", False)):  # stable sort
+        by_name[name] = {**benchmark(net, **{**settings, **EAGER_FP32, **LEVERS[name]}), "lever": name}
+    records = [by_name[name] for name in names]
     base = records[0]
     for record in records:
         record["speedup"] = {

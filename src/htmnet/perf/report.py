@@ -61,7 +61,7 @@ def format_bench_report(record: dict[str, Any]) -> str:
         f"device:      {record['device_name']} [{record['device']}], precision {record['precision']}, "
         f"compile={record['compile']}, channels_last={record['channels_last']}, fold_bn={record.get('fold_bn', False)}, "
         f"fused_attention={record.get('fused_attention', False)}, freeze={record.get('freeze', False)}, "
-        f"torch {record['torch_version']}",
+        f"reuse_freed_memory={record.get('reuse_freed_memory', False)}, torch {record['torch_version']}",
         f"model:       {record['model']}, {record['params_m']:.3f} M parameters ({record['trainable_params']:,} trainable)",
         f"input:       {width}x{height}, batch {record['batch_size']}, median of {record['repeats']} after {record['warmup']} warm-up",
         f"forward:     {record['gflops_per_image']:.2f} GFLOPs/image (FlopCounterMode)"

@@ -199,12 +199,11 @@ def selective_scan_parallel(
     if block >= channels:
         out, last_state = _scan_channels(*inputs, delta_softplus)
     else:
-        def part(t, first, dim):
-            return None if t is None else t.narrow(dim, first, min(block, channels - first))
-
-        pieces = [_scan_channels(part(u, first, 1), part(delta, first, 1), part(A, first, 0), B, C, part(D, first, 0),
-                                 part(z, first, 1), part(delta_bias, first, 0), delta_softplus)
-                  for first in range(0, channels, block)]
+        blocks = -(-channels // block)
+        by_channel = [[None] * blocks if t is None else t.split(block, dim=1 if t.dim() == 3 else 0)
+                      for t in (u, delta, A, D, z, delta_bias)]
+        pieces = [_scan_channels(u_, delta_, A_, B, C, D_, z_, bias_, delta_softplus)
+                  for u_, delta_, A_, D_, z_, bias_ in zip(*by_channel)]
         out = torch.cat([piece[0] for piece in pieces], dim=1)
         last_state = torch.cat([piece[1] for piece in pieces], dim=1)
     return (out, last_state) if return_last_state else out

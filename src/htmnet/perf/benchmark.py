@@ -65,6 +65,7 @@ LEVERS = {
     "bf16 channels_last + fused_attention + frozen compile": {"precision": "bf16", "channels_last": True,
                                                               "fused_attention": True, "compile": True, "freeze": True},
     "bf16 channels_last + compile": {"precision": "bf16", "channels_last": True, "compile": True},
+    "fp32 channels_last + reuse_freed_memory": {"channels_last": True, "reuse_freed_memory": True},
     "fp32 channels_last + fold_bn + fused_attention + reuse_freed_memory": {
         "channels_last": True, "fold_bn": True, "fused_attention": True, "reuse_freed_memory": True},
     "bf16 channels_last + fold_bn + fused_attention + reuse_freed_memory": {

@@ -3,6 +3,7 @@
 - The parallel scan on the GPU against the same scan on the CPU (outputs and gradients).
 - mamba_ssm's kernel against the parallel scan, where mamba_ssm imports.
 - HTMNet's forward on the GPU against the CPU, and a bf16-autocast training step against fp32.
+- The fused window attention (WindowAttentionSDPA) on the GPU against timm's on the CPU.
 """
 from __future__ import annotations
 
@@ -90,3 +91,20 @@ def test_bf16_training_step_on_gpu_is_close_to_fp32():
     assert torch.isfinite(grad_bf16).all()
     assert loss_bf16 == pytest.approx(loss_fp32, rel=2e-2)
     assert torch.nn.functional.cosine_similarity(grad_bf16, grad_fp32, dim=0) > 0.99
+
+
+def test_window_attention_sdpa_on_gpu_matches_timm_on_cpu():
+    """The fused window attention (bench.fused_attention) on the GPU, fp32 and under bf16 autocast."""
+    from htmnet.perf.window_attention import use_window_attention_sdpa
+    from tests.test_window_attention import _shifted_block
+
+    block = _shifted_block(seed=4)
+    tokens = torch.randn(2, 6, 10, 16)
+    with torch.no_grad():
+        expected = block(tokens)
+        use_window_attention_sdpa(block)
+        block.cuda()
+        torch.backends.cuda.matmul.allow_tf32 = False
+        assert relative_error(block(tokens.cuda()).cpu(), expected) < 1e-4
+        with torch.autocast("cuda", dtype=torch.bfloat16):
+            assert relative_error(block(tokens.cuda()).float().cpu(), expected) < 3e-2

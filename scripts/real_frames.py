@@ -5,8 +5,11 @@
 Scores the ClearGrasp real-val D435 frames (through the ClearGrasp loader, as
 ``eval.py data=cleargrasp ... native=true`` does) and the ClearPose L515 frame (read without the
 ``metadata.mat`` the sample lacks) with :mod:`htmnet.app.real_eval`: raw / inpaint / model rows per
-frame and their means. For the camera frames without ground truth it prints how much the
-completion changes the valid readings.
+frame and their means. For a network that blends the reading back by a trust (the default
+``model=sensor_merge``) it prints the mean trust ``t`` at native resolution on each frame's object
+readings that are wrong and right (beyond / within the default ``loss.trust_tolerance`` of the ground truth,
+:func:`htmnet.train.losses.trust_target`) and on its readings off the objects. For the camera
+frames without ground truth it prints how much the completion changes the valid readings.
 """
 from __future__ import annotations
 
@@ -14,14 +17,37 @@ import argparse
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
+import torch
 
 from htmnet.data.cleargrasp import ClearGraspDataset
 from htmnet.data.io import read_depth_png, read_rgb
 from htmnet.infer.completer import DepthCompleter
 from htmnet.app.real_eval import clearpose_folder_frames, dataset_frames, evaluate_frames, format_table
+from htmnet.train.losses import DepthCompletionLoss, trust_target
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def trust_line(completer: DepthCompleter, tolerance: float, name: str, rgb, raw, gt, mask) -> str | None:
+    """The mean trust on the frame's wrong and right object readings and on those off the
+    objects; None for a network without a trust."""
+    split = getattr(completer.net, "completion_and_trust", None)
+    if split is None:
+        return None
+    rgb_c, depth_c, _ = completer.check_frame(rgb, raw)
+    with torch.inference_mode():
+        trust = split(*completer.network_inputs([rgb_c], [depth_c])[:2])[1][0, 0].float().cpu().numpy()
+    trust = cv2.resize(trust, (raw.shape[1], raw.shape[0]), interpolation=cv2.INTER_LINEAR)
+    gt_t = torch.from_numpy(gt)[None, None]
+    target, judged = (m[0, 0].numpy() for m in trust_target(torch.from_numpy(depth_c)[None, None], gt_t,
+                                                             torch.isfinite(gt_t) & (gt_t >= 0.01), tolerance))
+    groups = {"object readings wrong": judged & mask & ~target, "right": judged & mask & target,
+              "off the objects": judged & ~mask}
+    return f"{name}: trust t on the " + ", ".join(
+        f"{label} {trust[pixels].mean():.3f} ({pixels.sum()} px)" if pixels.any() else f"{label} -"
+        for label, pixels in groups.items())
 
 
 def main(argv=None) -> int:
@@ -37,6 +63,11 @@ def main(argv=None) -> int:
     if (args.shared / "clearpose-sample").is_dir():
         frames += [("clearpose/" + frame[0], *frame[1:]) for frame in clearpose_folder_frames(args.shared / "clearpose-sample")]
     print(format_table(evaluate_frames(completer, frames)))
+    tolerance = DepthCompletionLoss().trust_tolerance
+    for name, rgb, raw, gt, mask in frames:
+        line = trust_line(completer, tolerance, name, rgb, raw, gt, mask.astype(bool))
+        if line is not None:
+            print(line)
     camera = args.shared / "camera-frames"
     for folder in sorted(p for p in camera.iterdir() if (p / "raw_depth.png").is_file()) if camera.is_dir() else []:
         raw = read_depth_png(folder / "raw_depth.png", 1000.0)

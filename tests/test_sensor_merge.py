@@ -223,3 +223,24 @@ def test_completer_blends_at_native_resolution():
     assert np.abs(out[read] - depth[read]).max() < 1e-3
     hole = out[30:50, 60:90]
     assert (hole > depth[30:50, 59].min() - 0.05).all() and (hole < depth[30:50, 90].max() + 0.05).all()
+
+
+def test_real_frames_script_reports_the_trust_on_wrong_and_right_object_readings():
+    from scripts.real_frames import trust_line
+
+    net = merge_net(1.0)
+    with torch.no_grad():  # trust sigmoid(2) = 0.881 everywhere
+        net.confidence.weight.zero_()
+        net.confidence.bias.fill_(2.0)
+    completer = DepthCompleter(net, (48, 64), 0.1, 6.0, aspect="keep")
+    gt = np.full((48, 64), 1.0, dtype=np.float32)
+    mask = np.zeros((48, 64), dtype=bool)
+    mask[10:20, 10:30] = True  # 200 object pixels: 150 read 3 cm behind, 50 right, 10 of the rest without a reading
+    raw = gt.copy()
+    raw[10:20, 10:25] += 0.03
+    raw[0, :10] = 0
+    line = trust_line(completer, 0.01, "frame", np.zeros((48, 64, 3), np.uint8), raw, gt, mask)
+    assert line == ("frame: trust t on the object readings wrong 0.881 (150 px), right 0.881 (50 px), "
+                    "off the objects 0.881 (2862 px)")
+    plain = DepthCompleter(Constant(1.0), (48, 64), 0.1, 6.0, aspect="keep")
+    assert trust_line(plain, 0.01, "frame", np.zeros((48, 64, 3), np.uint8), raw, gt, mask) is None

@@ -259,22 +259,3 @@ def test_completion_term_scores_the_completion_where_the_blend_returns_a_reading
         loss(gt, gt, mask, intrinsics(1), **parts, completion=completion[..., :2])
     with pytest.raises(UserInputError, match="loss.completion_weight"):
         DepthCompletionLoss(completion_weight=-1.0)
-
-
-def test_glass_term_is_the_cross_entropy_of_the_glass_logits_against_the_object_mask():
-    gt = torch.ones(1, 1, 1, 4, dtype=torch.float64)
-    mask = torch.tensor([True, True, False, False]).view(1, 1, 1, 4)
-    glass_logit = torch.tensor([3.0, -1.0, 0.0, -2.0], dtype=torch.float64).view(1, 1, 1, 4)
-    loss = DepthCompletionLoss(alpha=0.0, outside_weight=0.0, glass_weight=0.25)
-    parts = dict(trust_logit=torch.zeros_like(gt), reading=gt)
-    base = loss(gt, gt, mask, intrinsics(1), **parts)
-    out = loss(gt, gt, mask, intrinsics(1), **parts, glass_logit=glass_logit, glass_mask=mask)
-    # over all four pixels: log(1 + e^-3), log(1 + e^1) on the object, log 2, log(1 + e^-2) off it
-    expected = (np.log1p(np.exp(-3.0)) + np.log1p(np.exp(1.0)) + np.log(2.0) + np.log1p(np.exp(-2.0))) / 4
-    assert float(out["glass"]) == pytest.approx(expected, rel=1e-9)
-    assert float(out["loss"]) == pytest.approx(float(base["loss"]) + 0.25 * expected, rel=1e-9)
-    assert "glass" not in base
-    with pytest.raises(UserInputError, match="glass_logit .* and glass_mask None must both be given"):
-        loss(gt, gt, mask, intrinsics(1), **parts, glass_logit=glass_logit)
-    with pytest.raises(UserInputError, match="loss.glass_weight"):
-        DepthCompletionLoss(glass_weight=-1.0)

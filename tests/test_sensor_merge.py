@@ -8,8 +8,7 @@ from torch import nn
 
 from htmnet.data.preprocess import working_size
 from htmnet.infer.completer import DepthCompleter
-from htmnet.core.errors import UserInputError
-from htmnet.models.sensor_merge import SensorMergeNet, disagreement, fill_holes, median_valid_depth, mixture_logit
+from htmnet.models.sensor_merge import SensorMergeNet, fill_holes, median_valid_depth
 from htmnet.train.losses import DepthCompletionLoss
 from htmnet.train.module import DepthCompletionModule
 
@@ -35,33 +34,6 @@ class Constant(nn.Module):
 
 def merge_net(value: float = 1.0) -> SensorMergeNet:
     return SensorMergeNet(Constant(value), feature_layer="head", feature_channels=2)
-
-
-class GlassStages(nn.Identity):
-    """The stand-in's multi-scale layer: returns the maps it is given (as HTMNet's fusion does)."""
-
-    def forward(self, maps):
-        return maps
-
-
-class ConstantWithStages(Constant):
-    """:class:`Constant` whose ``stages`` layer returns two maps at half and quarter size, the
-    first a downsampled ``glass`` map the test sets (what the RGB-D encoder would tell)."""
-
-    def __init__(self, value: float = 1.0) -> None:
-        super().__init__(value)
-        self.stages = GlassStages()
-        self.glass = None
-
-    def forward(self, rgb, depth, mask=None):
-        glass = torch.zeros_like(depth) if self.glass is None else self.glass
-        self.stages([torch.nn.functional.avg_pool2d(glass, 2), torch.zeros(depth.shape[0], 3, *(n // 4 for n in depth.shape[-2:]))])
-        return super().forward(rgb, depth, mask)
-
-
-def glass_net(value: float = 1.0, disagreement_input: bool = False) -> SensorMergeNet:
-    return SensorMergeNet(ConstantWithStages(value), feature_layer="head", feature_channels=2, glass_layer="stages",
-                          glass_channels=[1, 3], glass_width=4, disagreement_input=disagreement_input)
 
 
 def test_median_of_the_valid_readings_per_map():
@@ -251,108 +223,6 @@ def test_completer_blends_at_native_resolution():
     assert np.abs(out[read] - depth[read]).max() < 1e-3
     hole = out[30:50, 60:90]
     assert (hole > depth[30:50, 59].min() - 0.05).all() and (hole < depth[30:50, 90].max() + 0.05).all()
-
-
-def test_mixture_logit_is_the_logit_of_the_glass_weighted_trusts():
-    glass = torch.tensor([0.0, 2.0, -3.0, 40.0, -40.0])
-    scene = torch.tensor([1.0, 3.0, 0.5, 30.0, 30.0])
-    on_glass = torch.tensor([-2.0, -1.0, 4.0, -30.0, 30.0])
-    p, expected = torch.sigmoid(glass), (1 - torch.sigmoid(glass)) * torch.sigmoid(scene) + torch.sigmoid(glass) * torch.sigmoid(on_glass)
-    logit = mixture_logit(glass, scene, on_glass)
-    assert torch.allclose(torch.sigmoid(logit), expected, atol=1e-6)
-    # p = 1/2, trusts sigmoid(1) and sigmoid(-2): t = (0.7311 + 0.1192) / 2
-    assert float(torch.sigmoid(logit[0])) == pytest.approx(0.42513, abs=1e-5)
-    # where t rounds to 0 or 1 in float32 the logit stays finite: about -30 and +30
-    assert logit[3:].tolist() == pytest.approx([-30.0, 30.0], abs=1e-3)
-
-
-def test_glass_head_reads_the_glass_layer_and_the_features_and_splits_the_trust_in_two():
-    net = glass_net()
-    assert net.confidence.weight.shape == (2, 2, 3, 3)  # off-glass and on-glass trust
-    assert [tuple(c.weight.shape) for c in net.glass_projections] == [(4, 1, 1, 1), (4, 3, 1, 1)]
-    assert net.glass.weight.shape == (1, 2 + 4, 3, 3)  # the features and the projected maps
-    depth = torch.rand(2, 1, 8, 12) + 0.5
-    out = net(torch.rand(2, 3, 8, 12), depth)
-    logit, glass_logit = net.take_trust_logit(), net.take_glass_logit()
-    assert out.shape == logit.shape == glass_logit.shape == (2, 1, 8, 12)
-    assert net.take_glass_logit() is None  # taken once by the loss
-    # the trust is the mixture of the two trust channels by the glass probability
-    with torch.no_grad():
-        net(torch.rand(2, 3, 8, 12), depth)
-        features = torch.cat([(depth > 0).float(), torch.zeros_like(depth)], dim=1)
-        two = net.confidence(features)
-        assert torch.allclose(net.take_trust_logit(), mixture_logit(net.take_glass_logit(), two[:, :1], two[:, 1:]), atol=1e-6)
-    with pytest.raises(UserInputError, match="model.glass_layer='nope' is not a layer"):
-        SensorMergeNet(ConstantWithStages(), feature_layer="head", feature_channels=2, glass_layer="nope", glass_channels=[1])
-    with pytest.raises(UserInputError, match="needs model.glass_channels"):
-        SensorMergeNet(ConstantWithStages(), feature_layer="head", feature_channels=2, glass_layer="stages")
-    wrong = SensorMergeNet(ConstantWithStages(), feature_layer="head", feature_channels=2, glass_layer="stages", glass_channels=[1])
-    with pytest.raises(UserInputError, match="returns 2 maps, model.glass_channels names 1"):
-        wrong(torch.rand(1, 3, 8, 8), depth[:1, :, :8, :8])
-
-
-def test_a_network_without_a_glass_head_has_the_parameters_of_checkpoints_before_it():
-    # a stored config without the glass keys builds this design, so its state dict loads as it is
-    names = {name: tuple(p.shape) for name, p in merge_net().named_parameters()}
-    assert names == {"confidence.weight": (1, 2, 3, 3), "confidence.bias": (1,)}
-    assert merge_net().take_glass_logit() is None
-
-
-def test_glass_head_teaches_distrust_on_glass_the_features_do_not_show():
-    # the trust head's features show only where a reading exists, the glass layer shows the glass;
-    # the sensor reads the table 20 cm behind it. One trust cannot tell the glass readings from
-    # the others; the glass head, supervised by the object mask, hands them to a trust of their own
-    gt = torch.full((4, 1, 16, 16), 1.0)
-    glass = torch.zeros_like(gt, dtype=torch.bool)
-    glass[..., 6:10, 6:10] = True
-    raw = torch.where(glass, gt + 0.2, gt)
-    loss = DepthCompletionLoss(alpha=0.0, outside_weight=1.0, trust_weight=1.0, glass_weight=1.0)
-    intrinsics = torch.eye(3).expand(4, 3, 3)
-    trusts = {}
-    for name, make in (("one trust", merge_net), ("glass head", glass_net)):
-        torch.manual_seed(1)  # (with seed 0 the four ReLU projections of this tiny head die in training, p stays flat)
-        net = make(1.0)
-        net.net.glass = glass.float()
-        heads = [p for n, p in net.named_parameters() if not n.startswith("net.")]
-        optimiser = torch.optim.Adam(heads, lr=0.1)
-        for _ in range(60):
-            optimiser.zero_grad()
-            pred = net(torch.rand(4, 3, 16, 16), raw)
-            parts = loss(pred, gt, glass, intrinsics, trust_logit=net.take_trust_logit(), reading=raw,
-                         glass_logit=net.take_glass_logit(), glass_mask=glass)
-            parts["loss"].backward()
-            optimiser.step()
-        with torch.no_grad():
-            trusts[name] = net.completion_and_trust(torch.rand(4, 3, 16, 16), raw)[1]
-    inner = torch.zeros_like(glass)
-    inner[..., 7:9, 7:9] = True  # the glass map at half size blurs its border when upsampled
-    far = torch.zeros_like(glass)
-    far[..., 1:15, 1:15] = True  # off the image's border (the convolutions' zero padding shows there)
-    far[..., 3:13, 3:13] = False
-    one, split = trusts["one trust"], trusts["glass head"]
-    # one trust: the same features on and off the glass give the same trust
-    assert torch.allclose(one[inner], one[far].mean().expand(16), atol=1e-6)
-    assert (split[far] > 0.9).all() and (split[inner] < 0.1).all()
-
-
-def test_disagreement_is_the_completions_departure_from_the_reading_in_percent_of_the_median():
-    completion = torch.tensor([0.97, 1.0, 1.5, 0.5, 1.2]).view(1, 1, 1, 5)
-    reading = torch.tensor([1.0, 0.0, 1.0, 1.0, 1.19]).view(1, 1, 1, 5)
-    # units of 1% of the median reading, clipped to +-10; 0 where there is no reading
-    assert disagreement(completion, reading).flatten().tolist() == pytest.approx([-3.0, 0.0, 10.0, -10.0, 1.0], abs=1e-4)
-
-
-def test_disagreement_input_is_one_more_channel_of_both_heads_padded_to_the_features():
-    net = glass_net(0.97, disagreement_input=True)
-    assert net.confidence.weight.shape == (2, 3, 3, 3) and net.glass.weight.shape == (1, 3 + 4, 3, 3)
-    with torch.no_grad():
-        net.confidence.weight.zero_()
-        net.confidence.bias.zero_()
-        net.confidence.weight[:, 2, 1, 1] = 1.0  # each trust logit = the disagreement at its pixel
-    depth = torch.full((1, 1, 8, 12), 2.0)
-    _, trust = net.completion_and_trust(torch.rand(1, 3, 8, 12), depth)
-    # the completion is 3% in front of every reading: logit -3 in both trusts, whatever the glass
-    assert torch.allclose(trust, torch.sigmoid(torch.tensor(-3.0)).expand_as(trust), atol=1e-5)
 
 
 def test_real_frames_script_reports_the_trust_on_wrong_and_right_object_readings():

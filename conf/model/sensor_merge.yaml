@@ -9,10 +9,3 @@ net:
   decoder: ${decoder}
 feature_layer: decoder.head.3             # the trust head reads the input of HTMNet's last convolution
 feature_channels: ${decoder.up_channels.3}
-# ... and, with a glass head on the fusion's multi-scale outputs (the RGB-D encoder's features;
-# loss.glass_weight supervises it with the object mask), one trust for readings off the glass and
-# one for those on it, mixed by the glass probability (the README's "What the default model does")
-glass_layer: fusion
-glass_channels: ${encoder.channels}
-glass_width: 16
-disagreement_input: false

@@ -20,11 +20,7 @@ lies within the sensor's noise of the ground truth, 0 where it is wrong (glass r
 flying pixels). Its completion before the blend adds ``completion_weight`` x its squared error
 over the object pixels that have a reading: there the blend shows the completion only in
 proportion to ``1 - t``, and a completion never taught to correct the glass readings gives the
-trust no reason to leave them. A network with a glass head (a probability per pixel that it
-shows a transparent object) adds ``glass_weight`` x its binary cross-entropy against the
-sample's object mask over all pixels: the objects are a much larger share of the pixels than
-the glass readings are of the trust term's, so the head learns where the glass is within a short
-job, and the trust can hand the glass readings to a trust of their own.
+trust no reason to leave them.
 """
 from __future__ import annotations
 
@@ -89,9 +85,6 @@ class DepthCompletionLoss(nn.Module):
             noisiest D4xx (5 mm at 1 m).
         completion_weight: weight of the completion's own squared error over the object
             pixels with a reading (a network that blends readings back; 0 leaves it out).
-        glass_weight: weight of the glass term (binary cross-entropy of the network's glass
-            logits against the object mask, over all pixels); 0, or a network without a glass
-            head, leaves it out.
 
     Valid ground truth is finite and ``>= 0.01`` m; NaN, Inf and holes are left out of every
     term, and the smoothness terms also leave out the pixels within one pixel of a hole
@@ -108,21 +101,20 @@ class DepthCompletionLoss(nn.Module):
 
     def __init__(
         self, alpha: float = 0.1, outside_weight: float = 0.01, trust_weight: float = 0.0, trust_tolerance: float = 0.01,
-        completion_weight: float = 0.0, glass_weight: float = 0.0,
+        completion_weight: float = 0.0,
     ) -> None:
         super().__init__()
-        if min(alpha, outside_weight, trust_weight, trust_tolerance, completion_weight, glass_weight) < 0:
+        if min(alpha, outside_weight, trust_weight, trust_tolerance, completion_weight) < 0:
             raise UserInputError(
-                f"DepthCompletionLoss: loss.alpha, loss.outside_weight, loss.trust_weight, loss.trust_tolerance, "
-                f"loss.completion_weight and loss.glass_weight must be >= 0, got {alpha}, {outside_weight}, "
-                f"{trust_weight}, {trust_tolerance}, {completion_weight} and {glass_weight}"
+                f"DepthCompletionLoss: loss.alpha, loss.outside_weight, loss.trust_weight, loss.trust_tolerance and "
+                f"loss.completion_weight must be >= 0, got {alpha}, {outside_weight}, {trust_weight}, "
+                f"{trust_tolerance} and {completion_weight}"
             )
         self.alpha = float(alpha)
         self.outside_weight = float(outside_weight)
         self.trust_weight = float(trust_weight)
         self.trust_tolerance = float(trust_tolerance)
         self.completion_weight = float(completion_weight)
-        self.glass_weight = float(glass_weight)
 
     def forward(
         self,
@@ -133,8 +125,6 @@ class DepthCompletionLoss(nn.Module):
         trust_logit: torch.Tensor | None = None,
         reading: torch.Tensor | None = None,
         completion: torch.Tensor | None = None,
-        glass_logit: torch.Tensor | None = None,
-        glass_mask: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
         """Loss of predicted depth ``pred`` against ``gt`` (both ``(B, 1, H, W)``, metres).
 
@@ -147,14 +137,11 @@ class DepthCompletionLoss(nn.Module):
                 the trust term is added.
             completion: the network's completion before the blend ``(B, 1, H, W)``, with
                 ``trust_logit`` and ``reading``; with it the completion term is added.
-            glass_logit, glass_mask: the network's glass logits and the object mask (bool),
-                both ``(B, 1, H, W)``; with them the glass term is added.
 
         Returns:
             ``loss`` (the differentiable total) and the detached parts ``mse``, ``smooth`` (on
             the loss mask) and ``mse_all``, ``smooth_all`` (on all valid pixels), ``trust``
-            when a trust was given, ``completion`` when a completion was and ``glass`` when
-            glass logits were.
+            when a trust was given and ``completion`` when a completion was.
         """
         if pred.ndim != 4 or pred.shape[1] != 1:
             raise UserInputError(
@@ -213,16 +200,6 @@ class DepthCompletionLoss(nn.Module):
                 completion_mse = _masked_mean((completion - gt).square(), hidden)
                 loss = loss + self.completion_weight * completion_mse
                 parts["completion"] = completion_mse.detach()
-        if glass_logit is not None:
-            if glass_mask is None or glass_logit.shape != pred.shape or glass_mask.shape != pred.shape:
-                raise UserInputError(
-                    f"DepthCompletionLoss: glass_logit {tuple(glass_logit.shape)} and glass_mask "
-                    f"{None if glass_mask is None else tuple(glass_mask.shape)} must both be given, of the shape of "
-                    f"pred {tuple(pred.shape)}"
-                )
-            glass = F.binary_cross_entropy_with_logits(glass_logit, glass_mask.to(glass_logit.dtype))
-            loss = loss + self.glass_weight * glass
-            parts["glass"] = glass.detach()
         return {"loss": loss, **parts}
 
 

@@ -107,8 +107,7 @@ class DepthCompletionModule(L.LightningModule):
             raise UserInputError("this model was built without a loss: set `loss=` to train or validate it")
         take_trust_logit = getattr(self.net, "take_trust_logit", None)  # a network that keeps readings by a trust
         trust = {} if take_trust_logit is None else {"trust_logit": take_trust_logit(), "reading": batch["depth"],
-                                                     "completion": self.net.take_completion(),
-                                                     "glass_logit": self.net.take_glass_logit(), "glass_mask": batch["mask"]}
+                                                     "completion": self.net.take_completion()}
         return self.loss_fn(pred, batch["depth_gt"], batch["loss_mask"], batch["intrinsics"], **trust)
 
     def _log_losses(self, stage: str, parts: dict[str, torch.Tensor], batch_size: int) -> None:

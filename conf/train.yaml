@@ -96,7 +96,7 @@ bench:
   reuse_freed_memory: true  # freed large tensors' memory kept in the heap (htmnet.perf.allocator; process-wide)
   train_step: true    # also time one optimisation step
   scan_backend: auto  # auto | parallel | cuda: the Mamba scan (parallel = pure PyTorch even where mamba_ssm imports)
-  levers: false       # true: one row per speed lever (channels_last, compile, bf16, ...), bench.json keeps the fastest
+  levers: false       # true: one row per speed lever (channels_last, compile, bf16, ...), or a list of rows; bench.json keeps the fastest
 
 paths:
   root_dir: ${hydra:runtime.cwd}

@@ -234,6 +234,11 @@ def test_measure_with_levers_keeps_the_fastest_row(monkeypatch):
     assert record["lever"] == fastest["lever"] and record["inference"] == fastest["inference"]
     assert "| bf16 eager |" in format_bench_report(record)
     assert "levers" not in measure(TinyDepthNet(), image_size=(HEIGHT, WIDTH), batch_size=1, repeats=1, device="cpu")
+    chosen = measure(TinyDepthNet(), levers=["bf16 eager"], image_size=(HEIGHT, WIDTH), batch_size=1, repeats=1,
+                     device="cpu", warmup=0)
+    assert [row["lever"] for row in chosen["levers"]] == ["bf16 eager"]
+    with pytest.raises(UserInputError, match="bench.levers"):
+        measure(TinyDepthNet(), levers="fp32 eager", image_size=(HEIGHT, WIDTH), device="cpu")
 
 
 class TinyMambaNet(nn.Module):

@@ -416,15 +416,18 @@ def benchmark_levers(net: nn.Module, levers: Sequence[str] | None = None, **sett
     return records
 
 
-def measure(net: nn.Module, enabled: bool = True, levers: bool = False, **settings: Any) -> dict[str, Any]:
+def measure(net: nn.Module, enabled: bool = True, levers: bool | Sequence[str] = False, **settings: Any) -> dict[str, Any]:
     """What the ``bench`` config node asks for: one :func:`benchmark` record, or with ``levers``
-    the fastest row of :func:`benchmark_levers` with every row under ``"levers"``.
+    (true: every row of :data:`LEVERS`; a list: those rows) the fastest row of
+    :func:`benchmark_levers` with every row under ``"levers"``.
 
     ``enabled`` only says whether a training run benchmarks its network afterwards; it is
     accepted so that the node's keys pass through unchanged.
     """
-    if not levers:
+    if levers is False:
         return benchmark(net, **settings)
-    rows = benchmark_levers(net, **settings)
+    if isinstance(levers, str) or not (levers is True or isinstance(levers, Sequence)):
+        raise UserInputError(f"levers={levers!r} (bench.levers): give true, false or a list of lever rows")
+    rows = benchmark_levers(net, levers=None if levers is True else list(levers), **settings)
     fastest = max(rows, key=lambda row: row["inference"]["images_per_s"])
     return {**fastest, "levers": rows}

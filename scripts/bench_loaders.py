@@ -31,7 +31,7 @@ from tests.helpers.fixtures import write_std, write_transcg
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 TRAINING_CONSUMPTION = {
-    "training step, 2 CPU cores (environment.md)": 0.5,
+    "training step at 240x320, batch 8, 2 CPU cores (python bench.py, README)": 0.97,
     "training step, one GPU (paper's setting)": 300.0,
 }
 

@@ -62,21 +62,25 @@ def test_same_seed_gives_identical_metrics(smoke_run: Path, tmp_path: Path):
     assert {name: results[name] for name in expected} == pytest.approx(expected, rel=1e-6)
 
 
-def test_channels_last_default_keeps_nhwc_weights_and_nchw_gives_close_metrics(smoke_run: Path, tmp_path: Path):
+def test_channels_last_default_keeps_nhwc_weights_and_nchw_gives_close_metrics(tmp_path: Path):
     """channels_last (the default): the module holds NHWC convolution weights; channels_last=false
-    holds NCHW ones, its smoke run's metrics agree with the default run's to float rounding (other
-    kernels), and its checkpoint loads into a default module (a state dict is loaded by value)."""
-    default = build_module(compose_config("train", ["debug=smoke"], tmp_path / "default"))
+    holds NCHW ones, its smoke run's metrics agree with the default format's to float rounding
+    (other kernels; both in fp32, where bf16's rounding would hide the comparison), and its
+    checkpoint loads into a default module (a state dict is loaded by value)."""
+    fp32 = ["debug=smoke", "trainer.precision=32-true"]
+    default_cfg = compose_config("train", fp32, tmp_path / "default")
+    default = build_module(default_cfg)
     convolutions = [m.weight for m in default.net.modules() if isinstance(m, torch.nn.Conv2d)]
     assert convolutions and all(w.is_contiguous(memory_format=torch.channels_last) for w in convolutions)
     assert not all(w.is_contiguous() for w in convolutions)
-    cfg = compose_config("train", ["debug=smoke", "channels_last=false"], tmp_path)
+    train(default_cfg)
+    expected = metrics_of(tmp_path / "default")["metrics"]  # the six metrics (the pooled extras are finer-grained)
+    cfg = compose_config("train", [*fp32, "channels_last=false"], tmp_path / "nchw")
     plain = build_module(cfg)
     assert all(m.weight.is_contiguous() for m in plain.net.modules() if isinstance(m, torch.nn.Conv2d))
     results = train(cfg)
-    expected = metrics_of(smoke_run)["metrics"]
     assert {name: results[name] for name in expected} == pytest.approx(expected, rel=5e-3)
-    state = torch.load(tmp_path / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)["state_dict"]
+    state = torch.load(tmp_path / "nchw" / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)["state_dict"]
     default.load_state_dict(state)
 
 

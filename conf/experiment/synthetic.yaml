@@ -14,5 +14,9 @@ loss:
   outside_weight: 0.2
 trainer:
   max_epochs: 5
+  # bf16 autocast where the machine computes bf16 natively (a CPU with AMX or AVX512-BF16, a GPU
+  # with bf16: 4 min 58 s instead of 7 min 18 s on the 2-core CPU, the same quality; README), fp32
+  # elsewhere, where bf16 would be emulated and slower: htmnet.core.device.fastest_precision
+  precision: ${htmnet.fastest_precision:}
 scheduler:
   milestones: [3, 4]

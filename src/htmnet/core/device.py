@@ -12,6 +12,31 @@ import torch
 from htmnet.core.errors import ArgumentError
 
 DEVICE_CHOICES = "cpu, cuda, cuda:N, mps or auto"
+PRECISION_RESOLVER = "htmnet.fastest_precision"
+
+
+def has_native_bf16() -> bool:
+    """Whether the device ``accelerator=auto`` trains on computes bf16 natively: a CUDA GPU with
+    bf16, or a CPU with AMX or AVX512-BF16 (elsewhere bf16 is emulated and slower than fp32)."""
+    if torch.cuda.is_available():
+        return torch.cuda.is_bf16_supported()
+    if torch.backends.mps.is_available():
+        return False
+    cpu = torch.cpu
+    return any(getattr(cpu, check, lambda: False)() for check in ("_is_amx_tile_supported", "_is_avx512_bf16_supported"))
+
+
+def fastest_precision() -> str:
+    """Lightning's ``precision`` for the main job: ``bf16-mixed`` on native bf16, else ``32-true``."""
+    return "bf16-mixed" if has_native_bf16() else "32-true"
+
+
+def register_precision_resolver() -> None:
+    """``${htmnet.fastest_precision:}`` in a config: :func:`fastest_precision` of this machine."""
+    from omegaconf import OmegaConf
+
+    if not OmegaConf.has_resolver(PRECISION_RESOLVER):
+        OmegaConf.register_new_resolver(PRECISION_RESOLVER, fastest_precision)
 
 
 def resolve_device(device: str | torch.device, setting: str = "device") -> torch.device:

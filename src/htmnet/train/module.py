@@ -160,15 +160,21 @@ class DepthCompletionModule(L.LightningModule):
             "step and the last checkpoint before it is kept: lower optimizer.lr or set trainer.gradient_clip_val"
         )
 
+    def _predict_fp32(self, batch: dict[str, Any]) -> torch.Tensor:
+        """The prediction in fp32 whatever the trainer's precision: bf16 mixed precision speeds the
+        training steps, and every figure (validation, test, eval.py, predict.py) is computed alike."""
+        with torch.autocast(self.device.type, enabled=False):
+            return self._predict(batch)
+
     def validation_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, torch.Tensor]:
-        pred = self._predict(batch)
+        pred = self._predict_fp32(batch)
         if self.loss_fn is not None:
             self._log_losses("val", self._loss(pred, batch), batch["rgb"].shape[0])
         self.val_metrics.update(pred, batch["depth_gt"], batch["mask"])
         return {"pred": pred.detach()}
 
     def test_step(self, batch: dict[str, Any], batch_idx: int) -> None:
-        pred = self._predict(batch)
+        pred = self._predict_fp32(batch)
         self.test_metrics.update(pred, batch["depth_gt"], batch["mask"])
 
     def _log_metrics(self, stage: str, metrics: DepthMetrics) -> dict[str, float]:

@@ -59,7 +59,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--fused-attention", action="store_true",
-                        help="timm's fused_attn on every attention module that has it (bench.fused_attention)")
+                        help="every attention module through the fused kernel, Swin's as WindowAttentionSDPA (bench.fused_attention)")
     args = parser.parse_args()
 
     device = torch.device(args.device)

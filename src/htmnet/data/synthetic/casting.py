@@ -106,8 +106,6 @@ def cast_scene(scene: TabletopScene, rays: np.ndarray):
     return depth, ids, normals, depth_front, ids_front, normals_front, a, b
 
 
-
-
 def cast_back_walls(scene: TabletopScene, rays: np.ndarray, depth_front: np.ndarray, ids_front: np.ndarray,
                     depth_opaque: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Where each pixel's ray leaves the transparent / specular object it meets first.

@@ -22,7 +22,7 @@ def render_sample(scene: TabletopScene, rng: np.random.Generator, depth_min: flo
     rays = camera_rays(scene.intrinsics, height, width)
     geometry = cast_scene(scene, rays)
     rgb = shade(scene, rays, geometry, rng)
-    gt, raw, mask = sensor_depth(scene, geometry, depth_min, depth_max, rng)
+    gt, raw, mask = sensor_depth(scene, rays, geometry, depth_min, depth_max, rng)
     return rgb, gt, raw, mask
 
 

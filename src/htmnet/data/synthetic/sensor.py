@@ -17,7 +17,7 @@ import math
 import cv2
 import numpy as np
 
-from htmnet.data.synthetic.casting import camera_rays, cast_back_walls
+from htmnet.data.synthetic.casting import cast_back_walls
 from htmnet.data.synthetic.geometry import F32
 from htmnet.data.synthetic.multipath import lidar_glass_depth
 from htmnet.data.synthetic.scene import FIRST_OBJECT_ID, MATERIALS, TabletopScene, object_table
@@ -25,7 +25,7 @@ from htmnet.data.synthetic.scene import FIRST_OBJECT_ID, MATERIALS, TabletopScen
 _DEPTH_QUANTUM_M = 1e-3
 
 
-def sensor_depth(scene: TabletopScene, geometry, depth_min: float, depth_max: float,
+def sensor_depth(scene: TabletopScene, rays: np.ndarray, geometry, depth_min: float, depth_max: float,
                  rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Ground truth, raw reading and object mask, each (H, W)."""
     height, width = scene.image_size
@@ -48,7 +48,8 @@ def sensor_depth(scene: TabletopScene, geometry, depth_min: float, depth_max: fl
     sensed = np.where(mask, depth_front + fraction * (behind - depth_front), depth_front)
     if scene.sensor == "lidar":
         glass = mask & (material_of[ids_front] == MATERIALS.index("transparent"))
-        sensed[glass] = _lidar_glass(scene, glass, depth_opaque, normals_opaque, depth_front, ids_front, normals_front)
+        sensed[glass] = _lidar_glass(scene, rays, glass, depth_opaque, normals_opaque, depth_front, ids_front,
+                                     normals_front)
     sensed = np.where(np.isfinite(sensed), sensed, 0).astype(F32)
     noisy = sensed + scene.depth_noise_m * sensed ** 2 * rng.standard_normal(sensed.shape, F32)
     raw = np.round(noisy / _DEPTH_QUANTUM_M) * _DEPTH_QUANTUM_M
@@ -95,12 +96,9 @@ def sensor_depth(scene: TabletopScene, geometry, depth_min: float, depth_max: fl
     return gt, raw, mask
 
 
-
-
-def _lidar_glass(scene: TabletopScene, glass, depth_opaque, normals_opaque, depth_front, ids_front, normals_front):
+def _lidar_glass(scene: TabletopScene, rays, glass, depth_opaque, normals_opaque, depth_front, ids_front,
+                 normals_front):
     """The lidar's reading on the ``glass`` pixels (N,): its multipath mix along each ray."""
-    height, width = scene.image_size
-    rays = camera_rays(scene.intrinsics, height, width)
     depth_back, normals_back = cast_back_walls(scene, rays, depth_front, ids_front, depth_opaque)
     view = rays[:, glass] / np.linalg.norm(rays[:, glass], axis=0)
 

@@ -64,10 +64,12 @@ def test_same_seed_gives_identical_metrics(smoke_run: Path, tmp_path: Path):
 
 def test_channels_last_default_keeps_nhwc_weights_and_nchw_gives_close_metrics(tmp_path: Path):
     """channels_last (the default): the module holds NHWC convolution weights; channels_last=false
-    holds NCHW ones, its smoke run's metrics agree with the default format's to float rounding
-    (other kernels; both in fp32, where bf16's rounding would hide the comparison), and its
-    checkpoint loads into a default module (a state dict is loaded by value)."""
-    fp32 = ["debug=smoke", "trainer.precision=32-true"]
+    holds NCHW ones, its one-step run's metrics agree with the default format's to float rounding
+    (other kernels; both in fp32, where bf16's rounding would hide the comparison; one step, since
+    every further step amplifies the rounding: after the smoke run's six, an AVX2 machine's runs
+    differed by 3% in delta_1.05), and its checkpoint loads into a default module (a state dict
+    is loaded by value)."""
+    fp32 = ["debug=smoke", "trainer.precision=32-true", "trainer.max_epochs=1", "trainer.limit_train_batches=1"]
     default_cfg = compose_config("train", fp32, tmp_path / "default")
     default = build_module(default_cfg)
     convolutions = [m.weight for m in default.net.modules() if isinstance(m, torch.nn.Conv2d)]

@@ -1,4 +1,5 @@
-"""The main job's trainer precision: bf16 autocast where the machine computes bf16 natively."""
+"""The main job's settings that follow the machine: bf16 autocast where it computes bf16 natively,
+loader workers for the generated scenes beside a GPU only."""
 from __future__ import annotations
 
 import torch
@@ -28,6 +29,18 @@ def test_main_job_resolves_it_and_an_override_wins(tmp_path, monkeypatch):
     assert compose_config("train", [], tmp_path).trainer.precision == "32-true"
     assert compose_config("train", ["trainer.precision=32-true"], tmp_path).trainer.precision == "32-true"
     assert compose_config("train", ["experiment=transcg"], tmp_path).trainer.precision == "32-true"  # paper presets: fp32
+
+
+def test_generator_workers_beside_a_gpu_only(tmp_path, monkeypatch):
+    import htmnet.app.pipeline  # noqa: F401  registers the resolver, as the entry points do
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert device.generator_workers() == 0
+    assert compose_config("train", [], tmp_path).data.num_workers == 0
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    assert compose_config("train", [], tmp_path).data.num_workers == 2
+    assert compose_config("train", ["data.num_workers=1"], tmp_path).data.num_workers == 1
+    assert compose_config("train", ["data=transcg", "data.root=x"], tmp_path).data.num_workers == 4  # file datasets: their own
 
 
 def test_validation_and_test_predict_in_fp32_under_bf16_autocast(tmp_path):

@@ -24,7 +24,7 @@ from lightning.pytorch.callbacks import LearningRateMonitor
 from omegaconf import DictConfig, OmegaConf
 
 from htmnet.core.checkpoint import read_checkpoint
-from htmnet.core.device import register_precision_resolver
+from htmnet.core.device import register_resolvers
 from htmnet.train.checkpointing import AtomicCheckpointIO
 from htmnet.core.errors import USER_ERRORS, UserInputError
 
@@ -40,7 +40,7 @@ from htmnet.sweeps.resume import job_resume_point, register_resolver
 
 log = logging.getLogger("htmnet")
 register_resolver()  # conf/hydra/default.yaml's sweep folder, before the entry points compose their config
-register_precision_resolver()  # the main job's trainer.precision (conf/experiment/synthetic.yaml)
+register_resolvers()  # the main job's trainer.precision and the generator's loader workers (conf/)
 
 
 def print_config_tree(cfg: DictConfig) -> None:

@@ -17,7 +17,10 @@ the pixels off it:
 * ``ring miss`` / ``ring fly``: in a band of width 1.5% of the image width around M, the share
   with no reading and the share of readings more than 5 cm off the ground truth;
 * ``depth``: median ground truth on M (real frames without ground truth: median reading), m;
-* ``rgb``: mean and standard deviation of the grey level (0-255) and mean HSV saturation.
+* ``rgb``: mean and standard deviation of the grey level (0-255) and mean HSV saturation;
+  ``obj-ring grey`` / ``obj-ring sat``: how much lighter and more saturated M is than the ring
+  around it (the mean grey level and saturation on M minus those on the ring): how glass looks
+  against what stands behind and around it.
 """
 from __future__ import annotations
 
@@ -94,6 +97,8 @@ def frame_statistics(rgb, raw, gt, mask) -> dict[str, float] | None:
         ring_miss=1 - ring_read.sum() / max(ring.sum(), 1),
         ring_fly=float((np.abs(raw[ring_read] - gt[ring_read]) > 0.05).mean()) if ring_read.any() else np.nan,
         depth=float(np.median(gt[obj])),
+        obj_grey=grey[obj].mean() - grey[ring].mean() if ring.any() else np.nan,
+        obj_sat=saturation[obj].mean() - saturation[ring].mean() if ring.any() else np.nan,
     )
     return stats
 
@@ -103,7 +108,7 @@ COLUMNS = [("obj_miss", "obj miss", "{:.2f}"), ("obj_diff_mm", "obj raw-gt mm", 
            ("off_miss", "off miss", "{:.3f}"), ("noise_mm", "noise@1m mm", "{:.1f}"),
            ("ring_miss", "ring miss", "{:.2f}"), ("ring_fly", "ring fly", "{:.3f}"),
            ("depth", "depth m", "{:.2f}"), ("grey", "grey", "{:.0f}"), ("grey_std", "grey std", "{:.0f}"),
-           ("sat", "sat", "{:.0f}")]
+           ("sat", "sat", "{:.0f}"), ("obj_grey", "obj-ring grey", "{:+.0f}"), ("obj_sat", "obj-ring sat", "{:+.0f}")]
 
 
 def table(rows: list[tuple[str, dict]]) -> str:

@@ -1,13 +1,17 @@
 """The built-in synthetic tabletop dataset: determinism, sample contract, sensor model, geometry."""
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import numpy as np
 import pytest
 import torch
 
 from htmnet.data.sample import SAMPLE_KEYS
-from htmnet.data.synthetic import SHAPES, LatheProfile, SyntheticDataModule, SyntheticTabletopDataset, TabletopObject
+from htmnet.data.synthetic import (
+    SHAPES, LatheProfile, SyntheticDataModule, SyntheticTabletopDataset, TabletopObject, render_sample,
+)
 from htmnet.data.synthetic.casting import camera_rays, cast_back_walls, cast_scene
 from htmnet.data.synthetic.geometry import lathe_profile
 from htmnet.data.synthetic.multipath import fresnel_reflectance, lidar_glass_depth
@@ -216,6 +220,47 @@ def test_lidar_reads_glass_as_the_mix_of_its_returns():
     # the more the glass scatters back, the nearer its surface the reading
     assert len(scatter) > 20
     assert np.corrcoef(np.log(scatter), fractions)[0, 1] < -0.5
+
+
+def _glass_and_ring_colour(rgb: np.ndarray, mask: np.ndarray):
+    """Mean (grey, saturation) on ``mask`` and on a 2-pixel ring around it, 0-255."""
+    image = (np.clip(rgb.transpose(1, 2, 0), 0, 1) * 255).astype(np.uint8)
+    grey = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY).astype(float)
+    saturation = cv2.cvtColor(image, cv2.COLOR_RGB2HSV)[..., 1].astype(float)
+    ring = cv2.dilate(mask.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool) & ~mask
+    return (grey[mask].mean(), saturation[mask].mean()), (grey[ring].mean(), saturation[ring].mean())
+
+
+def test_glass_reads_lighter_and_greyer_than_its_surroundings():
+    # every shared real frame: grey +13 to +59, saturation -32 to -107 (scripts/sensor_statistics.py)
+    dataset = SyntheticTabletopDataset(24, SIZE, split="val", transparent_prob=1.0, specular_prob=0.0)
+    lighter, greyer = [], []
+    for index in range(len(dataset)):
+        sample = dataset[index]
+        mask = sample["mask"][0].numpy()
+        if mask.sum() < 20:
+            continue
+        (grey, saturation), (ring_grey, ring_saturation) = _glass_and_ring_colour(sample["rgb"].numpy(), mask)
+        lighter.append(grey - ring_grey)
+        greyer.append(ring_saturation - saturation)
+    # (the generator before the glass appearance: -23 and -2, no scene's glass lighter than its ring)
+    assert len(lighter) > 15
+    assert np.mean(lighter) > 0 and np.mean(np.array(lighter) > 0) > 0.5 and np.mean(greyer) > 5
+
+
+def test_haze_and_lamps_lighten_the_glass():
+    dataset = SyntheticTabletopDataset(8, SIZE, split="val", transparent_prob=1.0, specular_prob=0.0)
+    scene = next(scene for scene in map(dataset.scene, range(8)) if len(scene.objects) >= 2)
+
+    def glass_grey(**changes) -> float:
+        objects = tuple(dataclasses.replace(obj, haze=changes.get("haze", obj.haze)) for obj in scene.objects)
+        changed = dataclasses.replace(scene, objects=objects, lamp_radiance=changes.get("lamps", scene.lamp_radiance))
+        rgb, _, _, mask = render_sample(changed, np.random.default_rng(0), 0.1, 6.0)
+        return _glass_and_ring_colour(rgb, mask)[0][0]
+
+    clear, hazy = glass_grey(haze=0.0), glass_grey(haze=0.5)
+    assert hazy > clear + 5
+    assert glass_grey(haze=0.0, lamps=10.0) > glass_grey(haze=0.0, lamps=1.0) + 2
 
 
 def test_ground_truth_from_readings_renders_only_the_glass_over_the_reading():

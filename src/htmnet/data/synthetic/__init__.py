@@ -28,8 +28,11 @@ cannot be downloaded. Every sample is generated on the fly, deterministically fr
   reading wherever there is one off the transparent / specular objects.
 * **Colour.** Lambert + ambient shading with a random directional light and cast shadows on
   procedural textures (wood, checker, noise, solid). Transparent objects show the scene behind
-  them refracted (a normal-dependent displacement), tinted, with Fresnel rims and specular
-  highlights; specular objects mirror their surroundings and a room with light panels. A camera
+  them refracted (a normal-dependent displacement), tinted and veiled by a per-object haze,
+  and mirror a room whose lamps and windows are brighter than the surfaces they light (Fresnel
+  reflectance of three glass faces, highest at the rims), with specular highlights: as on real
+  frames, glass reads lighter and greyer than what surrounds it. Specular objects mirror the
+  same room. A camera
   response follows (lens blur, exposure, white balance, noise, gamma, JPEG for half of the
   frames). The colour image therefore carries a real cue of where the objects are and of their
   shape.

@@ -56,6 +56,9 @@ class TabletopObject:
             the surface's diffuse back-scatter at the lidar's wavelength (clean glass: well
             under 1%; plastic, dust, frosting: a few to tens of percent) and the material's
             absorption coefficient (1/m).
+        haze: share of the light crossing a transparent object that its walls scatter diffusely
+            in the visible (clear glass ~0, frosted glass and translucent plastic up to 0.5): it
+            lightens and greys the object in the colour image (:mod:`~htmnet.data.synthetic.shading`).
     """
 
     shape: str
@@ -72,6 +75,7 @@ class TabletopObject:
     refractive_index: float = 1.5
     backscatter: float = 0.0
     absorption: float = 0.0
+    haze: float = 0.0
 
     @property
     def footprint_radius(self) -> float:
@@ -187,6 +191,9 @@ class TabletopScene:
     image_noise: float
     infrared_albedo: float = 0.5
     """Diffuse reflectance of the opaque surfaces at the lidar's wavelength (its multipath returns)."""
+    lamp_radiance: float = 1.0
+    """Radiance of the room's lamps and windows in the environment that glass and metal mirror,
+    relative to a white surface under the scene's light (:mod:`~htmnet.data.synthetic.shading`)."""
 
     @property
     def camera_height(self) -> float:
@@ -220,6 +227,7 @@ def _sample_object(rng, options: SceneOptions, origin, axes, material: str, sens
     lidar = sensor == "lidar"
     read_through = rng.uniform(0.1, 0.9)
     optics = (1.5, 0.0, 0.0)  # refractive index, back-scatter, absorption: transparent objects only
+    haze = 0.0
     if material == "diffuse":
         colour = _random_colour(rng, (0.3, 0.9), (0.3, 0.95))
         shininess, distortion, missing = rng.uniform(5, 40), 0.0, 0.0
@@ -230,6 +238,7 @@ def _sample_object(rng, options: SceneOptions, origin, axes, material: str, sens
         if lidar:  # glass 1.45-1.55, acrylic 1.49, PET / polycarbonate 1.57-1.59; back-scatter
             # log-uniform from polished glass to frosted or dusty plastic; clear to tinted glass
             optics = (rng.uniform(1.45, 1.6), np.exp(rng.uniform(np.log(0.003), np.log(0.3))), rng.uniform(0.5, 20))
+        haze = rng.uniform(0.0, 0.6) * rng.uniform()  # mostly clear; frosted and plastic in the tail
     else:
         metals = np.array([[0.92, 0.92, 0.95], [1.0, 0.8, 0.45], [0.95, 0.62, 0.48]], F32)
         colour = metals[rng.integers(3)] * rng.uniform(0.75, 1.0)
@@ -237,7 +246,7 @@ def _sample_object(rng, options: SceneOptions, origin, axes, material: str, sens
         missing = rng.uniform(0.1, 0.6) if lidar else rng.uniform(0.4, 1.0)
     return TabletopObject(shape, tuple(float(s) for s in size), origin.astype(F32), axes.astype(F32),
                           material, colour.astype(F32), float(shininess), float(distortion), float(missing),
-                          float(read_through), profile, *(float(value) for value in optics))
+                          float(read_through), profile, *(float(value) for value in optics), float(haze))
 
 
 def _place_objects(rng, options: SceneOptions, image_size, intrinsics, origin, up, forward, right, extent, sensor):
@@ -339,6 +348,8 @@ def sample_scene(rng: np.random.Generator, image_size: tuple[int, int], options:
         image_noise=float(rng.uniform(0.004, 0.02)),
         # paper, wood, cloth and paint at ~860 nm: from dark cloth to white paint
         infrared_albedo=float(rng.uniform(0.15, 0.9)) if sensor == "lidar" else 0.5,
+        # lamps and windows are brighter than anything they light: 4% of them off glass shows
+        lamp_radiance=float(np.exp(rng.uniform(np.log(2.0), np.log(12.0)))),
     )
 
 
@@ -351,6 +362,7 @@ def object_table(objects: Sequence[TabletopObject]):
     missing = np.zeros(pad + len(objects), F32)
     read_through = np.ones(pad + len(objects), F32)
     material = np.zeros(pad + len(objects), np.int32)
+    haze = np.zeros(pad + len(objects), F32)
     for k, obj in enumerate(objects):
         colour[:, pad + k] = obj.colour
         shininess[pad + k] = obj.shininess
@@ -358,6 +370,7 @@ def object_table(objects: Sequence[TabletopObject]):
         missing[pad + k] = obj.missing_fraction
         read_through[pad + k] = obj.read_through
         material[pad + k] = MATERIALS.index(obj.material)
-    return colour, shininess, distortion, missing, material, read_through
+        haze[pad + k] = obj.haze
+    return colour, shininess, distortion, missing, material, read_through, haze
 
 

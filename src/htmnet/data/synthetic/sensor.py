@@ -30,7 +30,7 @@ def sensor_depth(scene: TabletopScene, rays: np.ndarray, geometry, depth_min: fl
     """Ground truth, raw reading and object mask, each (H, W)."""
     height, width = scene.image_size
     depth_opaque, _, normals_opaque, depth_front, ids_front, normals_front, _, _ = geometry
-    _, _, _, missing_of, material_of, read_through_of = object_table(scene.objects)
+    _, _, _, missing_of, material_of, read_through_of, _ = object_table(scene.objects)
 
     def in_range(d):
         return np.where(np.isfinite(d) & (d >= depth_min) & (d <= depth_max), d, 0).astype(F32)

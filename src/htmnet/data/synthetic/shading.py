@@ -2,8 +2,9 @@
 
 Lambert + ambient shading with a Blinn-Phong highlight, a directional light and cast shadows,
 on procedural table textures (wood, checker, noise, solid). Transparent objects show the scene
-behind them refracted (a normal-dependent displacement), tinted, with Fresnel rims and
-specular highlights; specular objects mirror their surroundings and a room with light panels.
+behind them refracted (a normal-dependent displacement), tinted and veiled by their haze, and
+mirror the room with its lamps and windows (Fresnel, brighter at grazing rims) with specular
+highlights; specular objects mirror the same room.
 A camera response (lens blur, exposure, white balance, noise, gamma, JPEG) ends the image.
 """
 from __future__ import annotations
@@ -89,18 +90,20 @@ def _shadow_factor(scene: TabletopScene, rays: np.ndarray, depth: np.ndarray, va
 def _environment(scene: TabletopScene, reflected: np.ndarray) -> np.ndarray:
     """(3, M) radiance of the room seen along reflected directions (3, M).
 
-    A ceiling with bright light panels above, dim walls around the horizon, the table below:
-    the bands and panels that make curved mirrors and glass rims look like what they are.
+    A ceiling with bands of lamps and windows above (``scene.lamp_radiance``, brighter than any
+    surface they light), lit walls around the horizon, the table below: the bands and panels
+    that make curved mirrors and glass rims look like what they are, and glass lighter than
+    the table it stands on.
     """
     elevation = scene.table_up @ reflected
     azimuth = np.arctan2(scene.table_forward @ reflected, scene.table_right @ reflected)
-    panels = 0.55 + 0.45 * (np.sin(2 * azimuth + scene.room_phase) > 0.2)
+    lamps = np.where(np.sin(2 * azimuth + scene.room_phase) > 0.2, F32(scene.lamp_radiance), F32(0.6))
     ceiling = np.clip((elevation - 0.15) / 0.25, 0, 1)
     below = np.clip(-elevation / 0.25, 0, 1)
     walls = 1 - ceiling - below
     sky = np.array([0.97, 0.97, 1.0], F32)[:, None]
     table_mean = scene.table_colours.mean(axis=0)[:, None]
-    return sky * (ceiling * panels) + 0.35 * scene.wall_colour[:, None] * walls + 0.8 * table_mean * below
+    return sky * (ceiling * lamps) + 0.6 * scene.wall_colour[:, None] * walls + 0.8 * table_mean * below
 
 
 def _highlight(scene: TabletopScene, reflected: np.ndarray, shininess: np.ndarray) -> np.ndarray:
@@ -177,9 +180,10 @@ def _camera_response(image: np.ndarray, image_noise: float, rng: np.random.Gener
 
 
 def _shade_see_through(scene: TabletopScene, image, front, ids_front, normals_front, view) -> None:
-    """Transparent pixels refract and tint the scene behind them, with Fresnel rims and
-    highlights; specular pixels mirror their surroundings. Writes into ``image`` (3, H, W)."""
-    colour_of, shininess_of, distortion_of, _, material_of, _ = object_table(scene.objects)
+    """Transparent pixels refract and tint the scene behind them, mirror the room off their
+    faces (Fresnel) and scatter the light by their haze; specular pixels mirror their
+    surroundings. Writes into ``image`` (3, H, W)."""
+    colour_of, shininess_of, distortion_of, _, material_of, _, haze_of = object_table(scene.objects)
     rows, cols = np.flatnonzero(front.any(axis=1)), np.flatnonzero(front.any(axis=0))
     box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
     inside = front[box]
@@ -202,10 +206,15 @@ def _shade_see_through(scene: TabletopScene, image, front, ids_front, normals_fr
     highlight = _highlight(scene, reflected, shininess_of[ids])
     tint = colour_of[:, ids]
     grazing = 1 - cos_view
-    fresnel = 0.05 + 0.95 * grazing ** 5
+    # Schlick's reflectance of one glass face (4% head-on), over the three faces a ray crosses
+    # on its way through a thin wall and back out of the far one: ~11% of the room head-on.
+    reflectance = 1 - (1 - (0.04 + 0.96 * grazing ** 5)) ** 3
     rim_dark = 1 - 0.6 * np.clip(grazing / 0.7, 0, 1) ** 3
     crease = _creases(ids_front[box], normals_front[(slice(None), *box)])[inside]
-    glass = ((1 - fresnel) * tint * behind * rim_dark + fresnel * environment) * (1 - 0.4 * crease) + 1.2 * highlight
+    haze = haze_of[ids]
+    lit = (scene.ambient + (1 - scene.ambient) * np.clip(scene.light_direction @ normal, 0, 1)) * scene.light_colour[:, None]
+    seen_through = (1 - reflectance) * (1 - haze) * tint * behind * rim_dark
+    glass = (seen_through + haze * lit + reflectance * environment) * (1 - 0.4 * crease) + 1.2 * highlight
     metal = tint * (0.35 * behind + 0.65 * environment) + 1.5 * highlight
     image[(slice(None), *box)][:, inside] = np.where(transparent[None], glass, metal)
 

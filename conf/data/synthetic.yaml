@@ -7,7 +7,7 @@ image_size: [96, 128]     # (H, W) the scenes are ray-cast at
 # how predict.py / eval.py native=true bring a camera frame of another aspect to image_size:
 # keep = resize by the short side, no stretching (the scenes are rendered unstretched); stretch
 aspect: keep
-num_train: 400            # samples per split
+num_train: 320            # samples per split
 num_val: 64
 num_test: 128
 seed: 0

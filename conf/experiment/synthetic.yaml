@@ -1,9 +1,10 @@
 # @package _global_
-# The default job: on the built-in synthetic scenes (data=synthetic: 400 training scenes at
+# The default job: on the built-in synthetic scenes (data=synthetic: 320 training scenes at
 # 96x128), HTMNet inside the sensor-merge output design (model=sensor_merge: scale-free residual
 # completion that keeps the trustworthy readings; model=htmnet is the paper's network alone),
-# 5 epochs, the lr decayed x0.1 after epochs 3 and 4; sized to finish within 15 minutes on a
-# 2-core CPU (the README gives the measured time and figures). The paper presets are
+# 4 epochs, the lr decayed x0.1 after epochs 2 and 3; sized to finish within 15 minutes on a
+# 2-core CPU without native bf16 (fp32: 9 min on an AVX2 EPYC; the README gives the measured
+# times and figures). The paper presets are
 # experiment=transcg | cleargrasp | std.
 defaults:
   - override /model: sensor_merge
@@ -13,10 +14,10 @@ task_name: train
 loss:
   outside_weight: 0.2
 trainer:
-  max_epochs: 5
+  max_epochs: 4
   # bf16 autocast where the machine computes bf16 natively (a CPU with AMX or AVX512-BF16, a GPU
-  # with bf16: 4 min 58 s instead of 7 min 18 s on the 2-core CPU, the same quality; README), fp32
+  # with bf16: 1.46x faster than fp32 on a 2-core AMX CPU, the same quality; README), fp32
   # elsewhere, where bf16 would be emulated and slower: htmnet.core.device.fastest_precision
   precision: ${htmnet.fastest_precision:}
 scheduler:
-  milestones: [3, 4]
+  milestones: [2, 3]

@@ -14,6 +14,7 @@ from timm.models.swin_transformer import WindowAttention
 from torch import nn
 
 from htmnet.core.errors import UserInputError
+from htmnet.perf import benchmark as benchmark_module
 from htmnet.perf.benchmark import LEVERS, _prepare, benchmark, benchmark_levers, count_forward_flops, measure
 from htmnet.perf.window_attention import WindowAttentionSDPA
 from htmnet.perf.report import format_bench_report, read_bench_json, write_bench_json
@@ -122,7 +123,27 @@ def test_bf16_channels_last():
     record = _run(TinyDepthNet(), precision="bf16", channels_last=True, repeats=1)
     assert record["precision"] == "bf16" and record["channels_last"] is True
     assert record["matmul"]["dtype"] == "bfloat16"
+    assert record["matmul"]["size"] in (256, 512, 1024, 2048)
     assert record["gflops_per_image"] == pytest.approx((HAND_CONV_FLOPS + HAND_LINEAR_FLOPS) / 1e9)
+
+
+def test_matmul_bound_stops_growing_where_a_product_gets_slow(monkeypatch):
+    seconds = {256: 0.001, 512: 0.01, 1024: 0.2, 2048: 1.6}  # an emulated dtype: 8x per doubling
+    calls = []
+
+    def fake_time_calls(fn, warmup, repeats, device):
+        side = fn().shape[0]
+        calls.append((side, repeats))
+        return [seconds[side]] * repeats
+
+    monkeypatch.setattr(benchmark_module, "time_calls", fake_time_calls)
+    benchmark_module.matmul_gflops_per_s.cache_clear()
+    try:
+        gflops, size = benchmark_module.matmul_gflops_per_s(torch.device("cpu"), torch.float32)
+    finally:
+        benchmark_module.matmul_gflops_per_s.cache_clear()
+    assert size == 1024 and gflops == pytest.approx(2 * 1024**3 / 0.2 / 1e9)
+    assert calls == [(256, 1), (512, 1), (1024, 1), (1024, benchmark_module.MATMUL_REPEATS)]
 
 
 @pytest.mark.parametrize(

@@ -140,17 +140,32 @@ def time_calls(fn: Callable[[], Any], warmup: int, repeats: int, device: torch.d
     return times
 
 
-@functools.lru_cache(maxsize=None)
-def matmul_gflops_per_s(device: torch.device, dtype: torch.dtype, size: int = MATMUL_SIZE) -> float:
-    """Dense ``size`` x ``size`` matrix-multiply GFLOP/s of ``device`` in ``dtype`` (median of 5).
+MATMUL_START_SIZE = 256
+MATMUL_CALL_SECONDS = 0.05
 
+
+@functools.lru_cache(maxsize=None)
+def matmul_gflops_per_s(device: torch.device, dtype: torch.dtype, size: int = MATMUL_SIZE) -> tuple[float, int]:
+    """Dense square matrix-multiply GFLOP/s of ``device`` in ``dtype`` (median of 5) and the size
+    it was measured at.
+
+    The size doubles from ``MATMUL_START_SIZE`` up to ``size`` while one product takes under
+    ``MATMUL_CALL_SECONDS``: hardware that computes ``dtype`` natively is measured at ``size``,
+    one that emulates it (bf16 on a CPU without AVX512-BF16 or AMX: about 1 GFLOP/s, a 2048
+    product 17 s) at the size where a product takes that long, in seconds instead of minutes.
     Measured once per process for each device and dtype (a sweep's jobs share the figure).
     """
     generator = torch.Generator().manual_seed(0)
-    a = torch.rand(size, size, generator=generator).to(device=device, dtype=dtype)
-    b = torch.rand(size, size, generator=generator).to(device=device, dtype=dtype)
-    times = time_calls(lambda: torch.mm(a, b), warmup=2, repeats=MATMUL_REPEATS, device=device)
-    return 2 * size**3 / statistics.median(times) / 1e9
+    side = min(MATMUL_START_SIZE, size)
+    while True:
+        a = torch.rand(side, side, generator=generator).to(device=device, dtype=dtype)
+        b = torch.rand(side, side, generator=generator).to(device=device, dtype=dtype)
+        probe = time_calls(lambda: torch.mm(a, b), warmup=1, repeats=1, device=device)[0]
+        if side >= size or probe >= MATMUL_CALL_SECONDS:
+            break
+        side *= 2
+    times = time_calls(lambda: torch.mm(a, b), warmup=1, repeats=MATMUL_REPEATS, device=device)
+    return 2 * side**3 / statistics.median(times) / 1e9, side
 
 
 def _rss_bytes(field: str) -> int | None:
@@ -356,7 +371,7 @@ def benchmark(
 
     gflops_per_image = flops / 1e9
     achieved = gflops_per_image * inference["images_per_s"]
-    matmul = matmul_gflops_per_s(target, dtype)
+    matmul, matmul_size = matmul_gflops_per_s(target, dtype)
     params = count_parameters(net)
     return {
         "model": type(net).__name__,
@@ -382,7 +397,7 @@ def benchmark(
         "gflops_by_module": {name: value / 1e9 for name, value in flops_by_module.items()},
         "inference": inference,
         "achieved_gflops_per_s": achieved,
-        "matmul": {"size": MATMUL_SIZE, "dtype": str(dtype).removeprefix("torch."), "gflops_per_s": matmul},
+        "matmul": {"size": matmul_size, "dtype": str(dtype).removeprefix("torch."), "gflops_per_s": matmul},
         "fraction_of_matmul": achieved / matmul,
         "train_step": training,
     }

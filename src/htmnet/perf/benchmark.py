@@ -164,7 +164,7 @@ def matmul_gflops_per_s(device: torch.device, dtype: torch.dtype, size: int = MA
         if side >= size or probe >= MATMUL_CALL_SECONDS:
             break
         side *= 2
-    times = time_calls(lambda: torch.mm(a, b), warmup=1, repeats=MATMUL_REPEATS, device=device)
+    times = time_calls(lambda: torch.mm(a, b), warmup=0, repeats=MATMUL_REPEATS, device=device)  # warmed by the probe
     return 2 * side**3 / statistics.median(times) / 1e9, side
 
 

@@ -13,6 +13,7 @@ import colorsys
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -353,24 +354,39 @@ def sample_scene(rng: np.random.Generator, image_size: tuple[int, int], options:
     )
 
 
-def object_table(objects: Sequence[TabletopObject]):
-    """Per-id lookup arrays (background ids first) of material parameters."""
+class ObjectTable(NamedTuple):
+    """Per-id lookup arrays of the objects' parameters, indexed by the id maps of
+    :mod:`~htmnet.data.synthetic.casting` (background ids first, with neutral values)."""
+
+    colour: np.ndarray
+    shininess: np.ndarray
+    distortion: np.ndarray
+    missing: np.ndarray
+    material: np.ndarray
+    read_through: np.ndarray
+    haze: np.ndarray
+
+
+def object_table(objects: Sequence[TabletopObject]) -> ObjectTable:
+    """The :class:`ObjectTable` of ``objects``."""
     pad = FIRST_OBJECT_ID
-    colour = np.ones((3, pad + len(objects)), F32)
-    shininess = np.ones(pad + len(objects), F32)
-    distortion = np.zeros(pad + len(objects), F32)
-    missing = np.zeros(pad + len(objects), F32)
-    read_through = np.ones(pad + len(objects), F32)
-    material = np.zeros(pad + len(objects), np.int32)
-    haze = np.zeros(pad + len(objects), F32)
+    table = ObjectTable(
+        colour=np.ones((3, pad + len(objects)), F32),
+        shininess=np.ones(pad + len(objects), F32),
+        distortion=np.zeros(pad + len(objects), F32),
+        missing=np.zeros(pad + len(objects), F32),
+        material=np.zeros(pad + len(objects), np.int32),
+        read_through=np.ones(pad + len(objects), F32),
+        haze=np.zeros(pad + len(objects), F32),
+    )
     for k, obj in enumerate(objects):
-        colour[:, pad + k] = obj.colour
-        shininess[pad + k] = obj.shininess
-        distortion[pad + k] = obj.distortion
-        missing[pad + k] = obj.missing_fraction
-        read_through[pad + k] = obj.read_through
-        material[pad + k] = MATERIALS.index(obj.material)
-        haze[pad + k] = obj.haze
-    return colour, shininess, distortion, missing, material, read_through, haze
+        table.colour[:, pad + k] = obj.colour
+        table.shininess[pad + k] = obj.shininess
+        table.distortion[pad + k] = obj.distortion
+        table.missing[pad + k] = obj.missing_fraction
+        table.material[pad + k] = MATERIALS.index(obj.material)
+        table.read_through[pad + k] = obj.read_through
+        table.haze[pad + k] = obj.haze
+    return table
 
 

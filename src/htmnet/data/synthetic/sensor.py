@@ -30,7 +30,7 @@ def sensor_depth(scene: TabletopScene, rays: np.ndarray, geometry, depth_min: fl
     """Ground truth, raw reading and object mask, each (H, W)."""
     height, width = scene.image_size
     depth_opaque, _, normals_opaque, depth_front, ids_front, normals_front, _, _ = geometry
-    _, _, _, missing_of, material_of, read_through_of, _ = object_table(scene.objects)
+    table = object_table(scene.objects)
 
     def in_range(d):
         return np.where(np.isfinite(d) & (d >= depth_min) & (d <= depth_max), d, 0).astype(F32)
@@ -43,11 +43,11 @@ def sensor_depth(scene: TabletopScene, rays: np.ndarray, geometry, depth_min: fl
     # (nothing where nothing lies behind).
     through = cv2.resize(rng.random((max(2, height // 16), max(2, width // 16)), dtype=F32),
                          (width, height), interpolation=cv2.INTER_CUBIC)
-    fraction = np.clip(read_through_of[ids_front] * (0.6 + 0.8 * through), 0, 1)
+    fraction = np.clip(table.read_through[ids_front] * (0.6 + 0.8 * through), 0, 1)
     behind = np.where(np.isfinite(depth_opaque), depth_opaque, np.inf)
     sensed = np.where(mask, depth_front + fraction * (behind - depth_front), depth_front)
     if scene.sensor == "lidar":
-        glass = mask & (material_of[ids_front] == MATERIALS.index("transparent"))
+        glass = mask & (table.material[ids_front] == MATERIALS.index("transparent"))
         sensed[glass] = _lidar_glass(scene, rays, glass, depth_opaque, normals_opaque, depth_front, ids_front,
                                      normals_front)
     sensed = np.where(np.isfinite(sensed), sensed, 0).astype(F32)
@@ -58,7 +58,7 @@ def sensor_depth(scene: TabletopScene, rays: np.ndarray, geometry, depth_min: fl
     # Missing patches on transparent / specular objects (smooth field against the object's share).
     patch_field = cv2.resize(rng.random((max(2, height // 12), max(2, width // 12)), dtype=F32),
                              (width, height), interpolation=cv2.INTER_CUBIC)
-    holes |= mask & (patch_field < missing_of[ids_front])
+    holes |= mask & (patch_field < table.missing[ids_front])
 
     # Stereo occlusion (stereo sensors only): pixel x is hidden from the second view when a
     # pixel x + k to its right has a disparity larger by >= k. Step edges do that, so the

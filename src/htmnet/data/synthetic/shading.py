@@ -183,7 +183,7 @@ def _shade_see_through(scene: TabletopScene, image, front, ids_front, normals_fr
     """Transparent pixels refract and tint the scene behind them, mirror the room off their
     faces (Fresnel) and scatter the light by their haze; specular pixels mirror their
     surroundings. Writes into ``image`` (3, H, W)."""
-    colour_of, shininess_of, distortion_of, _, material_of, _, haze_of = object_table(scene.objects)
+    table = object_table(scene.objects)
     rows, cols = np.flatnonzero(front.any(axis=1)), np.flatnonzero(front.any(axis=0))
     box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
     inside = front[box]
@@ -192,10 +192,10 @@ def _shade_see_through(scene: TabletopScene, image, front, ids_front, normals_fr
     to_camera = view[(slice(None), *box)][:, inside]
     cos_view = np.clip((normal * to_camera).sum(axis=0), 0, 1)
     reflected = 2 * cos_view * normal - to_camera
-    transparent = material_of[ids] == MATERIALS.index("transparent")
+    transparent = table.material[ids] == MATERIALS.index("transparent")
 
     # Glass bends the view towards the centre (a thick lens); a mirror shows what lies outside.
-    shift = distortion_of[ids] * F32(scene.image_size[1]) * np.where(transparent, F32(-1), F32(1))
+    shift = table.distortion[ids] * F32(scene.image_size[1]) * np.where(transparent, F32(-1), F32(1))
     u, v = pixel_grid(*scene.image_size)
     map_u, map_v = u[box].copy(), v[box].copy()
     map_u[inside] += shift * normal[0]
@@ -203,15 +203,15 @@ def _shade_see_through(scene: TabletopScene, image, front, ids_front, normals_fr
     behind = np.stack([_remap(channel, map_u, map_v)[inside] for channel in image])
 
     environment = _environment(scene, reflected)
-    highlight = _highlight(scene, reflected, shininess_of[ids])
-    tint = colour_of[:, ids]
+    highlight = _highlight(scene, reflected, table.shininess[ids])
+    tint = table.colour[:, ids]
     grazing = 1 - cos_view
     # Schlick's reflectance of one glass face (4% head-on), over the three faces a ray crosses
     # on its way through a thin wall and back out of the far one: ~11% of the room head-on.
     reflectance = 1 - (1 - (0.04 + 0.96 * grazing ** 5)) ** 3
     rim_dark = 1 - 0.6 * np.clip(grazing / 0.7, 0, 1) ** 3
     crease = _creases(ids_front[box], normals_front[(slice(None), *box)])[inside]
-    haze = haze_of[ids]
+    haze = table.haze[ids]
     lit = (scene.ambient + (1 - scene.ambient) * np.clip(scene.light_direction @ normal, 0, 1)) * scene.light_colour[:, None]
     seen_through = (1 - reflectance) * (1 - haze) * tint * behind * rim_dark
     glass = (seen_through + haze * lit + reflectance * environment) * (1 - 0.4 * crease) + 1.2 * highlight

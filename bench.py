@@ -8,10 +8,10 @@ import hydra
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from htmnet.app.cli import run_cli, run_entry_point
+from htmnet.models.checkpoint import load_network
 from htmnet.perf.benchmark import measure as measure_network
 from htmnet.perf.report import format_bench_report, write_bench_json
-from htmnet.app.pipeline import run_cli, run_entry_point
-from htmnet.core.checkpoint import load_network
 
 
 def measure(cfg: DictConfig) -> dict[str, float]:

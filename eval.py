@@ -11,7 +11,8 @@ ckpt_path=CKPT native=true``; it writes real_frames.json.
 import hydra
 from omegaconf import DictConfig
 
-from htmnet.app.pipeline import evaluate, run_cli, run_entry_point
+from htmnet.app.cli import run_cli, run_entry_point
+from htmnet.app.pipeline import evaluate
 from htmnet.app.real_eval import evaluate_native
 
 

@@ -6,7 +6,7 @@ prints the largest difference in metres; see conf/export.yaml and the README ("U
 import hydra
 from omegaconf import DictConfig
 
-from htmnet.app.pipeline import run_cli, run_entry_point
+from htmnet.app.cli import run_cli, run_entry_point
 from htmnet.core.errors import named_by_config
 from htmnet.infer.onnx_export import export_checkpoint
 

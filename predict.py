@@ -8,7 +8,7 @@ stream. See conf/predict.yaml and the README ("Using a trained model").
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from htmnet.app.pipeline import run_cli, run_entry_point
+from htmnet.app.cli import run_cli, run_entry_point
 from htmnet.core.errors import UserInputError, named_by_config
 from htmnet.infer.frame_files import predict_files
 

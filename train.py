@@ -5,7 +5,8 @@ Defaults train HTMNet on the built-in synthetic data; see conf/train.yaml and th
 import hydra
 from omegaconf import DictConfig
 
-from htmnet.app.pipeline import run_cli, run_entry_point, train
+from htmnet.app.cli import run_cli, run_entry_point
+from htmnet.app.pipeline import train
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")

@@ -15,9 +15,11 @@ from pathlib import Path
 import pytest
 import torch
 
+from htmnet.app.resolvers import register_resolvers
 from tests.helpers import REPO_ROOT, TORCH_THREADS, subprocess_env
 
 torch.set_num_threads(TORCH_THREADS)
+register_resolvers()  # conf/'s ${htmnet.*}, for the tests that compose a config in-process (as htmnet.app.cli does)
 
 
 @pytest.fixture(autouse=True)

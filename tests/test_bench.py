@@ -422,7 +422,7 @@ def test_folded_batch_norms_give_the_same_depth_and_leave_the_network_alone():
 
 def test_bench_py_measures_a_checkpoints_network(smoke_checkpoint, tmp_path):
     """``ckpt_path=`` measures the trained network, loaded without the LightningModule."""
-    from htmnet.core.checkpoint import load_network
+    from htmnet.models.checkpoint import load_network
 
     spec = importlib.util.spec_from_file_location("bench_cli", REPO_ROOT / "bench.py")
     bench_cli = importlib.util.module_from_spec(spec)

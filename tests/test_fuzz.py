@@ -31,7 +31,7 @@ from tests.helpers import REPO_ROOT, subprocess_env
 from htmnet.data.io import write_exr_depth
 import htmnet.infer.completer
 import htmnet.train.module
-from htmnet.core.checkpoint import load_network
+from htmnet.models.checkpoint import load_network
 
 HW = (48, 64)
 

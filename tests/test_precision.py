@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from htmnet.core import device
+from htmnet.core import device, precision, workers
 from tests.helpers.pipeline import compose_config
 
 
@@ -14,15 +14,13 @@ def test_fastest_precision_follows_native_bf16(monkeypatch):
     for amx, avx512_bf16, expected in [(True, False, "bf16-mixed"), (False, True, "bf16-mixed"), (False, False, "32-true")]:
         monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda amx=amx: amx, raising=False)
         monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda v=avx512_bf16: v, raising=False)
-        assert device.fastest_precision() == expected
+        assert precision.fastest_precision() == expected
     monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
     monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda: False)
-    assert device.fastest_precision() == "32-true"  # a GPU without bf16 (the CPU's AMX does not count)
+    assert precision.fastest_precision() == "32-true"  # a GPU without bf16 (the CPU's AMX does not count)
 
 
 def test_main_job_resolves_it_and_an_override_wins(tmp_path, monkeypatch):
-    import htmnet.app.pipeline  # noqa: F401  registers the resolver, as the entry points do
-
     monkeypatch.setattr(device, "has_native_bf16", lambda: True)
     assert compose_config("train", [], tmp_path).trainer.precision == "bf16-mixed"
     monkeypatch.setattr(device, "has_native_bf16", lambda: False)
@@ -32,10 +30,8 @@ def test_main_job_resolves_it_and_an_override_wins(tmp_path, monkeypatch):
 
 
 def test_generator_workers_beside_a_gpu_only(tmp_path, monkeypatch):
-    import htmnet.app.pipeline  # noqa: F401  registers the resolver, as the entry points do
-
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
-    assert device.generator_workers() == 0
+    assert workers.generator_workers() == 0
     assert compose_config("train", [], tmp_path).data.num_workers == 0
     monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
     assert compose_config("train", [], tmp_path).data.num_workers == 2

@@ -23,7 +23,7 @@ from omegaconf import OmegaConf
 
 from tests.helpers import REPO_ROOT, subprocess_env
 from htmnet.core.files import PendingFile, atomic_open, atomic_path, atomic_write_text, temporary_path
-from htmnet.core.checkpoint import load_network, read_checkpoint
+from htmnet.models.checkpoint import load_network, read_checkpoint
 from htmnet.data.resumable import EpochShuffleSampler, ResumableDataLoader
 from htmnet.core.errors import UserInputError
 from htmnet.sweeps.callback import SweepTables

@@ -14,7 +14,7 @@ seed: 0
 depth_min: 0.1            # metres; depth outside the range becomes 0 (invalid)
 depth_max: 6.0
 batch_size: 8
-num_workers: ${htmnet.generator_workers:}  # 2 with a CUDA GPU, 0 on a CPU (htmnet.core.device.generator_workers)
+num_workers: ${htmnet.generator_workers:}  # 2 with a CUDA GPU, 0 on a CPU (htmnet.core.workers.generator_workers)
 pin_memory: false
 # Scene options (htmnet.data.synthetic.SceneOptions)
 min_objects: 1            # objects resting on the table per scene

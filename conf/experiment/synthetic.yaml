@@ -17,7 +17,7 @@ trainer:
   max_epochs: 4
   # bf16 autocast where the machine computes bf16 natively (a CPU with AMX or AVX512-BF16, a GPU
   # with bf16: 1.46x faster than fp32 on a 2-core AMX CPU, the same quality; README), fp32
-  # elsewhere, where bf16 would be emulated and slower: htmnet.core.device.fastest_precision
+  # elsewhere, where bf16 would be emulated and slower: htmnet.core.precision.fastest_precision
   precision: ${htmnet.fastest_precision:}
 scheduler:
   milestones: [2, 3]

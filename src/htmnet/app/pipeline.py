@@ -7,40 +7,29 @@ the six metrics, the parameter count, the command-line overrides and the checkpo
 from __future__ import annotations
 
 import logging
-import os
-import sys
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import lightning as L
 import torch
 from hydra.core.hydra_config import HydraConfig
-from hydra.errors import InstantiationException
-from hydra.types import RunMode
 from hydra.utils import instantiate
-from lightning.fabric.utilities.exceptions import MisconfigurationException
 from lightning.pytorch.callbacks import LearningRateMonitor
 from omegaconf import DictConfig, OmegaConf
 
-from htmnet.core.checkpoint import read_checkpoint
-from htmnet.core.device import register_resolvers
-from htmnet.train.checkpointing import AtomicCheckpointIO
-from htmnet.core.errors import USER_ERRORS, UserInputError
-
-# what a component's constructor raises for wrong values in its config node
-CONFIG_VALUE_ERRORS = (ValueError, TypeError, ImportError, MisconfigurationException)
+from htmnet.app.cli import config_settings, in_multirun, one_line
+from htmnet.core.errors import UserInputError
+from htmnet.core.files import write_new_json
+from htmnet.models.checkpoint import read_checkpoint
 from htmnet.models.config_upgrade import upgrade_fusion_config
 from htmnet.models.fusion import FUSIONS_WITH_BLOCKS
 from htmnet.models.parameters import count_parameters
 from htmnet.perf.allocator import reuse_freed_memory
+from htmnet.sweeps.resume import job_resume_point
+from htmnet.train.checkpointing import AtomicCheckpointIO
 from htmnet.train.module import METRIC_NAMES, DepthCompletionModule
-from htmnet.core.files import write_new_json
-from htmnet.sweeps.resume import job_resume_point, register_resolver
 
 log = logging.getLogger("htmnet")
-register_resolver()  # conf/hydra/default.yaml's sweep folder, before the entry points compose their config
-register_resolvers()  # the main job's trainer.precision and the generator's loader workers (conf/)
 
 
 def print_config_tree(cfg: DictConfig) -> None:
@@ -54,10 +43,6 @@ def print_config_tree(cfg: DictConfig) -> None:
         text = OmegaConf.to_yaml(value, resolve=True) if isinstance(value, DictConfig) else str(value)
         tree.add(str(key)).add(Syntax(text, "yaml", theme="ansi_dark", word_wrap=True))
     rich_print(tree)
-
-
-def _in_multirun() -> bool:
-    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
 
 
 def _overrides() -> list[str]:
@@ -120,7 +105,7 @@ def build_module(cfg: DictConfig) -> DepthCompletionModule:
                                      depth_max=cfg.metrics.depth_max, config=OmegaConf.to_container(cfg, resolve=True),
                                      channels_last=bool(cfg.get("channels_last", False)))
     except (TypeError, ValueError) as error:  # the metrics refuse their settings
-        raise UserInputError(f"metrics: {one_line(error)}; {_settings(cfg, 'metrics')}") from error
+        raise UserInputError(f"metrics: {one_line(error)}; {config_settings(cfg, 'metrics')}") from error
 
 
 def _data_name(data: Any) -> str:
@@ -205,7 +190,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
     check_bfm_overrides(cfg, _overrides())
     if not isinstance(cfg.get("test_after_fit", True), bool):
         raise UserInputError(f"test_after_fit must be true or false, got {cfg.test_after_fit!r}")
-    recorded, resume_from = job_resume_point(cfg, _output_dir(cfg)) if _in_multirun() else (None, None)
+    recorded, resume_from = job_resume_point(cfg, _output_dir(cfg)) if in_multirun() else (None, None)
     if recorded is not None:
         return recorded
     ckpt_path = cfg.ckpt_path if cfg.ckpt_path is not None else resume_from
@@ -288,80 +273,3 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
     print(format_table_row(module.test_results))
     log.info("metrics written to %s", path)
     return module.test_results
-
-
-def run_cli(task: Callable[[DictConfig], dict[str, float]], cfg: DictConfig) -> float | None:
-    """Run ``task``; a user error becomes one line on stderr and exit status 2, not a traceback.
-
-    In a multirun the error is raised instead, so that Hydra records the job as failed (the
-    sweep's table marks it) and goes on with the other jobs. Returns the test RMSE (what a
-    Hydra sweeper optimises), or None when there is none.
-    """
-    torch.set_float32_matmul_precision("high")
-    in_multirun = _in_multirun()
-    try:
-        if cfg.get("sweep") and cfg.sweep.get("resume") and not in_multirun:
-            raise UserInputError(f"sweep.resume={cfg.sweep.resume} resumes a --multirun sweep; a single run "
-                                 "resumes with ckpt_path=<its checkpoints/last.ckpt>")
-        results = task(cfg)
-    except InstantiationException as error:
-        cause = error.__cause__
-        if in_multirun or cause is None:
-            raise
-        if isinstance(cause, USER_ERRORS):
-            _exit_user_error(cause)
-        if isinstance(cause, CONFIG_VALUE_ERRORS):  # a constructor refused the values of a config node
-            key = next((line.split(":", 1)[1].strip() for line in str(error).splitlines() if line.startswith("full_key:")),
-                       "")
-            _exit_user_error(UserInputError(f"{key or 'config'}: {one_line(cause)}; {_settings(cfg, key)}"))
-        raise
-    except USER_ERRORS as error:
-        if in_multirun:
-            raise
-        _exit_user_error(error)
-    return results.get("rmse") if results else None
-
-
-def _settings(cfg: DictConfig, key: str) -> str:
-    """``check KEY.a=1, KEY.b=2, ...``: the values of a config node, to say which were refused."""
-    node = OmegaConf.select(cfg, key) if key else None
-    if not isinstance(node, DictConfig):
-        return "check the command-line overrides"
-    values = ", ".join(f"{key}.{name}={OmegaConf.to_container(node, resolve=False).get(name)!r}"
-                       for name in node)
-    return f"check {values}"[:400]
-
-
-def one_line(error: BaseException) -> str:
-    """An error's message on one line: its non-empty lines joined by '; ' (Hydra lists options one per line)."""
-    text = str(error).split("Config search path")[0]  # Hydra's search path: noise to the user
-    lines = [line.strip() for line in text.splitlines() if line.strip()]
-    return "; ".join(lines).replace(":; ", ": ") if lines else type(error).__name__
-
-
-def _exit_user_error(error: BaseException) -> None:
-    message = error.args[0] if isinstance(error, UserInputError) and error.args else str(error)
-    print(f"error: {' '.join(str(message).split())}", file=sys.stderr)
-    sys.exit(2)
-
-
-def run_entry_point(main: Callable[[], Any]) -> None:
-    """Run a script's ``@hydra.main`` function; a config that does not compose (an unknown option of
-    a group, an unknown key, a malformed override) is one line on stderr and exit status 2.
-
-    Hydra itself prints such errors on several lines and exits with 1; here it raises them
-    (``HYDRA_FULL_ERROR=1``) and they are reported like every other user error. Errors of the
-    task itself are unchanged: user errors are handled by :func:`run_cli`, anything else is a
-    bug and keeps its traceback.
-    """
-    from hydra.errors import HydraException
-    from omegaconf.errors import OmegaConfBaseException
-
-    os.environ["HYDRA_FULL_ERROR"] = "1"
-    try:
-        main()
-    except InstantiationException:
-        raise
-    except (HydraException, OmegaConfBaseException) as error:
-        override = getattr(error, "override", None)  # a malformed override: name it
-        _exit_user_error(UserInputError((f"override {override!r}: " if override else "") + one_line(error)))

@@ -12,8 +12,6 @@ import torch
 from htmnet.core.errors import ArgumentError
 
 DEVICE_CHOICES = "cpu, cuda, cuda:N, mps or auto"
-PRECISION_RESOLVER = "htmnet.fastest_precision"
-WORKERS_RESOLVER = "htmnet.generator_workers"
 
 
 def has_native_bf16() -> bool:
@@ -25,30 +23,6 @@ def has_native_bf16() -> bool:
         return False
     cpu = torch.cpu
     return any(getattr(cpu, check, lambda: False)() for check in ("_is_amx_tile_supported", "_is_avx512_bf16_supported"))
-
-
-def fastest_precision() -> str:
-    """Lightning's ``precision`` for the main job: ``bf16-mixed`` on native bf16, else ``32-true``."""
-    return "bf16-mixed" if has_native_bf16() else "32-true"
-
-
-def generator_workers() -> int:
-    """DataLoader workers for scenes generated on the fly (``data=synthetic``): 2 where a CUDA GPU
-    trains, so that the generator keeps up with it; 0 on a CPU, whose training step already keeps
-    every core busy: there worker processes only take cores from the step's threads (on a 2-core
-    AVX2 machine, epochs of 50 fp32 steps took 2:54-3:05 min with the scenes generated in the
-    main process, 3:02-3:13 with 2 workers)."""
-    return 2 if torch.cuda.is_available() else 0
-
-
-def register_resolvers() -> None:
-    """``${htmnet.fastest_precision:}`` (:func:`fastest_precision`) and
-    ``${htmnet.generator_workers:}`` (:func:`generator_workers`) in a config, for this machine."""
-    from omegaconf import OmegaConf
-
-    for name, resolver in ((PRECISION_RESOLVER, fastest_precision), (WORKERS_RESOLVER, generator_workers)):
-        if not OmegaConf.has_resolver(name):
-            OmegaConf.register_new_resolver(name, resolver)
 
 
 def resolve_device(device: str | torch.device, setting: str = "device") -> torch.device:

@@ -9,7 +9,7 @@
 * ``predict.py`` on files is :mod:`htmnet.infer.frame_files`; ``export.py`` is
   :mod:`htmnet.infer.onnx_export`.
 
-The network is the checkpoint's own (:func:`htmnet.core.checkpoint.load_network`, no
+The network is the checkpoint's own (:func:`htmnet.models.checkpoint.load_network`, no
 LightningModule). It runs at the checkpoint's working size ``data.image_size`` (overridable) and
 sees its input prepared as in training (:func:`htmnet.data.preprocess.prepare_frame`): RGB resized
 bilinearly, depth and mask by nearest neighbour, and depth that is NaN, Inf, <= 0 or outside the
@@ -44,7 +44,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from htmnet.core.checkpoint import load_network
+from htmnet.models.checkpoint import load_network
 from htmnet.core.device import resolve_device
 from htmnet.core.errors import UserInputError
 from htmnet.data.preprocess import ASPECTS, network_batch, prepare_frame, valid_depth
@@ -93,7 +93,7 @@ class DepthCompleter:
     def from_checkpoint(
         cls, ckpt_path: str | Path, device: str | torch.device = "cpu", image_size: Sequence[int] | None = None
     ) -> "DepthCompleter":
-        """The network of a ``train.py`` checkpoint (:func:`htmnet.core.checkpoint.load_network`);
+        """The network of a ``train.py`` checkpoint (:func:`htmnet.models.checkpoint.load_network`);
         working size, depth range and aspect rule from its stored data settings.
 
         Args:

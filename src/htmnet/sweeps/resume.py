@@ -34,15 +34,11 @@ log = logging.getLogger("htmnet")
 ATTEMPT_FILES = ("status.json", "checkpoints", "metrics*.json", "bench*.json")
 
 
-def _sweep_dir(default: str, *, _root_: DictConfig) -> str:
+def sweep_dir(default: str, *, _root_: DictConfig) -> str:
+    """``${htmnet.sweep_dir:DEFAULT}`` (:mod:`htmnet.app.resolvers`): the ``sweep.resume`` folder when one
+    is given, else DEFAULT."""
     resume = OmegaConf.select(_root_, RESUME_KEY, default=None)
     return str(resume) if resume else default
-
-
-def register_resolver() -> None:
-    """``${htmnet.sweep_dir:DEFAULT}``: the ``sweep.resume`` folder when one is given, else DEFAULT."""
-    if not OmegaConf.has_resolver("htmnet.sweep_dir"):
-        OmegaConf.register_new_resolver("htmnet.sweep_dir", _sweep_dir)
 
 
 def resume_folder(config: DictConfig) -> Path | None:

@@ -4,7 +4,7 @@
   :func:`htmnet.app.pipeline.build_trainer`) writes every ``.ckpt`` under a temporary name and renames
   it into place (:mod:`htmnet.core.files`): a kill during the write leaves the previous
   ``last.ckpt`` loadable. It reads checkpoints through
-  :func:`htmnet.core.checkpoint.read_checkpoint`, so a truncated or foreign file is one line
+  :func:`htmnet.models.checkpoint.read_checkpoint`, so a truncated or foreign file is one line
   naming it rather than a traceback.
 * :class:`RunCheckpoint` is Lightning's ``ModelCheckpoint`` that keeps tracking the best model
   when a run is resumed into a new run folder (Lightning forgets the best score there, and the
@@ -29,13 +29,13 @@ import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
-from htmnet.core.checkpoint import read_checkpoint
+from htmnet.models.checkpoint import read_checkpoint
 from htmnet.core.errors import UserInputError
 from htmnet.core.files import atomic_open
 
 
 class AtomicCheckpointIO(TorchCheckpointIO):
-    """``torch.save`` to a temporary file renamed into place; reads through :func:`htmnet.core.checkpoint.read_checkpoint`."""
+    """``torch.save`` to a temporary file renamed into place; reads through :func:`htmnet.models.checkpoint.read_checkpoint`."""
 
     def save_checkpoint(self, checkpoint: dict[str, Any], path: str | Path, storage_options: Any = None) -> None:
         if storage_options is not None:

@@ -5,7 +5,7 @@ The network is any ``nn.Module`` with ``forward(rgb, depth, mask=None) -> depth`
 owns what training adds around it: the loss (paper eq. 9, :mod:`htmnet.train.losses`), the six metrics
 (:mod:`htmnet.train.metrics`), AdamW + MultiStepLR (parameter groups: :func:`parameter_groups`), and
 the resolved config, stored in every checkpoint
-so that :func:`htmnet.core.checkpoint.load_network` (and :meth:`DepthCompletionModule.from_checkpoint`)
+so that :func:`htmnet.models.checkpoint.load_network` (and :meth:`DepthCompletionModule.from_checkpoint`)
 rebuilds the exact network without Hydra's config folder.
 """
 from __future__ import annotations
@@ -19,7 +19,7 @@ import lightning as L
 import torch
 from torch import nn
 
-from htmnet.core.checkpoint import load_network
+from htmnet.models.checkpoint import load_network
 from htmnet.models.parameters import count_parameters
 from htmnet.core.errors import TrainingDivergedError, UserInputError
 from htmnet.train.metrics import DepthMetrics
@@ -210,7 +210,7 @@ class DepthCompletionModule(L.LightningModule):
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, map_location: str | torch.device = "cpu") -> "DepthCompletionModule":
-        """The network of a checkpoint (:func:`htmnet.core.checkpoint.load_network`: rebuilt from its
+        """The network of a checkpoint (:func:`htmnet.models.checkpoint.load_network`: rebuilt from its
         stored config, its weights loaded) with the metric settings it was trained with."""
         stored = load_network(path, map_location=map_location)
         return cls(

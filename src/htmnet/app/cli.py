@@ -1,0 +1,117 @@
+"""The entry scripts' command-line handling, without Lightning: ``predict.py`` and ``export.py``
+run through it as ``train.py``, ``eval.py`` and ``bench.py`` do.
+
+:func:`run_entry_point` runs a script's ``@hydra.main`` function and :func:`run_cli` its task: a
+user error becomes one line on stderr and exit status 2, restated with the config key that set
+the refused value.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Callable
+from typing import Any
+
+import torch
+from hydra.core.hydra_config import HydraConfig
+from hydra.errors import InstantiationException
+from hydra.types import RunMode
+from omegaconf import DictConfig, OmegaConf
+
+from htmnet.app.resolvers import register_resolvers
+from htmnet.core.errors import USER_ERRORS, UserInputError
+
+# conf/ resolves ${htmnet.*} when the entry scripts compose their config, and again inside a
+# launcher's job process (submitit, joblib), which unpickles the task and imports this module
+# without running the script's __main__: registered on import, so that both find them.
+register_resolvers()
+
+
+def config_value_errors() -> tuple[type[BaseException], ...]:
+    """What a component's constructor raises for wrong values in its config node: Python's own
+    types, and Lightning's ``MisconfigurationException`` once Lightning is loaded (a run that never
+    imported Lightning cannot have raised it)."""
+    lightning = sys.modules.get("lightning.fabric.utilities.exceptions")
+    return (ValueError, TypeError, ImportError) + ((lightning.MisconfigurationException,) if lightning else ())
+
+
+def in_multirun() -> bool:
+    """Whether this process runs a job of a ``--multirun`` sweep."""
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+
+
+def run_cli(task: Callable[[DictConfig], dict[str, float]], cfg: DictConfig) -> float | None:
+    """Run ``task``; a user error becomes one line on stderr and exit status 2, not a traceback.
+
+    In a multirun the error is raised instead, so that Hydra records the job as failed (the
+    sweep's table marks it) and goes on with the other jobs. Returns the test RMSE (what a
+    Hydra sweeper optimises), or None when there is none.
+    """
+    torch.set_float32_matmul_precision("high")
+    multirun = in_multirun()
+    try:
+        if cfg.get("sweep") and cfg.sweep.get("resume") and not multirun:
+            raise UserInputError(f"sweep.resume={cfg.sweep.resume} resumes a --multirun sweep; a single run "
+                                 "resumes with ckpt_path=<its checkpoints/last.ckpt>")
+        results = task(cfg)
+    except InstantiationException as error:
+        cause = error.__cause__
+        if multirun or cause is None:
+            raise
+        if isinstance(cause, USER_ERRORS):
+            _exit_user_error(cause)
+        if isinstance(cause, config_value_errors()):  # a constructor refused the values of a config node
+            key = next((line.split(":", 1)[1].strip() for line in str(error).splitlines() if line.startswith("full_key:")),
+                       "")
+            _exit_user_error(UserInputError(f"{key or 'config'}: {one_line(cause)}; {config_settings(cfg, key)}"))
+        raise
+    except USER_ERRORS as error:
+        if multirun:
+            raise
+        _exit_user_error(error)
+    return results.get("rmse") if results else None
+
+
+def config_settings(cfg: DictConfig, key: str) -> str:
+    """``check KEY.a=1, KEY.b=2, ...``: the values of a config node, to say which were refused."""
+    node = OmegaConf.select(cfg, key) if key else None
+    if not isinstance(node, DictConfig):
+        return "check the command-line overrides"
+    values = ", ".join(f"{key}.{name}={OmegaConf.to_container(node, resolve=False).get(name)!r}"
+                       for name in node)
+    return f"check {values}"[:400]
+
+
+def one_line(error: BaseException) -> str:
+    """An error's message on one line: its non-empty lines joined by '; ' (Hydra lists options one per line)."""
+    text = str(error).split("Config search path")[0]  # Hydra's search path: noise to the user
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    return "; ".join(lines).replace(":; ", ": ") if lines else type(error).__name__
+
+
+def _exit_user_error(error: BaseException) -> None:
+    message = error.args[0] if isinstance(error, UserInputError) and error.args else str(error)
+    print(f"error: {' '.join(str(message).split())}", file=sys.stderr)
+    sys.exit(2)
+
+
+def run_entry_point(main: Callable[[], Any]) -> None:
+    """Run a script's ``@hydra.main`` function; a config that does not compose (an unknown option of
+    a group, an unknown key, a malformed override) is one line on stderr and exit status 2.
+
+    Hydra itself prints such errors on several lines and exits with 1; here it raises them
+    (``HYDRA_FULL_ERROR=1``) and they are reported like every other user error. Errors of the
+    task itself are unchanged: user errors are handled by :func:`run_cli`, anything else is a
+    bug and keeps its traceback.
+    """
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    os.environ["HYDRA_FULL_ERROR"] = "1"
+    try:
+        main()
+    except InstantiationException:
+        raise
+    except (HydraException, OmegaConfBaseException) as error:
+        override = getattr(error, "override", None)  # a malformed override: name it
+        _exit_user_error(UserInputError((f"override {override!r}: " if override else "") + one_line(error)))

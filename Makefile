@@ -1,11 +1,11 @@
 # Two commands on a fresh machine: `make train` (set up, then train HTMNet on the built-in
-# synthetic data) and `make test` (set up, then run the test suite). The virtual environment is
-# created in .venv the first time and reused after.
+# synthetic data) and `make test` (set up, then lint with ruff and run the test suite). The
+# virtual environment is created in .venv the first time and reused after.
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: install libusb train test bench clean-venv
+.PHONY: install libusb train lint test test-fast bench clean-venv
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -29,8 +29,15 @@ train: install
 # Two pytest workers (pytest-xdist) keep both cores busy: most tests are single-threaded Python
 # or small runs; each worker's torch then uses one thread (tests/helpers.TORCH_THREADS).
 TEST_WORKERS ?= 2
-test: install
+lint: install
+	$(BIN)/ruff check .
+
+test: lint
 	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist worksteal $(ARGS)
+
+# the edit-run loop: the tests not marked slow (end-to-end runs), in under two minutes
+test-fast: lint
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist worksteal -m "not slow" $(ARGS)
 
 bench: install
 	$(BIN)/python bench.py $(ARGS)

@@ -70,7 +70,9 @@ def main() -> None:
     print("median img/s: " + ", ".join(f"{LABELS[n]} {statistics.median(rates[n]):.3f}" for n in names))
     if "bottleneck" in rates and "layerwise" in rates:
         ratios = [bf / lwf for bf, lwf in zip(rates["bottleneck"], rates["layerwise"])]
-        print("BF / LWF per round: " + ", ".join(f"{r:.2f}" for r in ratios) + f"; median {statistics.median(ratios):.2f}")
+        print(
+            "BF / LWF per round: " + ", ".join(f"{r:.2f}" for r in ratios) + f"; median {statistics.median(ratios):.2f}"
+        )
 
 
 if __name__ == "__main__":

@@ -22,9 +22,9 @@ import numpy as np
 import torch
 
 from htmnet.data.cleargrasp import ClearGraspDataset
+from htmnet.data.real import FrameDataset
 from htmnet.data.std import STDDataset
 from htmnet.data.transcg import TransCGDataset
-from htmnet.data.real import FrameDataset
 from htmnet.data.transforms import Augmentation, transcg_augmentation
 from tests.helpers.fixtures import write_std, write_transcg
 

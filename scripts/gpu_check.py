@@ -17,15 +17,14 @@ It prints a Markdown table (the README's GPU table) and writes every record to `
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from htmnet.perf.benchmark import LEVERS, benchmark
-from htmnet.models.mamba import mamba_ssm_scan_fn
 from htmnet.core.files import write_new_json
+from htmnet.models.mamba import mamba_ssm_scan_fn
+from htmnet.perf.benchmark import LEVERS, benchmark
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 VARIANTS = {"BF-4": ["fusion=bottleneck", "bfm.depth=4"], "LWF": ["fusion=layerwise"]}

@@ -7,13 +7,15 @@ inclusive times: a module's row holds its children's). Prints one row
 per module with its median milliseconds per pass and its share of the whole pass, then the
 pass's images/s. CPU timings; on CUDA each hook synchronises, which slows the pass a little.
 
-    python scripts/profile_forward.py --variant lwf4 [--size 240 320 --batch 1 --under fusion --depth 5 --fused-attention]
+    python scripts/profile_forward.py --variant lwf4 \
+        [--size 240 320 --batch 1 --under fusion --depth 5 --fused-attention]
 """
 from __future__ import annotations
 
 import argparse
 import statistics
 import time
+
 import torch
 from torch import nn
 
@@ -58,8 +60,11 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=1)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--fused-attention", action="store_true",
-                        help="every attention module through the fused kernel, Swin's as WindowAttentionSDPA (bench.fused_attention)")
+    parser.add_argument(
+        "--fused-attention",
+        action="store_true",
+        help="every attention module through the fused kernel, Swin's as WindowAttentionSDPA (bench.fused_attention)",
+    )
     args = parser.parse_args()
 
     device = torch.device(args.device)

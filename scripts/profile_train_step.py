@@ -95,7 +95,9 @@ def main() -> None:
     args = parser.parse_args()
 
     with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
-        cfg = compose(config_name="train", overrides=["paths.output_dir=null", *args.overrides], return_hydra_config=True)
+        cfg = compose(
+            config_name="train", overrides=["paths.output_dir=null", *args.overrides], return_hydra_config=True
+        )
     HydraConfig.instance().set_config(cfg)  # the config's ${hydra:...} paths resolve against it
     with open_dict(cfg):
         del cfg["hydra"]

@@ -21,10 +21,10 @@ import cv2
 import numpy as np
 import torch
 
+from htmnet.app.real_eval import clearpose_folder_frames, dataset_frames, evaluate_frames, format_table
 from htmnet.data.cleargrasp import ClearGraspDataset
 from htmnet.data.io import read_depth_png, read_rgb
 from htmnet.infer.completer import DepthCompleter
-from htmnet.app.real_eval import clearpose_folder_frames, dataset_frames, evaluate_frames, format_table
 from htmnet.train.losses import DepthCompletionLoss, trust_target
 
 REPO = Path(__file__).resolve().parents[1]
@@ -61,7 +61,9 @@ def main(argv=None) -> int:
         dataset = ClearGraspDataset(args.shared / "cleargrasp-sample", "real-val", image_size=None)
         frames += [("cleargrasp/" + frame[0], *frame[1:]) for frame in dataset_frames(dataset)]
     if (args.shared / "clearpose-sample").is_dir():
-        frames += [("clearpose/" + frame[0], *frame[1:]) for frame in clearpose_folder_frames(args.shared / "clearpose-sample")]
+        frames += [
+            ("clearpose/" + frame[0], *frame[1:]) for frame in clearpose_folder_frames(args.shared / "clearpose-sample")
+        ]
     print(format_table(evaluate_frames(completer, frames)))
     tolerance = DepthCompletionLoss().trust_tolerance
     for name, rgb, raw, gt, mask in frames:

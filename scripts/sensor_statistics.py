@@ -31,10 +31,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from htmnet.app.real_eval import clearpose_folder_frames, dataset_frames
 from htmnet.data.cleargrasp import ClearGraspDataset
 from htmnet.data.io import read_depth_png, read_rgb
 from htmnet.data.synthetic import SceneOptions, SyntheticTabletopDataset
-from htmnet.app.real_eval import clearpose_folder_frames, dataset_frames
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -125,8 +125,11 @@ def main(argv=None) -> int:
     parser.add_argument("--scenes", type=int, default=64, help="generated scenes to average")
     parser.add_argument("--size", type=int, nargs=2, default=[96, 128], metavar=("H", "W"))
     args = parser.parse_args(argv)
-    readers = {"cleargrasp-sample": ("cleargrasp", cleargrasp_frames), "clearpose-sample": ("clearpose", clearpose_folder_frames),
-               "camera-frames": ("camera", camera_frames)}
+    readers = {
+        "cleargrasp-sample": ("cleargrasp", cleargrasp_frames),
+        "clearpose-sample": ("clearpose", clearpose_folder_frames),
+        "camera-frames": ("camera", camera_frames),
+    }
     rows = []
     for folder, (prefix, reader) in readers.items():
         if (args.shared / folder).is_dir():

@@ -29,6 +29,7 @@ print(abs(large - small) < (1 << 30))
 @pytest.mark.skipif(allocator._glibc() is None, reason="the setting is glibc's; this C library is another")
 @pytest.mark.parametrize("setting, from_heap", [("off", "False"), ("on", "True")])
 def test_large_blocks_come_from_the_heap_once_set(setting, from_heap):
-    result = subprocess.run([sys.executable, "-c", PROBE, setting], capture_output=True, text=True, env=subprocess_env(),
-                            check=True)
+    result = subprocess.run(
+        [sys.executable, "-c", PROBE, setting], capture_output=True, text=True, env=subprocess_env(), check=True
+    )
     assert result.stdout.strip() == from_heap

@@ -14,11 +14,11 @@ from timm.models.swin_transformer import WindowAttention
 from torch import nn
 
 from htmnet.core.errors import UserInputError
+from htmnet.models import Mamba
 from htmnet.perf import benchmark as benchmark_module
 from htmnet.perf.benchmark import LEVERS, _prepare, benchmark, benchmark_levers, count_forward_flops, measure
-from htmnet.perf.window_attention import WindowAttentionSDPA
 from htmnet.perf.report import format_bench_report, read_bench_json, write_bench_json
-from htmnet.models import Mamba
+from htmnet.perf.window_attention import WindowAttentionSDPA
 from tests.helpers import REPO_ROOT
 
 
@@ -94,8 +94,14 @@ def test_record_figures_are_consistent():
     assert inference["seconds_per_batch"] == statistics.median(inference["times_s"])
     assert inference["images_per_s"] == pytest.approx(2 / inference["seconds_per_batch"])
     assert record["achieved_gflops_per_s"] == pytest.approx(record["gflops_per_image"] * inference["images_per_s"])
-    assert record["fraction_of_matmul"] == pytest.approx(record["achieved_gflops_per_s"] / record["matmul"]["gflops_per_s"])
-    assert record["matmul"] == {"size": 2048, "dtype": "float32", "gflops_per_s": pytest.approx(record["matmul"]["gflops_per_s"])}
+    assert record["fraction_of_matmul"] == pytest.approx(
+        record["achieved_gflops_per_s"] / record["matmul"]["gflops_per_s"]
+    )
+    assert record["matmul"] == {
+        "size": 2048,
+        "dtype": "float32",
+        "gflops_per_s": pytest.approx(record["matmul"]["gflops_per_s"]),
+    }
     assert record["matmul"]["gflops_per_s"] > 1.0
     assert record["device"] == "cpu" and record["device_name"]
     assert record["image_size"] == [HEIGHT, WIDTH] and record["batch_size"] == 2
@@ -167,7 +173,11 @@ def test_levers_are_rows_against_the_first():
     rows = benchmark_levers(TinyDepthNet(), levers=["fp32 eager", "fp32 channels_last", "bf16 eager"],
                             image_size=(HEIGHT, WIDTH), batch_size=2, warmup=1, repeats=2, device="cpu")
     assert [row["lever"] for row in rows] == ["fp32 eager", "fp32 channels_last", "bf16 eager"]
-    assert [(row["precision"], row["channels_last"]) for row in rows] == [("fp32", False), ("fp32", True), ("bf16", False)]
+    assert [(row["precision"], row["channels_last"]) for row in rows] == [
+        ("fp32", False),
+        ("fp32", True),
+        ("bf16", False),
+    ]
     assert rows[0]["speedup"] == {"inference": 1.0, "train_step": 1.0}
     for row in rows[1:]:
         assert row["speedup"]["inference"] == pytest.approx(
@@ -201,7 +211,11 @@ def test_lever_rows_that_reuse_freed_memory_run_last_and_keep_their_order(monkey
     names = ["fp32 eager", "fp32 channels_last + fold_bn + fused_attention + reuse_freed_memory", "bf16 eager"]
     rows = benchmark_levers(TinyDepthNet(), levers=names)
     assert calls == [False, False, True]
-    assert [row["lever"] for row in rows] == names and [row["reuse_freed_memory"] for row in rows] == [False, True, False]
+    assert [row["lever"] for row in rows] == names and [row["reuse_freed_memory"] for row in rows] == [
+        False,
+        True,
+        False,
+    ]
     assert [row["speedup"]["inference"] for row in rows] == [1.0, 4.0 / 2.0, 3.0 / 2.0]
 
 
@@ -239,7 +253,9 @@ def test_fused_attention_switches_timm_window_attention_in_the_copy_only():
 
 def test_frozen_compile_gives_the_eager_depth():
     net = TinyDepthNet().eval()
-    model, frozen = _prepare(net, torch.device("cpu"), compile=True, channels_last=True, scan_backend="auto", freeze=True)
+    model, frozen = _prepare(
+        net, torch.device("cpu"), compile=True, channels_last=True, scan_backend="auto", freeze=True
+    )
     rgb, depth = torch.rand(2, 3, HEIGHT, WIDTH), torch.rand(2, 1, HEIGHT, WIDTH)
     with torch.inference_mode():
         torch.testing.assert_close(frozen(rgb, depth), net(rgb, depth), rtol=1e-5, atol=1e-6)
@@ -344,7 +360,9 @@ def test_gpu_check_script_runs_on_the_cpu(tmp_path, monkeypatch, capsys):
     gpu_check.main()
     summary = json.loads((tmp_path / "gpu_check.json").read_text())
     rows = [(r["variant"], r["batch_size"], r["lever"], r["scan_backend"]) for r in summary["records"]]
-    assert rows == [(variant, 1, lever, "parallel") for variant in ("BF-4", "LWF") for lever in ("fp32 eager", "bf16 eager")]
+    assert rows == [
+        (variant, 1, lever, "parallel") for variant in ("BF-4", "LWF") for lever in ("fp32 eager", "bf16 eager")
+    ]
     assert summary["mamba_ssm_kernel"] is False and summary["image_size"] == [32, 48]
     params = {r["variant"]: r["params_m"] for r in summary["records"]}
     assert params["BF-4"] > params["LWF"]  # four 192-wide blocks against one per stage
@@ -407,7 +425,9 @@ def test_folded_batch_norms_give_the_same_depth_and_leave_the_network_alone():
         norm.running_var.uniform_(0.5, 2.0)
         norm.weight.data.uniform_(0.5, 1.5)
         norm.bias.data.uniform_(-0.2, 0.2)
-    nn.init.normal_(net.decoder.head[3].weight, std=0.05)  # the head starts at zero: make the output depend on the features
+    nn.init.normal_(
+        net.decoder.head[3].weight, std=0.05
+    )  # the head starts at zero: make the output depend on the features
     folded, count = fold_batch_norms(net)
     assert count == len(norms) == 34
     assert not any(isinstance(m, nn.BatchNorm2d) for m in folded.modules())
@@ -429,8 +449,16 @@ def test_bench_py_measures_a_checkpoints_network(smoke_checkpoint, tmp_path):
     spec.loader.exec_module(bench_cli)
     stored = load_network(smoke_checkpoint)
     height, width = stored.data["image_size"]
-    overrides = ["debug=smoke", f"ckpt_path={smoke_checkpoint}", f"bench.image_size=[{height},{width}]", "bench.batch_size=1",
-                 "bench.repeats=1", "bench.warmup=0", "bench.train_step=false", f"paths.output_dir={tmp_path}"]
+    overrides = [
+        "debug=smoke",
+        f"ckpt_path={smoke_checkpoint}",
+        f"bench.image_size=[{height},{width}]",
+        "bench.batch_size=1",
+        "bench.repeats=1",
+        "bench.warmup=0",
+        "bench.train_step=false",
+        f"paths.output_dir={tmp_path}",
+    ]
     with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
         cfg = compose("bench", overrides=overrides)
     bench_cli.measure(cfg)

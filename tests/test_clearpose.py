@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import torch
 
-from tests.helpers.fixtures import write_clearpose, write_clearpose_metadata
+from htmnet.core.errors import CorruptFileError, UserInputError
 from htmnet.data.clearpose import SPLITS, ClearPoseDataModule, ClearPoseDataset
 from htmnet.data.io import DatasetLayoutError
-from htmnet.core.errors import CorruptFileError, UserInputError
+from tests.helpers.fixtures import write_clearpose, write_clearpose_metadata
 
 TRAIN_SCENES = [(1, s) for s in (1, 2, 3, 4)] + [(n, s) for n in (4, 5, 6, 7) for s in (1, 2, 3, 4, 5)]
 TEST_SCENES = (

@@ -111,8 +111,8 @@ def test_transcg_experiment_uses_tdcnets_depth_range_and_keeps_the_old_one_reach
 
 
 def test_bfm_overrides_that_change_nothing_are_refused():
-    from htmnet.core.errors import UserInputError
     from htmnet.app.pipeline import check_bfm_overrides
+    from htmnet.core.errors import UserInputError
 
     for fusion in ("bottleneck", "layerwise"):
         overrides = [f"fusion={fusion}", "bfm.depth=6"]

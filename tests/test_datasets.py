@@ -16,8 +16,8 @@ import numpy as np
 import OpenEXR
 import pytest
 import torch
-from tests.helpers.fixtures import write_std, write_transcg, write_transcg_metadata_tree
 
+from htmnet.core.camera import scale_intrinsics
 from htmnet.data.cleargrasp import ClearGraspDataModule, ClearGraspDataset
 from htmnet.data.io import (
     CorruptFileError,
@@ -33,7 +33,6 @@ from htmnet.data.io import (
 from htmnet.data.sample import SAMPLE_KEYS
 from htmnet.data.std import STDDataModule, STDDataset, parse_meta
 from htmnet.data.transcg import TransCGDataModule, TransCGDataset
-from htmnet.core.camera import scale_intrinsics
 from htmnet.data.transforms import (
     Frame,
     GaussianNoiseOrMotionBlur,
@@ -43,6 +42,7 @@ from htmnet.data.transforms import (
     transcg_augmentation,
 )
 from htmnet.infer.completer import DepthCompleter
+from tests.helpers.fixtures import write_std, write_transcg, write_transcg_metadata_tree
 
 SIZE = (240, 320)
 

@@ -90,7 +90,11 @@ def test_onnx_graph_matches_pytorch_on_real_frame(exported, lifted_checkpoint, f
     model = onnx.load(str(path))
     shapes = {v.name: [d.dim_param or d.dim_value for d in v.type.tensor_type.shape.dim]
               for v in list(model.graph.input) + list(model.graph.output)}
-    assert shapes == {"rgb": ["batch", 3, 64, 80], "depth": ["batch", 1, 64, 80], "depth_completed": ["batch", 1, 64, 80]}
+    assert shapes == {
+        "rgb": ["batch", 3, 64, 80],
+        "depth": ["batch", 1, 64, 80],
+        "depth_completed": ["batch", 1, 64, 80],
+    }
     completer = load(lifted_checkpoint)
     completer.aspect = "stretch"  # the graph's one fixed input size, as export.py brings its parity frame to it
     rgb, depth = read_rgb(frame80["rgb"]), read_exr_depth(frame80["depth"])

@@ -226,7 +226,9 @@ def test_trust_term_is_the_weighted_cross_entropy_over_the_judged_readings():
     assert "trust" not in base
     # its gradient raises the trust in the good reading and lowers it in the bad one
     logit.requires_grad_(True)
-    DepthCompletionLoss(trust_weight=1.0)(gt, gt, mask, intrinsics(), trust_logit=logit, reading=reading)["loss"].backward()
+    DepthCompletionLoss(trust_weight=1.0)(gt, gt, mask, intrinsics(), trust_logit=logit, reading=reading)[
+        "loss"
+    ].backward()
     assert logit.grad[0, 0, 0, 0] < 0 < logit.grad[0, 0, 0, 1]
     assert logit.grad[0, 0, 0, 2:].abs().max() == 0
 

@@ -121,7 +121,9 @@ def test_scan_without_autograd_in_channel_blocks_matches_the_whole_scan(monkeypa
         whole = selective_scan_parallel(**inputs, delta_softplus=optional, return_last_state=True)
         blocks = []
         real_scan = mamba_module._scan_channels
-        monkeypatch.setattr(mamba_module, "_scan_channels", lambda u, *rest: blocks.append(u.shape[1]) or real_scan(u, *rest))
+        monkeypatch.setattr(
+            mamba_module, "_scan_channels", lambda u, *rest: blocks.append(u.shape[1]) or real_scan(u, *rest)
+        )
         monkeypatch.setattr(mamba_module, "SCAN_BLOCK_BYTES", 1500)
         blocked = selective_scan_parallel(**inputs, delta_softplus=optional, return_last_state=True)
         ref = selective_scan_reference(**inputs, delta_softplus=optional, return_last_state=True)
@@ -159,7 +161,9 @@ def test_backend_dispatch_and_errors():
 def test_mixer_matches_mambapy_outputs_and_gradients():
     d_model, d_state, length = 24, 8, 37  # L not a power of two (mambapy pads to 64 inside)
     ours = Mamba(d_model, d_state=d_state, d_conv=4, expand=2, scan_backend="parallel")
-    theirs = MambaBlock(MambaConfig(d_model=d_model, n_layers=1, d_state=d_state, expand_factor=2, d_conv=4, pscan=True))
+    theirs = MambaBlock(
+        MambaConfig(d_model=d_model, n_layers=1, d_state=d_state, expand_factor=2, d_conv=4, pscan=True)
+    )
     assert set(ours.state_dict()) == set(theirs.state_dict())  # same names: the weights map one to one
     theirs.load_state_dict(ours.state_dict())
     x = torch.randn(3, length, d_model)

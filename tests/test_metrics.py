@@ -206,7 +206,9 @@ def test_random_batch_with_holes_matches_the_official_code(protocol):
     metric.update(torch.from_numpy(pred), torch.from_numpy(gt), torch.from_numpy(mask))
     got = figures(metric)
     if protocol == "tdcnet":
-        resize = lambda x: np.stack([cv2.resize(im, (256, 144), interpolation=cv2.INTER_NEAREST) for im in x])
+        def resize(x):
+            return np.stack([cv2.resize(im, (256, 144), interpolation=cv2.INTER_NEAREST) for im in x])
+
         pred, gt, mask = resize(pred), resize(gt), resize(mask.astype(np.uint8)) > 0
     expected = official_masked_metrics(pred, gt, mask, 1e-8 if protocol == "tdcnet" else 0.0)
     for key, value in expected.items():
@@ -317,7 +319,9 @@ def test_raw_depth_of_real_cleargrasp_frames_with_cleargrasp_range(cleargrasp_sa
     assert math.isfinite(got["rel"]) and got["num_images"] == len(stems)
     gt = np.nan_to_num(gt, nan=0.0)
     if protocol == "tdcnet":
-        resize = lambda x: np.stack([cv2.resize(im, (256, 144), interpolation=cv2.INTER_NEAREST) for im in x])
+        def resize(x):
+            return np.stack([cv2.resize(im, (256, 144), interpolation=cv2.INTER_NEAREST) for im in x])
+
         raw, gt, mask = resize(raw), resize(gt), resize(mask.astype(np.uint8)) > 0
     with np.errstate(divide="ignore", invalid="ignore"):
         expected = official_masked_metrics(raw, gt, mask, 1e-8 if protocol == "tdcnet" else 0.0)

@@ -11,7 +11,6 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from tests.helpers import REPO_ROOT
 from htmnet.core.errors import UserInputError
 from htmnet.models import (
     BottleneckFusion,
@@ -31,6 +30,7 @@ from htmnet.models.fusion import layerwise_placement
 from htmnet.models.msfm import interleave_channels
 from htmnet.models.variants import DECODERS, Variant
 from htmnet.models.variants import VARIANTS as PAPER_VARIANTS
+from tests.helpers import REPO_ROOT
 
 VARIANTS = [  # (fusion, bfm.depth or None where the fusion has no blocks, decoder)
     (PAPER_VARIANTS[name].fusion, PAPER_VARIANTS[name].num_blocks or None, decoder)
@@ -66,7 +66,9 @@ def upsample_block_params(c_in: int, c_out: int) -> int:
     return refine + (4 * c_in * c_out + c_out) + 2 * c_out
 
 
-@pytest.mark.parametrize("fusion,depth,decoder", VARIANTS, ids=[f"{f}{'' if d is None else d}-{c}" for f, d, c in VARIANTS])
+@pytest.mark.parametrize(
+    "fusion,depth,decoder", VARIANTS, ids=[f"{f}{'' if d is None else d}-{c}" for f, d, c in VARIANTS]
+)
 def test_every_variant_composes_and_trains_one_step(fusion, depth, decoder):
     overrides = ["model=htmnet", f"fusion={fusion}", f"decoder={decoder}", "data.image_size=[32,48]"]
     if depth is not None:
@@ -219,7 +221,12 @@ def test_msfm_shape_and_weighting_by_hand():
     msfm = MultiScaleFusionModule(4, 2, reduction=2)
     current = torch.randn(1, 4, 2, 2)
     assert msfm(current, make_msfm_previous()).shape == (1, 4, 2, 2)
-    assert MultiScaleFusionModule(48, 24)(torch.randn(2, 48, 15, 20), torch.randn(2, 24, 30, 40)).shape == (2, 48, 15, 20)
+    assert MultiScaleFusionModule(48, 24)(torch.randn(2, 48, 15, 20), torch.randn(2, 24, 30, 40)).shape == (
+        2,
+        48,
+        15,
+        20,
+    )
     identity_1x1(msfm.current_proj)
     identity_1x1(msfm.previous_proj)
     zero = torch.zeros_like(msfm.weight_conv3.weight)
@@ -405,9 +412,10 @@ def test_parameter_summary_prints_the_hand_counts_without_hydra_or_the_training_
     header = [cell.strip() for cell in lines[0].strip("|").split("|")]
     rows = [dict(zip(header, (cell.strip() for cell in line.strip("|").split("|")))) for line in lines[2:]]
     assert [(r["fusion"], r["BFM depth"], r["decoder"]) for r in rows] == [
-        (fusion, depth, decoder) for fusion, depth in [("none", "-")] + [(f, str(n)) for f in ("bottleneck", "layerwise")
-                                                                         for n in (2, 4, 6)]
-        for decoder in ("msfm", "plain")]
+        (fusion, depth, decoder)
+        for fusion, depth in [("none", "-")] + [(f, str(n)) for f in ("bottleneck", "layerwise") for n in (2, 4, 6)]
+        for decoder in ("msfm", "plain")
+    ]
     block = {c: transmamba_block_params(c) for c in (24, 48, 96, 192)}
     fusion = {("none", "-"): 0, **{("bottleneck", str(n)): n * block[192] for n in (2, 4, 6)},
               ("layerwise", "2"): block[96] + block[192], ("layerwise", "4"): sum(block.values()),
@@ -437,8 +445,11 @@ def test_each_variant_builds_what_it_names():
         blocks = (len(net.fusion.bottleneck.blocks) if variant.fusion == "bottleneck"
                   else sum(net.fusion.blocks_per_stage) if variant.fusion == "layerwise" else 0)
         assert (type(net.fusion).__name__, blocks) == (
-            {"none": "AdditionFusion", "bottleneck": "BottleneckFusion", "layerwise": "LayerwiseFusion"}[variant.fusion],
-            variant.num_blocks), name
+            {"none": "AdditionFusion", "bottleneck": "BottleneckFusion", "layerwise": "LayerwiseFusion"}[
+                variant.fusion
+            ],
+            variant.num_blocks,
+        ), name
         assert (net.decoder.msfm is not None) == (variant.decoder == "msfm"), name
     with pytest.raises(UserInputError, match="fusion=none has 0 blocks"):
         Variant("odd", fusion="none", num_blocks=2)

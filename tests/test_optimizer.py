@@ -5,8 +5,8 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from tests.helpers import REPO_ROOT
 from htmnet.train.module import DepthCompletionModule
+from tests.helpers import REPO_ROOT
 
 
 def test_flagged_mamba_parameters_are_not_decayed():

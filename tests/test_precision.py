@@ -11,7 +11,11 @@ from tests.helpers.pipeline import compose_config
 def test_fastest_precision_follows_native_bf16(monkeypatch):
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     monkeypatch.setattr(torch.backends.mps, "is_available", lambda: False)
-    for amx, avx512_bf16, expected in [(True, False, "bf16-mixed"), (False, True, "bf16-mixed"), (False, False, "32-true")]:
+    for amx, avx512_bf16, expected in [
+        (True, False, "bf16-mixed"),
+        (False, True, "bf16-mixed"),
+        (False, False, "32-true"),
+    ]:
         monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda amx=amx: amx, raising=False)
         monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda v=avx512_bf16: v, raising=False)
         assert precision.fastest_precision() == expected
@@ -26,7 +30,9 @@ def test_main_job_resolves_it_and_an_override_wins(tmp_path, monkeypatch):
     monkeypatch.setattr(device, "has_native_bf16", lambda: False)
     assert compose_config("train", [], tmp_path).trainer.precision == "32-true"
     assert compose_config("train", ["trainer.precision=32-true"], tmp_path).trainer.precision == "32-true"
-    assert compose_config("train", ["experiment=transcg"], tmp_path).trainer.precision == "32-true"  # paper presets: fp32
+    assert (
+        compose_config("train", ["experiment=transcg"], tmp_path).trainer.precision == "32-true"
+    )  # paper presets: fp32
 
 
 def test_generator_workers_beside_a_gpu_only(tmp_path, monkeypatch):
@@ -36,7 +42,9 @@ def test_generator_workers_beside_a_gpu_only(tmp_path, monkeypatch):
     monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
     assert compose_config("train", [], tmp_path).data.num_workers == 2
     assert compose_config("train", ["data.num_workers=1"], tmp_path).data.num_workers == 1
-    assert compose_config("train", ["data=transcg", "data.root=x"], tmp_path).data.num_workers == 4  # file datasets: their own
+    assert (
+        compose_config("train", ["data=transcg", "data.root=x"], tmp_path).data.num_workers == 4
+    )  # file datasets: their own
 
 
 def test_validation_and_test_predict_in_fp32_under_bf16_autocast(tmp_path):

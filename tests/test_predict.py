@@ -21,13 +21,13 @@ import torch
 from torch import nn
 
 import htmnet
-from htmnet.data.io import read_depth_png, read_exr_depth, read_mask, read_rgb
+from htmnet.core.camera import parse_intrinsics
 from htmnet.core.device import resolve_device
 from htmnet.core.errors import UserInputError
+from htmnet.core.pointcloud import depth_to_points, write_ply
+from htmnet.data.io import read_depth_png, read_exr_depth, read_mask, read_rgb
 from htmnet.infer.completer import DepthCompleter
 from htmnet.infer.frame_files import frame_number, pair_frame_files
-from htmnet.core.camera import parse_intrinsics
-from htmnet.core.pointcloud import depth_to_points, write_ply
 from tests.helpers import subprocess_env
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -70,7 +70,9 @@ def test_intrinsics_numbers_and_npy(transcg_meta):
         parse_intrinsics(transcg_meta / "camIntrinsics-D435.npy").for_size((360, 640))
 
 
-@pytest.mark.parametrize("spec, message", [("1,2,3", "four numbers"), ("0,1,2,3", "positive"), ("nope.npy", "not found")])
+@pytest.mark.parametrize(
+    "spec, message", [("1,2,3", "four numbers"), ("0,1,2,3", "positive"), ("nope.npy", "not found")]
+)
 def test_intrinsics_refuses_bad_specs(spec, message):
     with pytest.raises((UserInputError, FileNotFoundError), match=message):
         parse_intrinsics(spec)
@@ -211,7 +213,9 @@ def test_predict_one_frame_writes_every_output(smoke_checkpoint, frame80, comple
     assert pred.shape == (720, 1280) and pred.dtype == np.float32
     png = read_depth_png(out_dir / f"{stem}_depth.png", 1000.0)
     assert np.abs(png - pred).max() <= 0.0005 + 1e-6  # millimetre rounding
-    expected = completer.complete(read_rgb(frame80["rgb"]), read_exr_depth(frame80["depth"]), read_mask(frame80["mask"]))
+    expected = completer.complete(
+        read_rgb(frame80["rgb"]), read_exr_depth(frame80["depth"]), read_mask(frame80["mask"])
+    )
     np.testing.assert_allclose(pred, expected, atol=1e-5)
     panel = read_rgb(out_dir / f"{stem}_panel.png")
     assert panel.shape == (720, 5 * 1280, 3)  # rgb | raw | completed | gt | |d-d*|/d*
@@ -257,16 +261,24 @@ def test_predict_folder_of_mixed_depth_formats(smoke_checkpoint, cleargrasp_samp
         stem = f"{number:09d}-transparent-rgb-img"
         pred = np.load(tmp_path / "out" / f"{stem}_depth.npy")
         rgb = read_rgb(cleargrasp_sample / "real-val" / "d435" / f"{stem}.jpg")
-        raw = np.load(depth_formats / name) if name.endswith(".npy") else (
-            read_depth_png(depth_formats / name, 1000.0) if name.endswith(".png") else read_exr_depth(depth_formats / name))
+        raw = (
+            np.load(depth_formats / name)
+            if name.endswith(".npy")
+            else (
+                read_depth_png(depth_formats / name, 1000.0)
+                if name.endswith(".png")
+                else read_exr_depth(depth_formats / name)
+            )
+        )
         np.testing.assert_allclose(pred, completer.complete(rgb, raw), atol=1e-5)
         png = read_depth_png(tmp_path / "out" / f"{stem}_depth.png", 1000.0)
         assert png.shape == (720, 1280) and np.abs(png - pred).max() <= 0.0005 + 1e-6
     # the half-resolution intrinsics were scaled up to the frames: the same cloud as the YAML's
     header, vertices = _read_ply(tmp_path / "out" / f"{FRAME}-transparent-rgb-img.ply")
     pred = np.load(tmp_path / "out" / f"{FRAME}-transparent-rgb-img_depth.npy")
-    points, _ = depth_to_points(pred, parse_intrinsics(cleargrasp_sample / "real-val" / "d435" / "camera_intrinsics.yaml")
-                                .for_size(pred.shape))
+    points, _ = depth_to_points(
+        pred, parse_intrinsics(cleargrasp_sample / "real-val" / "d435" / "camera_intrinsics.yaml").for_size(pred.shape)
+    )
     np.testing.assert_allclose(np.stack([vertices[c] for c in "xyz"], 1), points, rtol=1e-6)
 
 
@@ -331,18 +343,47 @@ def _bad_inputs(tmp: Path, frame80: dict[str, Path], checkpoint: Path) -> dict[s
         "no-ckpt": ({"ckpt_path": "null"}, "ckpt_path= is required"),
         "bad-intrinsics": ({"intrinsics": str(tmp / "missing.yaml")}, "intrinsics file not found"),
         "intrinsics-numbers": ({"intrinsics": "[1,2,3]"}, "expected four numbers"),
-        "intrinsics-yaml": ({"intrinsics": str(tmp / "camera.yaml")}, f"{tmp / 'camera.yaml'}: expected fx, fy, cx, cy"),
-        "intrinsics-npy": ({"intrinsics": str(tmp / "skewed.npy")}, f"{tmp / 'skewed.npy'}: not a pinhole camera matrix"),
+        "intrinsics-yaml": (
+            {"intrinsics": str(tmp / "camera.yaml")},
+            f"{tmp / 'camera.yaml'}: expected fx, fy, cx, cy",
+        ),
+        "intrinsics-npy": (
+            {"intrinsics": str(tmp / "skewed.npy")},
+            f"{tmp / 'skewed.npy'}: not a pinhole camera matrix",
+        ),
         "intrinsics-size": ({"intrinsics": "[921,921,1642,359]"}, "outside the 1280x720 frame"),
-        "later-frame-bad": ({"rgb": str(rgb_folder), "depth": str(folder)}, f"{folder / '0123-depth.npy'}: depth is all zero"),
+        "later-frame-bad": (
+            {"rgb": str(rgb_folder), "depth": str(folder)},
+            f"{folder / '0123-depth.npy'}: depth is all zero",
+        ),
         "unpaired": ({"rgb": str(rgb_folder), "depth": str(tmp / "folder" / "0080-*")}, "no file for frame 123"),
         "depth-scale": ({"depth_scale": "0"}, "depth_scale must be > 0"),
     }
 
 
-BAD_INPUTS = ["corrupt-rgb", "missing-rgb", "8-bit-depth", "zero-depth", "nan-depth", "mm-as-metres", "corrupt-npy",
-              "wrong-suffix", "mask-size", "gt-size", "other-config", "garbage-ckpt", "no-ckpt", "bad-intrinsics",
-              "intrinsics-numbers", "intrinsics-yaml", "intrinsics-npy", "intrinsics-size", "later-frame-bad", "unpaired", "depth-scale"]
+BAD_INPUTS = [
+    "corrupt-rgb",
+    "missing-rgb",
+    "8-bit-depth",
+    "zero-depth",
+    "nan-depth",
+    "mm-as-metres",
+    "corrupt-npy",
+    "wrong-suffix",
+    "mask-size",
+    "gt-size",
+    "other-config",
+    "garbage-ckpt",
+    "no-ckpt",
+    "bad-intrinsics",
+    "intrinsics-numbers",
+    "intrinsics-yaml",
+    "intrinsics-npy",
+    "intrinsics-size",
+    "later-frame-bad",
+    "unpaired",
+    "depth-scale",
+]
 
 
 @pytest.fixture(scope="module")

@@ -8,8 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
-from htmnet.data.io import read_exr_depth, read_mask
 from htmnet.app.real_eval import frame_figures
+from htmnet.data.io import read_exr_depth, read_mask
 from tests.test_training import run
 
 

@@ -17,20 +17,20 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from tests.helpers.recordings import RecordingSpec, write_recording
-from tests.test_predict import _read_ply, _run_predict, completer  # noqa: F401 (completer: a shared fixture)
 
-from htmnet.infer.domain import DomainWatch, TrainingDomain
+from htmnet.core.camera import camera_matrix
 from htmnet.core.errors import UserInputError
+from htmnet.core.pointcloud import depth_to_points
+from htmnet.core.visualize import FILLED_COLOR, change_map
+from htmnet.infer.completer import keep_valid_readings
+from htmnet.infer.domain import DomainWatch, TrainingDomain
 from htmnet.infer.frame_pairing import NearestTimestampPairing
 from htmnet.infer.frames import CameraFrame, select_frames
-from htmnet.infer.completer import keep_valid_readings
-from htmnet.core.camera import camera_matrix
-from htmnet.core.pointcloud import depth_to_points
 from htmnet.infer.realsense import CameraStoppedError, RealSenseCamera
 from htmnet.infer.realsense_recording import RealSenseRecording
 from htmnet.infer.video import PanelVideo
-from htmnet.core.visualize import FILLED_COLOR, change_map
+from tests.helpers.recordings import RecordingSpec, write_recording
+from tests.test_predict import _read_ply, _run_predict, completer  # noqa: F401 (completer: a shared fixture)
 
 UNITS = {"d435": 0.001, "l515": 0.00025}
 HOLE_ROWS, HOLE_COLS = 14, 19
@@ -271,7 +271,10 @@ def _stream_bad_inputs(tmp: Path, recordings) -> dict[str, tuple[dict[str, str],
         "depth-scale": ({"recording": d435, "depth_scale": "4000"}, "depth units come from the device"),
         "intrinsics": ({"recording": d435, "intrinsics": "[1,1,1,1]"}, "the colour stream's intrinsics are used"),
         "every": ({"recording": d435, "every": "0"}, "every must be >= 1"),
-        "mask-size": ({"recording": d435, "mask": str(small_mask)}, "the mask is 40x30 but the colour frames are 80x60"),
+        "mask-size": (
+            {"recording": d435, "mask": str(small_mask)},
+            "the mask is 40x30 but the colour frames are 80x60",
+        ),
         "no-ckpt": ({"recording": d435, "ckpt_path": "null"}, "ckpt_path= is required"),
         "camera-size": ({"camera": "realsense", "camera.color_size": "[480]"}, "camera.color_size must be [H, W]"),
     }
@@ -347,7 +350,9 @@ def test_training_domain_differences_by_hand():
     assert domain.differences(depth) == {}
     depth[:, :24] = 2.0  # 30% of the readings beyond 1.5 m (> 20%)
     assert domain.differences(depth).keys() == {"range"}
-    assert domain.differences(depth)["range"].startswith("30% of the depth readings lie outside the trained range [0.3, 1.5] m")
+    assert domain.differences(depth)["range"].startswith(
+        "30% of the depth readings lie outside the trained range [0.3, 1.5] m"
+    )
     depth[:, 24:40] = 0.0  # 30% out of range + 20% holes = 50% missing: not yet more than 60%
     assert domain.differences(depth).keys() == {"range"}
     depth[:, 40:48] = np.nan  # + 10%: 60% exactly; one column more is over
@@ -387,11 +392,19 @@ def test_predict_files_warns_about_frames_unlike_training(smoke_checkpoint, fram
                                   f"depth={frame80['depth']}", f"out_dir={tmp_path / 'native'}")
     assert status == 0, stderr
     assert not [r for r in htmnet_log.records if "stretched" in r.getMessage() or "upsampled" in r.getMessage()]
-    status, stderr = _run_predict(monkeypatch, capsys, f"ckpt_path={smoke_checkpoint}", f"rgb={tmp_path / 'small-rgb.png'}",
-                                  f"depth={tmp_path / 'small-depth.npy'}", f"out_dir={tmp_path / 'small'}")
+    status, stderr = _run_predict(
+        monkeypatch,
+        capsys,
+        f"ckpt_path={smoke_checkpoint}",
+        f"rgb={tmp_path / 'small-rgb.png'}",
+        f"depth={tmp_path / 'small-depth.npy'}",
+        f"out_dir={tmp_path / 'small'}",
+    )
     assert status == 0, stderr
     messages = [r.getMessage() for r in htmnet_log.records]
-    assert any(m.startswith(f"{tmp_path / 'small-depth.npy'}: the 40x24 frame is upsampled 2.67x") for m in messages), messages
+    assert any(m.startswith(f"{tmp_path / 'small-depth.npy'}: the 40x24 frame is upsampled 2.67x") for m in messages), (
+        messages
+    )
 
 
 def test_change_map_by_hand():

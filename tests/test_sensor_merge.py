@@ -212,7 +212,9 @@ def test_completer_blends_at_native_resolution():
     completer = DepthCompleter(net, (48, 64), 0.1, 6.0, aspect="keep")
     rng = np.random.default_rng(0)
     # a 16:9 frame of a slanted wall from 0.5 m to 2.5 m (beyond the old 1.5 m range), 1 mm noise
-    depth = np.tile(np.linspace(0.5, 2.5, 160, dtype=np.float32), (90, 1)) + rng.normal(0, 1e-3, (90, 160)).astype(np.float32)
+    depth = np.tile(np.linspace(0.5, 2.5, 160, dtype=np.float32), (90, 1)) + rng.normal(0, 1e-3, (90, 160)).astype(
+        np.float32
+    )
     depth[30:50, 60:90] = 0
     rgb = rng.integers(0, 255, (90, 160, 3), dtype=np.uint8)
     out = completer.complete(rgb, depth)

@@ -19,15 +19,15 @@ from hydra.types import RunMode
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
-from tests.helpers import REPO_ROOT, subprocess_env
-from htmnet.perf.report import write_bench_json
-from htmnet.models.parameters import count_parameters
 from htmnet.core.errors import UserInputError
+from htmnet.models.parameters import count_parameters
 from htmnet.models.variants import VARIANTS
+from htmnet.perf.report import write_bench_json
 from htmnet.sweeps.callback import SweepTables, error_summary, write_job_status
 from htmnet.sweeps.jobs import detect_sweep, expand_overrides, expected_overrides
 from htmnet.sweeps.layout import layout_from_config, load_layout, sweep_layouts
 from htmnet.sweeps.tables import build_table, latex_escape, write_tables
+from tests.helpers import REPO_ROOT, subprocess_env
 
 CONF = REPO_ROOT / "conf"
 ENV = subprocess_env(PYTHONUNBUFFERED="1", WANDB_MODE="offline")
@@ -81,7 +81,11 @@ def compose_job(overrides: list[str]):
 
 def test_fusion_sweep_jobs():
     jobs = [compose_job(o) for o in sweep_jobs("fusion")]
-    assert [cfg.fusion._target_.rsplit(".", 1)[-1] for cfg in jobs] == ["LayerwiseFusion", "BottleneckFusion", "AdditionFusion"]
+    assert [cfg.fusion._target_.rsplit(".", 1)[-1] for cfg in jobs] == [
+        "LayerwiseFusion",
+        "BottleneckFusion",
+        "AdditionFusion",
+    ]
     assert all(cfg.bench.enabled for cfg in jobs)
     assert all(cfg.data.image_size == [64, 80] for cfg in jobs)  # debug=smoke applies on top of the sweep
 
@@ -261,7 +265,9 @@ def test_best_per_column_in_bold_ties_included(tmp_path):
 
 
 def test_unfinished_failed_and_not_started_jobs_stay_in_the_table(tmp_path):
-    sweep = fake_sweep(tmp_path / "sweep", "fusion", {"fusion": "layerwise,bottleneck,none"}, ["sweep=fusion", "seed=1,2"])
+    sweep = fake_sweep(
+        tmp_path / "sweep", "fusion", {"fusion": "layerwise,bottleneck,none"}, ["sweep=fusion", "seed=1,2"]
+    )
     fake_job(sweep, 0, ["fusion=layerwise", "sweep=fusion", "seed=1"], {"rmse": 0.02}, seed=1)
     fake_job(sweep, 1, ["fusion=layerwise", "sweep=fusion", "seed=2"], status="FAILED", seed=2,
              error="RuntimeError: CUDA out of memory")
@@ -283,7 +289,9 @@ def test_unfinished_failed_and_not_started_jobs_stay_in_the_table(tmp_path):
 
 
 def test_expected_overrides_follow_the_basic_sweeper(tmp_path):
-    sweep = fake_sweep(tmp_path / "sweep", "bfm_depth", {"bfm.depth": "2,4,6"}, ["sweep=bfm_depth", "bfm.depth=4,6", "seed=7"])
+    sweep = fake_sweep(
+        tmp_path / "sweep", "bfm_depth", {"bfm.depth": "2,4,6"}, ["sweep=bfm_depth", "bfm.depth=4,6", "seed=7"]
+    )
     # a command-line value replaces the sweep file's, at the position of the first
     assert expected_overrides(sweep) == [["bfm.depth=4", "sweep=bfm_depth", "seed=7"],
                                          ["bfm.depth=6", "sweep=bfm_depth", "seed=7"]]
@@ -307,15 +315,27 @@ def test_modules_table_check_marks_and_latex(tmp_path):
     sweep = fake_sweep(tmp_path / "sweep", "modules", {"sweep/modules_variant": ",".join(variants)}, ["sweep=modules"])
     for num, variant in enumerate(variants[:2]):
         fake_job(sweep, num, [f"sweep/modules_variant={variant}", "sweep=modules"], {"delta_1.05": 91.82 + num})
-    fake_job(sweep, 2, ["sweep/modules_variant=msfm_bfm", "sweep=modules"], status="FAILED", error="ValueError: bad_value 100%")
+    fake_job(
+        sweep,
+        2,
+        ["sweep/modules_variant=msfm_bfm", "sweep=modules"],
+        status="FAILED",
+        error="ValueError: bad_value 100%",
+    )
     _, paths = write_tables(sweep)
     rows = read_markdown_table(paths["markdown"])
     assert [(row["MSFM"], row["BFM"]) for row in rows] == [("", ""), ("✓", ""), ("✓", "✓")]
     assert rows[1]["δ1.05 ↑"] == "**92.82**"
     latex = paths["latex"].read_text().splitlines()
     # the two completed rows tie at 0.500 in five columns: bold in both
-    assert r"     &  & $\mathbf{0.500}$ & $\mathbf{0.500}$ & $\mathbf{0.500}$ & $91.82$ & $\mathbf{0.50}$ & $\mathbf{0.50}$ \\" in latex
-    assert r"    $\surd$ &  & $\mathbf{0.500}$ & $\mathbf{0.500}$ & $\mathbf{0.500}$ & $\mathbf{92.82}$ & $\mathbf{0.50}$ & $\mathbf{0.50}$ \\" in latex
+    assert (
+        r"     &  & $\mathbf{0.500}$ & $\mathbf{0.500}$ & $\mathbf{0.500}$ & $91.82$ & $\mathbf{0.50}$ & $\mathbf{0.50}$ \\"  # noqa: E501
+        in latex
+    )
+    assert (
+        r"    $\surd$ &  & $\mathbf{0.500}$ & $\mathbf{0.500}$ & $\mathbf{0.500}$ & $\mathbf{92.82}$ & $\mathbf{0.50}$ & $\mathbf{0.50}$ \\"  # noqa: E501
+        in latex
+    )
     assert r"    $\surd$ & $\surd$ & \multicolumn{6}{l}{\emph{failed: ValueError: bad\_value 100\%}} \\" in latex
     assert latex.count(r"    \toprule") == 1 and r"    \begin{tabular}{cccccccc}" in latex
 
@@ -328,7 +348,9 @@ def test_paper_numbers_follow_the_dataset(tmp_path):
     assert paper["BF"]["Param(M)"] == "11.31" and paper["no fusion"]["Param(M)"] == "—"
     assert "Test CPU, fp32, batch 8, 320x240" in text
     assert "only the ordering" not in text
-    main = fake_sweep(tmp_path / "main", "main", {"sweep/main_variant": "raw_depth,htmnet"}, ["sweep=main"], data="cleargrasp")
+    main = fake_sweep(
+        tmp_path / "main", "main", {"sweep/main_variant": "raw_depth,htmnet"}, ["sweep=main"], data="cleargrasp"
+    )
     fake_job(main, 0, ["sweep/main_variant=raw_depth", "sweep=main"], {"rmse": 0.05}, data="cleargrasp")
     text = write_tables(main)[1]["markdown"].read_text()
     assert 'Tab. 2 "Comparison of different methods on real-world ClearGrasp dataset"' in text
@@ -384,7 +406,10 @@ def test_error_summary_names_the_root_cause():
             raise RuntimeError("Error in call to target 'm.Net':\nmore text") from inner
     except RuntimeError as outer:
         summary = error_summary(outer)
-    assert summary == "RuntimeError: Error in call to target 'm.Net': <- ValueError: invalid literal for int() with base 10: 'x'"
+    assert (
+        summary
+        == "RuntimeError: Error in call to target 'm.Net': <- ValueError: invalid literal for int() with base 10: 'x'"
+    )
     assert error_summary(KeyError()) == "KeyError"
 
 
@@ -404,7 +429,10 @@ def test_callback_records_each_job_and_renders_the_tables(tmp_path):
     callback.on_job_end(first, JobReturn(status=JobStatus.COMPLETED, _return_value=0.3))
     assert json.loads((sweep / "0" / "status.json").read_text())["return_value"] == 0.3
     rows = read_markdown_table(sweep / "table.md")
-    assert [(r["Num."], r["RMSE ↓"], r["Status"]) for r in rows] == [("2", "0.300", ""), ("4", "—", "unfinished: not started")]
+    assert [(r["Num."], r["RMSE ↓"], r["Status"]) for r in rows] == [
+        ("2", "0.300", ""),
+        ("4", "—", "unfinished: not started"),
+    ]
 
     second = job_config(sweep, 1, ["sweep/bfm_depth_variant=bf4", "sweep=bfm_depth"])
     fake_job(sweep, 1, ["sweep/bfm_depth_variant=bf4", "sweep=bfm_depth"], status=None)
@@ -481,11 +509,18 @@ def test_main_sweep_end_to_end_with_failed_jobs(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name,overrides,labels", [
-    # three of the seven rows, one of each kind, to keep the test short
-    ("bfm_depth", ["sweep/bfm_depth_variant=none,bf2,lwf6"], {"Fusion": ["no fusion", "BF", "LWF"], "Num.": ["0", "2", "6"]}),
-    ("modules", [], {"MSFM": ["", "✓", "✓"], "BFM": ["", "", "✓"]}),
-])
+@pytest.mark.parametrize(
+    "name,overrides,labels",
+    [
+        # three of the seven rows, one of each kind, to keep the test short
+        (
+            "bfm_depth",
+            ["sweep/bfm_depth_variant=none,bf2,lwf6"],
+            {"Fusion": ["no fusion", "BF", "LWF"], "Num.": ["0", "2", "6"]},
+        ),
+        ("modules", [], {"MSFM": ["", "✓", "✓"], "BFM": ["", "", "✓"]}),
+    ],
+)
 def test_ablation_sweep_end_to_end(name, overrides, labels, tmp_path):
     sweep = tmp_path / name
     result = run_sweep(name, sweep, *overrides)

@@ -10,7 +10,12 @@ import torch
 
 from htmnet.data.sample import SAMPLE_KEYS
 from htmnet.data.synthetic import (
-    SHAPES, LatheProfile, SyntheticDataModule, SyntheticTabletopDataset, TabletopObject, render_sample,
+    SHAPES,
+    LatheProfile,
+    SyntheticDataModule,
+    SyntheticTabletopDataset,
+    TabletopObject,
+    render_sample,
 )
 from htmnet.data.synthetic.casting import camera_rays, cast_back_walls, cast_scene
 from htmnet.data.synthetic.geometry import lathe_profile
@@ -99,7 +104,9 @@ def _object_readings(dataset, index):
     """Per non-diffuse object of a scene: (object, missing share, mean read-through fraction)."""
     sample, scene = dataset[index], dataset.scene(index)
     height, width = dataset.image_size
-    depth_opaque, _, _, depth_front, ids_front, _, _, _ = cast_scene(scene, camera_rays(scene.intrinsics, height, width))
+    depth_opaque, _, _, depth_front, ids_front, _, _, _ = cast_scene(
+        scene, camera_rays(scene.intrinsics, height, width)
+    )
     raw = sample["depth"][0].numpy()
     rows = []
     for k, obj in enumerate(scene.objects):
@@ -160,7 +167,9 @@ def test_lidar_multipath_mix_by_hand():
     expected = (a_front * 1.0 + a_back * 1.05 + a_behind * 1.3) / (a_front + a_back + a_behind)
     assert hollow[0] == pytest.approx(expected, rel=1e-6)
     # Frosted glass (back-scatter 0.5) reads near its surface; nothing behind: the glass alone.
-    frosted = lidar_glass_depth(1.0 * one, one, 1.05 * one, one, 1.3 * one, one, wall=0.0, **{**common, "backscatter": 0.5})
+    frosted = lidar_glass_depth(
+        1.0 * one, one, 1.05 * one, one, 1.3 * one, one, wall=0.0, **{**common, "backscatter": 0.5}
+    )
     assert 1.0 < frosted[0] < 1.1
     alone = lidar_glass_depth(1.0 * one, one, np.inf * one, one, np.inf * one, one, wall=0.0, **common)
     assert alone[0] == pytest.approx(1.0)
@@ -181,7 +190,9 @@ def test_back_walls_of_spheres_match_the_closed_form_far_intersection():
         depth_back, normals_back = cast_back_walls(scene, rays, depth_front, ids_front, depth_opaque)
         flat = rays.reshape(3, -1).T.astype(np.float64)
         along, square = flat @ centre, (flat**2).sum(-1)
-        far = ((along + np.sqrt(np.maximum(along**2 - square * (centre @ centre - radius**2), 0))) / square).reshape(SIZE)
+        far = ((along + np.sqrt(np.maximum(along**2 - square * (centre @ centre - radius**2), 0))) / square).reshape(
+            SIZE
+        )
         found = np.isfinite(depth_back)
         # the ray leaves the sphere before the table wherever the far root lies above it
         assert found.sum() > 10

@@ -22,7 +22,9 @@ def run(script: str, *overrides: str, check: bool = True, timeout: int = 300) ->
         cwd=REPO_ROOT, env=ENV, capture_output=True, text=True, timeout=timeout,
     )
     if check and result.returncode != 0:
-        raise AssertionError(f"{script} {' '.join(overrides)} failed:\n{result.stdout[-3000:]}\n{result.stderr[-3000:]}")
+        raise AssertionError(
+            f"{script} {' '.join(overrides)} failed:\n{result.stdout[-3000:]}\n{result.stderr[-3000:]}"
+        )
     return result
 
 
@@ -82,7 +84,9 @@ def test_channels_last_default_keeps_nhwc_weights_and_nchw_gives_close_metrics(t
     assert all(m.weight.is_contiguous() for m in plain.net.modules() if isinstance(m, torch.nn.Conv2d))
     results = train(cfg)
     assert {name: results[name] for name in expected} == pytest.approx(expected, rel=5e-3)
-    state = torch.load(tmp_path / "nchw" / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)["state_dict"]
+    state = torch.load(tmp_path / "nchw" / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)[
+        "state_dict"
+    ]
     default.load_state_dict(state)
 
 
@@ -110,7 +114,9 @@ def test_baselines_evaluate_without_checkpoint(model: str, tmp_path: Path, capsy
 
 
 def test_user_errors_are_one_line(tmp_path: Path):
-    result = run("eval.py", "ckpt_path=/nonexistent/model.ckpt", "debug=smoke", f"hydra.run.dir={tmp_path}", check=False)
+    result = run(
+        "eval.py", "ckpt_path=/nonexistent/model.ckpt", "debug=smoke", f"hydra.run.dir={tmp_path}", check=False
+    )
     assert result.returncode == 2
     assert result.stderr.strip().splitlines()[-1].startswith("error: checkpoint not found: /nonexistent/model.ckpt")
     assert "Traceback" not in result.stderr
@@ -162,16 +168,25 @@ def test_cross_dataset_eval_uses_the_evaluated_datasets_range_and_mask(smoke_che
     # on ClearPose's new-background split it must use ClearPose's range (0 - 10 m) and its
     # transparent-object mask (here: label ids other than the opaque id 2).
     import torch
-    from tests.helpers.fixtures import write_clearpose
 
     from htmnet.data.clearpose import ClearPoseDataset
     from htmnet.train.metrics import DepthMetrics
     from htmnet.train.module import DepthCompletionModule
+    from tests.helpers.fixtures import write_clearpose
 
     root = tmp_path / "clearpose"
     write_clearpose(root, {(1, 5): ["000000"], **{(n, 6): ["000000"] for n in (4, 5, 6, 7)}})
-    run("eval.py", "data=clearpose", f"data.root={root}", "data.split=new-background", "data.opaque_ids=[2]",
-        "data.image_size=[48,64]", "data.num_workers=0", f"ckpt_path={smoke_checkpoint}", f"hydra.run.dir={tmp_path / 'eval'}")
+    run(
+        "eval.py",
+        "data=clearpose",
+        f"data.root={root}",
+        "data.split=new-background",
+        "data.opaque_ids=[2]",
+        "data.image_size=[48,64]",
+        "data.num_workers=0",
+        f"ckpt_path={smoke_checkpoint}",
+        f"hydra.run.dir={tmp_path / 'eval'}",
+    )
     record = metrics_of(tmp_path / "eval")
     assert (record["data"], record["split"], record["trained_on"]) == ("ClearPoseDataModule", "new-background",
                                                                        "SyntheticDataModule")
@@ -179,7 +194,9 @@ def test_cross_dataset_eval_uses_the_evaluated_datasets_range_and_mask(smoke_che
 
     net = DepthCompletionModule.from_checkpoint(smoke_checkpoint).net
     dataset = ClearPoseDataset(root, "new-background", opaque_ids=[2], image_size=(48, 64))
-    batch = {key: torch.stack([dataset[i][key] for i in range(len(dataset))]) for key in ("rgb", "depth", "depth_gt", "mask")}
+    batch = {
+        key: torch.stack([dataset[i][key] for i in range(len(dataset))]) for key in ("rgb", "depth", "depth_gt", "mask")
+    }
     with torch.no_grad():
         pred = net(batch["rgb"], batch["depth"], batch["mask"])
     expected = DepthMetrics("tdcnet", 0.0, 10.0)

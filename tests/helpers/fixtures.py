@@ -294,6 +294,8 @@ def write_clearpose(
             cv2.imwrite(str(folder / f"{frame_id}-depth_true.png"), gt_u16, FAST_PNG)
             cv2.imwrite(str(folder / f"{frame_id}-label.png"), labels, FAST_PNG)
             cameras[frame_id] = (intrinsics, factor, [1, 2, 3, 4])
-            stored[f"set{set_id}/scene{scene}/{frame_id}"] = ClearPoseStored(rgb, depth_u16, gt_u16, labels, intrinsics, factor)
+            stored[f"set{set_id}/scene{scene}/{frame_id}"] = ClearPoseStored(
+                rgb, depth_u16, gt_u16, labels, intrinsics, factor
+            )
         write_clearpose_metadata(folder / "metadata.mat", cameras)
     return stored

@@ -18,4 +18,6 @@ def compose_config(config_name: str, overrides: Sequence[str], output_dir: Path)
     which exist only inside ``@hydra.main``.
     """
     with initialize_config_dir(version_base="1.3", config_dir=str(REPO_ROOT / "conf")):
-        return compose(config_name, overrides=[*overrides, f"paths.root_dir={REPO_ROOT}", f"paths.output_dir={output_dir}"])
+        return compose(
+            config_name, overrides=[*overrides, f"paths.root_dir={REPO_ROOT}", f"paths.output_dir={output_dir}"]
+        )

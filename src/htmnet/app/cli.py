@@ -61,8 +61,9 @@ def run_cli(task: Callable[[DictConfig], dict[str, float]], cfg: DictConfig) -> 
         if isinstance(cause, USER_ERRORS):
             _exit_user_error(cause)
         if isinstance(cause, config_value_errors()):  # a constructor refused the values of a config node
-            key = next((line.split(":", 1)[1].strip() for line in str(error).splitlines() if line.startswith("full_key:")),
-                       "")
+            key = next(
+                (line.split(":", 1)[1].strip() for line in str(error).splitlines() if line.startswith("full_key:")), ""
+            )
             _exit_user_error(UserInputError(f"{key or 'config'}: {one_line(cause)}; {config_settings(cfg, key)}"))
         raise
     except USER_ERRORS as error:

@@ -60,7 +60,9 @@ def check_bfm_overrides(cfg: DictConfig, overrides: list[str]) -> None:
     if not keys:
         return
     if cfg.get("ckpt_path") is not None and cfg.get("task_name") == "eval":
-        raise UserInputError(f"{', '.join(keys)}: eval.py takes the network from ckpt_path, so this has no effect; drop it")
+        raise UserInputError(
+            f"{', '.join(keys)}: eval.py takes the network from ckpt_path, so this has no effect; drop it"
+        )
     fusion = str(cfg.get("fusion", {}).get("_target_", "")).rsplit(".", 1)[-1]
     network = cfg.model.get("net", cfg.model)  # HTMNet alone or inside the default job's SensorMergeNet
     if "fusion" not in network or fusion not in FUSIONS_WITH_BLOCKS:
@@ -160,7 +162,9 @@ def _set_process(cfg: DictConfig) -> None:
     if threads is None:
         return
     if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
-        raise UserInputError(f"threads must be a number of CPU threads >= 1 (or null for torch's default), got {threads!r}")
+        raise UserInputError(
+            f"threads must be a number of CPU threads >= 1 (or null for torch's default), got {threads!r}"
+        )
     torch.set_num_threads(threads)
 
 
@@ -224,7 +228,9 @@ def train(cfg: DictConfig) -> dict[str, float]:
         from htmnet.perf.benchmark import measure
         from htmnet.perf.report import write_bench_json
 
-        bench_path = write_bench_json(_output_dir(cfg), measure(module.net, **OmegaConf.to_container(cfg.bench, resolve=True)))
+        bench_path = write_bench_json(
+            _output_dir(cfg), measure(module.net, **OmegaConf.to_container(cfg.bench, resolve=True))
+        )
         log.info("size and speed written to %s", bench_path)
     return module.test_results
 

@@ -28,10 +28,10 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, open_dict
 
-from htmnet.data.io import read_depth_png, read_label_map, read_rgb
 from htmnet.core.errors import UserInputError
-from htmnet.models.baselines import InpaintBaseline
 from htmnet.core.files import write_new_json
+from htmnet.data.io import read_depth_png, read_label_map, read_rgb
+from htmnet.models.baselines import InpaintBaseline
 
 log = logging.getLogger("htmnet")
 

@@ -129,7 +129,9 @@ def read_camera_npy(path: Path) -> np.ndarray:
 
 def _checked(matrix: np.ndarray, source: str) -> np.ndarray:
     if not np.isfinite(matrix).all() or matrix[0, 0] <= 0 or matrix[1, 1] <= 0:
-        raise UserInputError(f"intrinsics {source}: fx and fy must be positive and all values finite, got {matrix.tolist()}")
+        raise UserInputError(
+            f"intrinsics {source}: fx and fy must be positive and all values finite, got {matrix.tolist()}"
+        )
     return matrix
 
 

@@ -22,7 +22,9 @@ def has_native_bf16() -> bool:
     if torch.backends.mps.is_available():
         return False
     cpu = torch.cpu
-    return any(getattr(cpu, check, lambda: False)() for check in ("_is_amx_tile_supported", "_is_avx512_bf16_supported"))
+    return any(
+        getattr(cpu, check, lambda: False)() for check in ("_is_amx_tile_supported", "_is_avx512_bf16_supported")
+    )
 
 
 def resolve_device(device: str | torch.device, setting: str = "device") -> torch.device:

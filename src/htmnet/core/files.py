@@ -45,7 +45,12 @@ def remove_stale_temporaries(path: str | os.PathLike) -> list[Path]:
     removed = []
     for tmp in path.parent.glob(f".{path.name}.*.tmp*"):
         pid, _, rest = tmp.name[len(path.name) + 2 :].partition(".")
-        if rest in ("tmp", f"tmp{path.suffix}") and pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid)):
+        if (
+            rest in ("tmp", f"tmp{path.suffix}")
+            and pid.isdigit()
+            and int(pid) != os.getpid()
+            and not _pid_alive(int(pid))
+        ):
             tmp.unlink(missing_ok=True)
             removed.append(tmp)
     return removed

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from htmnet.core.files import atomic_open
 from htmnet.core.errors import UserInputError
+from htmnet.core.files import atomic_open
 
 
 def depth_to_points(
@@ -59,7 +59,9 @@ def write_ply(path: str | Path, points: np.ndarray, colors: np.ndarray | None = 
     if colors is not None:
         colors = np.asarray(colors)
         if colors.shape != points.shape or colors.dtype != np.uint8:
-            raise UserInputError(f"write_ply({path}): colors must be {points.shape} uint8, got {colors.dtype} {colors.shape}")
+            raise UserInputError(
+                f"write_ply({path}): colors must be {points.shape} uint8, got {colors.dtype} {colors.shape}"
+            )
         fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
     vertices = np.empty(len(points), dtype=fields)
     for axis, name in enumerate("xyz"):

@@ -104,7 +104,9 @@ def read_scene_metadata(path: Path) -> dict[str, FrameCamera]:
             intrinsics = np.asarray(entry["camera_intrinsics"], dtype=np.float64)
             factor = float(np.asarray(entry["factor_depth"]).reshape(-1)[0])
         except (KeyError, TypeError, IndexError, ValueError) as error:
-            raise CorruptFileError(path, f"frame {frame_id!r} lacks camera_intrinsics / factor_depth ({error})") from error
+            raise CorruptFileError(
+                path, f"frame {frame_id!r} lacks camera_intrinsics / factor_depth ({error})"
+            ) from error
         if intrinsics.shape != (3, 3) or not factor > 0:
             raise CorruptFileError(
                 path, f"frame {frame_id!r}: camera_intrinsics must be 3x3 and factor_depth > 0, "
@@ -147,7 +149,9 @@ class ClearPoseDataset(FrameDataset):
         for set_id, scenes in SPLITS[self.split]:
             set_folder = self.root / f"set{set_id}"
             if scenes is ALL_SCENES:
-                found = sorted((p for p in set_folder.glob("scene*") if p.is_dir()), key=lambda p: (len(p.name), p.name))
+                found = sorted(
+                    (p for p in set_folder.glob("scene*") if p.is_dir()), key=lambda p: (len(p.name), p.name)
+                )
                 folders += found
                 if not found:
                     missing.append(f"set{set_id}/scene*")

@@ -12,8 +12,8 @@ import lightning as L
 import torch
 from torch.utils.data import DataLoader, Dataset
 
-from htmnet.data.resumable import EpochShuffleSampler, ResumableDataLoader
 from htmnet.core.errors import UserInputError
+from htmnet.data.resumable import EpochShuffleSampler, ResumableDataLoader
 
 Stage = Literal["train", "val", "test"]
 
@@ -38,7 +38,9 @@ def _check_settings(image_size: object, depth_min: object, depth_max: object, ba
     if not _is_int(batch_size) or batch_size < 1:
         raise UserInputError(f"data.batch_size must be an integer >= 1, got {batch_size!r}")
     if not _is_int(num_workers) or num_workers < 0:
-        raise UserInputError(f"data.num_workers must be an integer >= 0 (0 loads in the main process), got {num_workers!r}")
+        raise UserInputError(
+            f"data.num_workers must be an integer >= 0 (0 loads in the main process), got {num_workers!r}"
+        )
     if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (depth_min, depth_max)) or not (
             0 <= depth_min < depth_max):
         raise UserInputError(f"data.depth_min and data.depth_max must be metres with 0 <= min < max, "

@@ -224,9 +224,11 @@ def read_depth_any(path: PathLike, depth_scale: float = 1000.0) -> np.ndarray:
             raise CorruptFileError(path, f"cannot read .npy ({error})") from error
         array = np.squeeze(array)
         if array.ndim != 2 or not np.issubdtype(array.dtype, np.floating):
-            problem = (f"depth .npy must be a float (H, W) array of metres, found {array.dtype} {array.shape}"
-                       + ("; convert sensor units first (e.g. depth_mm / 1000.0)" if np.issubdtype(array.dtype, np.integer)
-                          else ""))
+            problem = f"depth .npy must be a float (H, W) array of metres, found {array.dtype} {array.shape}" + (
+                "; convert sensor units first (e.g. depth_mm / 1000.0)"
+                if np.issubdtype(array.dtype, np.integer)
+                else ""
+            )
             raise CorruptFileError(path, problem)
         return array.astype(np.float32)
     raise UserInputError(f"{path}: unsupported depth file type {suffix!r}; use .png (uint16), .exr or .npy")

@@ -24,7 +24,7 @@ import numpy as np
 
 from htmnet.core.camera import mirror_intrinsics
 from htmnet.core.errors import UserInputError
-from htmnet.data.preprocess import prepare_frame, resize_mask, resize_map, rgb_tensor, valid_depth
+from htmnet.data.preprocess import prepare_frame, resize_map, resize_mask, rgb_tensor, valid_depth
 from htmnet.data.sample import build_sample
 
 

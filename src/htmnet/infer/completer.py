@@ -44,13 +44,12 @@ import numpy as np
 import torch
 from torch import nn
 
-from htmnet.models.checkpoint import load_network
 from htmnet.core.device import resolve_device
 from htmnet.core.errors import UserInputError
 from htmnet.data.preprocess import ASPECTS, network_batch, prepare_frame, valid_depth
 from htmnet.infer.domain import DomainWatch, TrainingDomain
 from htmnet.infer.frames import CameraFrame, CompletedFrame
-
+from htmnet.models.checkpoint import load_network
 
 
 class DepthCompleter:
@@ -92,7 +91,7 @@ class DepthCompleter:
     @classmethod
     def from_checkpoint(
         cls, ckpt_path: str | Path, device: str | torch.device = "cpu", image_size: Sequence[int] | None = None
-    ) -> "DepthCompleter":
+    ) -> DepthCompleter:
         """The network of a ``train.py`` checkpoint (:func:`htmnet.models.checkpoint.load_network`);
         working size, depth range and aspect rule from its stored data settings.
 
@@ -173,7 +172,9 @@ class DepthCompleter:
         if mask is None:
             return rgb, depth, None
         if not isinstance(mask, np.ndarray) or mask.shape != depth.shape:
-            raise UserInputError(f"{mask_name}: the mask must be {_wxh(depth.shape)} like the depth, got {_describe(mask)}")
+            raise UserInputError(
+                f"{mask_name}: the mask must be {_wxh(depth.shape)} like the depth, got {_describe(mask)}"
+            )
         return rgb, depth, np.ascontiguousarray(mask != 0)
 
     def network_inputs(
@@ -219,7 +220,9 @@ class DepthCompleter:
             return []
         if len({depth.shape for depth in depths}) > 1 and self.aspect == "keep":
             # frames of several sizes have several working sizes: one forward pass each
-            return [self.complete(*frame, keep_valid=keep_valid) for frame in zip(rgbs, depths, masks or [None] * len(rgbs))]
+            return [
+                self.complete(*frame, keep_valid=keep_valid) for frame in zip(rgbs, depths, masks or [None] * len(rgbs))
+            ]
         checked = [
             self.check_frame(
                 rgb, depth, None if masks is None else masks[i],
@@ -237,7 +240,9 @@ class DepthCompleter:
             # the completion and the trust in the reading are resized back, then blended with the
             # frame's own readings at its native resolution
             completion, trust = split(rgb_t, depth_t, mask_t)
-            readings = [np.where(valid_depth(c[1], self.depth_min, self.depth_max), c[1], np.float32(0)) for c in checked]
+            readings = [
+                np.where(valid_depth(c[1], self.depth_min, self.depth_max), c[1], np.float32(0)) for c in checked
+            ]
             completed = [
                 self.net.merge_reading(torch.from_numpy(d), torch.from_numpy(t), torch.from_numpy(r)).numpy()
                 for d, t, r in zip(self._to_native(completion, checked), self._to_native(trust, checked), readings)
@@ -251,7 +256,9 @@ class DepthCompleter:
         """(B, 1, h, w) network maps -> one float32 array per frame at its own size (bilinear)."""
         maps = maps[:, 0].float().cpu().numpy()
         return [
-            cv2.resize(m, (c[1].shape[1], c[1].shape[0]), interpolation=cv2.INTER_LINEAR) if m.shape != c[1].shape else m
+            cv2.resize(m, (c[1].shape[1], c[1].shape[0]), interpolation=cv2.INTER_LINEAR)
+            if m.shape != c[1].shape
+            else m
             for m, c in zip(maps, checked)
         ]
 
@@ -303,7 +310,9 @@ def keep_valid_readings(raw: np.ndarray, completed: np.ndarray, mask: np.ndarray
     return np.where(keep, raw, completed).astype(np.float32)
 
 
-def load(ckpt_path: str | Path, device: str | torch.device = "cpu", image_size: Sequence[int] | None = None) -> DepthCompleter:
+def load(
+    ckpt_path: str | Path, device: str | torch.device = "cpu", image_size: Sequence[int] | None = None
+) -> DepthCompleter:
     """The :class:`DepthCompleter` of a ``train.py`` checkpoint (``htmnet.load("best.ckpt").complete(rgb, depth)``)."""
     return DepthCompleter.from_checkpoint(ckpt_path, device=device, image_size=image_size)
 

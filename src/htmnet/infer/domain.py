@@ -75,7 +75,9 @@ class TrainingDomain:
                 )
             upsampling = max(trained_h / height, trained_w / width)
         if upsampling > self.max_upsampling:
-            found["size"] = f"the {width}x{height} frame is upsampled {upsampling:.3g}x to the trained {trained_w}x{trained_h}"
+            found["size"] = (
+                f"the {width}x{height} frame is upsampled {upsampling:.3g}x to the trained {trained_w}x{trained_h}"
+            )
         return found
 
 

@@ -102,7 +102,12 @@ def pair_frame_files(rgb: str, depth: str, mask: str | None = None, gt: str | No
     ``depth0080.npy``). Every RGB frame needs its depth (and mask / gt when given); files
     without an RGB frame are ignored.
     """
-    specs = {"rgb": (rgb, RGB_SUFFIXES), "depth": (depth, DEPTH_SUFFIXES), "mask": (mask, MASK_SUFFIXES), "gt": (gt, DEPTH_SUFFIXES)}
+    specs = {
+        "rgb": (rgb, RGB_SUFFIXES),
+        "depth": (depth, DEPTH_SUFFIXES),
+        "mask": (mask, MASK_SUFFIXES),
+        "gt": (gt, DEPTH_SUFFIXES),
+    }
     given = {key: (str(spec), suffixes) for key, (spec, suffixes) in specs.items() if spec is not None}
     sets = {key: _file_set(key, spec, suffixes) for key, (spec, suffixes) in given.items()}
     if sets["rgb"] is None:
@@ -148,7 +153,8 @@ def check_depth_scale(depth_scale: object) -> None:
     """Refuse a ``depth_scale`` (depth PNG units per metre) that is not a number > 0."""
     if isinstance(depth_scale, bool) or not isinstance(depth_scale, (int, float)) or not depth_scale > 0:
         raise ArgumentError(
-            f"{{depth_scale}} must be > 0 (depth PNG units per metre, 1000 = millimetres), got {depth_scale!r}", "depth_scale"
+            f"{{depth_scale}} must be > 0 (depth PNG units per metre, 1000 = millimetres), got {depth_scale!r}",
+            "depth_scale",
         )
 
 
@@ -231,7 +237,9 @@ def predict_files(
     """
     for key, value in (("ckpt_path", ckpt_path), ("rgb", rgb), ("depth", depth)):
         if value is None:
-            raise UserInputError(f"{key}= is required: python predict.py ckpt_path=CKPT rgb=RGB depth=DEPTH [out_dir=DIR]")
+            raise UserInputError(
+                f"{key}= is required: python predict.py ckpt_path=CKPT rgb=RGB depth=DEPTH [out_dir=DIR]"
+            )
     check_depth_scale(depth_scale)
     if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
         raise UserInputError(f"batch_size must be an integer >= 1, got {batch_size!r}")

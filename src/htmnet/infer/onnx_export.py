@@ -52,7 +52,9 @@ class _RgbDepthGraph(nn.Module):
         return self.net(rgb, depth)
 
 
-def export_onnx(completer: DepthCompleter, path: str | Path, dynamic_batch: bool = False, optimize: bool = True) -> Path:
+def export_onnx(
+    completer: DepthCompleter, path: str | Path, dynamic_batch: bool = False, optimize: bool = True
+) -> Path:
     """Export ``completer``'s network at its working size to ONNX: inputs ``rgb``, ``depth``; output
     ``depth_completed``.
 
@@ -64,7 +66,9 @@ def export_onnx(completer: DepthCompleter, path: str | Path, dynamic_batch: bool
     file, weights inside it, appears whole or not at all (:func:`htmnet.core.files.atomic_path`).
     """
     if completer.device.type != "cpu":
-        raise UserInputError(f"ONNX export runs on the CPU; build the DepthCompleter with device='cpu', not {completer.device}")
+        raise UserInputError(
+            f"ONNX export runs on the CPU; build the DepthCompleter with device='cpu', not {completer.device}"
+        )
     height, width = completer.image_size
     batch = 2 if dynamic_batch else 1
     example = (torch.rand(batch, 3, height, width), torch.rand(batch, 1, height, width) + 0.5)
@@ -88,7 +92,9 @@ def export_onnx(completer: DepthCompleter, path: str | Path, dynamic_batch: bool
 
 
 @torch.inference_mode()
-def onnx_max_abs_difference(completer: DepthCompleter, onnx_path: str | Path, rgb: torch.Tensor, depth: torch.Tensor) -> float:
+def onnx_max_abs_difference(
+    completer: DepthCompleter, onnx_path: str | Path, rgb: torch.Tensor, depth: torch.Tensor
+) -> float:
     """Largest ``|PyTorch - onnxruntime|`` of the completed depth (metres) on the network inputs given."""
     import onnxruntime
 
@@ -177,7 +183,9 @@ def export_checkpoint(
         raise UserInputError("ckpt_path= is required: python export.py ckpt_path=CKPT [output=MODEL.onnx]")
     check_export_packages()
     if (height is None) != (width is None):
-        raise UserInputError(f"give both height= and width= (or neither, for the trained size), got height={height} width={width}")
+        raise UserInputError(
+            f"give both height= and width= (or neither, for the trained size), got height={height} width={width}"
+        )
     if (check_rgb is None) != (check_depth is None):
         raise ArgumentError("give both {check_rgb}= and {check_depth}= (or neither, for the default frame)",
                             "check_rgb", "check_depth")

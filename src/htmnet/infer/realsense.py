@@ -29,9 +29,9 @@ from collections.abc import Iterator, Sequence
 import cv2
 import numpy as np
 
+from htmnet.core.camera import camera_matrix
 from htmnet.core.errors import ArgumentError, UserInputError
 from htmnet.infer.frames import CameraFrame
-from htmnet.core.camera import camera_matrix
 
 log = logging.getLogger("htmnet")
 
@@ -117,7 +117,7 @@ class RealSenseSource:
     def _frames(self) -> Iterator[CameraFrame]:
         raise NotImplementedError
 
-    def __enter__(self) -> "RealSenseSource":
+    def __enter__(self) -> RealSenseSource:
         self.open()
         return self
 
@@ -135,7 +135,8 @@ class RealSenseSource:
         for kind, name in ((rs.stream.depth, "depth"), (rs.stream.color, "colour")):
             if kind not in streams:
                 raise UserInputError(
-                    f"{self.description}: no {name} stream (it holds: {held}); record / stream depth and colour together"
+                    f"{self.description}: no {name} stream (it holds: {held}); "
+                    "record / stream depth and colour together"
                 )
         depth, color = streams[rs.stream.depth], streams[rs.stream.color]
         if depth.format() != rs.format.z16:
@@ -216,7 +217,9 @@ class RealSenseCamera(RealSenseSource):
                 "(`rs-enumerate-devices` lists what librealsense sees), or play a recording with recording=FILE.db3"
             )
         if self.serial is not None and self.serial not in devices:
-            raise ArgumentError(f"{{serial}}={self.serial}: no such camera connected; connected: {', '.join(devices)}", "serial")
+            raise ArgumentError(
+                f"{{serial}}={self.serial}: no such camera connected; connected: {', '.join(devices)}", "serial"
+            )
         serial = self.serial or next(iter(devices))
         self.description = f"RealSense {devices[serial].get_info(rs.camera_info.name)} (serial {serial})"
         config.enable_device(serial)
@@ -231,7 +234,8 @@ class RealSenseCamera(RealSenseSource):
         if not config.can_resolve(rs.pipeline_wrapper(pipeline)):
             raise UserInputError(
                 f"{self.description} has no mode with depth {self.depth_size or 'default'} and colour "
-                f"{self.color_size or 'default'} ([H, W]) at {self.fps_wanted} fps; `rs-enumerate-devices` lists its modes"
+                f"{self.color_size or 'default'} ([H, W]) at {self.fps_wanted} fps; "
+                "`rs-enumerate-devices` lists its modes"
             )
 
     def open(self) -> None:
@@ -265,7 +269,9 @@ class RealSenseCamera(RealSenseSource):
             try:
                 ok, frameset = self._pipeline.try_wait_for_frames(int(self.timeout_s * 1000))
             except RuntimeError as error:
-                raise CameraStoppedError(f"{self.description} stopped streaming: {librealsense_reason(error)}") from error
+                raise CameraStoppedError(
+                    f"{self.description} stopped streaming: {librealsense_reason(error)}"
+                ) from error
             if not ok:
                 raise CameraStoppedError(
                     f"{self.description} sent no frame for {self.timeout_s:g} s: unplugged, or its USB link failed"

@@ -23,16 +23,16 @@ from collections import defaultdict
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-from htmnet.data.io import read_mask
-from htmnet.infer.domain import DomainWatch
 from htmnet.core.errors import UserInputError
-from htmnet.infer.frames import CameraFrame, select_frames
+from htmnet.core.visualize import depth_panel
+from htmnet.data.io import read_mask
 from htmnet.infer.completer import DepthCompleter
+from htmnet.infer.domain import DomainWatch
 from htmnet.infer.frame_files import PNG_DEPTH_SCALE, write_frame_outputs
+from htmnet.infer.frames import CameraFrame, select_frames
 from htmnet.infer.realsense import RealSenseCamera, RealSenseSource
 from htmnet.infer.realsense_recording import RealSenseRecording
 from htmnet.infer.video import PanelVideo
-from htmnet.core.visualize import depth_panel
 
 log = logging.getLogger("htmnet")
 
@@ -77,7 +77,10 @@ class StageTimer:
 def _check_settings(file_settings: dict, skip_frames, every, max_frames, duration) -> None:
     for key, default in FILE_ONLY_SETTINGS.items():
         if key in file_settings and file_settings[key] != default:
-            reason = {"intrinsics": "the colour stream's intrinsics are used", "depth_scale": "depth units come from the device"}
+            reason = {
+                "intrinsics": "the colour stream's intrinsics are used",
+                "depth_scale": "depth units come from the device",
+            }
             raise UserInputError(
                 f"{key}={file_settings[key]} is for files; with camera= / recording= "
                 + reason.get(key, "the frames come from the device")
@@ -166,7 +169,9 @@ def predict_stream(
     Returns ``{"frames", "skipped", "fps", "capture_s", "network_s", "writing_s"}``.
     """
     if ckpt_path is None:
-        raise UserInputError("ckpt_path= is required: python predict.py ckpt_path=CKPT recording=FILE.db3 (or camera=realsense)")
+        raise UserInputError(
+            "ckpt_path= is required: python predict.py ckpt_path=CKPT recording=FILE.db3 (or camera=realsense)"
+        )
     _check_settings(file_settings, skip_frames, every, max_frames, duration)
     source = open_source(camera, recording)
     if skip_frames is None:
@@ -191,12 +196,18 @@ def predict_stream(
         except KeyboardInterrupt:  # how a live run without max_frames / duration is ended
             log.info("stopped with Ctrl-C")
         except UserInputError as error:
-            kept = f"the {writer.frames} frame(s) completed before it are in {writer.out_dir}" if writer.frames else "nothing was written"
+            kept = (
+                f"the {writer.frames} frame(s) completed before it are in {writer.out_dir}"
+                if writer.frames
+                else "nothing was written"
+            )
             raise type(error)(f"{error.args[0]}; {kept}") from error
         finally:
             writer.close()
     if writer.frames == 0:
-        raise UserInputError(f"{source.description}: no frame to complete ({skipped} without usable depth); nothing was written")
+        raise UserInputError(
+            f"{source.description}: no frame to complete ({skipped} without usable depth); nothing was written"
+        )
     if watch.summary() is not None:
         log.warning("frames unlike the training data: %s", watch.summary())
     return _summary(source, writer, timer, skipped)

@@ -1,8 +1,9 @@
 """An MP4 of RGB pictures (OpenCV's ``mp4v`` writer, which needs no display and no system codec).
 
 Frames are written as they come, under a hidden temporary name
-(:class:`htmnet.core.files.PendingFile`) that :meth:`PanelVideo.close` renames into place, so the file a person opens is always a finished one: after a camera was
-unplugged mid-run too, since ``predict.py`` closes the video on every exit.
+(:class:`htmnet.core.files.PendingFile`) that :meth:`PanelVideo.close` renames into place, so the
+file a person opens is always a finished one: after a camera was unplugged mid-run too, since
+``predict.py`` closes the video on every exit.
 """
 from __future__ import annotations
 
@@ -37,7 +38,9 @@ class PanelVideo:
         if self._writer is None:
             self._size = (width + width % 2, height + height % 2)
             self._pending = PendingFile(self.path, keep_suffix=True)  # OpenCV picks the container by the suffix
-            self._writer = cv2.VideoWriter(str(self._pending.tmp), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, self._size)
+            self._writer = cv2.VideoWriter(
+                str(self._pending.tmp), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, self._size
+            )
             if not self._writer.isOpened():
                 self._writer = None
                 raise RuntimeError(f"OpenCV cannot write an mp4v video to {self._pending.tmp}")

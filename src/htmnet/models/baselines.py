@@ -65,7 +65,9 @@ class InpaintBaseline(nn.Module):
             fill |= mask.detach()[:, 0].cpu().numpy() != 0
         filled = np.stack(
             [
-                cv2.inpaint(image * MILLIMETRES_PER_METRE, holes.astype(np.uint8), self.radius, self.methods[self.method])
+                cv2.inpaint(
+                    image * MILLIMETRES_PER_METRE, holes.astype(np.uint8), self.radius, self.methods[self.method]
+                )
                 for image, holes in zip(depth_m, fill)
             ]
         )

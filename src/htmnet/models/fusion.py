@@ -51,7 +51,9 @@ class StageSum(nn.Module):
         return rgbd + depth
 
 
-def _check_features(name: str, channels: Sequence[int], rgbd: Sequence[torch.Tensor], depth: Sequence[torch.Tensor]) -> None:
+def _check_features(
+    name: str, channels: Sequence[int], rgbd: Sequence[torch.Tensor], depth: Sequence[torch.Tensor]
+) -> None:
     if len(rgbd) != len(channels) or len(depth) != len(channels):
         raise UserInputError(
             f"{name}: expected {len(channels)} feature maps per branch (channels={list(channels)}), "
@@ -72,7 +74,9 @@ class AdditionFusion(nn.Module):
         super().__init__()
         self.channels = tuple(channels)
 
-    def forward(self, rgbd_features: Sequence[torch.Tensor], depth_features: Sequence[torch.Tensor]) -> list[torch.Tensor]:
+    def forward(
+        self, rgbd_features: Sequence[torch.Tensor], depth_features: Sequence[torch.Tensor]
+    ) -> list[torch.Tensor]:
         _check_features(type(self).__name__, self.channels, rgbd_features, depth_features)
         return [x_rgbd + x_depth for x_rgbd, x_depth in zip(rgbd_features, depth_features)]
 
@@ -91,7 +95,9 @@ class BottleneckFusion(nn.Module):
         self.channels = tuple(channels)
         self.bottleneck = BottleneckFusionModule(self.channels[-1], num_blocks, block)
 
-    def forward(self, rgbd_features: Sequence[torch.Tensor], depth_features: Sequence[torch.Tensor]) -> list[torch.Tensor]:
+    def forward(
+        self, rgbd_features: Sequence[torch.Tensor], depth_features: Sequence[torch.Tensor]
+    ) -> list[torch.Tensor]:
         _check_features(type(self).__name__, self.channels, rgbd_features, depth_features)
         shallow = [x_rgbd + x_depth for x_rgbd, x_depth in zip(rgbd_features[:-1], depth_features[:-1])]
         return [*shallow, self.bottleneck(rgbd_features[-1], depth_features[-1])]
@@ -120,9 +126,14 @@ class LayerwiseFusion(nn.Module):
             for width, blocks in zip(self.channels, self.blocks_per_stage)
         )
 
-    def forward(self, rgbd_features: Sequence[torch.Tensor], depth_features: Sequence[torch.Tensor]) -> list[torch.Tensor]:
+    def forward(
+        self, rgbd_features: Sequence[torch.Tensor], depth_features: Sequence[torch.Tensor]
+    ) -> list[torch.Tensor]:
         _check_features(type(self).__name__, self.channels, rgbd_features, depth_features)
         return [stage(x_rgbd, x_depth) for stage, x_rgbd, x_depth in zip(self.stages, rgbd_features, depth_features)]
 
 
-FUSIONS_WITH_BLOCKS = (BottleneckFusion.__name__, LayerwiseFusion.__name__)  # the fusions that build Transformer-Mamba blocks
+FUSIONS_WITH_BLOCKS = (
+    BottleneckFusion.__name__,
+    LayerwiseFusion.__name__,
+)  # the fusions that build Transformer-Mamba blocks

@@ -55,7 +55,8 @@ class HTMNet(nn.Module):
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
         if rgb.dim() != 4 or rgb.shape[1] != 3 or depth.dim() != 4 or depth.shape[1] != 1:
             raise UserInputError(
-                f"HTMNet expects rgb (B, 3, H, W) and depth (B, 1, H, W), got {tuple(rgb.shape)} and {tuple(depth.shape)}"
+                "HTMNet expects rgb (B, 3, H, W) and depth (B, 1, H, W), "
+                f"got {tuple(rgb.shape)} and {tuple(depth.shape)}"
             )
         height, width = depth.shape[-2:]
         pad_h, pad_w = (-height) % self.input_multiple, (-width) % self.input_multiple

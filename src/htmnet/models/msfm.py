@@ -73,7 +73,8 @@ class MultiScaleFusionModule(nn.Module):
             )
         if previous.dim() != 4 or previous.shape[1] != self.prev_channels or previous.shape[0] != current.shape[0]:
             raise UserInputError(
-                f"MultiScaleFusionModule: F_(i-1) must be (B, {self.prev_channels}, H', W'), got {tuple(previous.shape)}"
+                f"MultiScaleFusionModule: F_(i-1) must be (B, {self.prev_channels}, H', W'), "
+                f"got {tuple(previous.shape)}"
             )
         previous = F.adaptive_avg_pool2d(previous, current.shape[-2:]).repeat(1, self.channel_repeat, 1, 1)
         fused = current + previous

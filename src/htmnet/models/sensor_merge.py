@@ -25,8 +25,8 @@ the default of ``train.py``) and changes three things around it:
    loss's completion term (:meth:`SensorMergeNet.take_completion`): where the blend returns a
    reading, the depth loss reaches the completion only in proportion to ``1 - t``, so on glass
    that the sensor reads behind the surface the completion was hardly taught to correct it.
-   ``htmnet.infer.completer`` resizes the completion and ``t`` back to the frame's native resolution and blends there, so
-   the sensor's good pixels come back sharp.
+   ``htmnet.infer.completer`` resizes the completion and ``t`` back to the frame's native resolution
+   and blends there, so the sensor's good pixels come back sharp.
 """
 from __future__ import annotations
 

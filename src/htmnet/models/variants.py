@@ -51,7 +51,9 @@ class Variant:
 
     def __post_init__(self) -> None:
         if self.model != "htmnet" and self.model not in BASELINES:
-            raise UserInputError(f"Variant {self.name!r}: model must be htmnet or one of {sorted(BASELINES)}, got {self.model!r}")
+            raise UserInputError(
+                f"Variant {self.name!r}: model must be htmnet or one of {sorted(BASELINES)}, got {self.model!r}"
+            )
         if self.fusion not in FUSIONS or self.decoder not in DECODERS:
             raise UserInputError(f"Variant {self.name!r}: fusion must be one of {sorted(FUSIONS)} and decoder one of "
                                  f"{list(DECODERS)}, got {self.fusion!r} and {self.decoder!r}")

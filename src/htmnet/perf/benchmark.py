@@ -58,18 +58,40 @@ LEVERS = {
     "bf16 eager": {"precision": "bf16"},
     "bf16 channels_last": {"precision": "bf16", "channels_last": True},
     "bf16 channels_last + fold_bn": {"precision": "bf16", "channels_last": True, "fold_bn": True},
-    "bf16 channels_last + fold_bn + fused_attention": {"precision": "bf16", "channels_last": True, "fold_bn": True,
-                                                        "fused_attention": True},
-    "fp32 channels_last + fused_attention + frozen compile": {"channels_last": True, "fused_attention": True,
-                                                              "compile": True, "freeze": True},
-    "bf16 channels_last + fused_attention + frozen compile": {"precision": "bf16", "channels_last": True,
-                                                              "fused_attention": True, "compile": True, "freeze": True},
+    "bf16 channels_last + fold_bn + fused_attention": {
+        "precision": "bf16",
+        "channels_last": True,
+        "fold_bn": True,
+        "fused_attention": True,
+    },
+    "fp32 channels_last + fused_attention + frozen compile": {
+        "channels_last": True,
+        "fused_attention": True,
+        "compile": True,
+        "freeze": True,
+    },
+    "bf16 channels_last + fused_attention + frozen compile": {
+        "precision": "bf16",
+        "channels_last": True,
+        "fused_attention": True,
+        "compile": True,
+        "freeze": True,
+    },
     "bf16 channels_last + compile": {"precision": "bf16", "channels_last": True, "compile": True},
     "fp32 channels_last + reuse_freed_memory": {"channels_last": True, "reuse_freed_memory": True},
     "fp32 channels_last + fold_bn + fused_attention + reuse_freed_memory": {
-        "channels_last": True, "fold_bn": True, "fused_attention": True, "reuse_freed_memory": True},
+        "channels_last": True,
+        "fold_bn": True,
+        "fused_attention": True,
+        "reuse_freed_memory": True,
+    },
     "bf16 channels_last + fold_bn + fused_attention + reuse_freed_memory": {
-        "precision": "bf16", "channels_last": True, "fold_bn": True, "fused_attention": True, "reuse_freed_memory": True},
+        "precision": "bf16",
+        "channels_last": True,
+        "fold_bn": True,
+        "fused_attention": True,
+        "reuse_freed_memory": True,
+    },
 }
 EAGER_FP32 = {"precision": "fp32", "compile": False, "channels_last": False, "fold_bn": False, "fused_attention": False,
               "freeze": False, "reuse_freed_memory": False}
@@ -82,7 +104,9 @@ MATMUL_REPEATS = 5
 # 0 FLOPs. It computes the same two matrix products: count it with the same formula.
 _CPU_ATTENTION = torch.ops.aten._scaled_dot_product_flash_attention_for_cpu
 if _CPU_ATTENTION not in flop_registry:
-    register_flop_formula(_CPU_ATTENTION, get_raw=True)(flop_registry[torch.ops.aten._scaled_dot_product_flash_attention])
+    register_flop_formula(_CPU_ATTENTION, get_raw=True)(
+        flop_registry[torch.ops.aten._scaled_dot_product_flash_attention]
+    )
 
 
 def device_name(device: torch.device) -> str:
@@ -144,7 +168,7 @@ MATMUL_START_SIZE = 256
 MATMUL_CALL_SECONDS = 0.05
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def matmul_gflops_per_s(device: torch.device, dtype: torch.dtype, size: int = MATMUL_SIZE) -> tuple[float, int]:
     """Dense square matrix-multiply GFLOP/s of ``device`` in ``dtype`` (median of 5) and the size
     it was measured at.
@@ -190,10 +214,13 @@ class PeakMemory:
         self.device = device
         self.record: dict[str, Any] = {}
 
-    def __enter__(self) -> "PeakMemory":
+    def __enter__(self) -> PeakMemory:
         if self.device.type == "cuda":
             torch.cuda.reset_peak_memory_stats(self.device)
-            self.record = {"scope": "cuda_max_memory_allocated", "before_bytes": torch.cuda.memory_allocated(self.device)}
+            self.record = {
+                "scope": "cuda_max_memory_allocated",
+                "before_bytes": torch.cuda.memory_allocated(self.device),
+            }
             return self
         try:
             Path("/proc/self/clear_refs").write_text("5")
@@ -221,7 +248,9 @@ def _check_settings(image_size: Sequence[int], batch_size: int, warmup: int, rep
     if batch_size < 1:
         raise UserInputError(f"batch_size={batch_size} (bench.batch_size): must be at least 1")
     if warmup < 0 or repeats < 1:
-        raise UserInputError(f"warmup={warmup}, repeats={repeats} (bench.warmup, bench.repeats): need warmup >= 0 and repeats >= 1")
+        raise UserInputError(
+            f"warmup={warmup}, repeats={repeats} (bench.warmup, bench.repeats): need warmup >= 0 and repeats >= 1"
+        )
     if precision not in PRECISIONS:
         raise UserInputError(f"precision={precision!r} (bench.precision): choose one of {', '.join(PRECISIONS)}")
     if compile and warmup < 1:
@@ -229,7 +258,9 @@ def _check_settings(image_size: Sequence[int], batch_size: int, warmup: int, rep
     if freeze and not compile:
         raise UserInputError("freeze=true (bench.freeze) is a setting of torch.compile: set bench.compile=true too")
     if scan_backend not in SCAN_BACKENDS:
-        raise UserInputError(f"scan_backend={scan_backend!r} (bench.scan_backend): choose one of {', '.join(SCAN_BACKENDS)}")
+        raise UserInputError(
+            f"scan_backend={scan_backend!r} (bench.scan_backend): choose one of {', '.join(SCAN_BACKENDS)}"
+        )
 
 
 def use_fused_attention(net: nn.Module) -> None:
@@ -332,7 +363,9 @@ def benchmark(
     target = resolve_device(device, setting="bench.device")
     dtype = PRECISIONS[precision]
     memory_format = torch.channels_last if channels_last else torch.contiguous_format
-    rgb, depth, mask = (t.contiguous(memory_format=memory_format) for t in synthetic_inputs(batch_size, image_size, target))
+    rgb, depth, mask = (
+        t.contiguous(memory_format=memory_format) for t in synthetic_inputs(batch_size, image_size, target)
+    )
 
     def autocast():
         return torch.autocast(target.type, dtype=dtype, enabled=dtype != torch.float32)
@@ -407,9 +440,10 @@ def benchmark_levers(net: nn.Module, levers: Sequence[str] | None = None, **sett
     """:func:`benchmark` once per lever of :data:`LEVERS` (all by default), in one process.
 
     ``settings`` are :func:`benchmark`'s other arguments, shared by every row. The lever keys
-    (precision, compile, channels_last, fold_bn, fused_attention, freeze, reuse_freed_memory) start from eager fp32 in every
-    row, whatever ``settings`` say, and each lever sets its own. Each record gets ``lever`` and ``speedup`` (inference and
-    training images/s over the first row's), so the gain of every lever is measured on the same machine in the same run.
+    (precision, compile, channels_last, fold_bn, fused_attention, freeze, reuse_freed_memory) start from eager
+    fp32 in every row, whatever ``settings`` say, and each lever sets its own. Each record gets ``lever`` and
+    ``speedup`` (inference and training images/s over the first row's), so the gain of every lever is measured
+    on the same machine in the same run.
     ``reuse_freed_memory`` cannot be undone in a process, so the rows with it are measured after all the others (and
     listed in the order asked for).
     """
@@ -431,7 +465,9 @@ def benchmark_levers(net: nn.Module, levers: Sequence[str] | None = None, **sett
     return records
 
 
-def measure(net: nn.Module, enabled: bool = True, levers: bool | Sequence[str] = False, **settings: Any) -> dict[str, Any]:
+def measure(
+    net: nn.Module, enabled: bool = True, levers: bool | Sequence[str] = False, **settings: Any
+) -> dict[str, Any]:
     """What the ``bench`` config node asks for: one :func:`benchmark` record, or with ``levers``
     (true: every row of :data:`LEVERS`; a list: those rows) the fastest row of
     :func:`benchmark_levers` with every row under ``"levers"``.

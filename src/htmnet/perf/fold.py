@@ -1,7 +1,7 @@
 """Batch norms folded into the convolutions before them, for inference.
 
-In eval mode a ``BatchNorm2d`` right after a ``Conv2d`` (or ``ConvTranspose2d``) is an affine map per channel, so it can be
-absorbed into the convolution's weight and bias (``torch.nn.utils.fusion.fuse_conv_bn_eval``):
+In eval mode a ``BatchNorm2d`` right after a ``Conv2d`` (or ``ConvTranspose2d``) is an affine map per
+channel, so it can be absorbed into the convolution's weight and bias (``torch.nn.utils.fusion.fuse_conv_bn_eval``):
 one kernel and one pass over the feature map fewer, the same output up to float rounding.
 HTMNet has such pairs in two shapes:
 
@@ -47,7 +47,9 @@ def fold_batch_norms(net: nn.Module) -> tuple[nn.Module, int]:
         for conv_name, norm_name in pairs:
             conv, norm = parent._modules.get(conv_name), parent._modules.get(norm_name)
             if _foldable(conv, norm):
-                parent._modules[conv_name] = fuse_conv_bn_eval(conv, norm, transpose=isinstance(conv, nn.ConvTranspose2d))
+                parent._modules[conv_name] = fuse_conv_bn_eval(
+                    conv, norm, transpose=isinstance(conv, nn.ConvTranspose2d)
+                )
                 parent._modules[norm_name] = nn.Identity()
                 count += 1
     return folded, count

@@ -44,7 +44,9 @@ def read_bench_json(path: str | Path) -> dict[str, Any]:
         raise UserInputError(f"{path}: not valid JSON ({error}); delete it and rerun `python bench.py`") from error
     missing = [key for key in ("params_m", "inference", "device_name", "precision") if key not in record]
     if missing or "images_per_s" not in record.get("inference", {}):
-        raise UserInputError(f"{path}: not a bench.json of htmnet.perf.benchmark (missing {missing or ['inference.images_per_s']})")
+        raise UserInputError(
+            f"{path}: not a bench.json of htmnet.perf.benchmark (missing {missing or ['inference.images_per_s']})"
+        )
     return record
 
 
@@ -59,17 +61,22 @@ def format_bench_report(record: dict[str, Any]) -> str:
     matmul = record["matmul"]
     lines = [
         f"device:      {record['device_name']} [{record['device']}], precision {record['precision']}, "
-        f"compile={record['compile']}, channels_last={record['channels_last']}, fold_bn={record.get('fold_bn', False)}, "
+        f"compile={record['compile']}, channels_last={record['channels_last']}, "
+        f"fold_bn={record.get('fold_bn', False)}, "
         f"fused_attention={record.get('fused_attention', False)}, freeze={record.get('freeze', False)}, "
         f"reuse_freed_memory={record.get('reuse_freed_memory', False)}, torch {record['torch_version']}",
-        f"model:       {record['model']}, {record['params_m']:.3f} M parameters ({record['trainable_params']:,} trainable)",
-        f"input:       {width}x{height}, batch {record['batch_size']}, median of {record['repeats']} after {record['warmup']} warm-up",
+        f"model:       {record['model']}, {record['params_m']:.3f} M parameters "
+        f"({record['trainable_params']:,} trainable)",
+        f"input:       {width}x{height}, batch {record['batch_size']}, "
+        f"median of {record['repeats']} after {record['warmup']} warm-up",
         f"forward:     {record['gflops_per_image']:.2f} GFLOPs/image (FlopCounterMode)"
         + "".join(f", {name} {value:.2f}" for name, value in record["gflops_by_module"].items()),
         f"inference:   {inference['images_per_s']:.2f} img/s ({inference['seconds_per_batch'] * 1e3:.1f} ms/batch), "
         f"peak memory {_megabytes(inference['memory'])}",
-        f"arithmetic:  {record['achieved_gflops_per_s']:.1f} GFLOP/s achieved vs {matmul['gflops_per_s']:.1f} GFLOP/s "
-        f"dense {matmul['size']}x{matmul['size']} {matmul['dtype']} matmul ({100 * record['fraction_of_matmul']:.1f} %)",
+        f"arithmetic:  {record['achieved_gflops_per_s']:.1f} GFLOP/s achieved "
+        f"vs {matmul['gflops_per_s']:.1f} GFLOP/s "
+        f"dense {matmul['size']}x{matmul['size']} {matmul['dtype']} matmul "
+        f"({100 * record['fraction_of_matmul']:.1f} %)",
     ]
     training = record["train_step"]
     if training is None:
@@ -80,5 +87,8 @@ def format_bench_report(record: dict[str, Any]) -> str:
             f"forward+backward+AdamW), peak memory {_megabytes(training['memory'])}"
         )
     if "levers" in record:
-        lines += [f"levers (the lines above are the fastest, {record['lever']!r}):", format_levers_table(record["levers"])]
+        lines += [
+            f"levers (the lines above are the fastest, {record['lever']!r}):",
+            format_levers_table(record["levers"]),
+        ]
     return "\n".join(lines)

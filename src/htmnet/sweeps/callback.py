@@ -33,8 +33,8 @@ from hydra.types import RunMode
 from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
 
-from htmnet.core.files import atomic_write_text
 from htmnet.core.errors import UserInputError
+from htmnet.core.files import atomic_write_text
 from htmnet.sweeps.jobs import COMPLETED, FAILED, RUNNING, STATUS_FILE
 from htmnet.sweeps.layout import TableLayout, layout_from_config
 from htmnet.sweeps.resume import archive_failed_attempt, check_same_sweep, is_completed, resume_folder

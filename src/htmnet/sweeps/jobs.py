@@ -86,7 +86,9 @@ def _read_results(job: Job, folder: Path) -> None:
     record = _read_json(metrics_path)
     missing = [c.key for c in METRIC_COLUMNS if c.key not in record.get("metrics", {})]
     if missing or "params_m" not in record:
-        raise UserInputError(f"{metrics_path}: lacks {missing or ['params_m']}; not a metrics.json of htmnet.app.pipeline")
+        raise UserInputError(
+            f"{metrics_path}: lacks {missing or ['params_m']}; not a metrics.json of htmnet.app.pipeline"
+        )
     job.state = "completed"
     job.values = {column.key: float(record["metrics"][column.key]) for column in METRIC_COLUMNS}
     job.values[PARAMS_COLUMN.key] = float(record["params_m"])
@@ -179,7 +181,9 @@ def collect_jobs(folder: str | Path) -> list[Job]:
         raise FileNotFoundError(f"sweep folder not found: {folder} (pass the folder that holds multirun.yaml)")
     found = [read_job(path.parent.parent) for path in sorted(folder.glob("**/.hydra/overrides.yaml"))]
     if not found and not (folder / "multirun.yaml").is_file():
-        raise FileNotFoundError(f"{folder}: neither multirun.yaml nor job folders with .hydra/overrides.yaml; is it a sweep folder?")
+        raise FileNotFoundError(
+            f"{folder}: neither multirun.yaml nor job folders with .hydra/overrides.yaml; is it a sweep folder?"
+        )
     expected = expected_overrides(folder)
     on_disk = {tuple(job.overrides) for job in found}
     pending = [Job(overrides=o, state="unfinished", note="not started", number=i)

@@ -105,7 +105,9 @@ class TableLayout:
 
 def _cells(source: str, where: str, cells: Any, count: int) -> tuple[str, ...]:
     if not isinstance(cells, (list, tuple)) or len(cells) != count:
-        raise UserInputError(f"{source}: {where} needs {count} label cell(s) (one per label_headers entry), got {cells!r}")
+        raise UserInputError(
+            f"{source}: {where} needs {count} label cell(s) (one per label_headers entry), got {cells!r}"
+        )
     return tuple(str(cell) for cell in cells)
 
 
@@ -115,7 +117,9 @@ def _paper_table(source: str, dataset: str, node: dict[str, Any], headers: int, 
         where = f"paper.{dataset}.rows[{index}]"
         values = row.get("values") if isinstance(row, dict) else None
         if not isinstance(values, list) or len(values) != columns:
-            raise UserInputError(f"{source}: {where}.values needs {columns} numbers or nulls (one per column), got {values!r}")
+            raise UserInputError(
+                f"{source}: {where}.values needs {columns} numbers or nulls (one per column), got {values!r}"
+            )
         rows.append((_cells(source, f"{where}.label", row.get("label"), headers),
                      tuple(None if value is None else float(value) for value in values)))
     return PaperTable(str(node.get("caption", "")), tuple(rows))

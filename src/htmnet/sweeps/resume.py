@@ -26,8 +26,15 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from htmnet.core.errors import UserInputError
-from htmnet.sweeps.jobs import (COMPLETED, FAILED, METRICS_FILE, RESUME_KEY, expected_overrides, read_job_status,
-                                sweep_overrides)
+from htmnet.sweeps.jobs import (
+    COMPLETED,
+    FAILED,
+    METRICS_FILE,
+    RESUME_KEY,
+    expected_overrides,
+    read_job_status,
+    sweep_overrides,
+)
 
 log = logging.getLogger("htmnet")
 

@@ -87,7 +87,9 @@ def build_rows(layout: TableLayout, jobs: Sequence[Job]) -> list[Row]:
                 labels[variant] = (f"{label[0]} ({extra})",) + label[1:]
 
     known = list(layout.labels)
-    ordered = sorted(groups, key=lambda v: (known.index(row_value(v)) if row_value(v) in known else len(known), labels[v]))
+    ordered = sorted(
+        groups, key=lambda v: (known.index(row_value(v)) if row_value(v) in known else len(known), labels[v])
+    )
     rows = []
     for variant in ordered:
         members = groups[variant]
@@ -230,7 +232,8 @@ def render_latex(table: SweepTable) -> str:
     lines = [
         r"\begin{table}[htbp]",
         r"    \centering",
-        rf"    \caption{{{latex_escape(layout.title)} (sweep {latex_escape(layout.sweep)}, data {latex_escape(str(table.data))})}}",
+        rf"    \caption{{{latex_escape(layout.title)} (sweep {latex_escape(layout.sweep)}, "
+        rf"data {latex_escape(str(table.data))})}}",
         rf"    \label{{tab:sweep_{layout.sweep}}}",
         r"    \resizebox{\columnwidth}{!}{",
         rf"    \begin{{tabular}}{{{alignment}{'c' * len(layout.columns)}}}",

@@ -29,13 +29,14 @@ import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
-from htmnet.models.checkpoint import read_checkpoint
 from htmnet.core.errors import UserInputError
 from htmnet.core.files import atomic_open
+from htmnet.models.checkpoint import read_checkpoint
 
 
 class AtomicCheckpointIO(TorchCheckpointIO):
-    """``torch.save`` to a temporary file renamed into place; reads through :func:`htmnet.models.checkpoint.read_checkpoint`."""
+    """``torch.save`` to a temporary file renamed into place; reads through
+    :func:`htmnet.models.checkpoint.read_checkpoint`."""
 
     def save_checkpoint(self, checkpoint: dict[str, Any], path: str | Path, storage_options: Any = None) -> None:
         if storage_options is not None:

@@ -100,7 +100,11 @@ class DepthCompletionLoss(nn.Module):
     """
 
     def __init__(
-        self, alpha: float = 0.1, outside_weight: float = 0.01, trust_weight: float = 0.0, trust_tolerance: float = 0.01,
+        self,
+        alpha: float = 0.1,
+        outside_weight: float = 0.01,
+        trust_weight: float = 0.0,
+        trust_tolerance: float = 0.01,
         completion_weight: float = 0.0,
     ) -> None:
         super().__init__()

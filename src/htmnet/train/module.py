@@ -10,8 +10,8 @@ rebuilds the exact network without Hydra's config folder.
 """
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
 import warnings
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -19,9 +19,9 @@ import lightning as L
 import torch
 from torch import nn
 
+from htmnet.core.errors import TrainingDivergedError, UserInputError
 from htmnet.models.checkpoint import load_network
 from htmnet.models.parameters import count_parameters
-from htmnet.core.errors import TrainingDivergedError, UserInputError
 from htmnet.train.metrics import DepthMetrics
 
 METRIC_NAMES = ("rmse", "rel", "mae", "delta_1.05", "delta_1.10", "delta_1.25")
@@ -199,17 +199,21 @@ class DepthCompletionModule(L.LightningModule):
         try:
             optimizer = self.optimizer_factory(parameter_groups(self.net))
         except (ValueError, TypeError) as error:  # torch checks lr, betas, weight_decay here
-            raise UserInputError(f"optimizer: {error}; check {_factory_settings('optimizer', self.optimizer_factory)}") from error
+            raise UserInputError(
+                f"optimizer: {error}; check {_factory_settings('optimizer', self.optimizer_factory)}"
+            ) from error
         if self.scheduler_factory is None:
             return optimizer
         try:
             scheduler = self.scheduler_factory(optimizer)
         except (ValueError, TypeError) as error:
-            raise UserInputError(f"scheduler: {error}; check {_factory_settings('scheduler', self.scheduler_factory)}") from error
+            raise UserInputError(
+                f"scheduler: {error}; check {_factory_settings('scheduler', self.scheduler_factory)}"
+            ) from error
         return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "epoch"}}
 
     @classmethod
-    def from_checkpoint(cls, path: str | Path, map_location: str | torch.device = "cpu") -> "DepthCompletionModule":
+    def from_checkpoint(cls, path: str | Path, map_location: str | torch.device = "cpu") -> DepthCompletionModule:
         """The network of a checkpoint (:func:`htmnet.models.checkpoint.load_network`: rebuilt from its
         stored config, its weights loaded) with the metric settings it was trained with."""
         stored = load_network(path, map_location=map_location)

@@ -16,6 +16,7 @@ import numpy as np
 from htmnet.data.synthetic.geometry import F32
 from htmnet.data.synthetic.scene import EMPTY, FIRST_OBJECT_ID, FLOOR, TABLE, WALL, TabletopObject, TabletopScene
 
+
 @lru_cache(maxsize=8)
 def pixel_grid(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
     v, u = np.mgrid[0:height, 0:width].astype(F32)

@@ -134,7 +134,9 @@ def _frustum_hits(o: np.ndarray, d: np.ndarray, z: np.ndarray, r: np.ndarray):
     with np.errstate(divide="ignore", invalid="ignore"):
         root = np.sqrt(np.maximum(disc, 0))
         linear = np.abs(a) < 1e-12
-        roots = np.stack([np.where(linear, -c / (2 * b), (-b - root) / a), np.where(linear, -c / (2 * b), (-b + root) / a)])
+        roots = np.stack(
+            [np.where(linear, -c / (2 * b), (-b - root) / a), np.where(linear, -c / (2 * b), (-b + root) / a)]
+        )
         hit_z = oz + roots * dz
         ok = (disc >= 0) & (roots > _HIT_EPS) & (hit_z >= z0) & (hit_z <= z1) & (rho_o + slope * roots * dz >= 0)
     return np.where(ok, roots, np.inf), slope
@@ -213,7 +215,7 @@ def _intersect_lathe(o: np.ndarray, d: np.ndarray, profile: LatheProfile):
     columns = np.arange(d.shape[1])
     t = candidates[which, columns]
     tf = np.where(np.isfinite(t), t, 0)
-    x, y, hz = o[0] + tf * d[0], o[1] + tf * d[1], o[2] + tf * d[2]
+    x, y = o[0] + tf * d[0], o[1] + tf * d[1]
     on_wall = which < len(walls)
     rho = np.sqrt(x * x + y * y)
     k = slope[np.minimum(which, len(walls) - 1)]

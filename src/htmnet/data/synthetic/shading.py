@@ -17,7 +17,15 @@ import numpy as np
 from htmnet.data.synthetic.casting import pixel_grid
 from htmnet.data.synthetic.geometry import F32, cross, unit
 from htmnet.data.synthetic.scene import (
-    EMPTY, FIRST_OBJECT_ID, FLOOR, MATERIALS, NOISE_GRID, TABLE, WALL, TabletopScene, object_table,
+    EMPTY,
+    FIRST_OBJECT_ID,
+    FLOOR,
+    MATERIALS,
+    NOISE_GRID,
+    TABLE,
+    WALL,
+    TabletopScene,
+    object_table,
 )
 
 _SHADOW_OFFSET_M = 2e-3
@@ -212,7 +220,9 @@ def _shade_see_through(scene: TabletopScene, image, front, ids_front, normals_fr
     rim_dark = 1 - 0.6 * np.clip(grazing / 0.7, 0, 1) ** 3
     crease = _creases(ids_front[box], normals_front[(slice(None), *box)])[inside]
     haze = table.haze[ids]
-    lit = (scene.ambient + (1 - scene.ambient) * np.clip(scene.light_direction @ normal, 0, 1)) * scene.light_colour[:, None]
+    lit = (scene.ambient + (1 - scene.ambient) * np.clip(scene.light_direction @ normal, 0, 1)) * scene.light_colour[
+        :, None
+    ]
     seen_through = (1 - reflectance) * (1 - haze) * tint * behind * rim_dark
     glass = (seen_through + haze * lit + reflectance * environment) * (1 - 0.4 * crease) + 1.2 * highlight
     metal = tint * (0.35 * behind + 0.65 * environment) + 1.5 * highlight

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import functools
 import os
-import shutil
 import runpy
+import shutil
 import struct
 import subprocess
 import sys
@@ -27,11 +27,11 @@ import numpy as np
 import pytest
 import torch
 
-from tests.helpers import REPO_ROOT, subprocess_env
-from htmnet.data.io import write_exr_depth
 import htmnet.infer.completer
 import htmnet.train.module
+from htmnet.data.io import write_exr_depth
 from htmnet.models.checkpoint import load_network
+from tests.helpers import REPO_ROOT, subprocess_env
 
 HW = (48, 64)
 
@@ -164,7 +164,11 @@ def _predict_cases(frames: Frames, checkpoint: Path, bad_checkpoints: dict[str, 
     path = f._write_image("depth-zero.png", np.zeros(HW, np.uint16))
     cases.append(case(path, depth=path))
     # mismatched sizes
-    for name, size in (("small", (HW[0] // 2, HW[1] // 2)), ("large", (HW[0] * 2, HW[1] * 2)), ("wide", (HW[0], HW[1] * 2))):
+    for name, size in (
+        ("small", (HW[0] // 2, HW[1] // 2)),
+        ("large", (HW[0] * 2, HW[1] * 2)),
+        ("wide", (HW[0], HW[1] * 2)),
+    ):
         depth = f._write_npy(f"depth-{name}.npy", cv2.resize(f.depth, size[::-1], interpolation=cv2.INTER_NEAREST))
         cases.append(case(depth, depth=depth))
         mask = f._write_image(f"mask-{name}.png", np.zeros(size, np.uint8))
@@ -192,7 +196,10 @@ def _predict_cases(frames: Frames, checkpoint: Path, bad_checkpoints: dict[str, 
     cases.append(case(broken, rgb=broken))
     folder_png = f.root / "folder.png"
     folder_png.mkdir()
-    cases += [case(folder_png, depth=folder_png / "x.png"), case(f.good["rgb.png"] / "x.png", depth=f.good["rgb.png"] / "x.png")]
+    cases += [
+        case(folder_png, depth=folder_png / "x.png"),
+        case(f.good["rgb.png"] / "x.png", depth=f.good["rgb.png"] / "x.png"),
+    ]
     if os.geteuid() != 0:  # root reads files whatever their permissions
         locked = f._write_bytes("locked.png", f.good["rgb.png"].read_bytes())
         locked.chmod(0)
@@ -214,16 +221,38 @@ def _eval_cases(run_dir: Path, bad_checkpoints: dict[str, Path]) -> list[Case]:
         return Case("eval.py", ("debug=smoke", "model=raw_depth", *overrides, f"hydra.run.dir={run_dir}"), str(names))
 
     cases = [case(path, "model=htmnet", f"ckpt_path={path}") for path in bad_checkpoints.values()]
-    cases += [case(key, f"{key}={value}") for key, value in (
-        ("data.batch_size", 0), ("data.batch_size", -1), ("data.batch_size", "abc"), ("data.num_workers", -1),
-        ("data.image_size", "[0,0]"), ("data.image_size", "[8]"), ("data.image_size", "[16,16,16]"),
-        ("data.image_size", "abc"), ("data.depth_min", 7.0), ("data.depth_max", -1), ("data.num_test", 0),
-        ("data.seed", "abc"), ("data.depth_max", "far"), ("data.max_objects", -1), ("data.shapes", "[pyramid]"), ("data.transparent_prob", 2),
-        ("metrics.protocol", "nyu"), ("metrics.depth_min", "abc"), ("trainer.accelerator", "tpu_v9"),
-        ("trainer.precision", "7-bit"), ("trainer.devices", 0), ("trainer.limit_test_batches", -1),
-        ("seed", "abc"), ("model._target_", "htmnet.models.NoSuchNet"), ("data._target_", "htmnet.data.NoSuchData"),
-        ("trainer.no_such_option", 1), ("data.no_such_option", 1),
-    )]
+    cases += [
+        case(key, f"{key}={value}")
+        for key, value in (
+            ("data.batch_size", 0),
+            ("data.batch_size", -1),
+            ("data.batch_size", "abc"),
+            ("data.num_workers", -1),
+            ("data.image_size", "[0,0]"),
+            ("data.image_size", "[8]"),
+            ("data.image_size", "[16,16,16]"),
+            ("data.image_size", "abc"),
+            ("data.depth_min", 7.0),
+            ("data.depth_max", -1),
+            ("data.num_test", 0),
+            ("data.seed", "abc"),
+            ("data.depth_max", "far"),
+            ("data.max_objects", -1),
+            ("data.shapes", "[pyramid]"),
+            ("data.transparent_prob", 2),
+            ("metrics.protocol", "nyu"),
+            ("metrics.depth_min", "abc"),
+            ("trainer.accelerator", "tpu_v9"),
+            ("trainer.precision", "7-bit"),
+            ("trainer.devices", 0),
+            ("trainer.limit_test_batches", -1),
+            ("seed", "abc"),
+            ("model._target_", "htmnet.models.NoSuchNet"),
+            ("data._target_", "htmnet.data.NoSuchData"),
+            ("trainer.no_such_option", 1),
+            ("data.no_such_option", 1),
+        )
+    ]
     cases += [case(group, f"{group}=no_such_option") for group in (
         "data", "model", "encoder", "fusion", "decoder", "loss", "optimizer", "scheduler", "trainer", "logger",
         "callbacks", "experiment", "sweep", "debug", "hydra/launcher")]
@@ -335,7 +364,9 @@ def test_at_least_200_malformed_inputs_each_exit_2_with_one_line_naming_it(fuzz_
             (not _written(run_dir, out_dir), f"wrote {_written(run_dir, out_dir)[:3]}"),
         ) if not ok]
         if problems:
-            failures.append(f"{case.script} {' '.join(case.overrides)}\n    {', '.join(problems)}: {stderr.strip()[-600:]}")
+            failures.append(
+                f"{case.script} {' '.join(case.overrides)}\n    {', '.join(problems)}: {stderr.strip()[-600:]}"
+            )
         shutil.rmtree(run_dir, ignore_errors=True)
     assert not failures, f"{len(failures)} of {len(cases)} malformed inputs broke the contract:\n" + "\n".join(failures)
 
@@ -346,7 +377,9 @@ def test_at_least_200_malformed_inputs_each_exit_2_with_one_line_naming_it(fuzz_
     ("train.py", ("debug=smoke", "data.batch_size=0"), "data.batch_size"),
 ])
 def test_cli_contract_in_real_processes(script, overrides, names, smoke_checkpoint, tmp_path):
-    overrides = [o.replace("RGB", str(tmp_path / "missing.png")).replace("DEPTH", str(tmp_path / "d.npy")) for o in overrides]
+    overrides = [
+        o.replace("RGB", str(tmp_path / "missing.png")).replace("DEPTH", str(tmp_path / "d.npy")) for o in overrides
+    ]
     if script == "predict.py":
         overrides += [f"ckpt_path={smoke_checkpoint}", f"out_dir={tmp_path / 'out'}"]
     else:

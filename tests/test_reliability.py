@@ -21,13 +21,13 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from tests.helpers import REPO_ROOT, subprocess_env
-from htmnet.core.files import PendingFile, atomic_open, atomic_path, atomic_write_text, temporary_path
-from htmnet.models.checkpoint import load_network, read_checkpoint
-from htmnet.data.resumable import EpochShuffleSampler, ResumableDataLoader
 from htmnet.core.errors import UserInputError
+from htmnet.core.files import PendingFile, atomic_open, atomic_path, atomic_write_text, temporary_path
+from htmnet.data.resumable import EpochShuffleSampler, ResumableDataLoader
+from htmnet.models.checkpoint import load_network, read_checkpoint
 from htmnet.sweeps.callback import SweepTables
 from htmnet.sweeps.resume import check_same_sweep, job_resume_point
+from tests.helpers import REPO_ROOT, subprocess_env
 from tests.test_sweeps import BASIC_SWEEPER, CHEAP, METRICS, fake_job, fake_sweep, job_config, read_markdown_table
 
 # the environment of the shared smoke run (conftest.smoke_run): same threads, so the same float sums
@@ -54,7 +54,9 @@ def kill_when(process: subprocess.Popen, checkpoint: Path, step: int, timeout: f
                 break
         time.sleep(0.05)
     process.wait(timeout=60)
-    assert process.returncode == -signal.SIGKILL, f"the run ended by itself (rc {process.returncode}) before step {step}"
+    assert process.returncode == -signal.SIGKILL, (
+        f"the run ended by itself (rc {process.returncode}) before step {step}"
+    )
     return held
 
 
@@ -249,8 +251,14 @@ def test_resume_refuses_a_checkpoint_of_another_network(smoke_checkpoint: Path, 
 
 def test_non_finite_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path: Path):
     env = {**ENV, "PYTHONPATH": os.pathsep.join([str(REPO_ROOT), ENV.get("PYTHONPATH", "")])}
-    result = train(*TINY, "callbacks.last_checkpoint.every_n_train_steps=1", "+callbacks.poison._target_=tests.helpers.injection.PoisonBatch",
-                   "+callbacks.poison.at_step=4", f"hydra.run.dir={tmp_path}", env=env)
+    result = train(
+        *TINY,
+        "callbacks.last_checkpoint.every_n_train_steps=1",
+        "+callbacks.poison._target_=tests.helpers.injection.PoisonBatch",
+        "+callbacks.poison.at_step=4",
+        f"hydra.run.dir={tmp_path}",
+        env=env,
+    )
     assert result.returncode == 2, result.stderr[-3000:]
     assert "Traceback" not in result.stderr
     line = result.stderr.strip().splitlines()[-1]
@@ -340,8 +348,17 @@ def test_resume_refuses_a_folder_that_ran_other_jobs(tmp_path: Path):
 def test_two_job_sweep_through_submitit_local_executor_and_its_resume(tmp_path: Path):
     """hydra/launcher=submitit_local runs each job as its own submitit process, like the SLURM launcher."""
     sweep = tmp_path / "submitit"
-    command = [sys.executable, str(REPO_ROOT / "train.py"), "--multirun", "sweep=bfm_depth", "sweep/bfm_depth_variant=bf2,bf4",
-               "debug=smoke", *CHEAP, "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=20"]
+    command = [
+        sys.executable,
+        str(REPO_ROOT / "train.py"),
+        "--multirun",
+        "sweep=bfm_depth",
+        "sweep/bfm_depth_variant=bf2,bf4",
+        "debug=smoke",
+        *CHEAP,
+        "hydra/launcher=submitit_local",
+        "hydra.launcher.timeout_min=20",
+    ]
     result = subprocess.run([*command, f"hydra.sweep.dir={sweep}"], cwd=REPO_ROOT, env=ENV, capture_output=True,
                             text=True, timeout=900)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]

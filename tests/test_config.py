@@ -129,6 +129,23 @@ def test_bfm_overrides_that_change_nothing_are_refused():
     check_bfm_overrides(compose_train(["fusion=none"]), ["fusion=none"])
 
 
+@pytest.mark.parametrize("overrides,node,expected", [
+    (["model=htmnet", "fusion=layerwise", "bfm.depth=0"], "fusion",
+     "error: bfm.depth must be >= 1 (the number of fusion blocks), got 0"),
+    (["data.num_val=0"], "data", "error: SyntheticDataModule: data.num_val must be >= 1, got 0"),
+    (["data.aspect=wide"], "data", "error: data.aspect must be keep or stretch, got 'wide'"),
+])
+def test_the_entry_layer_names_the_config_key_of_a_refused_argument(overrides, node, expected, capsys):
+    # the components name their arguments (ArgumentError); run_cli names the key that set each:
+    # the node's own key, or the key its value interpolates (fusion.num_blocks: ${bfm.depth})
+    from htmnet.app.cli import run_cli
+
+    with pytest.raises(SystemExit) as exit_info:
+        run_cli(lambda cfg: instantiate(cfg[node]), compose_train(overrides))
+    assert exit_info.value.code == 2
+    assert capsys.readouterr().err.strip().splitlines() == [expected]
+
+
 # A fusion node as checkpoints stored it before the block factory (conf/fusion/*.yaml listed the
 # block settings field by field and called the block count depth).
 OLD_FUSION_NODE = {"channels": [24, 48, 96, 192], "depth": 2, "head_dim": 24, "mlp_ratio": 4.0, "d_state": 16,

@@ -263,7 +263,7 @@ def test_decoder_without_msfm_feeds_encoder_maps_directly():
 def test_bad_configurations_fail_with_clear_errors():
     with pytest.raises(UserInputError, match=r"encoder.channels must be \(c, 2c, 4c, 8c\)"):
         DualBranchEncoder(channels=(24, 48, 96, 100))
-    with pytest.raises(UserInputError, match=r"bfm.depth must be >= 1"):
+    with pytest.raises(UserInputError, match=r"num_blocks must be >= 1"):  # train.py says bfm.depth (test_config.py)
         LayerwiseFusion((24, 48, 96, 192), num_blocks=0)
     with pytest.raises(UserInputError, match=r"bfm.head_dim=16 must divide every fused width \(here 24\)"):
         LayerwiseFusion((24, 48, 96, 192), block=partial(transmamba_block, head_dim=16))

@@ -104,9 +104,8 @@ def _object_readings(dataset, index):
     """Per non-diffuse object of a scene: (object, missing share, mean read-through fraction)."""
     sample, scene = dataset[index], dataset.scene(index)
     height, width = dataset.image_size
-    depth_opaque, _, _, depth_front, ids_front, _, _, _ = cast_scene(
-        scene, camera_rays(scene.intrinsics, height, width)
-    )
+    geometry = cast_scene(scene, camera_rays(scene.intrinsics, height, width))
+    depth_opaque, depth_front, ids_front = geometry.depth_opaque, geometry.depth_front, geometry.ids_front
     raw = sample["depth"][0].numpy()
     rows = []
     for k, obj in enumerate(scene.objects):
@@ -186,7 +185,8 @@ def test_back_walls_of_spheres_match_the_closed_form_far_intersection():
         radius = sphere.size[0]
         centre = (sphere.origin + radius * scene.table_up).astype(np.float64)
         rays = camera_rays(scene.intrinsics, *SIZE)
-        depth_opaque, _, _, depth_front, ids_front, _, _, _ = cast_scene(scene, rays)
+        geometry = cast_scene(scene, rays)
+        depth_opaque, depth_front, ids_front = geometry.depth_opaque, geometry.depth_front, geometry.ids_front
         depth_back, normals_back = cast_back_walls(scene, rays, depth_front, ids_front, depth_opaque)
         flat = rays.reshape(3, -1).T.astype(np.float64)
         along, square = flat @ centre, (flat**2).sum(-1)
@@ -210,7 +210,8 @@ def test_lidar_reads_glass_as_the_mix_of_its_returns():
     offsets, gaps, scatter, fractions = [], [], [], []
     for index in range(30):
         sample, scene = dataset[index], dataset.scene(index)
-        depth_opaque, _, _, depth_front, ids_front, _, _, _ = cast_scene(scene, camera_rays(scene.intrinsics, 48, 64))
+        geometry = cast_scene(scene, camera_rays(scene.intrinsics, 48, 64))
+        depth_opaque, depth_front, ids_front = geometry.depth_opaque, geometry.depth_front, geometry.ids_front
         raw = sample["depth"][0].numpy()
         for k, obj in enumerate(scene.objects):
             read = (ids_front == 4 + k) & (depth_front < depth_opaque) & np.isfinite(depth_opaque) & (raw > 0)

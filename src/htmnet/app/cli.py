@@ -8,6 +8,7 @@ the refused value.
 from __future__ import annotations
 
 import os
+import re
 import sys
 from collections.abc import Callable
 from typing import Any
@@ -19,7 +20,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from htmnet.app.resolvers import register_resolvers
-from htmnet.core.errors import USER_ERRORS, UserInputError
+from htmnet.core.errors import USER_ERRORS, ArgumentError, UserInputError
 
 # conf/ resolves ${htmnet.*} when the entry scripts compose their config, and again inside a
 # launcher's job process (submitit, joblib), which unpickles the task and imports this module
@@ -58,12 +59,13 @@ def run_cli(task: Callable[[DictConfig], dict[str, float]], cfg: DictConfig) -> 
         cause = error.__cause__
         if multirun or cause is None:
             raise
+        lines = str(error).splitlines()
+        key = next((line.split(":", 1)[1].strip() for line in lines if line.startswith("full_key:")), "")
+        if isinstance(cause, ArgumentError):  # a constructor named its refused arguments: name their config keys
+            _exit_user_error(UserInputError(cause.naming(argument_keys(cfg, key, cause.arguments))))
         if isinstance(cause, USER_ERRORS):
             _exit_user_error(cause)
         if isinstance(cause, config_value_errors()):  # a constructor refused the values of a config node
-            key = next(
-                (line.split(":", 1)[1].strip() for line in str(error).splitlines() if line.startswith("full_key:")), ""
-            )
             _exit_user_error(UserInputError(f"{key or 'config'}: {one_line(cause)}; {config_settings(cfg, key)}"))
         raise
     except USER_ERRORS as error:
@@ -71,6 +73,19 @@ def run_cli(task: Callable[[DictConfig], dict[str, float]], cfg: DictConfig) -> 
             raise
         _exit_user_error(error)
     return results.get("rmse") if results else None
+
+
+def argument_keys(cfg: DictConfig, key: str, arguments: tuple[str, ...]) -> dict[str, str]:
+    """The config key that sets each of ``arguments`` of the component built from node ``key``:
+    ``KEY.argument``, or the key it interpolates (``num_blocks: ${bfm.depth}`` -> ``bfm.depth``)."""
+    node = OmegaConf.select(cfg, key) if key else None
+    values = OmegaConf.to_container(node, resolve=False) if isinstance(node, DictConfig) else {}
+    keys = {}
+    for name in arguments:
+        value = values.get(name)
+        interpolated = re.fullmatch(r"\$\{([\w.]+)\}", value) if isinstance(value, str) else None
+        keys[name] = interpolated.group(1) if interpolated else ".".join(part for part in (key, name) if part)
+    return keys
 
 
 def config_settings(cfg: DictConfig, key: str) -> str:

@@ -25,7 +25,7 @@ import torch
 from timm.layers import Attention, Mlp
 from torch import nn
 
-from htmnet.core.errors import UserInputError
+from htmnet.core.errors import ArgumentError, UserInputError
 from htmnet.models.mamba import Mamba
 
 
@@ -107,7 +107,7 @@ class BottleneckFusionModule(nn.Module):
     def __init__(self, dim: int, num_blocks: int, block: BlockFactory = transmamba_block) -> None:
         super().__init__()
         if num_blocks < 1:
-            raise UserInputError(f"BottleneckFusionModule: num_blocks must be >= 1 (bfm.depth), got {num_blocks}")
+            raise ArgumentError(f"BottleneckFusionModule: {{num_blocks}} must be >= 1, got {num_blocks}", "num_blocks")
         self.dim = dim
         self.blocks = nn.Sequential(*(block(dim) for _ in range(num_blocks)))
 

@@ -28,7 +28,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from htmnet.core.errors import UserInputError
+from htmnet.core.errors import ArgumentError, UserInputError
 from htmnet.models.bfm import BlockFactory, BottleneckFusionModule, transmamba_block
 
 
@@ -39,7 +39,8 @@ def layerwise_placement(num_blocks: int, stages: int) -> tuple[int, ...]:
     one more: (2, 4 stages) -> (0, 0, 1, 1); 4 -> (1, 1, 1, 1); 6 -> (1, 1, 2, 2); 9 -> (2, 2, 2, 3).
     """
     if num_blocks < 1:
-        raise UserInputError(f"bfm.depth must be >= 1 (the number of fusion blocks), got {num_blocks}")
+        raise ArgumentError(f"{{num_blocks}} must be >= 1 (the number of fusion blocks), got {num_blocks}",
+                            "num_blocks")
     base, extra = divmod(num_blocks, stages)
     return tuple(base + (stage >= stages - extra) for stage in range(stages))
 

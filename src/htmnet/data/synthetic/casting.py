@@ -1,8 +1,8 @@
 """Ray casting a whole synthetic scene: camera rays, the table / wall / floor planes, the objects.
 
-:func:`cast_scene` returns the depth, surface ids and normals twice: of the opaque scene
-(background and diffuse objects) and of the full scene (front-most surface, transparent and
-specular objects included). Depth is exact: each object is cast inside its screen box only.
+:func:`cast_scene` returns the depth, surface ids and normals twice (a :class:`SceneGeometry`): of
+the opaque scene (background and diffuse objects) and of the full scene (front-most surface,
+transparent and specular objects included). Depth is exact: each object is cast inside its screen box only.
 :func:`cast_back_walls` finds where the rays leave the transparent and specular objects (their
 back walls, for the lidar's multipath returns).
 """
@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 
@@ -90,9 +91,30 @@ def _composite(obj: TabletopObject, object_id: int, rays, depth, ids, normals, i
     normals[:, v0:v1, u0:u1][:, nearer] = normal.reshape(3, v1 - v0, u1 - u0)[:, nearer]
 
 
-def cast_scene(scene: TabletopScene, rays: np.ndarray):
-    """Depth, surface ids and normals of the opaque scene (background + diffuse objects) and of
-    the full scene (front-most surface, transparent and specular objects included)."""
+class SceneGeometry(NamedTuple):
+    """What the camera rays meet, per pixel: (H, W) maps, normals (3, H, W).
+
+    Attributes:
+        depth_opaque, ids_opaque, normals_opaque: the opaque scene (background and diffuse
+            objects): depth along the optical axis (inf where nothing), surface id, unit normal.
+        depth_front, ids_front, normals_front: the full scene's front-most surface (transparent
+            and specular objects included).
+        table_a, table_b: the opaque background's surface coordinates in metres (along the
+            table's right and forward axes; on the wall, right and up), for its textures.
+    """
+
+    depth_opaque: np.ndarray
+    ids_opaque: np.ndarray
+    normals_opaque: np.ndarray
+    depth_front: np.ndarray
+    ids_front: np.ndarray
+    normals_front: np.ndarray
+    table_a: np.ndarray
+    table_b: np.ndarray
+
+
+def cast_scene(scene: TabletopScene, rays: np.ndarray) -> SceneGeometry:
+    """The :class:`SceneGeometry` of ``scene`` seen along ``rays`` (3, H, W)."""
     depth, ids, a, b = _cast_background(scene, rays)
     up, fwd = scene.table_up, scene.table_forward
     palette = np.stack([up, -fwd, up, up], axis=1)
@@ -104,7 +126,8 @@ def cast_scene(scene: TabletopScene, rays: np.ndarray):
     for k, obj in enumerate(scene.objects):
         if obj.material != "diffuse":
             _composite(obj, FIRST_OBJECT_ID + k, rays, depth_front, ids_front, normals_front, scene.intrinsics)
-    return depth, ids, normals, depth_front, ids_front, normals_front, a, b
+    return SceneGeometry(depth_opaque=depth, ids_opaque=ids, normals_opaque=normals, depth_front=depth_front,
+                         ids_front=ids_front, normals_front=normals_front, table_a=a, table_b=b)
 
 
 def cast_back_walls(scene: TabletopScene, rays: np.ndarray, depth_front: np.ndarray, ids_front: np.ndarray,

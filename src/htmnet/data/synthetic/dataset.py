@@ -5,7 +5,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from htmnet.core.errors import UserInputError
+from htmnet.core.errors import ArgumentError, UserInputError
 from htmnet.data.datamodule import DepthDataModule, Stage
 from htmnet.data.sample import build_sample
 from htmnet.data.synthetic.casting import camera_rays, cast_scene
@@ -131,14 +131,12 @@ class SyntheticDataModule(DepthDataModule):
     ) -> None:
         super().__init__(image_size, depth_min, depth_max, batch_size, num_workers, pin_memory)
         if aspect not in ("keep", "stretch"):
-            raise UserInputError(f"data.aspect must be keep or stretch (conf/data/synthetic.yaml), got {aspect!r}")
+            raise ArgumentError(f"{{aspect}} must be keep or stretch, got {aspect!r}", "aspect")
         self.aspect = aspect
         self.num_samples = {"train": int(num_train), "val": int(num_val), "test": int(num_test)}
         for split, count in self.num_samples.items():
             if count < 1:
-                raise UserInputError(
-                    f"SyntheticDataModule: num_{split} must be >= 1 (conf/data/synthetic.yaml), got {count}"
-                )
+                raise ArgumentError(f"SyntheticDataModule: {{num_{split}}} must be >= 1, got {count}", f"num_{split}")
         self.seed = int(seed)
         self.scene_options = dict(scene_options)
         self.build_dataset("train")  # validates the options now rather than at the first batch

@@ -17,7 +17,8 @@ import math
 import cv2
 import numpy as np
 
-from htmnet.data.synthetic.casting import cast_back_walls
+from htmnet.data.preprocess import zero_outside_range
+from htmnet.data.synthetic.casting import SceneGeometry, cast_back_walls
 from htmnet.data.synthetic.geometry import F32
 from htmnet.data.synthetic.multipath import lidar_glass_depth
 from htmnet.data.synthetic.scene import FIRST_OBJECT_ID, MATERIALS, TabletopScene, object_table
@@ -25,17 +26,15 @@ from htmnet.data.synthetic.scene import FIRST_OBJECT_ID, MATERIALS, TabletopScen
 _DEPTH_QUANTUM_M = 1e-3
 
 
-def sensor_depth(scene: TabletopScene, rays: np.ndarray, geometry, depth_min: float, depth_max: float,
+def sensor_depth(scene: TabletopScene, rays: np.ndarray, geometry: SceneGeometry, depth_min: float, depth_max: float,
                  rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Ground truth, raw reading and object mask, each (H, W)."""
     height, width = scene.image_size
-    depth_opaque, _, normals_opaque, depth_front, ids_front, normals_front, _, _ = geometry
+    depth_opaque, normals_opaque = geometry.depth_opaque, geometry.normals_opaque
+    depth_front, ids_front, normals_front = geometry.depth_front, geometry.ids_front, geometry.normals_front
     table = object_table(scene.objects)
 
-    def in_range(d):
-        return np.where(np.isfinite(d) & (d >= depth_min) & (d <= depth_max), d, 0).astype(F32)
-
-    gt = in_range(depth_front)
+    gt = zero_outside_range(depth_front, depth_min, depth_max).astype(F32, copy=False)
     mask = depth_front < depth_opaque
 
     # What the sensor reads through glass and mirrors: a point between the surface and the one
@@ -90,7 +89,7 @@ def sensor_depth(scene: TabletopScene, rays: np.ndarray, geometry, depth_min: fl
                          (width, height), interpolation=cv2.INTER_LINEAR)
     holes |= blobs.astype(bool) | (speckle < 0.35 * np.clip((sensed - 1.0) / 0.6, 0, 1))
 
-    raw = in_range(np.where(holes, 0, raw))
+    raw = zero_outside_range(np.where(holes, 0, raw), depth_min, depth_max).astype(F32, copy=False)
     if scene.gt_from_readings:  # as ClearPose's depth_true: the objects rendered over the reading
         gt = np.where(~mask & (raw > 0), raw, gt)
     return gt, raw, mask

@@ -14,7 +14,7 @@ import math
 import cv2
 import numpy as np
 
-from htmnet.data.synthetic.casting import pixel_grid
+from htmnet.data.synthetic.casting import SceneGeometry, pixel_grid
 from htmnet.data.synthetic.geometry import F32, cross, unit
 from htmnet.data.synthetic.scene import (
     EMPTY,
@@ -124,10 +124,12 @@ def _remap(plane: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return cv2.remap(plane, u.astype(F32), v.astype(F32), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
 
 
-def shade(scene: TabletopScene, rays, geometry, rng: np.random.Generator) -> np.ndarray:
+def shade(scene: TabletopScene, rays, geometry: SceneGeometry, rng: np.random.Generator) -> np.ndarray:
     """(3, H, W) colour image in [0, 1]."""
     height, width = scene.image_size
-    depth_opaque, ids_opaque, normals_opaque, depth_front, ids_front, normals_front, a, b = geometry
+    depth_opaque, ids_opaque, normals_opaque = geometry.depth_opaque, geometry.ids_opaque, geometry.normals_opaque
+    depth_front, ids_front, normals_front = geometry.depth_front, geometry.ids_front, geometry.normals_front
+    a, b = geometry.table_a, geometry.table_b
 
     albedo = _table_albedo(scene, a, b)
     gloss = np.full((height, width), scene.table_gloss, F32)

@@ -2,7 +2,7 @@
 # compose, or of a trained checkpoint's network (ckpt_path=CKPT), written as bench.json in the run
 # folder (outputs/bench/<date_time>/). The measurement settings are train.yaml's `bench` node:
 #   python bench.py fusion=layerwise
-#   python bench.py ckpt_path=outputs/transcg/<run>/checkpoints/last.ckpt bench.device=cuda bench.precision=bf16
+#   python bench.py ckpt_path=outputs/transcg/<run>/checkpoints/last.ckpt bench.device=cuda bench.precision=bf16-mixed
 #   python bench.py --multirun fusion=none,bottleneck,layerwise bench.batch_size=1,8
 defaults:
   - train

@@ -86,7 +86,7 @@ bench:
   warmup: 3
   repeats: 10
   device: auto        # auto | cpu | cuda
-  precision: fp32     # fp32 | bf16 (autocast)
+  precision: 32-true  # 32-true | bf16-mixed (autocast), as trainer.precision
   compile: false      # torch.compile (off by default: ~150 s to compile BF-4 on this CPU)
   freeze: false       # with compile: inductor's freezing for the inference timing (weights folded and pre-packed)
   # the fastest fp32 settings measured on the CPU (README, Speed levers): channels_last + fold_bn + fused_attention
@@ -95,7 +95,7 @@ bench:
   fused_attention: true  # Swin's window attention through F.scaled_dot_product_attention (htmnet.perf.window_attention)
   reuse_freed_memory: true  # freed large tensors' memory kept in the heap (htmnet.perf.allocator; process-wide)
   train_step: true    # also time one optimisation step
-  scan_backend: auto  # auto | parallel | cuda: the Mamba scan (parallel = pure PyTorch even where mamba_ssm imports)
+  scan_backend: auto  # auto | parallel | reference | cuda: the Mamba scan (parallel = pure PyTorch even where mamba_ssm imports)
   levers: false       # true: one row per speed lever (channels_last, compile, bf16, ...), or a list of rows; bench.json keeps the fastest
 
 paths:

@@ -25,7 +25,7 @@ from htmnet.models.variants import VARIANTS
 from htmnet.perf.report import write_bench_json
 from htmnet.sweeps.callback import SweepTables, error_summary, write_job_status
 from htmnet.sweeps.jobs import detect_sweep, expand_overrides, expected_overrides
-from htmnet.sweeps.layout import layout_from_config, load_layout, sweep_layouts
+from htmnet.sweeps.layout import check_job_network, layout_from_config, load_layout, sweep_layouts
 from htmnet.sweeps.tables import build_table, latex_escape, write_tables
 from tests.helpers import REPO_ROOT, subprocess_env
 
@@ -145,6 +145,24 @@ def test_each_sweep_row_builds_the_network_its_variant_names():
                 built = instantiate(cfg.model)
                 named = VARIANTS[layout.variants[value]].build(tuple(cfg.data.image_size))
             assert architecture(built) == architecture(named), (name, value)
+
+
+def test_every_sweep_job_is_checked_against_its_variant_as_it_starts():
+    # the check SweepTables.on_job_start runs: each job's choices are its row's Variant.config_choices
+    def job_config(overrides):
+        with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+            return compose("train", overrides=overrides, return_hydra_config=True)
+
+    for name, layout in sweep_layouts().items():
+        for job in sweep_jobs(name):
+            check_job_network(layout, job_config(job))
+    layout = sweep_layouts()["bfm_depth"]
+    drifted = job_config(["sweep=bfm_depth", "debug=smoke", "sweep/bfm_depth_variant=bf2", "bfm.depth=3"])
+    with pytest.raises(UserInputError, match=r"row sweep/bfm_depth_variant=bf2 is variant bf2 \(BF-2\).*bfm.depth=3"):
+        check_job_network(layout, drifted)
+    layout = sweep_layouts()["fusion"]
+    with pytest.raises(UserInputError, match=r"row fusion=layerwise is variant lwf4 \(LWF\).*bfm.depth=6"):
+        check_job_network(layout, job_config(["sweep=fusion", "debug=smoke", "fusion=layerwise", "bfm.depth=6"]))
 
 
 def test_the_sweeper_expansion_is_the_basic_sweepers():

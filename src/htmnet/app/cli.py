@@ -20,7 +20,8 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from htmnet.app.resolvers import register_resolvers
-from htmnet.core.errors import USER_ERRORS, ArgumentError, UserInputError
+from htmnet.core.errors import USER_ERRORS, ArgumentError, UserInputError, named_by_config
+from htmnet.core.precision import benchmark_precision
 
 # conf/ resolves ${htmnet.*} when the entry scripts compose their config, and again inside a
 # launcher's job process (submitit, joblib), which unpickles the task and imports this module
@@ -86,6 +87,15 @@ def argument_keys(cfg: DictConfig, key: str, arguments: tuple[str, ...]) -> dict
         interpolated = re.fullmatch(r"\$\{([\w.]+)\}", value) if isinstance(value, str) else None
         keys[name] = interpolated.group(1) if interpolated else ".".join(part for part in (key, name) if part)
     return keys
+
+
+def bench_settings(cfg: DictConfig) -> dict[str, Any]:
+    """The ``bench`` node as :func:`htmnet.perf.benchmark.measure`'s arguments: its precision
+    (Lightning's strings, as ``trainer.precision``) in the benchmark's names."""
+    settings = OmegaConf.to_container(cfg.bench, resolve=True)
+    with named_by_config({"precision": "bench.precision"}):
+        settings["precision"] = benchmark_precision(settings["precision"])
+    return settings
 
 
 def config_settings(cfg: DictConfig, key: str) -> str:

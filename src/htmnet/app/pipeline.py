@@ -17,7 +17,7 @@ from hydra.utils import instantiate
 from lightning.pytorch.callbacks import LearningRateMonitor
 from omegaconf import DictConfig, OmegaConf
 
-from htmnet.app.cli import config_settings, in_multirun, one_line
+from htmnet.app.cli import bench_settings, config_settings, in_multirun, one_line
 from htmnet.core.errors import UserInputError
 from htmnet.core.files import write_new_json
 from htmnet.models.checkpoint import read_checkpoint
@@ -228,9 +228,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
         from htmnet.perf.benchmark import measure
         from htmnet.perf.report import write_bench_json
 
-        bench_path = write_bench_json(
-            _output_dir(cfg), measure(module.net, **OmegaConf.to_container(cfg.bench, resolve=True))
-        )
+        bench_path = write_bench_json(_output_dir(cfg), measure(module.net, **bench_settings(cfg)))
         log.info("size and speed written to %s", bench_path)
     return module.test_results
 

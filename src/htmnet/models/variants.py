@@ -8,7 +8,9 @@ parameter summary (:mod:`htmnet.models.summary`) and the tests read them from he
 
 :meth:`Variant.build` constructs the network in plain code, with every other setting at the
 value the configs give it (``conf/encoder/dual_branch.yaml``, ``conf/decoder/*.yaml``, the
-``bfm`` node); a test checks that each sweep row composes into the network its variant builds.
+``bfm`` node). :meth:`Variant.config_choices` says the same in config words: every sweep job is
+checked against it as it starts (:func:`htmnet.sweeps.layout.check_job_network`), so a row file and
+its variant cannot drift apart.
 """
 from __future__ import annotations
 
@@ -60,6 +62,15 @@ class Variant:
         if (self.num_blocks == 0) != (self.fusion == "none"):
             raise UserInputError(f"Variant {self.name!r}: fusion={self.fusion} with {self.num_blocks} blocks; "
                                  "fusion=none has 0 blocks, the other fusions at least 1")
+
+    def config_choices(self) -> dict[str, tuple[object, ...]]:
+        """What a job's config must choose to build this network: config group or key -> the values
+        that do (HTMNet alone, ``model=htmnet``, or inside the default job's ``model=sensor_merge``)."""
+        if self.model in BASELINES:
+            return {"model": (self.model,)}
+        choices: dict[str, tuple[object, ...]] = {"model": ("htmnet", "sensor_merge"), "fusion": (self.fusion,),
+                                                  "decoder": (self.decoder,)}
+        return choices if self.fusion == "none" else {**choices, "bfm.depth": (self.num_blocks,)}
 
     def build(self, image_size: tuple[int, int] = PAPER_IMAGE_SIZE) -> nn.Module:
         """The network, its Swin built for ``image_size`` (its window sizes depend on it)."""

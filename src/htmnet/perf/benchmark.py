@@ -38,13 +38,13 @@ from torch.utils.flop_counter import FlopCounterMode, flop_registry, register_fl
 
 from htmnet.core.device import resolve_device
 from htmnet.core.errors import UserInputError
+from htmnet.models.mamba import SCAN_BACKENDS
 from htmnet.models.parameters import count_parameters
 from htmnet.perf import allocator
 from htmnet.perf.fold import fold_batch_norms
 from htmnet.perf.window_attention import use_window_attention_sdpa
 
 PRECISIONS = {"fp32": torch.float32, "bf16": torch.bfloat16}
-SCAN_BACKENDS = ("auto", "parallel", "cuda")
 # The speed levers `bench.levers=true` measures one by one, each row against the first: which
 # memory format, compilation and precision a network runs fastest with on the device at hand.
 LEVERS = {
@@ -351,7 +351,8 @@ def benchmark(
             on for the process's lifetime; the record's ``reuse_freed_memory`` says whether it was
             in effect (False is only honoured while no earlier call set it).
         train_step: also time forward + backward + AdamW step (skipped for a parameter-free net).
-        scan_backend: the Mamba mixers' selective scan, ``auto`` (as built), ``parallel`` or ``cuda``.
+        scan_backend: the Mamba mixers' selective scan (:data:`htmnet.models.mamba.SCAN_BACKENDS`): ``auto`` (as
+            built), ``parallel``, ``reference`` (the loop over time steps) or ``cuda``.
 
     Returns:
         The record written as ``bench.json`` (see :func:`htmnet.perf.report.write_bench_json`).

@@ -36,7 +36,7 @@ from omegaconf import DictConfig, OmegaConf
 from htmnet.core.errors import UserInputError
 from htmnet.core.files import atomic_write_text
 from htmnet.sweeps.jobs import COMPLETED, FAILED, RUNNING, STATUS_FILE
-from htmnet.sweeps.layout import TableLayout, layout_from_config
+from htmnet.sweeps.layout import TableLayout, check_job_network, layout_from_config
 from htmnet.sweeps.resume import archive_failed_attempt, check_same_sweep, is_completed, resume_folder
 from htmnet.sweeps.tables import SweepTable, render_markdown, write_tables
 
@@ -105,6 +105,8 @@ class SweepTables(Callback):
     def on_job_start(self, config: DictConfig, **kwargs: Any) -> None:
         if not self._active(config):
             return
+        if self.layout is not None:
+            check_job_network(self.layout, config)
         folder = Path(config.hydra.runtime.output_dir)
         if resume_folder(config) is not None:
             if is_completed(folder):

@@ -17,8 +17,10 @@ A table's layout lives next to the sweep that produces it, in ``sweeps/<name>.ya
           rows:
             - {label: [LWF], values: [0.012, 0.018, 0.008, 92.51, 97.94, 99.85, 8.57, 230]}
 
-``variant`` names the network in :data:`htmnet.models.variants.VARIANTS`; a test checks that the
-row composes into it. A paper value of ``null`` is a cell the paper does not give.
+``variant`` names the network in :data:`htmnet.models.variants.VARIANTS`, the one registry of the
+paper's networks: every job is checked against its row's variant as it starts
+(:func:`check_job_network`), and a test builds both and compares them. A paper value of ``null``
+is a cell the paper does not give.
 """
 from __future__ import annotations
 
@@ -172,3 +174,30 @@ def sweep_names(sweeps_dir: Path = SWEEPS_DIR) -> list[str]:
 def sweep_layouts(sweeps_dir: Path = SWEEPS_DIR) -> dict[str, TableLayout]:
     """Every sweep's table layout, by sweep name."""
     return {name: load_layout(name, sweeps_dir) for name in sweep_names(sweeps_dir)}
+
+
+def check_job_network(layout: TableLayout, config: DictConfig) -> None:
+    """Refuse a sweep job whose config chooses another network than the variant its table row names.
+
+    The row is the job's value of ``layout.row_key`` (a config group's choice, e.g.
+    ``sweep/bfm_depth_variant=bf2``, or a key); the job's ``model``, ``fusion`` and ``decoder``
+    choices and ``bfm.depth`` must be what :meth:`~htmnet.models.variants.Variant.config_choices`
+    says. A row the layout does not name is left to the table, which shows it as it is.
+
+    Raises:
+        UserInputError: the row file (``sweeps/``) and :data:`~htmnet.models.variants.VARIANTS` disagree.
+    """
+    choices = config.hydra.runtime.choices
+    value = str(choices[layout.row_key] if layout.row_key in choices else OmegaConf.select(config, layout.row_key))
+    if value not in layout.variants:
+        return
+    name = layout.variants[value]
+    job = {key: choices.get(key) if key in choices else OmegaConf.select(config, key)
+           for key in VARIANTS[name].config_choices()}
+    wrong = [f"{key}={job[key]}" for key, allowed in VARIANTS[name].config_choices().items() if job[key] not in allowed]
+    if wrong:
+        raise UserInputError(
+            f"sweep {layout.sweep}: the row {layout.row_key}={value} is variant {name} ({VARIANTS[name].name}) in "
+            f"htmnet.models.variants, but the job chooses {', '.join(wrong)}; make the row's file in sweeps/ "
+            "and the variant agree"
+        )

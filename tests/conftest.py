@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from filelock import FileLock
 
 from htmnet.app.resolvers import register_resolvers
 from tests.helpers import REPO_ROOT, TORCH_THREADS, subprocess_env
@@ -75,14 +76,23 @@ def transcg_meta(shared_data: Path) -> Path:
 @pytest.fixture(scope="session")
 def smoke_run(tmp_path_factory) -> Path:
     """The run folder of one ``train.py debug=smoke`` (checkpoints, metrics.json, pictures),
-    trained once per test session and shared by every test that needs a trained model."""
-    run_dir = tmp_path_factory.getbasetemp() / "smoke-train"
-    env = subprocess_env(PYTHONWARNINGS="ignore")
-    result = subprocess.run(
-        [sys.executable, "train.py", "debug=smoke", f"hydra.run.dir={run_dir}"],
-        cwd=REPO_ROOT, env=env, capture_output=True, text=True,
-    )
-    assert result.returncode == 0, f"train.py debug=smoke failed:\n{result.stdout[-2000:]}\n{result.stderr[-3000:]}"
+    trained once per test session and shared by every test that needs a trained model (read only).
+
+    Under pytest-xdist the workers share it too: the first to need it trains it in the session's
+    common temporary folder while the others wait on a file lock, then read the same files."""
+    base = tmp_path_factory.getbasetemp()
+    root = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base  # xdist: one base folder per worker
+    run_dir = root / "smoke-train"
+    with FileLock(str(root / "smoke-train.lock")):
+        if not (run_dir / "metrics.json").is_file():
+            env = subprocess_env(PYTHONWARNINGS="ignore")
+            result = subprocess.run(
+                [sys.executable, "train.py", "debug=smoke", f"hydra.run.dir={run_dir}"],
+                cwd=REPO_ROOT, env=env, capture_output=True, text=True,
+            )
+            assert result.returncode == 0, (
+                f"train.py debug=smoke failed:\n{result.stdout[-2000:]}\n{result.stderr[-3000:]}"
+            )
     return run_dir
 
 

@@ -36,8 +36,11 @@ def _run(script: str) -> list[str]:
     return result.stdout.strip().splitlines()
 
 
-def test_a_completion_through_htmnet_load_imports_no_training_code(smoke_checkpoint: Path):
+def test_a_completion_through_htmnet_load_and_the_export_script_import_no_training_code(smoke_checkpoint: Path):
+    # a real completion; then export.py's module and everything it imports (the export itself
+    # runs in tests/test_export.py)
     lines = _run(f"""
+        import runpy
         import numpy as np
         import htmnet
         depth = np.full((48, 64), 0.8, np.float32)
@@ -45,8 +48,11 @@ def test_a_completion_through_htmnet_load_imports_no_training_code(smoke_checkpo
         completed = htmnet.load({str(smoke_checkpoint)!r}).complete(np.full((48, 64, 3), 128, np.uint8), depth)
         print(completed.shape, float(completed[15, 20]) > 0)
         print(forbidden_modules())
+        runpy.run_path("export.py", run_name="export")
+        import htmnet.infer.onnx_export
+        print(forbidden_modules())
     """)
-    assert lines == ["(48, 64) True", "[]"]
+    assert lines == ["(48, 64) True", "[]", "[]"]
 
 
 def test_a_predict_run_imports_no_training_code(smoke_checkpoint: Path, frame80: dict[str, Path], tmp_path: Path):
@@ -60,14 +66,3 @@ def test_a_predict_run_imports_no_training_code(smoke_checkpoint: Path, frame80:
     assert lines[-1] == "[]"
     completed = np.load(tmp_path / "000000080-transparent-rgb-img_depth.npy")
     assert completed.shape == (720, 1280) and np.isfinite(completed).all() and (completed > 0).mean() > 0.9
-
-
-def test_the_export_script_imports_no_training_code():
-    # export.py's module and everything it imports; the export itself runs in tests/test_export.py
-    lines = _run("""
-        import runpy
-        runpy.run_path("export.py", run_name="export")
-        import htmnet.infer.onnx_export
-        print(forbidden_modules())
-    """)
-    assert lines == ["[]"]

@@ -9,7 +9,7 @@ in the sweep's file, :mod:`htmnet.sweeps.layout`). ``on_job_start`` marks the jo
 killed shows as unfinished rather than missing. The callback runs where the job runs (a joblib
 worker, a SLURM node), and only on rank 0 of a multi-process job.
 
-A job that ends with ``sys.exit`` (``htmnet.app.pipeline.run_cli`` does so for user errors) stops the
+A job that ends with ``sys.exit`` (``htmnet.app.cli.run_cli`` does so for user errors) stops the
 whole sweep before any callback runs; its row then stays ``unfinished``.
 
 With ``sweep.resume=<sweep folder>`` the callback checks, as the sweep starts, that the command

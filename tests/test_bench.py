@@ -425,9 +425,8 @@ def test_folded_batch_norms_give_the_same_depth_and_leave_the_network_alone():
         norm.running_var.uniform_(0.5, 2.0)
         norm.weight.data.uniform_(0.5, 1.5)
         norm.bias.data.uniform_(-0.2, 0.2)
-    nn.init.normal_(
-        net.decoder.head[3].weight, std=0.05
-    )  # the head starts at zero: make the output depend on the features
+    # the head starts at zero: make the output depend on the features
+    nn.init.normal_(net.decoder.head[3].weight, std=0.05)
     folded, count = fold_batch_norms(net)
     assert count == len(norms) == 34
     assert not any(isinstance(m, nn.BatchNorm2d) for m in folded.modules())

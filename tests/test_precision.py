@@ -30,9 +30,8 @@ def test_main_job_resolves_it_and_an_override_wins(tmp_path, monkeypatch):
     monkeypatch.setattr(device, "has_native_bf16", lambda: False)
     assert compose_config("train", [], tmp_path).trainer.precision == "32-true"
     assert compose_config("train", ["trainer.precision=32-true"], tmp_path).trainer.precision == "32-true"
-    assert (
-        compose_config("train", ["experiment=transcg"], tmp_path).trainer.precision == "32-true"
-    )  # paper presets: fp32
+    # paper presets: fp32
+    assert compose_config("train", ["experiment=transcg"], tmp_path).trainer.precision == "32-true"
 
 
 def test_generator_workers_beside_a_gpu_only(tmp_path, monkeypatch):
@@ -42,9 +41,8 @@ def test_generator_workers_beside_a_gpu_only(tmp_path, monkeypatch):
     monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
     assert compose_config("train", [], tmp_path).data.num_workers == 2
     assert compose_config("train", ["data.num_workers=1"], tmp_path).data.num_workers == 1
-    assert (
-        compose_config("train", ["data=transcg", "data.root=x"], tmp_path).data.num_workers == 4
-    )  # file datasets: their own
+    # file datasets: their own
+    assert compose_config("train", ["data=transcg", "data.root=x"], tmp_path).data.num_workers == 4
 
 
 def test_validation_and_test_predict_in_fp32_under_bf16_autocast(tmp_path):

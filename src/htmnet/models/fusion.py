@@ -134,7 +134,5 @@ class LayerwiseFusion(nn.Module):
         return [stage(x_rgbd, x_depth) for stage, x_rgbd, x_depth in zip(self.stages, rgbd_features, depth_features)]
 
 
-FUSIONS_WITH_BLOCKS = (
-    BottleneckFusion.__name__,
-    LayerwiseFusion.__name__,
-)  # the fusions that build Transformer-Mamba blocks
+# the fusions that build Transformer-Mamba blocks
+FUSIONS_WITH_BLOCKS = (BottleneckFusion.__name__, LayerwiseFusion.__name__)

@@ -76,6 +76,7 @@ def _session(path: Path) -> onnxruntime.InferenceSession:
     return onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
 
 
+@pytest.mark.slow  # the export itself: about a minute on a 2-core CPU
 def test_export_reports_parity_in_metres(exported, frame80):
     path, stdout = exported
     assert sorted(p.name for p in path.parent.iterdir()) == ["smoke.onnx"]  # no temporary or external-data file
@@ -85,6 +86,7 @@ def test_export_reports_parity_in_metres(exported, frame80):
     assert float(match.group(2)) < 1e-3
 
 
+@pytest.mark.slow  # the export itself: about a minute on a 2-core CPU
 def test_onnx_graph_matches_pytorch_on_real_frame(exported, lifted_checkpoint, frame80):
     path, _ = exported
     model = onnx.load(str(path))

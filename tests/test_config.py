@@ -202,3 +202,17 @@ def test_threads_setting_sets_torchs_threads_and_refuses_nonsense(tmp_path):
             _set_process(compose_config("train", ["reuse_freed_memory='yes'"], tmp_path))
     finally:
         torch.set_num_threads(before)
+
+
+def test_bench_precision_is_written_as_trainer_precision(capsys):
+    # one vocabulary for users: Lightning's strings, mapped once to the benchmark's dtype names
+    from htmnet.app.cli import bench_settings, run_cli
+
+    assert bench_settings(compose_train([]))["precision"] == "fp32"
+    assert bench_settings(compose_train(["bench.precision=bf16-mixed"], config_name="bench"))["precision"] == "bf16"
+    with pytest.raises(SystemExit) as exit_info:
+        run_cli(bench_settings, compose_train(["bench.precision=bf16"], config_name="bench"))
+    assert exit_info.value.code == 2
+    assert capsys.readouterr().err.strip() == (
+        "error: bench.precision='bf16': choose one of 32-true, bf16-mixed (Lightning's precision strings, "
+        "as for trainer.precision)")

@@ -76,17 +76,21 @@ def run_cli(task: Callable[[DictConfig], dict[str, float]], cfg: DictConfig) -> 
     return results.get("rmse") if results else None
 
 
+def source_key(cfg: DictConfig, key: str) -> str:
+    """The key a user sets for the config value at ``key``: ``key`` itself, or, where the value (or
+    a node above it) is an interpolation, the key it reads (``model.net.fusion.num_blocks`` ->
+    ``fusion.num_blocks`` -> ``bfm.depth``)."""
+    parent_key, _, name = key.rpartition(".")
+    parent_key = source_key(cfg, parent_key) if parent_key else ""
+    parent = OmegaConf.select(cfg, parent_key) if parent_key else cfg
+    value = OmegaConf.to_container(parent, resolve=False).get(name) if isinstance(parent, DictConfig) else None
+    interpolated = re.fullmatch(r"\$\{([\w.]+)\}", value) if isinstance(value, str) else None
+    return source_key(cfg, interpolated.group(1)) if interpolated else ".".join(filter(None, (parent_key, name)))
+
+
 def argument_keys(cfg: DictConfig, key: str, arguments: tuple[str, ...]) -> dict[str, str]:
-    """The config key that sets each of ``arguments`` of the component built from node ``key``:
-    ``KEY.argument``, or the key it interpolates (``num_blocks: ${bfm.depth}`` -> ``bfm.depth``)."""
-    node = OmegaConf.select(cfg, key) if key else None
-    values = OmegaConf.to_container(node, resolve=False) if isinstance(node, DictConfig) else {}
-    keys = {}
-    for name in arguments:
-        value = values.get(name)
-        interpolated = re.fullmatch(r"\$\{([\w.]+)\}", value) if isinstance(value, str) else None
-        keys[name] = interpolated.group(1) if interpolated else ".".join(part for part in (key, name) if part)
-    return keys
+    """The config key that sets each of ``arguments`` of the component built from node ``key``."""
+    return {name: source_key(cfg, ".".join(filter(None, (key, name)))) for name in arguments}
 
 
 def bench_settings(cfg: DictConfig) -> dict[str, Any]:

@@ -12,7 +12,7 @@ import lightning as L
 import torch
 from torch.utils.data import DataLoader, Dataset
 
-from htmnet.core.errors import UserInputError
+from htmnet.core.errors import ArgumentError
 from htmnet.data.resumable import EpochShuffleSampler, ResumableDataLoader
 
 Stage = Literal["train", "val", "test"]
@@ -28,23 +28,24 @@ def _is_int(value: object) -> bool:
 
 def _check_settings(image_size: object, depth_min: object, depth_max: object, batch_size: object,
                     num_workers: object) -> None:
-    """One-line errors naming the ``data.*`` key for the loader settings every dataset shares."""
+    """One-line errors naming the argument (the entry layer names its ``data.*`` key) for the loader
+    settings every dataset shares."""
     size = list(image_size) if isinstance(image_size, (list, tuple)) or hasattr(image_size, "__len__") else None
     if image_size is not None and (isinstance(image_size, str) or size is None or len(size) != 2 or not all(
             _is_int(side) and side >= MIN_IMAGE_SIDE for side in size)):
-        raise UserInputError(
-            f"data.image_size must be [H, W], two integers >= {MIN_IMAGE_SIDE} (pixels), or null (each frame's "
-            f"native size), got {image_size!r}")
+        raise ArgumentError(
+            f"{{image_size}} must be [H, W], two integers >= {MIN_IMAGE_SIDE} (pixels), or null (each frame's "
+            f"native size), got {image_size!r}", "image_size")
     if not _is_int(batch_size) or batch_size < 1:
-        raise UserInputError(f"data.batch_size must be an integer >= 1, got {batch_size!r}")
+        raise ArgumentError(f"{{batch_size}} must be an integer >= 1, got {batch_size!r}", "batch_size")
     if not _is_int(num_workers) or num_workers < 0:
-        raise UserInputError(
-            f"data.num_workers must be an integer >= 0 (0 loads in the main process), got {num_workers!r}"
+        raise ArgumentError(
+            f"{{num_workers}} must be an integer >= 0 (0 loads in the main process), got {num_workers!r}", "num_workers"
         )
     if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (depth_min, depth_max)) or not (
             0 <= depth_min < depth_max):
-        raise UserInputError(f"data.depth_min and data.depth_max must be metres with 0 <= min < max, "
-                             f"got {depth_min!r} and {depth_max!r}")
+        raise ArgumentError(f"{{depth_min}} and {{depth_max}} must be metres with 0 <= min < max, "
+                            f"got {depth_min!r} and {depth_max!r}", "depth_min", "depth_max")
 
 
 class DepthDataModule(L.LightningDataModule):

@@ -25,7 +25,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from htmnet.core.errors import UserInputError
+from htmnet.core.errors import ArgumentError, UserInputError
 from htmnet.models.msfm import MultiScaleFusionModule
 
 
@@ -88,9 +88,9 @@ class FusionDecoder(nn.Module):
         super().__init__()
         self.encoder_channels = tuple(encoder_channels)
         if len(self.encoder_channels) != 4 or len(up_channels) != 4:
-            raise UserInputError(
-                f"FusionDecoder: decoder.encoder_channels ({list(encoder_channels)}) and decoder.up_channels "
-                f"({list(up_channels)}) need four entries"
+            raise ArgumentError(
+                f"FusionDecoder: {{encoder_channels}} ({list(encoder_channels)}) and {{up_channels}} "
+                f"({list(up_channels)}) need four entries", "encoder_channels", "up_channels"
             )
         self.use_msfm = use_msfm
         self.msfm = nn.ModuleList(

@@ -23,6 +23,7 @@ import logging
 import platform
 import sys
 import traceback
+from collections.abc import Callable
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -95,18 +96,24 @@ class SweepTables(Callback):
         log.info("sweep tables updated: %s and %s", paths["markdown"], paths["latex"])
         return table
 
-    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+    @staticmethod
+    def _stop_on_error(check: Callable[[], None]) -> None:
+        """Run ``check``; a refusal ends the sweep with one line and exit status 2 (Hydra turns an
+        exception of a callback into a warning and goes on)."""
         try:
-            check_same_sweep(config)
+            check()
         except (UserInputError, ValueError) as error:
             print(f"error: {error}", file=sys.stderr)
             sys.exit(2)
+
+    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        self._stop_on_error(lambda: check_same_sweep(config))
 
     def on_job_start(self, config: DictConfig, **kwargs: Any) -> None:
         if not self._active(config):
             return
         if self.layout is not None:
-            check_job_network(self.layout, config)
+            self._stop_on_error(lambda: check_job_network(self.layout, config))
         folder = Path(config.hydra.runtime.output_dir)
         if resume_folder(config) is not None:
             if is_completed(folder):

@@ -2,9 +2,12 @@
 loader workers for the generated scenes beside a GPU only."""
 from __future__ import annotations
 
+import pytest
 import torch
 
 from htmnet.core import device
+from htmnet.train.losses import DepthCompletionLoss
+from htmnet.train.metrics import DepthMetrics
 from tests.helpers.pipeline import compose_config
 
 
@@ -58,3 +61,68 @@ def test_validation_and_test_predict_in_fp32_under_bf16_autocast(tmp_path):
             mixed = module._predict(batch)
     assert evaluated.dtype == torch.float32 and torch.equal(evaluated, plain)
     assert not torch.equal(mixed.float(), plain)  # the training steps' autocast does change the figures
+
+
+HEIGHT, WIDTH = 240, 320  # the paper's working size: bf16 holds 289 of arange(320)'s values
+
+
+def _tilted_plane_frame():
+    """A tilted plane at 240x320 (ground truth with a hole), its pinhole matrix and an object mask."""
+    v, u = torch.meshgrid(torch.arange(HEIGHT, dtype=torch.float32), torch.arange(WIDTH, dtype=torch.float32),
+                          indexing="ij")
+    gt = (0.6 + 0.0008 * u + 0.0005 * v)[None, None].repeat(2, 1, 1, 1)
+    gt[..., 100:110, 30:50] = 0.0
+    intrinsics = torch.tensor([[300.0, 0.0, 160.0], [0.0, 300.0, 120.0], [0.0, 0.0, 1.0]]).repeat(2, 1, 1)
+    mask = torch.zeros_like(gt, dtype=torch.bool)
+    mask[..., 60:180, 80:240] = True
+    return gt, intrinsics, mask
+
+
+@pytest.mark.parametrize("dtype", [torch.bfloat16, torch.float16])
+@pytest.mark.parametrize("noise", [0.0, 0.005], ids=["exact", "noisy"])
+def test_every_loss_term_of_a_low_precision_prediction_is_the_fp32_loss_of_its_values(dtype, noise):
+    """Under mixed precision the network's output is bf16 / fp16; the loss is still computed in fp32.
+
+    Before the loss cast to fp32, a bf16 exact prediction at 240x320 gave smooth -2.6e-4 against
+    0.106 in fp32 of the same values, and an fp16 noisy one an infinite smooth_all."""
+    gt, intrinsics, mask = _tilted_plane_frame()
+    generator = torch.Generator().manual_seed(0)
+    pred = (gt + noise * torch.randn(gt.shape, generator=generator)).to(dtype)
+    reading = torch.where(torch.rand(gt.shape, generator=generator) < 0.7, gt + 0.01, 0.0)
+    trust = {"trust_logit": torch.randn(gt.shape, generator=generator).to(dtype), "reading": reading,
+             "completion": (gt + 0.02).to(dtype)}
+    loss = DepthCompletionLoss(alpha=0.1, outside_weight=0.2, trust_weight=0.5, completion_weight=0.3)
+    low = loss(pred, gt, mask, intrinsics, **trust)
+    fp32 = loss(pred.float(), gt, mask, intrinsics, **{k: v.float() for k, v in trust.items()})
+    assert set(low) == {"loss", "mse", "smooth", "mse_all", "smooth_all", "trust", "completion"}
+    for name in low:
+        assert low[name].dtype == torch.float32, name
+        assert torch.equal(low[name], fp32[name]), (name, float(low[name]), float(fp32[name]))
+    if noise == 0.0:  # the same plane in fp32 is smooth: only the rounding of the values makes normals differ
+        plain = loss(gt, gt, mask, intrinsics)
+        assert float(plain["loss"]) < 1e-8 and float(plain["smooth_all"]) < 1e-7
+    else:
+        assert 0.5 < float(fp32["smooth"]) < 0.8 and torch.isfinite(fp32["smooth_all"])
+
+
+def test_loss_under_autocast_is_fp32_with_finite_gradients_in_fp16():
+    gt, intrinsics, mask = _tilted_plane_frame()
+    pred = (gt + 0.005 * torch.randn(gt.shape, generator=torch.Generator().manual_seed(1))).half().requires_grad_()
+    with torch.autocast("cpu", dtype=torch.float16):
+        parts = DepthCompletionLoss()(pred, gt, mask, intrinsics)
+    parts["loss"].backward()
+    assert parts["loss"].dtype == torch.float32 and pred.grad.dtype == torch.float16
+    assert torch.isfinite(pred.grad).all() and pred.grad.abs().sum() > 0
+
+
+@pytest.mark.parametrize("dtype", [torch.bfloat16, torch.float16])
+def test_metrics_of_a_low_precision_prediction_are_those_of_its_values_in_fp32(dtype):
+    gt, _, mask = _tilted_plane_frame()
+    pred = (gt + 0.01 * torch.randn(gt.shape, generator=torch.Generator().manual_seed(2))).to(dtype)
+    low, fp32 = DepthMetrics(protocol="transcg"), DepthMetrics(protocol="transcg")
+    low.update(pred, gt, mask)
+    fp32.update(pred.float(), gt, mask)
+    low_figures, fp32_figures = low.compute(), fp32.compute()
+    assert 0.005 < float(fp32_figures["rmse"]) < 0.015
+    for name, value in low_figures.items():
+        assert torch.equal(value, fp32_figures[name]), name

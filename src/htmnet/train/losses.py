@@ -98,9 +98,9 @@ class DepthCompletionLoss(nn.Module):
     a cosine of 0. The prediction is not checked for NaN here (that would synchronise the device
     every step); a NaN prediction gives a NaN loss.
 
-    Every term is computed in fp32 with autocast off, whatever the dtype of the prediction (a bf16
-    or fp16 output under mixed precision): the loss of a low-precision prediction is the fp32 loss
-    of the same values. In bf16 the pixel grid of the back-projection (``arange(320)``: 289
+    Every term is computed in fp32 (fp64 inputs stay fp64) with autocast off, whatever the dtype of
+    the prediction (bf16 or fp16 under mixed precision): the loss of a low-precision prediction is
+    the fp32 loss of the same values. In bf16 the pixel grid of the back-projection (``arange(320)``: 289
     distinct values) and the normals' differences of a few micrometres are lost, and in fp16
     :data:`NORMAL_EPS` rounds to 0 (NaN normals where a tangent vanishes).
     """
@@ -163,12 +163,12 @@ class DepthCompletionLoss(nn.Module):
                 f"DepthCompletionLoss: loss_mask must be a bool tensor, got {loss_mask.dtype}"
             )
         with torch.autocast(pred.device.type, enabled=False):
-            return self._fp32_terms(*(None if t is None else t.float()
-                                      for t in (pred, gt, intrinsics, trust_logit, reading, completion)),
-                                    loss_mask=loss_mask)
+            return self._terms(*(None if t is None else t.to(torch.promote_types(t.dtype, torch.float32))
+                                 for t in (pred, gt, intrinsics, trust_logit, reading, completion)),
+                               loss_mask=loss_mask)
 
-    def _fp32_terms(self, pred, gt, intrinsics, trust_logit, reading, completion, loss_mask) -> dict[str, torch.Tensor]:
-        """:meth:`forward`'s terms, every input already in fp32 and autocast off."""
+    def _terms(self, pred, gt, intrinsics, trust_logit, reading, completion, loss_mask) -> dict[str, torch.Tensor]:
+        """:meth:`forward`'s terms, every input already in fp32 (or fp64) and autocast off."""
         valid = torch.isfinite(gt) & (gt >= GT_MIN_VALID)
         gt = torch.where(valid, gt, 0.0)
         object_pixels = loss_mask & valid
@@ -201,7 +201,7 @@ class DepthCompletionLoss(nn.Module):
                     f"shape of pred {tuple(pred.shape)}"
                 )
             target, judged = trust_target(reading, gt, valid, self.trust_tolerance)
-            bce = F.binary_cross_entropy_with_logits(trust_logit, target.float(), reduction="none")
+            bce = F.binary_cross_entropy_with_logits(trust_logit, target.to(trust_logit.dtype), reduction="none")
             trust = _masked_mean(bce, judged)
             loss = loss + self.trust_weight * trust
             parts["trust"] = trust.detach()

@@ -263,9 +263,10 @@ def test_bad_arguments_raise_clear_errors():
         metric.update(batch(HAND_PRED), batch(HAND_GT), batch(HAND_MASK.float()))
     nan_pred = HAND_PRED.clone()
     nan_pred[2, 2] = NAN
-    with pytest.raises(ValueError, match="prediction contains NaN"):
-        metric.update(batch(nan_pred), batch(HAND_GT), batch(HAND_MASK))
     with pytest.raises(UserInputError, match="no image had an evaluated pixel"):
+        metric.compute()
+    metric.update(batch(nan_pred), batch(HAND_GT), batch(HAND_MASK))
+    with pytest.raises(ValueError, match=r"prediction of 1 image\(s\) contains NaN"):
         metric.compute()
 
 

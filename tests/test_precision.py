@@ -2,9 +2,15 @@
 loader workers for the generated scenes beside a GPU only."""
 from __future__ import annotations
 
+import math
+
+import lightning as L
 import pytest
 import torch
+from hydra.utils import instantiate
+from lightning.pytorch.plugins import MixedPrecision
 
+from htmnet.app.pipeline import build_module
 from htmnet.core import device
 from htmnet.train.losses import DepthCompletionLoss
 from htmnet.train.metrics import DepthMetrics
@@ -19,8 +25,10 @@ def test_fastest_precision_follows_native_bf16(monkeypatch):
         monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda v=avx512_bf16: v, raising=False)
         assert device.fastest_precision() == expected
     monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
-    monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda: False)
-    assert device.fastest_precision() == "32-true"  # a GPU without bf16 (the CPU's AMX does not count)
+    monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda including_emulation=True: including_emulation)
+    assert device.fastest_precision() == "32-true"  # a GPU that only emulates bf16 (the CPU's AMX does not count)
+    monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda including_emulation=True: True)
+    assert device.fastest_precision() == "bf16-mixed"
 
 
 def test_main_job_resolves_it_and_an_override_wins(tmp_path, monkeypatch):
@@ -126,3 +134,69 @@ def test_metrics_of_a_low_precision_prediction_are_those_of_its_values_in_fp32(d
     assert 0.005 < float(fp32_figures["rmse"]) < 0.015
     for name, value in low_figures.items():
         assert torch.equal(value, fp32_figures[name]), name
+
+
+TINY_HTMNET = ["debug=smoke", "model=htmnet", "data.image_size=[32,48]", "encoder.channels=[8,16,32,64]",
+               "encoder.swin_depths=[1,1,1,1]", "encoder.swin_num_heads=[1,1,2,2]", "decoder.up_channels=[16,16,16,8]",
+               "bfm.head_dim=8", "bfm.depth=1"]
+"""The paper's network (model=htmnet: Swin + ResNet branches, a BFM block, the MSFM decoder) at tiny widths."""
+
+
+class _StepLosses(L.Callback):
+    def __init__(self) -> None:
+        self.values: list[float] = []
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        self.values.append(float(outputs["loss"]))
+
+
+def _fit_steps(tmp_path, steps: int, **trainer_settings):
+    """``steps`` optimiser steps of the tiny model=htmnet with the real loss on one synthetic batch,
+    from the same initial weights: (module, per-step losses, weights before, trainer)."""
+    cfg = compose_config("train", TINY_HTMNET, tmp_path)
+    datamodule = instantiate(cfg.data)
+    datamodule.setup("fit")
+    batch = {k: v for k, v in next(iter(datamodule.train_dataloader())).items() if isinstance(v, torch.Tensor)}
+    frames = [{k: v[i] for k, v in batch.items()} for i in range(batch["rgb"].shape[0])] * steps
+    torch.manual_seed(0)
+    module = build_module(cfg)
+    with torch.no_grad():  # a trained head: the initial zero head would return the input depth whatever the rest
+        module.net.decoder.head[3].weight.normal_(std=0.05)
+    before = [p.detach().clone() for p in module.net.parameters()]
+    losses = _StepLosses()
+    trainer = L.Trainer(accelerator="cpu", max_steps=steps, logger=False, enable_checkpointing=False, callbacks=[losses],
+                        enable_progress_bar=False, enable_model_summary=False, limit_val_batches=0, **trainer_settings)
+    trainer.fit(module, torch.utils.data.DataLoader(frames, batch_size=batch["rgb"].shape[0]))
+    return module, losses.values, before, trainer
+
+
+def test_mixed_precision_training_steps_of_htmnet_on_the_cpu_stay_close_to_fp32(tmp_path):
+    """Two steps of model=htmnet under bf16-mixed and 16-mixed (CPU autocast; Lightning maps
+    precision=16-mixed to bf16 on a CPU, so the fp16 plugin and its GradScaler are given directly):
+    finite, and each step's loss within 5% (bf16) / 1% (fp16) of fp32's after the same steps.
+    The scaler starts at 2^8, where no step overflows (at its default 2^16 the first fp16 step
+    is skipped, and the steps are no longer the same as fp32's)."""
+    steps = 2
+    _, fp32_losses, before, _ = _fit_steps(tmp_path / "32", steps, precision="32-true")
+    fp16 = MixedPrecision("16-mixed", "cpu", torch.amp.GradScaler("cpu", init_scale=2.0**8))
+    for tolerance, settings in [(5e-2, {"precision": "bf16-mixed"}), (1e-2, {"plugins": [fp16]})]:
+        module, losses, _, trainer = _fit_steps(tmp_path / str(tolerance), steps, **settings)
+        assert len(losses) == steps and all(math.isfinite(value) for value in losses)
+        assert losses == pytest.approx(fp32_losses, rel=tolerance), settings
+        assert losses[1:] != fp32_losses[1:]  # autocast did run the network in the lower precision
+        assert all(torch.isfinite(parameter).all() for parameter in module.net.parameters())
+        moved = sum(float((p.detach() - start).norm()) for p, start in zip(module.net.parameters(), before))
+        assert moved > 0
+        scaler = getattr(trainer.precision_plugin, "scaler", None)
+        if scaler is not None:
+            assert scaler.get_scale() == 2.0**8 and float(trainer.callback_metrics["train/skipped_steps"]) == 0
+
+
+def test_fp16_steps_the_gradient_scaler_skips_are_counted_logged_and_leave_the_weights(tmp_path):
+    scaler = torch.amp.GradScaler("cpu", init_scale=2.0**60)  # every fp16 backward overflows
+    with pytest.warns(UserWarning, match="the fp16 gradient scaler skipped 2 of 2 optimiser steps"):
+        module, losses, before, trainer = _fit_steps(tmp_path, 2, plugins=[MixedPrecision("16-mixed", "cpu", scaler)])
+    assert float(trainer.callback_metrics["train/skipped_steps"]) == 2
+    assert all(math.isfinite(value) for value in losses)
+    for parameter, start in zip(module.net.parameters(), before):
+        assert torch.equal(parameter.detach(), start)

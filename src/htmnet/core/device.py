@@ -18,9 +18,10 @@ WORKERS_RESOLVER = "htmnet.generator_workers"
 
 def has_native_bf16() -> bool:
     """Whether the device ``accelerator=auto`` trains on computes bf16 natively: a CUDA GPU with
-    bf16, or a CPU with AMX or AVX512-BF16 (elsewhere bf16 is emulated and slower than fp32)."""
+    bf16 (compute capability 8.0 on; a V100 or T4 only emulates it), or a CPU with AMX or
+    AVX512-BF16 (elsewhere bf16 is emulated and slower than fp32)."""
     if torch.cuda.is_available():
-        return torch.cuda.is_bf16_supported()
+        return torch.cuda.is_bf16_supported(including_emulation=False)
     if torch.backends.mps.is_available():
         return False
     cpu = torch.cpu

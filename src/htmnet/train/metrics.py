@@ -118,12 +118,17 @@ class DepthMetrics(Metric):
         add_sum("pixel_rel_error_sum", (), torch.float64)
         add_sum("pixel_delta_count", (len(THRESHOLDS),), torch.int64)
         add_sum("num_pixels", (), torch.int64)
+        add_sum("non_finite_images", (), torch.int64)
 
     def update(self, pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor) -> None:
         """Add a batch: ``pred`` and ``gt`` depth (metres) and the bool object ``mask``, each
-        ``(B, 1, H, W)`` or ``(B, H, W)``."""
+        ``(B, 1, H, W)`` or ``(B, H, W)``.
+
+        Any dtype is evaluated in fp64. A non-finite prediction is counted, not checked here (that
+        would wait for the device at every batch): :meth:`compute` refuses to report figures then."""
         pred, gt, mask = _check_batch(pred, gt, mask)
         pred, gt = pred.double(), gt.double()
+        self.non_finite_images += (~torch.isfinite(pred)).flatten(1).any(dim=1).sum()
         if self.protocol == "tdcnet":
             resized = F.interpolate(
                 torch.stack((pred, gt, mask.double()), dim=1), size=TDCNET_SIZE, mode="nearest"
@@ -171,6 +176,11 @@ class DepthMetrics(Metric):
 
     def compute(self) -> dict[str, torch.Tensor]:
         """The per-image means, the pooled figures and the counts (see the class docstring)."""
+        if self.non_finite_images > 0:
+            raise UserInputError(
+                f"DepthMetrics: the prediction of {int(self.non_finite_images)} image(s) contains NaN or Inf "
+                "values; fix the model output (metrics are not computed on non-finite predictions)"
+            )
         if self.num_images == 0:
             raise UserInputError(
                 f"DepthMetrics.compute: no image had an evaluated pixel ({int(self.skipped)} "
@@ -229,10 +239,5 @@ def _check_batch(
         raise UserInputError(
             f"DepthMetrics.update: pred and gt must be floating-point depth in metres, got "
             f"{pred.dtype} and {gt.dtype}"
-        )
-    if not torch.isfinite(pred).all():
-        raise UserInputError(
-            "DepthMetrics.update: the prediction contains NaN or Inf values; fix the model "
-            "output (metrics are not computed on non-finite predictions)"
         )
     return pred, gt, mask

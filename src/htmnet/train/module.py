@@ -119,7 +119,7 @@ class DepthCompletionModule(L.LightningModule):
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
         pred = self._predict(batch)
         parts = self._loss(pred, batch)
-        self._check_finite_losses(parts, batch_idx)
+        self._record_finite_losses(parts, batch_idx)
         self._log_losses("train", parts, batch["rgb"].shape[0])
         return parts["loss"]
 
@@ -127,38 +127,57 @@ class DepthCompletionModule(L.LightningModule):
         batch = "" if batch_idx is None else f", batch {batch_idx}"
         return f"step {self.global_step} (epoch {self.current_epoch}{batch})"
 
-    def _check_finite_losses(self, parts: dict[str, torch.Tensor], batch_idx: int) -> None:
-        """Stop the run at a non-finite loss, before its backward pass and before any checkpoint of it.
-
-        One device sync per step: the terms are stacked and tested together; only a failing
-        step looks for the term to name (eq. 9's terms first, the total last).
-        """
-        values = torch.stack([value.detach().float().reshape(()) for value in parts.values()])
-        if bool(torch.isfinite(values).all()):
-            return
-        terms = [name for name in parts if name != "loss"] + ["loss"]
-        name = next(name for name in terms if not torch.isfinite(parts[name]).all())
-        raise TrainingDivergedError(
-            f"training loss term '{name}' is {parts[name].item()} at {self._where(batch_idx)}; the run stops "
-            "and the last checkpoint before it is kept: lower optimizer.lr, set trainer.gradient_clip_val, "
-            "or check the batch's depth values"
-        )
+    def _record_finite_losses(self, parts: dict[str, torch.Tensor], batch_idx: int) -> None:
+        """Keep, on the device, whether every loss term of this batch is finite (no host sync here:
+        :meth:`on_before_optimizer_step` reads it together with the gradients' check)."""
+        finite = torch.isfinite(torch.stack([value.detach().float().reshape(()) for value in parts.values()])).all()
+        pending = getattr(self, "_finite_losses", None)
+        self._finite_losses = finite if pending is None else pending & finite
+        self._loss_parts, self._loss_batch_idx = {name: value.detach() for name, value in parts.items()}, batch_idx
 
     def on_before_optimizer_step(self, optimizer: torch.optim.Optimizer) -> None:
-        """Stop before an optimiser step with non-finite gradients would write NaN into the weights.
+        """Stop before an optimiser step with a non-finite loss or gradients would write NaN into the weights.
 
-        Not under fp16 mixed precision, whose gradient scaler skips such steps by design.
+        One host sync per optimiser step: the loss terms' flag (:meth:`_record_finite_losses`) and
+        the gradients' total norm are tested together; only a failing step looks for the term (eq.
+        9's terms first, the total last) or the parameter to name. The last checkpoint before it is
+        kept (checkpoints are written after the optimiser step). Under fp16 mixed precision the
+        gradient scaler skips such steps by design: there nothing is synced and the skipped steps
+        are counted on the device and logged (``train/skipped_steps``, and a warning at the end).
         """
-        if getattr(self.trainer.precision_plugin, "scaler", None) is not None:
-            return
+        finite_losses, self._finite_losses = getattr(self, "_finite_losses", None), None
         grads = [p.grad for p in self.parameters() if p.grad is not None]
-        if not grads or bool(torch.isfinite(torch.nn.utils.get_total_norm(grads))):
+        finite_grads = torch.isfinite(torch.nn.utils.get_total_norm(grads)) if grads else None
+        if getattr(self.trainer.precision_plugin, "scaler", None) is not None:
+            if finite_grads is not None:
+                skipped = getattr(self, "_skipped_steps", None)
+                self._skipped_steps = (~finite_grads).long() + (0 if skipped is None else skipped)
+                self.log("train/skipped_steps", self._skipped_steps.float(), on_step=True, on_epoch=False,
+                         reduce_fx="max")
             return
+        checks = [flag for flag in (finite_losses, finite_grads) if flag is not None]
+        if not checks or bool(torch.stack(checks).all()):
+            return
+        if finite_losses is not None and not bool(finite_losses):
+            parts = self._loss_parts
+            terms = [name for name in parts if name != "loss"] + ["loss"]
+            name = next(name for name in terms if not torch.isfinite(parts[name]).all())
+            raise TrainingDivergedError(
+                f"training loss term '{name}' is {parts[name].item()} at {self._where(self._loss_batch_idx)}; the run "
+                "stops and the last checkpoint before it is kept: lower optimizer.lr, set trainer.gradient_clip_val, "
+                "or check the batch's depth values"
+            )
         name = next(name for name, p in self.named_parameters() if p.grad is not None and not p.grad.isfinite().all())
         raise TrainingDivergedError(
             f"the gradient of {name} is not finite at {self._where()}; the run stops before the optimiser "
             "step and the last checkpoint before it is kept: lower optimizer.lr or set trainer.gradient_clip_val"
         )
+
+    def on_train_end(self) -> None:
+        skipped = getattr(self, "_skipped_steps", None)
+        if skipped is not None and int(skipped) > 0:
+            warnings.warn(f"the fp16 gradient scaler skipped {int(skipped)} of {self.global_step} optimiser steps "
+                          "(non-finite gradients): see train/skipped_steps; bf16-mixed needs no scaler", stacklevel=1)
 
     def _predict_fp32(self, batch: dict[str, Any]) -> torch.Tensor:
         """The prediction in fp32 whatever the trainer's precision: bf16 mixed precision speeds the
@@ -184,11 +203,12 @@ class DepthCompletionModule(L.LightningModule):
         return values
 
     def on_validation_epoch_end(self) -> None:
-        try:
-            self._log_metrics("val", self.val_metrics)
-        except UserInputError as error:  # no validation frame had an object pixel with ground truth
+        if self.val_metrics.num_images == 0:  # no validation frame had an object pixel with ground truth
+            warnings.warn(f"validation metrics not logged this epoch: no image had an evaluated pixel "
+                          f"({int(self.val_metrics.skipped)} skipped)", stacklevel=1)
             self.val_metrics.reset()
-            warnings.warn(f"validation metrics not logged this epoch: {error}", stacklevel=1)
+            return
+        self._log_metrics("val", self.val_metrics)
 
     def on_test_epoch_end(self) -> None:
         self.test_results = self._log_metrics("test", self.test_metrics)

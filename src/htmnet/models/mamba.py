@@ -33,6 +33,7 @@ import torch.nn.functional as F
 from torch import nn
 from torch.autograd.function import once_differentiable
 
+from htmnet.core.autocast import autocast_off
 from htmnet.core.errors import UserInputError
 
 SCAN_BACKENDS = ("auto", "parallel", "reference", "cuda")
@@ -218,7 +219,7 @@ def _scan_channels(u, delta, A, B, C, D, z, delta_bias, delta_softplus):
     def time_first(x):
         return x.float().permute(2, 0, 1).contiguous()
 
-    with torch.autocast(device_type=u.device.type, enabled=False):
+    with autocast_off(u.device):
         y, last_state = _SelectiveScan.apply(
             time_first(delta), A.float(), time_first(u), time_first(B), time_first(C)
         )

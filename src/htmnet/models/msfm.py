@@ -15,11 +15,18 @@ The channel repeat tiles F_{i-1}'s channels (``[x, x]`` for a width ratio of 2, 
 ``repeat``). The channel-attention hidden layer has a ReLU (TDCNet's). Spatial convolutions
 zero-pad (TDCNet reflect-pads; zero padding keeps the module valid on maps smaller than the
 kernel). All convolutions have biases.
+
+Both average pools avoid ``adaptive_avg_pool2d``, whose CUDA backward has no deterministic kernel
+(``trainer.deterministic=true`` raises on it): AAP is a plain ``avg_pool2d`` with kernel = stride
+= the size ratio where the sizes divide (always in HTMNet: each stage halves the map; the result
+is the same), and GAP a mean over the map (timm's ``FastAdaptiveAvgPool``). Sizes that do not
+divide fall back to the adaptive pool.
 """
 from __future__ import annotations
 
 import torch
 import torch.nn.functional as F
+from timm.layers.adaptive_avgmax_pool import FastAdaptiveAvgPool
 from torch import nn
 
 from htmnet.core.errors import UserInputError
@@ -28,6 +35,15 @@ from htmnet.core.errors import UserInputError
 def interleave_channels(first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
     """Channel shuffle of ``[first, second]`` with two groups: first_0, second_0, first_1, ..."""
     return F.channel_shuffle(torch.cat([first, second], dim=1), 2)
+
+
+def average_pool_to(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """``F.adaptive_avg_pool2d(x, size)``, as a deterministic ``avg_pool2d`` where the sizes divide."""
+    height, width = x.shape[-2:]
+    if height % size[0] or width % size[1]:
+        return F.adaptive_avg_pool2d(x, size)
+    kernel = (height // size[0], width // size[1])
+    return F.avg_pool2d(x, kernel, stride=kernel)
 
 
 class MultiScaleFusionModule(nn.Module):
@@ -56,7 +72,7 @@ class MultiScaleFusionModule(nn.Module):
         self.channel_repeat = channels // prev_channels
         self.spatial_attention = nn.Conv2d(2, 1, kernel_size=7, padding=3)
         self.channel_attention = nn.Sequential(
-            nn.AdaptiveAvgPool2d(1),
+            FastAdaptiveAvgPool(flatten=False),  # GAP: a mean, deterministic on CUDA
             nn.Conv2d(channels, channels // reduction, kernel_size=1),
             nn.ReLU(inplace=True),
             nn.Conv2d(channels // reduction, channels, kernel_size=1),
@@ -75,7 +91,7 @@ class MultiScaleFusionModule(nn.Module):
             raise UserInputError(
                 f"MultiScaleFusionModule: F_(i-1) must be (B, {self.prev_channels}, H', W'), got {tuple(previous.shape)}"
             )
-        previous = F.adaptive_avg_pool2d(previous, current.shape[-2:]).repeat(1, self.channel_repeat, 1, 1)
+        previous = average_pool_to(previous, tuple(current.shape[-2:])).repeat(1, self.channel_repeat, 1, 1)
         fused = current + previous
         spatial = self.spatial_attention(
             torch.cat([fused.amax(dim=1, keepdim=True), fused.mean(dim=1, keepdim=True)], dim=1)

@@ -28,6 +28,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from htmnet.core.autocast import autocast_off
 from htmnet.core.errors import UserInputError
 from htmnet.train.metrics import GT_MIN_VALID
 
@@ -162,7 +163,7 @@ class DepthCompletionLoss(nn.Module):
             raise UserInputError(
                 f"DepthCompletionLoss: loss_mask must be a bool tensor, got {loss_mask.dtype}"
             )
-        with torch.autocast(pred.device.type, enabled=False):
+        with autocast_off(pred.device):
             return self._terms(*(None if t is None else t.to(torch.promote_types(t.dtype, torch.float32))
                                  for t in (pred, gt, intrinsics, trust_logit, reading, completion)),
                                loss_mask=loss_mask)

@@ -21,6 +21,7 @@ from torch import nn
 
 from htmnet.core.checkpoint import load_network
 from htmnet.models.parameters import count_parameters
+from htmnet.core.autocast import autocast_off
 from htmnet.core.errors import TrainingDivergedError, UserInputError
 from htmnet.train.metrics import DepthMetrics
 
@@ -182,7 +183,7 @@ class DepthCompletionModule(L.LightningModule):
     def _predict_fp32(self, batch: dict[str, Any]) -> torch.Tensor:
         """The prediction in fp32 whatever the trainer's precision: bf16 mixed precision speeds the
         training steps, and every figure (validation, test, eval.py, predict.py) is computed alike."""
-        with torch.autocast(self.device.type, enabled=False):
+        with autocast_off(self.device):
             return self._predict(batch)
 
     def validation_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, torch.Tensor]:

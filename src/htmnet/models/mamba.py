@@ -25,7 +25,6 @@ Three scan implementations share one contract:
 """
 from __future__ import annotations
 
-import functools
 import math
 
 import torch
@@ -44,14 +43,21 @@ channels x N, fp32) take at most this many bytes. BF-4's bottleneck at 320x240 a
 14 MiB or less 70-73 ms (at batch 2, 14 MiB whole: 17.8 ms against 16.6 ms in 7 MiB blocks)."""
 
 
-@functools.cache
+_MAMBA_SSM_SCAN_FN: list = []
+"""The looked-up kernel (empty until the first lookup): a plain global that ``torch.compile`` reads
+as a constant, where a ``functools.cache`` would be traced through and its import break the graph."""
+
+
 def mamba_ssm_scan_fn():
-    """``mamba_ssm``'s ``selective_scan_fn`` when its CUDA build imports, else ``None`` (looked up once)."""
-    try:
-        from mamba_ssm.ops.selective_scan_interface import selective_scan_fn
-    except (ImportError, OSError):  # not installed, or its CUDA extension cannot load
-        return None
-    return selective_scan_fn
+    """``mamba_ssm``'s ``selective_scan_fn`` when its CUDA build imports, else ``None`` (looked up once:
+    :class:`Mamba` looks it up when it is built, so that a compiled forward pass only reads it)."""
+    if not _MAMBA_SSM_SCAN_FN:
+        try:
+            from mamba_ssm.ops.selective_scan_interface import selective_scan_fn
+        except (ImportError, OSError):  # not installed, or its CUDA extension cannot load
+            selective_scan_fn = None
+        _MAMBA_SSM_SCAN_FN.append(selective_scan_fn)
+    return _MAMBA_SSM_SCAN_FN[0]
 
 
 def _check_scan_inputs(u, delta, A, B, C, D, z, delta_bias) -> None:
@@ -121,10 +127,9 @@ def _pairwise_scan_(a: torch.Tensor, b: torch.Tensor, reverse: bool) -> torch.Te
         landing, feeding = slice(1, None, 2), slice(0, 2 * half, 2)
         rest, incoming = slice(2, None, 2), slice(1, length - 1, 2)
     a_landing, b_landing = a[landing], b[landing]
-    torch.addcmul(b_landing, a_landing, b[feeding], out=b_landing)
+    b_landing.addcmul_(a_landing, b[feeding])
     _pairwise_scan_(a_landing * a[feeding], b_landing, reverse)
-    b_rest = b[rest]
-    torch.addcmul(b_rest, a[rest], b[incoming], out=b_rest)
+    b[rest].addcmul_(a[rest], b[incoming])
     return b
 
 
@@ -187,15 +192,17 @@ def selective_scan_parallel(
     """Selective scan by a log-depth parallel scan (pure PyTorch, differentiable, any L).
 
     Same arguments and result as :func:`selective_scan`. The states are laid out
-    (L, batch, channels, N), time slowest, so the reduction slices whole blocks. When no input
-    needs a gradient, the channels are scanned in blocks of at most :data:`SCAN_BLOCK_BYTES` of
-    states (channels are independent; the result is the same to float rounding).
+    (L, batch, channels, N), time slowest, so the reduction slices whole blocks. On the CPU,
+    when no input needs a gradient, the channels are scanned in blocks of at most
+    :data:`SCAN_BLOCK_BYTES` of states (channels are independent; the result is the same to float
+    rounding): blocks that stay in the caches pay there, while on a GPU they would only multiply the
+    kernel launches (thousands per pass at 320x240).
     """
     _check_scan_inputs(u, delta, A, B, C, D, z, delta_bias)
     batch, channels, length = u.shape
     inputs = (u, delta, A, B, C, D, z, delta_bias)
     block = channels
-    if not (torch.is_grad_enabled() and any(t is not None and t.requires_grad for t in inputs)):
+    if u.device.type == "cpu" and not (torch.is_grad_enabled() and any(t is not None and t.requires_grad for t in inputs)):
         block = max(1, SCAN_BLOCK_BYTES // (4 * length * batch * A.shape[1]))
     if block >= channels:
         out, last_state = _scan_channels(*inputs, delta_softplus)
@@ -287,7 +294,7 @@ def selective_scan(
     if backend == "reference":
         return selective_scan_reference(*args)
     if backend in ("auto", "cuda"):
-        cuda_scan = mamba_ssm_scan_fn()
+        cuda_scan = mamba_ssm_scan_fn() if u.is_cuda or backend == "cuda" else None
         if cuda_scan is not None and u.is_cuda:
             return cuda_scan(*args)
         if backend == "cuda":
@@ -355,6 +362,8 @@ class Mamba(nn.Module):
         self.d_inner = int(expand * d_model)
         self.dt_rank = math.ceil(d_model / 16) if dt_rank == "auto" else int(dt_rank)
         self.scan_backend = scan_backend
+        if scan_backend in ("auto", "cuda") and torch.cuda.is_available():
+            mamba_ssm_scan_fn()  # looked up here, outside any compiled forward pass
 
         self.in_proj = nn.Linear(d_model, 2 * self.d_inner, bias=bias)
         self.conv1d = nn.Conv1d(

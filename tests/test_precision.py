@@ -12,6 +12,7 @@ from lightning.pytorch.plugins import MixedPrecision
 
 from htmnet.app.pipeline import build_module
 from htmnet.core import device
+from htmnet.core.autocast import exact_fp32
 from htmnet.train.losses import DepthCompletionLoss
 from htmnet.train.metrics import DepthMetrics
 from tests.helpers.pipeline import compose_config
@@ -200,3 +201,16 @@ def test_fp16_steps_the_gradient_scaler_skips_are_counted_logged_and_leave_the_w
     assert all(math.isfinite(value) for value in losses)
     for parameter, start in zip(module.net.parameters(), before):
         assert torch.equal(parameter.detach(), start)
+
+
+def test_exact_fp32_turns_tf32_off_inside_and_restores_the_global_settings():
+    matmul, cudnn = torch.backends.cuda.matmul, torch.backends.cudnn
+    saved = matmul.allow_tf32, cudnn.allow_tf32
+    try:
+        matmul.allow_tf32, cudnn.allow_tf32 = True, True
+        with torch.autocast("cpu", dtype=torch.bfloat16), exact_fp32("cpu"):
+            assert not matmul.allow_tf32 and not cudnn.allow_tf32 and not torch.is_autocast_enabled("cpu")
+            assert (torch.ones(2, 2) @ torch.ones(2, 2)).dtype == torch.float32
+        assert matmul.allow_tf32 and cudnn.allow_tf32
+    finally:
+        matmul.allow_tf32, cudnn.allow_tf32 = saved

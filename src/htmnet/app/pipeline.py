@@ -297,7 +297,6 @@ def run_cli(task: Callable[[DictConfig], dict[str, float]], cfg: DictConfig) -> 
     sweep's table marks it) and goes on with the other jobs. Returns the test RMSE (what a
     Hydra sweeper optimises), or None when there is none.
     """
-    torch.set_float32_matmul_precision("high")
     in_multirun = _in_multirun()
     try:
         if cfg.get("sweep") and cfg.sweep.get("resume") and not in_multirun:

@@ -21,7 +21,7 @@ from torch import nn
 
 from htmnet.core.checkpoint import load_network
 from htmnet.models.parameters import count_parameters
-from htmnet.core.autocast import autocast_off
+from htmnet.core.autocast import exact_fp32
 from htmnet.core.errors import TrainingDivergedError, UserInputError
 from htmnet.train.metrics import DepthMetrics
 
@@ -182,8 +182,9 @@ class DepthCompletionModule(L.LightningModule):
 
     def _predict_fp32(self, batch: dict[str, Any]) -> torch.Tensor:
         """The prediction in fp32 whatever the trainer's precision: bf16 mixed precision speeds the
-        training steps, and every figure (validation, test, eval.py, predict.py) is computed alike."""
-        with autocast_off(self.device):
+        training steps, and every figure (validation, test, eval.py, predict.py) is computed alike,
+        without TF32 on a GPU (:func:`htmnet.core.autocast.exact_fp32`)."""
+        with exact_fp32(self.device):
             return self._predict(batch)
 
     def validation_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, torch.Tensor]:

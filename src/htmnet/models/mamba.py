@@ -286,7 +286,9 @@ def selective_scan(
             ``"parallel"``), ``"parallel"``, ``"reference"`` or ``"cuda"``.
 
     Returns:
-        out (batch, channels, L) in u's dtype, and the last state when asked for.
+        out (batch, channels, L) in u's dtype, and the last state when asked for. mamba_ssm's
+        kernel (``"cuda"``, and ``"auto"`` on a GPU where it imports) returns the last state
+        without a gradient (its backward ignores it); the pure-PyTorch scans propagate it.
     """
     if backend not in SCAN_BACKENDS:
         raise UserInputError(f"selective_scan: backend must be one of {SCAN_BACKENDS}, got {backend!r}")

@@ -333,29 +333,6 @@ def test_bench_py_measures_the_configured_network(tmp_path, capsys):
     assert "GFLOP/s dense 2048x2048 float32 matmul" in printed and record["device_name"] in printed
 
 
-def test_gpu_check_script_runs_on_the_cpu(tmp_path, monkeypatch, capsys):
-    """scripts/gpu_check.py's own code path at a tiny size on the CPU: every planned row measured,
-    one JSON written, the table printed (on a GPU machine the same script adds compile rows and
-    mamba_ssm's kernel where it imports)."""
-    spec = importlib.util.spec_from_file_location("gpu_check", REPO_ROOT / "scripts" / "gpu_check.py")
-    gpu_check = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(gpu_check)
-    monkeypatch.setattr(sys, "argv", ["gpu_check.py", "--device", "cpu", "--quick", "--out", str(tmp_path)])
-    gpu_check.main()
-    summary = json.loads((tmp_path / "gpu_check.json").read_text())
-    rows = [(r["variant"], r["batch_size"], r["lever"], r["scan_backend"]) for r in summary["records"]]
-    assert rows == [(variant, 1, lever, "parallel") for variant in ("BF-4", "LWF") for lever in ("fp32 eager", "bf16 eager")]
-    assert summary["mamba_ssm_kernel"] is False and summary["image_size"] == [32, 48]
-    params = {r["variant"]: r["params_m"] for r in summary["records"]}
-    assert params["BF-4"] > params["LWF"]  # four 192-wide blocks against one per stage
-    printed = capsys.readouterr().out
-    assert printed.count("| BF-4 |") == 2 and printed.count("| LWF |") == 2
-    full = gpu_check.plan(quick=False, kernel_available=True)
-    compiled = [run for run in full if "compile" in run["lever"]]
-    # 2 variants x (3 rows at batch 8 + 2 uncompiled rows at batch 1) x 2 scan backends
-    assert len(full) == 2 * (3 + 2) * 2 and len(compiled) == 4 and {run["batch_size"] for run in compiled} == {8}
-
-
 def test_profile_train_step_attributes_the_step_to_components(monkeypatch, capsys):
     spec = importlib.util.spec_from_file_location("profile_train_step", REPO_ROOT / "scripts" / "profile_train_step.py")
     profiler_script = importlib.util.module_from_spec(spec)

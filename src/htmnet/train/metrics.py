@@ -58,6 +58,10 @@ GT_MIN_VALID = 0.01
 _DELTA_KEYS = tuple(f"delta_{t:.2f}" for t in THRESHOLDS)
 
 
+class NoEvaluatedPixelsError(UserInputError):
+    """No image of the metric's batches had an evaluated pixel (a validation epoch skips its figures then)."""
+
+
 class DepthMetrics(Metric):
     """RMSE, REL, MAE and delta_{1.05, 1.10, 1.25} of predicted depth on the object mask.
 
@@ -182,7 +186,7 @@ class DepthMetrics(Metric):
                 "values; fix the model output (metrics are not computed on non-finite predictions)"
             )
         if self.num_images == 0:
-            raise UserInputError(
+            raise NoEvaluatedPixelsError(
                 f"DepthMetrics.compute: no image had an evaluated pixel ({int(self.skipped)} "
                 f"skipped): check that the masks select pixels with ground truth inside "
                 f"[{self.gt_min}, {self.depth_max}] m (depth_min / depth_max)"

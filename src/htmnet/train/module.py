@@ -23,7 +23,7 @@ from htmnet.core.checkpoint import load_network
 from htmnet.models.parameters import count_parameters
 from htmnet.core.autocast import exact_fp32
 from htmnet.core.errors import TrainingDivergedError, UserInputError
-from htmnet.train.metrics import DepthMetrics
+from htmnet.train.metrics import DepthMetrics, NoEvaluatedPixelsError
 
 METRIC_NAMES = ("rmse", "rel", "mae", "delta_1.05", "delta_1.10", "delta_1.25")
 
@@ -205,12 +205,11 @@ class DepthCompletionModule(L.LightningModule):
         return values
 
     def on_validation_epoch_end(self) -> None:
-        if self.val_metrics.num_images == 0:  # no validation frame had an object pixel with ground truth
-            warnings.warn(f"validation metrics not logged this epoch: no image had an evaluated pixel "
-                          f"({int(self.val_metrics.skipped)} skipped)", stacklevel=1)
+        try:
+            self._log_metrics("val", self.val_metrics)
+        except NoEvaluatedPixelsError as error:  # no validation frame had an object pixel with ground truth
             self.val_metrics.reset()
-            return
-        self._log_metrics("val", self.val_metrics)
+            warnings.warn(f"validation metrics not logged this epoch: {error}", stacklevel=1)
 
     def on_test_epoch_end(self) -> None:
         self.test_results = self._log_metrics("test", self.test_metrics)

@@ -101,7 +101,7 @@ def run_rows(rows: list[Row], results: Path, budget_s: float, env: dict[str, str
         else:
             began = time.monotonic()
             try:
-                done = subprocess.run(row.command, cwd=REPO_ROOT, env=env, capture_output=True, text=True,
+                done = subprocess.run(row.command, check=False, cwd=REPO_ROOT, env=env, capture_output=True, text=True,
                                       timeout=min(row.timeout_s, left))
                 output, status = done.stdout + done.stderr, "ok" if done.returncode == 0 else f"exit {done.returncode}"
             except subprocess.TimeoutExpired as error:

@@ -32,7 +32,8 @@ def test_scan_channel_blocks_run_on_the_cpu_only(monkeypatch):
     real_scan = mamba_module._scan_channels
     for device, expected in [("cpu", [2, 2, 2, 1]), ("meta", [7])]:
         blocks = []
-        monkeypatch.setattr(mamba_module, "_scan_channels", lambda u, *rest: blocks.append(u.shape[1]) or real_scan(u, *rest))
+        monkeypatch.setattr(mamba_module, "_scan_channels",
+                            lambda u, *rest, blocks=blocks: blocks.append(u.shape[1]) or real_scan(u, *rest))
         with torch.no_grad():
             selective_scan_parallel(**{k: v.to(device) for k, v in inputs.items()}, delta_softplus=True)
         assert blocks == expected, device

@@ -62,7 +62,7 @@ def test_a_timed_out_row_is_recorded_and_rows_past_the_budget_are_skipped(tmp_pa
 
 def test_dry_run_of_the_script_writes_every_row_and_keeps_an_earlier_record(tmp_path):
     (tmp_path / "gpu_check.jsonl").write_text('{"name": "earlier"}\n')
-    done = subprocess.run([sys.executable, str(SCRIPT), "--dry-run", "--out", str(tmp_path)], cwd=REPO_ROOT,
+    done = subprocess.run([sys.executable, str(SCRIPT), "--dry-run", "--out", str(tmp_path)], check=False, cwd=REPO_ROOT,
                           env=subprocess_env(), capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
     assert len((tmp_path / "gpu_check.jsonl").read_text().splitlines()) == 10

@@ -13,7 +13,6 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
-import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.errors import InstantiationException
 from hydra.types import RunMode
@@ -49,7 +48,6 @@ def run_cli(task: Callable[[DictConfig], dict[str, float]], cfg: DictConfig) -> 
     sweep's table marks it) and goes on with the other jobs. Returns the test RMSE (what a
     Hydra sweeper optimises), or None when there is none.
     """
-    torch.set_float32_matmul_precision("high")
     multirun = in_multirun()
     try:
         if cfg.get("sweep") and cfg.sweep.get("resume") and not multirun:

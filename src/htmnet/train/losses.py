@@ -28,6 +28,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from htmnet.core.autocast import autocast_off
 from htmnet.core.errors import UserInputError
 from htmnet.train.metrics import GT_MIN_VALID
 
@@ -97,6 +98,12 @@ class DepthCompletionLoss(nn.Module):
     the slight shortening of the normals by their +1e-8 does not bias it and a zero normal gives
     a cosine of 0. The prediction is not checked for NaN here (that would synchronise the device
     every step); a NaN prediction gives a NaN loss.
+
+    Every term is computed in fp32 (fp64 inputs stay fp64) with autocast off, whatever the dtype of
+    the prediction (bf16 or fp16 under mixed precision): the loss of a low-precision prediction is
+    the fp32 loss of the same values. In bf16 the pixel grid of the back-projection (``arange(320)``: 289
+    distinct values) and the normals' differences of a few micrometres are lost, and in fp16
+    :data:`NORMAL_EPS` rounds to 0 (NaN normals where a tangent vanishes).
     """
 
     def __init__(
@@ -160,8 +167,15 @@ class DepthCompletionLoss(nn.Module):
             raise UserInputError(
                 f"DepthCompletionLoss: loss_mask must be a bool tensor, got {loss_mask.dtype}"
             )
+        with autocast_off(pred.device):
+            return self._terms(*(None if t is None else t.to(torch.promote_types(t.dtype, torch.float32))
+                                 for t in (pred, gt, intrinsics, trust_logit, reading, completion)),
+                               loss_mask=loss_mask)
+
+    def _terms(self, pred, gt, intrinsics, trust_logit, reading, completion, loss_mask) -> dict[str, torch.Tensor]:
+        """:meth:`forward`'s terms, every input already in fp32 (or fp64) and autocast off."""
         valid = torch.isfinite(gt) & (gt >= GT_MIN_VALID)
-        gt = torch.where(valid, gt, 0.0).to(pred.dtype)
+        gt = torch.where(valid, gt, 0.0)
         object_pixels = loss_mask & valid
         has_normal = torch.zeros_like(valid)
         has_normal[..., :-1, :-1] = True

@@ -58,6 +58,10 @@ GT_MIN_VALID = 0.01
 _DELTA_KEYS = tuple(f"delta_{t:.2f}" for t in THRESHOLDS)
 
 
+class NoEvaluatedPixelsError(UserInputError):
+    """No image of the metric's batches had an evaluated pixel (a validation epoch skips its figures then)."""
+
+
 class DepthMetrics(Metric):
     """RMSE, REL, MAE and delta_{1.05, 1.10, 1.25} of predicted depth on the object mask.
 
@@ -118,12 +122,17 @@ class DepthMetrics(Metric):
         add_sum("pixel_rel_error_sum", (), torch.float64)
         add_sum("pixel_delta_count", (len(THRESHOLDS),), torch.int64)
         add_sum("num_pixels", (), torch.int64)
+        add_sum("non_finite_images", (), torch.int64)
 
     def update(self, pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor) -> None:
         """Add a batch: ``pred`` and ``gt`` depth (metres) and the bool object ``mask``, each
-        ``(B, 1, H, W)`` or ``(B, H, W)``."""
+        ``(B, 1, H, W)`` or ``(B, H, W)``.
+
+        Any dtype is evaluated in fp64. A non-finite prediction is counted, not checked here (that
+        would wait for the device at every batch): :meth:`compute` refuses to report figures then."""
         pred, gt, mask = _check_batch(pred, gt, mask)
         pred, gt = pred.double(), gt.double()
+        self.non_finite_images += (~torch.isfinite(pred)).flatten(1).any(dim=1).sum()
         if self.protocol == "tdcnet":
             resized = F.interpolate(
                 torch.stack((pred, gt, mask.double()), dim=1), size=TDCNET_SIZE, mode="nearest"
@@ -171,8 +180,13 @@ class DepthMetrics(Metric):
 
     def compute(self) -> dict[str, torch.Tensor]:
         """The per-image means, the pooled figures and the counts (see the class docstring)."""
-        if self.num_images == 0:
+        if self.non_finite_images > 0:
             raise UserInputError(
+                f"DepthMetrics: the prediction of {int(self.non_finite_images)} image(s) contains NaN or Inf "
+                "values; fix the model output (metrics are not computed on non-finite predictions)"
+            )
+        if self.num_images == 0:
+            raise NoEvaluatedPixelsError(
                 f"DepthMetrics.compute: no image had an evaluated pixel ({int(self.skipped)} "
                 f"skipped): check that the masks select pixels with ground truth inside "
                 f"[{self.gt_min}, {self.depth_max}] m (depth_min / depth_max)"
@@ -229,10 +243,5 @@ def _check_batch(
         raise UserInputError(
             f"DepthMetrics.update: pred and gt must be floating-point depth in metres, got "
             f"{pred.dtype} and {gt.dtype}"
-        )
-    if not torch.isfinite(pred).all():
-        raise UserInputError(
-            "DepthMetrics.update: the prediction contains NaN or Inf values; fix the model "
-            "output (metrics are not computed on non-finite predictions)"
         )
     return pred, gt, mask

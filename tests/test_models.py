@@ -269,7 +269,7 @@ def test_bad_configurations_fail_with_clear_errors():
         LayerwiseFusion((24, 48, 96, 192), block=partial(transmamba_block, head_dim=16))
     with pytest.raises(UserInputError, match="must divide dim"):
         TransMambaBlock(20, num_heads=8)
-    with pytest.raises(UserInputError, match="bfm.depth"):
+    with pytest.raises(UserInputError, match="num_blocks must be >= 1"):  # train.py says bfm.depth
         BottleneckFusionModule(16, num_blocks=0)
     with pytest.raises(UserInputError, match="multiple of prev_channels"):
         MultiScaleFusionModule(48, 20)

@@ -3,19 +3,30 @@
 Every ``.ckpt`` holds the resolved run config under ``hyper_parameters.config`` (a plain dict,
 saved by :class:`htmnet.train.module.DepthCompletionModule`) and the module's weights under
 ``state_dict``, the network's prefixed ``net.``. :func:`load_network` reads the file
-(:func:`read_checkpoint`: a truncated, damaged or foreign file is one line naming it), builds
+(:func:`read_checkpoint`: a truncated, damaged or foreign file is one line naming it; the file is
+read as data only, never as code, see below), builds
 ``config["model"]`` (Hydra's ``instantiate``: this is the only place outside the entry layer
 that turns a stored config into a network), loads the ``net.`` weights into it and returns it
-with the stored settings. Inference (``htmnet.load``, ``predict.py``, ``export.py``,
+with the stored settings.
+
+Checkpoints are shared and downloaded, so reading one never runs code: ``torch.load`` with
+``weights_only=True`` accepts tensors and plain Python data only (plus numpy's RNG-state array,
+which checkpoints of format 0 carry), and a file whose pickle names any other object, such as
+``os.system``, is refused with one line before anything in it runs. Each checkpoint records its
+format (:data:`FORMAT_KEY`, written by :class:`htmnet.train.checkpointing.AtomicCheckpointIO`);
+one written by a newer htmnet is refused by name. Inference (``htmnet.load``, ``predict.py``, ``export.py``,
 ``eval.py native=true``) runs on that network alone, without Lightning's module;
 :meth:`DepthCompletionModule.from_checkpoint` wraps the same network for ``eval.py``.
 """
 from __future__ import annotations
 
 import dataclasses
+import pickle
+import re
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -26,6 +37,12 @@ TRAINING_STATE_KEYS = ("epoch", "global_step", "loops", "optimizer_states")
 """What a checkpoint holds beyond the weights when training can resume from it (Lightning's names)."""
 NET_PREFIX = "net."
 """The prefix of the network's weights in a checkpoint's ``state_dict`` (the module's ``net`` attribute)."""
+FORMAT_KEY = "htmnet_checkpoint_format"
+"""The checkpoint's format number; files without it are of format 0 (numpy RNG state as an array)."""
+CHECKPOINT_FORMAT = 1
+"""The format this version writes and the newest it reads (1: RNG states as tensors and plain data only)."""
+FORMAT_0_GLOBALS = (np._core.multiarray._reconstruct, np.ndarray, np.dtype, np.dtypes.UInt32DType)
+"""The only objects besides tensors and plain data a checkpoint may hold: the numpy RNG state of format 0."""
 CONFIG_MISMATCH_ERRORS = (ImportError, AttributeError, TypeError, ValueError)
 """What a network's constructor raises when a stored config does not fit this version of the code."""
 
@@ -53,8 +70,16 @@ def read_checkpoint(path: str | Path, map_location: Any = "cpu", resumable: bool
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint not found: {path} (pass ckpt_path=PATH to a .ckpt written by train.py)")
     try:
-        checkpoint = torch.load(path, map_location=map_location, weights_only=False)
+        with torch.serialization.safe_globals(list(FORMAT_0_GLOBALS)):
+            checkpoint = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as error:  # torch and pickle raise many types for a damaged file
+        refused = re.search(r"GLOBAL (\S+)", str(error)) if isinstance(error, pickle.UnpicklingError) else None
+        if refused is not None:
+            raise UserInputError(
+                f"{path}: refused, it holds pickled objects, not only weights and settings ({refused.group(1)}); "
+                "loading it could run code, so it is not loaded: use a checkpoint written by `python train.py` "
+                "from a source you trust"
+            ) from error
         raise UserInputError(
             f"{path}: cannot read checkpoint ({_first_line(error)}); it is truncated or damaged, "
             "use another .ckpt (e.g. the epoch checkpoint beside it)"
@@ -64,6 +89,12 @@ def read_checkpoint(path: str | Path, map_location: Any = "cpu", resumable: bool
         raise UserInputError(
             f"{path} is not an htmnet checkpoint (no stored model config or weights); "
             "use a checkpoint written by `python train.py`"
+        )
+    written = checkpoint.get(FORMAT_KEY, 0)
+    if not isinstance(written, int) or written > CHECKPOINT_FORMAT:
+        raise UserInputError(
+            f"{path}: written by a newer htmnet ({FORMAT_KEY}={written!r}; this version reads up to "
+            f"{CHECKPOINT_FORMAT}): upgrade htmnet to load it"
         )
     missing = [key for key in TRAINING_STATE_KEYS if key not in checkpoint] if resumable else []
     if missing:

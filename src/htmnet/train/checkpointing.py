@@ -3,7 +3,8 @@
 * :class:`AtomicCheckpointIO` (the Trainer's checkpoint plugin, see
   :func:`htmnet.app.pipeline.build_trainer`) writes every ``.ckpt`` under a temporary name and renames
   it into place (:mod:`htmnet.core.files`): a kill during the write leaves the previous
-  ``last.ckpt`` loadable. It reads checkpoints through
+  ``last.ckpt`` loadable. It stamps each file with its format number (:data:`htmnet.core.checkpoint.FORMAT_KEY`)
+  and reads checkpoints through
   :func:`htmnet.core.checkpoint.read_checkpoint`, so a truncated or foreign file is one line
   naming it rather than a traceback.
 * :class:`RunCheckpoint` is Lightning's ``ModelCheckpoint`` that keeps tracking the best model
@@ -29,19 +30,20 @@ import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
-from htmnet.core.checkpoint import read_checkpoint
+from htmnet.core.checkpoint import CHECKPOINT_FORMAT, FORMAT_KEY, read_checkpoint
 from htmnet.core.errors import UserInputError
 from htmnet.core.files import atomic_open
 
 
 class AtomicCheckpointIO(TorchCheckpointIO):
-    """``torch.save`` to a temporary file renamed into place; reads through :func:`htmnet.core.checkpoint.read_checkpoint`."""
+    """``torch.save`` to a temporary file renamed into place, stamped with the format number; reads
+    through :func:`htmnet.core.checkpoint.read_checkpoint` (data only, never code)."""
 
     def save_checkpoint(self, checkpoint: dict[str, Any], path: str | Path, storage_options: Any = None) -> None:
         if storage_options is not None:
             raise TypeError(f"AtomicCheckpointIO.save_checkpoint takes no storage_options, got {storage_options!r}")
         with atomic_open(path, "wb") as handle:
-            torch.save(checkpoint, handle)
+            torch.save({**checkpoint, FORMAT_KEY: CHECKPOINT_FORMAT}, handle)
 
     def load_checkpoint(
         self, path: str | Path, map_location: Callable | Any = None, weights_only: bool | None = None
@@ -95,17 +97,24 @@ class RunCheckpoint(ModelCheckpoint):
 
 
 def rng_states() -> dict[str, Any]:
-    """The global RNG states of torch (CPU and every CUDA device), numpy and Python."""
-    states = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+    """The global RNG states of torch (CPU and every CUDA device), numpy and Python, as tensors and
+    plain data (what a checkpoint read as data only may hold)."""
+    numpy_state = np.random.get_state(legacy=False)
+    numpy_state["state"]["key"] = torch.from_numpy(numpy_state["state"]["key"].astype(np.int64))
+    states = {"torch": torch.get_rng_state(), "numpy": numpy_state, "python": random.getstate()}
     if torch.cuda.is_available() and torch.cuda.is_initialized():
         states["cuda"] = torch.cuda.get_rng_state_all()
     return states
 
 
 def set_rng_states(states: dict[str, Any]) -> None:
-    """Restore what :func:`rng_states` returned."""
+    """Restore what :func:`rng_states` returned (or the tuple of numpy's state a checkpoint of format 0 holds)."""
     torch.set_rng_state(states["torch"])
-    np.random.set_state(states["numpy"])
+    numpy_state = states["numpy"]
+    if isinstance(numpy_state, dict):
+        key = np.asarray(numpy_state["state"]["key"], dtype=np.uint32)
+        numpy_state = {**numpy_state, "state": {**numpy_state["state"], "key": key}}
+    np.random.set_state(numpy_state)
     random.setstate(states["python"])
     if "cuda" in states and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(states["cuda"])

@@ -5,6 +5,8 @@ one frame (files) or many (folders / globs, paired by frame number);
 ``python predict.py ckpt_path=CKPT camera=realsense`` or ``recording=FILE.db3``: a RealSense
 stream. See conf/predict.yaml and the README ("Using a trained model").
 """
+from pathlib import Path
+
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
@@ -17,9 +19,24 @@ STREAM_SETTINGS = {"camera": None, "recording": None, "skip_frames": None, "ever
 """The settings of a RealSense stream, at their defaults."""
 
 
+def check_new_out_dir(out_dir: str, overwrite: bool) -> None:
+    """Refuse an ``out_dir`` that already holds files (their frames would be overwritten or mixed with
+    this run's, ``frames.csv`` replaced) unless ``overwrite`` is true."""
+    if not isinstance(overwrite, bool):
+        raise UserInputError(f"overwrite must be true or false, got {overwrite!r}")
+    folder = Path(out_dir)
+    held = sorted(path.name for path in folder.iterdir()) if folder.is_dir() else []
+    if held and not overwrite:
+        raise UserInputError(
+            f"out_dir={out_dir} already holds {len(held)} files (e.g. {held[0]}); refused, so that they are neither "
+            "overwritten nor mixed with this run's: choose a new out_dir, or pass overwrite=true"
+        )
+
+
 def predict(cfg: DictConfig) -> dict[str, int]:
     options = OmegaConf.to_container(cfg, resolve=True)
     del options["task_name"]
+    check_new_out_dir(options["out_dir"], options.pop("overwrite"))
     stream = {key: options.pop(key, default) for key, default in STREAM_SETTINGS.items()}
     if stream["camera"] is not None or stream["recording"] is not None:
         from htmnet.infer.stream import predict_stream

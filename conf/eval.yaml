@@ -11,6 +11,7 @@ callbacks:
   model_checkpoint: null
   last_checkpoint: null
   rng_state: null
+  preemption: null
   learning_rate_monitor: null
   validation_images: null
 # true: score real frames at their native resolution as predict.py completes them, with raw /

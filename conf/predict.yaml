@@ -37,6 +37,9 @@ max_frames: null       # stop after this many completed frames
 duration: null         # stop after this many seconds of the stream
 video: true            # write completed.mp4 of the panels rgb | raw | completed | change
 out_dir: outputs/predict/${now:%Y-%m-%d_%H-%M-%S}
+# an out_dir that already holds files is refused (its frames would be overwritten or mixed with
+# this run's); true: write into it anyway, replacing the files of the same names
+overwrite: false
 
 # Nothing but the predictions is written: no .hydra/ folder and no log file (logs go to the
 # console), and out_dir is created only once every input has been checked.

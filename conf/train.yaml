@@ -22,6 +22,12 @@ defaults:
   - debug: null
 
 task_name: train
+# one process per run / sweep folder: a second train.py or eval.py into a folder another one works
+# in is refused at once (htmnet.app.run_folder_lock; the lock file is <folder>/.htmnet.lock)
+hydra:
+  callbacks:
+    folder_lock:
+      _target_: htmnet.app.run_folder_lock.RunFolderLock
 seed: 42
 # CPU threads of torch's kernels (null: torch's default, one per core). On a machine other jobs
 # share, threads=1 avoids OpenMP threads waiting on each other; results per seed are identical

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from tests.helpers import REPO_ROOT, TORCH_THREADS, subprocess_env
+from tests.helpers import REPO_ROOT, TINY_RUN, TORCH_THREADS, subprocess_env
 
 torch.set_num_threads(TORCH_THREADS)
 
@@ -81,6 +81,17 @@ def smoke_run(tmp_path_factory) -> Path:
         cwd=REPO_ROOT, env=env, capture_output=True, text=True,
     )
     assert result.returncode == 0, f"train.py debug=smoke failed:\n{result.stdout[-2000:]}\n{result.stderr[-3000:]}"
+    return run_dir
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tmp_path_factory) -> Path:
+    """The run folder of one uninterrupted ``train.py`` of :data:`tests.helpers.TINY_RUN` (6 steps),
+    trained once per test session: the reference of the resume tests."""
+    run_dir = tmp_path_factory.getbasetemp() / "tiny-train"
+    result = subprocess.run([sys.executable, "train.py", *TINY_RUN, f"hydra.run.dir={run_dir}"], cwd=REPO_ROOT,
+                            env=subprocess_env(PYTHONWARNINGS="ignore"), capture_output=True, text=True)
+    assert result.returncode == 0, f"the tiny run failed:\n{result.stderr[-3000:]}"
     return run_dir
 
 

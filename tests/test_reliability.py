@@ -1,13 +1,12 @@
 """Killed runs resume to the same result, checkpoints are never half-written, NaN losses stop the run.
 
-The kills are real: ``SIGKILL`` to a ``train.py`` subprocess at a random optimiser step, and to a
-process in the middle of writing a checkpoint.
+The kills are real: ``SIGKILL`` to a sweep's ``train.py`` during a job, and to a process in the
+middle of writing a checkpoint (single runs killed, preempted and resumed: tests/test_preemption.py).
 """
 from __future__ import annotations
 
 import json
 import os
-import random
 import re
 import signal
 import subprocess
@@ -212,28 +211,6 @@ def test_epoch_order_depends_on_seed_and_epoch_only_and_resumes_mid_epoch():
     assert resumed.state_dict() == {"epoch": 2, "batches_served": 4}
     resumed.sampler.set_epoch(3)  # the next epoch is whole again
     assert len(list(resumed)) == 4
-
-
-@pytest.mark.slow
-def test_sigkill_at_a_random_step_then_resume_ends_like_the_uninterrupted_run(smoke_run: Path, tmp_path: Path):
-    """debug=smoke trains 2 epochs x 3 steps. The run is killed once its last.ckpt (written every
-    step) reaches a random step, mid-epoch or not, and resumed with ckpt_path=: its test metrics
-    equal those of the uninterrupted smoke run bit for bit."""
-    step = random.Random().randint(1, 5)
-    killed, resumed = tmp_path / "killed", tmp_path / "resumed"
-    common = ["debug=smoke", "callbacks.last_checkpoint.every_n_train_steps=1"]
-    process = subprocess.Popen([sys.executable, str(REPO_ROOT / "train.py"), *common, f"hydra.run.dir={killed}"],
-                               cwd=REPO_ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    held = kill_when(process, killed / "checkpoints" / "last.ckpt", step)
-    assert not (killed / "metrics.json").exists()
-    result = train(*common, f"ckpt_path={killed / 'checkpoints' / 'last.ckpt'}", f"hydra.run.dir={resumed}")
-    assert result.returncode == 0, result.stderr[-3000:]
-    assert "not resumable" not in result.stderr
-    expected = json.loads((smoke_run / "metrics.json").read_text())["metrics"]
-    got = json.loads((resumed / "metrics.json").read_text())["metrics"]
-    assert got == expected, f"killed at step {held} (target {step}): {got} != {expected}"
-    final = torch.load(resumed / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
-    assert final["global_step"] == 6 and final["epoch"] == 1
 
 
 def test_resume_refuses_a_checkpoint_of_another_network(smoke_checkpoint: Path, tmp_path: Path):

@@ -21,6 +21,11 @@ last_checkpoint:
   enable_version_counter: false
   every_n_epochs: 1
   every_n_train_steps: null
+# SIGTERM / SIGUSR1 (a scheduler preempting the job) during training: the current step saved to
+# last.ckpt, one line naming it, exit status 128 + the signal (htmnet.train.preemption)
+preemption:
+  _target_: htmnet.train.preemption.PreemptionCheckpoint
+  path: ${paths.output_dir}/checkpoints/last.ckpt
 # the RNG states (drop-path, dropout) in every checkpoint, restored on resume
 rng_state:
   _target_: htmnet.train.checkpointing.RngStateCheckpoint

@@ -3,9 +3,13 @@
 ``+callbacks.poison._target_=tests.helpers.injection.PoisonBatch +callbacks.poison.at_step=N`` makes the
 ground truth of the batch at optimiser step N 1e30 m inside its loss mask (its square overflows
 float32; the loss drops non-finite ground truth itself), so that the loss
-of that step, and only that step, is not finite.
+of that step, and only that step, is not finite. ``tests.helpers.injection.SignalAtStep`` sends a real
+signal to the run at a chosen step, ``WaitForFile`` holds it there.
 """
 from __future__ import annotations
+
+import os
+import time
 
 import lightning as L
 
@@ -19,3 +23,28 @@ class PoisonBatch(L.Callback):
     def on_train_batch_start(self, trainer: L.Trainer, pl_module: L.LightningModule, batch, batch_idx: int) -> None:
         if trainer.global_step == self.at_step:
             batch["depth_gt"][batch["loss_mask"]] = 1e30
+
+
+class SignalAtStep(L.Callback):
+    """Sends the real signal ``signum`` to its own process as the training batch of global step ``at_step`` starts
+    (the kernel delivers it; the process's handlers run as for a scheduler's signal)."""
+
+    def __init__(self, at_step: int, signum: int) -> None:
+        self.at_step, self.signum = int(at_step), int(signum)
+
+    def on_train_batch_start(self, trainer: L.Trainer, pl_module: L.LightningModule, batch, batch_idx: int) -> None:
+        if trainer.global_step == self.at_step:
+            os.kill(os.getpid(), self.signum)
+
+
+class WaitForFile(L.Callback):
+    """Holds the run at the start of global step ``at_step`` until ``path`` exists (at most ``timeout`` s):
+    a run that is certainly still working while a test starts a second process beside it."""
+
+    def __init__(self, at_step: int, path: str, timeout: float = 300) -> None:
+        self.at_step, self.path, self.timeout = int(at_step), path, float(timeout)
+
+    def on_train_batch_start(self, trainer: L.Trainer, pl_module: L.LightningModule, batch, batch_idx: int) -> None:
+        deadline = time.monotonic() + self.timeout
+        while trainer.global_step == self.at_step and not os.path.exists(self.path) and time.monotonic() < deadline:
+            time.sleep(0.1)

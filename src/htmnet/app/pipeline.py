@@ -20,7 +20,9 @@ from hydra.errors import InstantiationException
 from hydra.types import RunMode
 from hydra.utils import instantiate
 from lightning.fabric.utilities.exceptions import MisconfigurationException
+from lightning.fabric.plugins.environments import SLURMEnvironment
 from lightning.pytorch.callbacks import LearningRateMonitor
+from lightning.pytorch.utilities.exceptions import SIGTERMException
 from omegaconf import DictConfig, OmegaConf
 
 from htmnet.core.checkpoint import read_checkpoint
@@ -35,6 +37,7 @@ from htmnet.models.fusion import FUSIONS_WITH_BLOCKS
 from htmnet.models.parameters import count_parameters
 from htmnet.perf.allocator import reuse_freed_memory
 from htmnet.train.module import METRIC_NAMES, DepthCompletionModule
+from htmnet.train.preemption import RunStopped, stopped_by_signal
 from htmnet.core.files import write_new_json
 from htmnet.sweeps.resume import job_resume_point, register_resolver
 
@@ -98,12 +101,17 @@ def _instantiate_group(group: DictConfig | None) -> list[Any]:
 
 
 def build_trainer(cfg: DictConfig) -> L.Trainer:
-    """The configured Trainer with its callbacks and loggers."""
+    """The configured Trainer with its callbacks and loggers, the atomic checkpoint writer and,
+    in a SLURM job, Lightning's SLURM environment with auto-requeue on SIGUSR1 (see
+    :mod:`htmnet.train.preemption`)."""
     loggers = _instantiate_group(cfg.get("logger"))
     callbacks = _instantiate_group(cfg.get("callbacks"))
     if not loggers:  # a learning-rate monitor has nowhere to write without a logger
         callbacks = [c for c in callbacks if not isinstance(c, LearningRateMonitor)]
-    return instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False, plugins=[AtomicCheckpointIO()])
+    plugins = [AtomicCheckpointIO()]
+    if SLURMEnvironment.detect():
+        plugins.append(SLURMEnvironment(auto_requeue=True))
+    return instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False, plugins=plugins)
 
 
 def build_module(cfg: DictConfig) -> DepthCompletionModule:
@@ -220,7 +228,10 @@ def train(cfg: DictConfig) -> dict[str, float]:
     if module.has_trainable_parameters:
         if ckpt_path is not None:
             check_resumable(cfg, ckpt_path)
-        trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
+        try:
+            trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
+        except SIGTERMException as stop:  # SIGTERM or SIGUSR1 (htmnet.train.preemption)
+            raise stopped_by_signal(trainer, stop, fitting=True) from stop
         if trainer.interrupted:
             log.warning("training was interrupted; checkpoints so far are in %s", _output_dir(cfg))
             return {}
@@ -230,7 +241,10 @@ def train(cfg: DictConfig) -> dict[str, float]:
         log.info("model %s has no trainable parameters: evaluating it directly", cfg.model._target_)
     if not cfg.get("test_after_fit", True):
         return {}
-    trainer.test(module, datamodule=datamodule, ckpt_path=checkpoint)
+    try:
+        trainer.test(module, datamodule=datamodule, ckpt_path=checkpoint)
+    except SIGTERMException as stop:
+        raise stopped_by_signal(trainer, stop, fitting=False) from stop
     if not trainer.is_global_zero:  # the other DDP ranks hold the same, synced metrics
         return module.test_results
     path = write_metrics_json(cfg, module, checkpoint)
@@ -319,6 +333,9 @@ def run_cli(task: Callable[[DictConfig], dict[str, float]], cfg: DictConfig) -> 
         if in_multirun:
             raise
         _exit_user_error(error)
+    except RunStopped as stop:  # also in a multirun: the whole sweep stops, the job stays unfinished (resumable)
+        print(f"stopped: {stop}", file=sys.stderr)
+        sys.exit(stop.exit_status)
     return results.get("rmse") if results else None
 
 

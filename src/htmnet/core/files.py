@@ -1,5 +1,6 @@
 """Files that appear whole or not at all (written under a temporary name, then renamed), and
-result files (``metrics.json``, ``bench.json``) that never overwrite older ones.
+result files (``metrics.json``, ``bench.json``) that never overwrite older ones, not even one
+another process writes at the same instant (:func:`write_new_json`).
 
 Every file htmnet writes that a later step reads back (checkpoints, ``metrics.json``,
 ``bench.json``, a sweep's ``status.json`` and tables, predicted depth maps and point clouds, the
@@ -12,14 +13,50 @@ temporary beside it, which the next write of the same file removes.
 """
 from __future__ import annotations
 
+import errno
+import itertools
 import json
 import os
+import shutil
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
 from htmnet.core.errors import UserInputError
+
+DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
+"""What a write into a full disk, an exhausted quota or past the process's file-size limit raises."""
+
+
+class DiskFullError(UserInputError):
+    """A file could not be written for want of space; what was there before is kept."""
+
+
+@contextmanager
+def disk_full_reported(path: str | os.PathLike) -> Iterator[None]:
+    """Turn a write's disk-full ``OSError`` inside the block into a one-line :class:`DiskFullError` naming ``path``."""
+    try:
+        yield
+    except OSError as error:
+        if error.errno not in DISK_FULL_ERRNOS:
+            raise
+        raise DiskFullError(
+            f"{path}: cannot be written, {error.strerror.lower()} (errno {errno.errorcode[error.errno]}); the files "
+            f"written before are kept, {Path(path).name} included: free space (or write elsewhere) and resume"
+        ) from error
+
+
+def check_free_space(path: str | os.PathLike, needed: int) -> None:
+    """Refuse (:class:`DiskFullError`) to start writing ``path`` when its file system has less than ``needed`` bytes free."""
+    folder = Path(path).parent
+    free = shutil.disk_usage(folder).free
+    if free < needed:
+        raise DiskFullError(
+            f"{path}: not written, {free / 1e6:.1f} MB free on its disk and it needs {needed / 1e6:.1f} MB (twice its "
+            f"size, for the copy written beside the old one); the files written before are kept, {Path(path).name} "
+            "included: free space (or write elsewhere) and resume"
+        )
 
 
 def temporary_path(path: str | os.PathLike, keep_suffix: bool = False) -> Path:
@@ -29,7 +66,8 @@ def temporary_path(path: str | os.PathLike, keep_suffix: bool = False) -> Path:
     return path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix if keep_suffix else ''}")
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether a process of this host with that pid runs (another user's counts as running)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -45,7 +83,7 @@ def remove_stale_temporaries(path: str | os.PathLike) -> list[Path]:
     removed = []
     for tmp in path.parent.glob(f".{path.name}.*.tmp*"):
         pid, _, rest = tmp.name[len(path.name) + 2 :].partition(".")
-        if rest in ("tmp", f"tmp{path.suffix}") and pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid)):
+        if rest in ("tmp", f"tmp{path.suffix}") and pid.isdigit() and int(pid) != os.getpid() and not pid_alive(int(pid)):
             tmp.unlink(missing_ok=True)
             removed.append(tmp)
     return removed
@@ -114,13 +152,24 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
 def write_new_json(folder: str | Path, stem: str, record: dict[str, Any]) -> Path:
     """Write ``record`` as ``folder/<stem>.json``, or ``<stem>-1.json``, ``-2``... if that exists.
 
-    The file appears whole or not at all (written under a temporary name, then renamed).
+    The file appears whole or not at all, and never over another: the JSON is written and flushed
+    under a temporary name, then hard-linked to the first free name (``os.link`` fails if the
+    name exists, atomically, so of two processes writing at once each gets its own file).
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    path = folder / f"{stem}.json"
-    index = 1
-    while path.exists():
-        path = folder / f"{stem}-{index}.json"
-        index += 1
-    return atomic_write_text(path, json.dumps(record, indent=2) + "\n")
+    pending = PendingFile(folder / f"{stem}.json")
+    try:
+        with disk_full_reported(folder / f"{stem}.json"), open(pending.tmp, "w", encoding="utf-8") as handle:
+            handle.write(json.dumps(record, indent=2) + "\n")
+            handle.flush()
+            os.fsync(handle.fileno())
+        for index in itertools.count():
+            path = folder / (f"{stem}.json" if index == 0 else f"{stem}-{index}.json")
+            try:
+                os.link(pending.tmp, path)
+            except FileExistsError:
+                continue
+            return path
+    finally:
+        pending.discard()

@@ -33,7 +33,7 @@ from hydra.types import RunMode
 from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
 
-from htmnet.core.files import atomic_write_text
+from htmnet.core.files import DiskFullError, atomic_write_text
 from htmnet.core.errors import UserInputError
 from htmnet.sweeps.jobs import COMPLETED, FAILED, RUNNING, STATUS_FILE
 from htmnet.sweeps.layout import TableLayout, layout_from_config
@@ -126,6 +126,8 @@ class SweepTables(Callback):
             # the field itself: the `return_value` property re-raises the error (and prints it again)
             error = job_return._return_value
             fields["error"] = error_summary(error) if isinstance(error, BaseException) else str(error)
+            # a full disk leaves the job's last.ckpt whole: sweep.resume= trains on from it
+            fields["resumable"] = isinstance(error, DiskFullError)
             if isinstance(error, BaseException):
                 fields["traceback"] = "".join(traceback.format_exception(error))
         write_job_status(config.hydra.runtime.output_dir, status, **fields)

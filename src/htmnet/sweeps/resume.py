@@ -10,7 +10,9 @@ where it stood, judged by the ``status.json`` of :class:`htmnet.sweeps.callback.
   ``checkpoints/last.ckpt`` when there is one (exactly, see :mod:`htmnet.train.checkpointing`), else
   from the start;
 * ``FAILED``: started again from scratch; the failed attempt's ``status.json``, checkpoints and
-  result files are moved to ``failed-<n>/`` in the job folder first, so nothing is lost.
+  result files are moved to ``failed-<n>/`` in the job folder first, so nothing is lost. A job
+  that failed for a full disk (``"resumable": true`` in its status) is unfinished instead: its
+  ``last.ckpt`` is whole, and it trains on from there.
 
 The tables are re-rendered after every job as in any sweep. The override itself is left out of
 the job lists the tables compare (:func:`htmnet.sweeps.jobs.without_resume`), so a resumed sweep
@@ -60,9 +62,10 @@ def is_completed(folder: Path) -> bool:
 
 
 def archive_failed_attempt(folder: Path) -> Path | None:
-    """Move a FAILED job's status, checkpoints and results to ``folder/failed-<n>/``; returns that folder."""
+    """Move a FAILED job's status, checkpoints and results to ``folder/failed-<n>/``; returns that folder.
+    A job that failed with its last.ckpt whole (``resumable``: a full disk) is left as it is, to resume."""
     status = read_job_status(folder)
-    if status is None or status.get("status") != FAILED:
+    if status is None or status.get("status") != FAILED or status.get("resumable"):
         return None
     number = 1
     while (folder / f"failed-{number}").exists():

@@ -32,18 +32,59 @@ from lightning.pytorch.plugins.io import TorchCheckpointIO
 
 from htmnet.core.checkpoint import CHECKPOINT_FORMAT, FORMAT_KEY, read_checkpoint
 from htmnet.core.errors import UserInputError
-from htmnet.core.files import atomic_open
+from htmnet.core.files import atomic_open, check_free_space, disk_full_reported
+
+
+def tensor_bytes(contents: Any) -> int:
+    """The bytes of the tensors in nested dicts / lists / tuples: about the size of their ``torch.save`` file."""
+    if isinstance(contents, torch.Tensor):
+        return contents.numel() * contents.element_size()
+    if isinstance(contents, dict):
+        return sum(tensor_bytes(value) for value in contents.values())
+    if isinstance(contents, (list, tuple)):
+        return sum(tensor_bytes(value) for value in contents)
+    return 0
+
+
+class _WriteErrorKeeper:
+    """A file handle for ``torch.save`` that keeps the ``OSError`` of a failed write (torch replaces it)."""
+
+    def __init__(self, handle: Any) -> None:
+        self.handle = handle
+        self.error: OSError | None = None
+
+    def write(self, data: bytes) -> int:
+        try:
+            return self.handle.write(data)
+        except OSError as error:
+            self.error = error
+            raise
+
+    def flush(self) -> None:
+        self.handle.flush()
 
 
 class AtomicCheckpointIO(TorchCheckpointIO):
     """``torch.save`` to a temporary file renamed into place, stamped with the format number; reads
-    through :func:`htmnet.core.checkpoint.read_checkpoint` (data only, never code)."""
+    through :func:`htmnet.core.checkpoint.read_checkpoint` (data only, never code).
+
+    A disk without twice the checkpoint's size free is refused before the write, and a write that
+    fails for want of space is one line (:class:`htmnet.core.files.DiskFullError`); the previous
+    file is kept either way."""
 
     def save_checkpoint(self, checkpoint: dict[str, Any], path: str | Path, storage_options: Any = None) -> None:
         if storage_options is not None:
             raise TypeError(f"AtomicCheckpointIO.save_checkpoint takes no storage_options, got {storage_options!r}")
-        with atomic_open(path, "wb") as handle:
-            torch.save({**checkpoint, FORMAT_KEY: CHECKPOINT_FORMAT}, handle)
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        check_free_space(path, 2 * tensor_bytes(checkpoint))
+        with disk_full_reported(path), atomic_open(path, "wb") as handle:
+            writer = _WriteErrorKeeper(handle)
+            try:
+                torch.save({**checkpoint, FORMAT_KEY: CHECKPOINT_FORMAT}, writer)
+            except RuntimeError:
+                if writer.error is None:
+                    raise
+                raise writer.error from None  # torch's zip writer reports the OSError as "unexpected pos"
 
     def load_checkpoint(
         self, path: str | Path, map_location: Callable | Any = None, weights_only: bool | None = None

@@ -1,0 +1,118 @@
+"""Killed, preempted and resumed runs: the resume repeats nothing and ends bit for bit where the
+uninterrupted run ends (weights and optimiser state), and a preempted run says where it stands.
+
+The signals are real: ``SIGKILL`` from the test, ``SIGTERM`` / ``SIGUSR1`` sent by the run to
+itself at a chosen step (:class:`tests.helpers.injection.SignalAtStep`). A resume that ignored
+``ckpt_path`` and trained again from scratch would end with the same weights (training is
+deterministic), so each test also checks that the resumed run logged no step before the one it
+resumed from, and the same losses as the uninterrupted run at the steps it did log.
+"""
+from __future__ import annotations
+
+import csv
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+import torch
+
+from tests.helpers import REPO_ROOT, TINY_RUN, subprocess_env
+
+pytestmark = pytest.mark.slow
+ENV = subprocess_env(PYTHONWARNINGS="ignore", PYTHONPATH=os.pathsep.join([str(REPO_ROOT), os.environ.get("PYTHONPATH", "")]))
+STEPS = 6  # TINY_RUN: 2 epochs x 3 steps
+
+
+def train(*overrides: str, **popen: Any) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, str(REPO_ROOT / "train.py"), *TINY_RUN, *overrides], cwd=REPO_ROOT,
+                            env=ENV, text=True, **popen)
+
+
+def logged_losses(run_dir: Path) -> dict[int, str]:
+    """``{step: train/loss_step}`` of a run's CSV log (Lightning's step index, 0 = the first optimiser step)."""
+    with open(run_dir / "csv" / "metrics.csv") as handle:
+        return {int(row["step"]): row["train/loss_step"] for row in csv.DictReader(handle) if row["train/loss_step"]}
+
+
+def assert_same_state(got: Any, expected: Any, where: str = "") -> None:
+    """Nested dicts / lists of tensors and numbers, equal bit for bit."""
+    assert type(got) is type(expected), where
+    if isinstance(expected, torch.Tensor):
+        assert got.dtype == expected.dtype and torch.equal(got, expected), where
+    elif isinstance(expected, dict):
+        assert got.keys() == expected.keys(), where
+        for key in expected:
+            assert_same_state(got[key], expected[key], f"{where}/{key}")
+    elif isinstance(expected, (list, tuple)):
+        assert len(got) == len(expected), where
+        for index, (a, b) in enumerate(zip(got, expected)):
+            assert_same_state(a, b, f"{where}[{index}]")
+    else:
+        assert got == expected, where
+
+
+def assert_resumed_like_the_uninterrupted_run(resumed: Path, reference: Path, from_step: int) -> None:
+    final = torch.load(resumed / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
+    expected = torch.load(reference / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
+    assert final["global_step"] == STEPS
+    for key in ("state_dict", "optimizer_states", "lr_schedulers"):
+        assert_same_state(final[key], expected[key], key)
+    full_log = logged_losses(reference)
+    assert sorted(full_log) == list(range(STEPS))
+    assert logged_losses(resumed) == {step: loss for step, loss in full_log.items() if step >= from_step}
+
+
+def test_sigkill_at_a_seeded_step_then_resume_ends_bitwise_like_the_uninterrupted_run(tiny_run: Path, tmp_path: Path):
+    step = random.Random(25).randint(1, STEPS - 1)  # seeded: a failure names a step that reproduces
+    killed, resumed = tmp_path / "killed", tmp_path / "resumed"
+    last = killed / "checkpoints" / "last.ckpt"
+    process = train(f"hydra.run.dir={killed}", stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    held, seen = -1, None
+    while process.poll() is None:
+        if last.is_file() and last.stat().st_mtime_ns != seen:
+            seen = last.stat().st_mtime_ns
+            held = torch.load(last, map_location="cpu", weights_only=True)["global_step"]
+            if held >= step:
+                process.send_signal(signal.SIGKILL)
+                break
+        time.sleep(0.05)
+    assert process.wait(timeout=60) == -signal.SIGKILL, f"the run ended by itself before step {step}"
+    assert held < STEPS and not (killed / "metrics.json").exists()
+    result = train(f"ckpt_path={last}", f"hydra.run.dir={resumed}", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    _, stderr = result.communicate(timeout=600)
+    assert result.returncode == 0, stderr[-3000:]
+    assert_resumed_like_the_uninterrupted_run(resumed, tiny_run, from_step=held)
+
+
+@pytest.mark.parametrize(("signum", "at_step", "saved_step"), [
+    (signal.SIGTERM, 1, 2),   # mid-epoch: the step in progress finishes and is saved
+    (signal.SIGUSR1, 2, 3),   # the epoch's last batch: its validation runs, the epoch checkpoint is the saved state
+])
+def test_preempting_signal_saves_the_current_step_exits_non_zero_and_resumes_bitwise(
+        tiny_run: Path, tmp_path: Path, signum: int, at_step: int, saved_step: int):
+    preempted, resumed = tmp_path / "preempted", tmp_path / "resumed"
+    last = preempted / "checkpoints" / "last.ckpt"
+    process = train(f"hydra.run.dir={preempted}", "callbacks.last_checkpoint.every_n_train_steps=null",
+                    "+callbacks.signal._target_=tests.helpers.injection.SignalAtStep",
+                    f"+callbacks.signal.at_step={at_step}", f"+callbacks.signal.signum={int(signum)}",
+                    stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    _, stderr = process.communicate(timeout=600)
+    assert process.returncode == 128 + signum, stderr[-3000:]
+    assert "Traceback" not in stderr
+    assert stderr.strip().splitlines()[-1] == (
+        f"stopped: training stopped by {signal.Signals(signum).name} at step {saved_step}; its whole state is saved "
+        f"in {last}: resume with ckpt_path={last}")
+    assert torch.load(last, map_location="cpu", weights_only=True)["global_step"] == saved_step
+    assert not (preempted / "metrics.json").exists()
+    assert [path.name for path in last.parent.iterdir() if path.name.startswith(".")] == []  # no temporary left
+
+    result = train(f"ckpt_path={last}", f"hydra.run.dir={resumed}", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    _, stderr = result.communicate(timeout=600)
+    assert result.returncode == 0, stderr[-3000:]
+    assert_resumed_like_the_uninterrupted_run(resumed, tiny_run, from_step=saved_step)

@@ -202,15 +202,45 @@ def test_epoch_order_depends_on_seed_and_epoch_only_and_resumes_mid_epoch():
     partial = iter(loader)
     first_two = [next(partial).tolist(), next(partial).tolist()]
     state = loader.state_dict()
-    assert state == {"epoch": 2, "batches_served": 2}
+    assert state == {"epoch": 2, "batches_served": 2, "num_samples": 10, "batch_size": 3, "seed": 7}
     resumed = ResumableDataLoader(dataset, sampler=EpochShuffleSampler(10, seed=7), batch_size=3)
     resumed.load_state_dict(state)
     resumed.sampler.set_epoch(2)  # what Lightning calls as the resumed epoch starts
     rest = [batch.tolist() for batch in resumed]
     assert first_two + rest == epoch2
-    assert resumed.state_dict() == {"epoch": 2, "batches_served": 4}
+    assert resumed.state_dict() == {"epoch": 2, "batches_served": 4, "num_samples": 10, "batch_size": 3, "seed": 7}
     resumed.sampler.set_epoch(3)  # the next epoch is whole again
     assert len(list(resumed)) == 4
+
+
+@pytest.mark.parametrize(("key", "num_samples", "batch_size", "seed", "setting"), [
+    ("num_samples", 12, 3, 7, "the training set's length (data.num_train, or the dataset's files)"),
+    ("batch_size", 10, 4, 7, "data.batch_size"),
+    ("seed", 10, 3, 8, "seed"),
+])
+def test_a_stored_data_position_is_refused_by_a_loader_that_would_shift_it(key, num_samples, batch_size, seed, setting):
+    state = {"epoch": 2, "batches_served": 2, "num_samples": 10, "batch_size": 3, "seed": 7}
+    other = ResumableDataLoader(list(range(num_samples)), sampler=EpochShuffleSampler(num_samples, seed=seed),
+                                batch_size=batch_size)
+    with pytest.raises(UserInputError) as error:
+        other.load_state_dict(state)
+    assert str(error.value) == (
+        f"the checkpoint's place in the training data was stored with {key}={state[key]}, this run has "
+        f"{dict(num_samples=num_samples, batch_size=batch_size, seed=seed)[key]}: resuming would serve other samples "
+        f"than the interrupted run; resume with {setting} as it was, or train a new run")
+    assert other.sampler.start == 0  # nothing restored
+    old = {"epoch": 2, "batches_served": 2}  # a checkpoint of before the settings were stored: taken as it is
+    other.load_state_dict(old)
+    assert (other.sampler.epoch, other.sampler.start) == (2, 2 * batch_size)
+
+
+def test_a_data_position_that_ddp_cannot_restore_is_said():
+    from torch.utils.data.distributed import DistributedSampler
+
+    dataset = list(range(10))
+    loader = ResumableDataLoader(dataset, sampler=DistributedSampler(dataset, num_replicas=2, rank=0), batch_size=3)
+    with pytest.warns(UserWarning, match=r"place in the training data \(epoch 2, batch 2\) is not restored: under DDP"):
+        loader.load_state_dict({"epoch": 2, "batches_served": 2, "num_samples": 10, "batch_size": 3, "seed": 7})
 
 
 def test_resume_refuses_a_checkpoint_of_another_network(smoke_checkpoint: Path, tmp_path: Path):

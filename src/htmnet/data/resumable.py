@@ -12,9 +12,15 @@ epoch from its first batch (it warns "your dataloader is not resumable"). Here:
   epoch continues with the next unseen batch. The workers' base seed comes from the loader's
   own generator, seeded per epoch, so creating an iterator never draws from the global RNG
   (which :class:`htmnet.train.checkpointing.RngStateCheckpoint` restores for dropout and drop-path).
+
+The position is stored with what it depends on (the dataset's length, the batch size, the
+order's seed); a resume whose settings differ would serve other samples than the interrupted
+run, and is refused naming the setting. Under DDP Lightning wraps the sampler, and the position
+cannot be restored: the resumed epoch then starts from its first batch, with a warning saying so.
 """
 from __future__ import annotations
 
+import warnings
 from collections.abc import Iterator
 from typing import Any
 
@@ -60,6 +66,11 @@ class EpochShuffleSampler(Sampler[int]):
         return self.num_samples
 
 
+POSITION_SETTINGS = {"num_samples": "the training set's length (data.num_train, or the dataset's files)",
+                     "batch_size": "data.batch_size", "seed": "seed"}
+"""What a stored position depends on, and the setting of each."""
+
+
 class ResumableDataLoader(DataLoader):
     """A ``DataLoader`` over an :class:`EpochShuffleSampler` whose position in the epoch is checkpointed.
 
@@ -90,11 +101,35 @@ class ResumableDataLoader(DataLoader):
             self.batches_served += 1
             yield batch
 
+    def _position_settings(self, sampler: EpochShuffleSampler) -> dict[str, int]:
+        return {"num_samples": sampler.num_samples, "batch_size": int(self.batch_size), "seed": sampler.seed}
+
     def state_dict(self) -> dict[str, int]:
         sampler = self._epoch_sampler
-        return {"epoch": sampler.epoch if sampler is not None else -1, "batches_served": self.batches_served}
+        if sampler is None:
+            return {"epoch": -1, "batches_served": self.batches_served}
+        return {"epoch": sampler.epoch, "batches_served": self.batches_served, **self._position_settings(sampler)}
 
     def load_state_dict(self, state_dict: dict[str, int]) -> None:
+        """Continue at a stored position (checkpoints of before the settings were stored: unchecked).
+
+        Raises:
+            UserInputError: the position was stored with another dataset length, batch size or seed.
+        """
+        if state_dict.get("epoch", -1) < 0:
+            return
         sampler = self._epoch_sampler
-        if sampler is not None and state_dict.get("epoch", -1) >= 0:
-            sampler.resume(state_dict["epoch"], state_dict["batches_served"] * self.batch_size)
+        if sampler is None:
+            warnings.warn(
+                f"the checkpoint's place in the training data (epoch {state_dict['epoch']}, batch "
+                f"{state_dict['batches_served']}) is not restored: under DDP the sampler is Lightning's, so the "
+                "resumed epoch starts again from its first batch", stacklevel=2)
+            return
+        for key, now in self._position_settings(sampler).items():
+            if key in state_dict and state_dict[key] != now:
+                raise UserInputError(
+                    f"the checkpoint's place in the training data was stored with {key}={state_dict[key]}, this run "
+                    f"has {now}: resuming would serve other samples than the interrupted run; resume with "
+                    f"{POSITION_SETTINGS[key]} as it was, or train a new run"
+                )
+        sampler.resume(state_dict["epoch"], state_dict["batches_served"] * self.batch_size)

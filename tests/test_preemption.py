@@ -29,9 +29,9 @@ ENV = subprocess_env(PYTHONWARNINGS="ignore", PYTHONPATH=os.pathsep.join([str(RE
 STEPS = 6  # TINY_RUN: 2 epochs x 3 steps
 
 
-def train(*overrides: str, **popen: Any) -> subprocess.Popen:
+def train(*overrides: str, env: dict[str, str] = ENV, **popen: Any) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, str(REPO_ROOT / "train.py"), *TINY_RUN, *overrides], cwd=REPO_ROOT,
-                            env=ENV, text=True, **popen)
+                            env=env, text=True, **popen)
 
 
 def logged_losses(run_dir: Path) -> dict[int, str]:
@@ -90,18 +90,33 @@ def test_sigkill_at_a_seeded_step_then_resume_ends_bitwise_like_the_uninterrupte
     assert_resumed_like_the_uninterrupted_run(resumed, tiny_run, from_step=held)
 
 
-@pytest.mark.parametrize(("signum", "at_step", "saved_step"), [
-    (signal.SIGTERM, 1, 2),   # mid-epoch: the step in progress finishes and is saved
-    (signal.SIGUSR1, 2, 3),   # the epoch's last batch: its validation runs, the epoch checkpoint is the saved state
+def fake_slurm_job(tmp_path: Path) -> dict[str, str]:
+    """The environment of a one-task SLURM job (job 4242), with an ``scontrol`` on PATH that logs its arguments."""
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    scontrol = bin_dir / "scontrol"
+    scontrol.write_text(f"#!/bin/sh\necho \"$@\" >> {tmp_path / 'scontrol.log'}\n")
+    scontrol.chmod(0o755)
+    return {"PATH": f"{bin_dir}{os.pathsep}{os.environ['PATH']}", "SLURM_JOB_ID": "4242", "SLURM_JOB_NAME": "train",
+            "SLURM_NTASKS": "1", "SLURM_NODELIST": "localhost", "SLURM_PROCID": "0", "SLURM_LOCALID": "0",
+            "SLURM_NODEID": "0"}
+
+
+@pytest.mark.parametrize(("signum", "at_step", "saved_step", "slurm"), [
+    (signal.SIGTERM, 1, 2, False),  # mid-epoch: the step in progress finishes and is saved
+    # SLURM's warning signal on the epoch's last batch: its validation runs, the epoch checkpoint is the saved
+    # state; Lightning's SLURMEnvironment requeues the job, which resumes in its folder from that state
+    (signal.SIGUSR1, 2, 3, True),
 ])
 def test_preempting_signal_saves_the_current_step_exits_non_zero_and_resumes_bitwise(
-        tiny_run: Path, tmp_path: Path, signum: int, at_step: int, saved_step: int):
+        tiny_run: Path, tmp_path: Path, signum: int, at_step: int, saved_step: int, slurm: bool):
     preempted, resumed = tmp_path / "preempted", tmp_path / "resumed"
     last = preempted / "checkpoints" / "last.ckpt"
+    job = fake_slurm_job(tmp_path) if slurm else {}
     process = train(f"hydra.run.dir={preempted}", "callbacks.last_checkpoint.every_n_train_steps=null",
                     "+callbacks.signal._target_=tests.helpers.injection.SignalAtStep",
                     f"+callbacks.signal.at_step={at_step}", f"+callbacks.signal.signum={int(signum)}",
-                    stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                    env={**ENV, **job}, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     _, stderr = process.communicate(timeout=600)
     assert process.returncode == 128 + signum, stderr[-3000:]
     assert "Traceback" not in stderr
@@ -112,7 +127,13 @@ def test_preempting_signal_saves_the_current_step_exits_non_zero_and_resumes_bit
     assert not (preempted / "metrics.json").exists()
     assert [path.name for path in last.parent.iterdir() if path.name.startswith(".")] == []  # no temporary left
 
-    result = train(f"ckpt_path={last}", f"hydra.run.dir={resumed}", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    if slurm:  # requeued by Lightning; SLURM restarts the same command in the same folder
+        assert (tmp_path / "scontrol.log").read_text() == "requeue 4242\n"
+        result = train(f"hydra.run.dir={preempted}", env={**ENV, **job, "SLURM_RESTART_COUNT": "1"},
+                       stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        resumed = preempted
+    else:
+        result = train(f"ckpt_path={last}", f"hydra.run.dir={resumed}", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     _, stderr = result.communicate(timeout=600)
     assert result.returncode == 0, stderr[-3000:]
     assert_resumed_like_the_uninterrupted_run(resumed, tiny_run, from_step=saved_step)

@@ -27,6 +27,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from htmnet.core.checkpoint import read_checkpoint
 from htmnet.core.device import register_resolvers
+from htmnet.core.folder_lock import release_all
 from htmnet.train.checkpointing import AtomicCheckpointIO
 from htmnet.core.errors import USER_ERRORS, UserInputError
 
@@ -207,6 +208,17 @@ def check_resumable(cfg: DictConfig, ckpt_path: str | Path) -> None:
         )
 
 
+def requeued_resume_point(cfg: DictConfig) -> str | None:
+    """The run folder's ``last.ckpt`` when this is a requeued SLURM job (``SLURM_RESTART_COUNT`` > 0) that
+    has one: the state its preempted run saved (htmnet.train.preemption), resumed exactly. It takes the
+    place of Lightning's own ``hpc_ckpt_*.ckpt``, which its SIGUSR1 handler saves in the middle of a step."""
+    last = _output_dir(cfg) / "checkpoints" / "last.ckpt"
+    if int(os.environ.get("SLURM_RESTART_COUNT", "0") or 0) < 1 or not last.is_file():
+        return None
+    log.info("requeued SLURM job %s: resuming from %s", os.environ.get("SLURM_JOB_ID"), last)
+    return str(last)
+
+
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit the configured model, test the best checkpoint, write ``metrics.json``; returns test metrics."""
     print_config_tree(cfg)
@@ -216,7 +228,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
     recorded, resume_from = job_resume_point(cfg, _output_dir(cfg)) if _in_multirun() else (None, None)
     if recorded is not None:
         return recorded
-    ckpt_path = cfg.ckpt_path if cfg.ckpt_path is not None else resume_from
+    ckpt_path = cfg.ckpt_path if cfg.ckpt_path is not None else resume_from or requeued_resume_point(cfg)
     _set_process(cfg)
     _seed(cfg)
     datamodule = instantiate(cfg.data)
@@ -382,3 +394,5 @@ def run_entry_point(main: Callable[[], Any]) -> None:
     except (HydraException, OmegaConfBaseException) as error:
         override = getattr(error, "override", None)  # a malformed override: name it
         _exit_user_error(UserInputError((f"override {override!r}: " if override else "") + one_line(error)))
+    finally:
+        release_all()  # the run folder's lock, also when the task ended by sys.exit (htmnet.app.run_folder_lock)

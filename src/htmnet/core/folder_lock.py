@@ -7,8 +7,9 @@ anything. A lock whose owner is gone is taken over: a process of this host that 
 runs, or an earlier run of the same SLURM job (a requeued job restarts in its folder, maybe on
 another node). A lock of a live process, or of another host that cannot be checked from here,
 is never taken; the message says to delete the file if its owner is known to be gone. The lock
-is removed when the owner ends (normally, by an error or ``sys.exit``); a ``SIGKILL`` leaves it,
-and the next run takes it over as above.
+is removed when the owner ends (normally, by an error or ``sys.exit``: :func:`release_all`, which
+the entry points call as they return and ``atexit`` as the process ends); a ``SIGKILL`` leaves
+it, and the next run takes it over as above.
 """
 from __future__ import annotations
 
@@ -26,6 +27,8 @@ from htmnet.core.files import pid_alive
 
 LOCK_NAME = ".htmnet.lock"
 """The lock file's name inside the locked folder."""
+_HELD: list[FolderLock] = []
+"""The locks this process holds."""
 
 
 def _owner_record() -> dict[str, Any]:
@@ -98,7 +101,7 @@ class FolderLock:
                 handle.flush()
                 os.fsync(handle.fileno())
             self.held = True
-            atexit.register(self.release)
+            _HELD.append(self)
             return self
         raise UserInputError(self._refusal(self._read_owner() or {}))
 
@@ -114,6 +117,14 @@ class FolderLock:
         if not self.held:
             return
         self.held = False
+        _HELD.remove(self)
         owner = self._read_owner()
         if owner and owner.get("pid") == os.getpid() and owner.get("host") == socket.gethostname():
             self.path.unlink(missing_ok=True)
+
+
+@atexit.register
+def release_all() -> None:
+    """Release every lock this process holds (an entry point's last step, and the process's at exit)."""
+    for lock in list(_HELD):
+        lock.release()

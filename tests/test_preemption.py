@@ -137,3 +137,32 @@ def test_preempting_signal_saves_the_current_step_exits_non_zero_and_resumes_bit
     _, stderr = result.communicate(timeout=600)
     assert result.returncode == 0, stderr[-3000:]
     assert_resumed_like_the_uninterrupted_run(resumed, tiny_run, from_step=saved_step)
+
+
+def test_a_non_finite_gradient_stops_the_run_before_the_optimiser_step(tmp_path: Path):
+    process = train(f"hydra.run.dir={tmp_path}", "logger=none", "+callbacks.poison._target_=tests.helpers.injection.PoisonGradient",
+                    "+callbacks.poison.at_step=4", "+callbacks.poison.name=net.decoder.head.3.weight",
+                    stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    _, stderr = process.communicate(timeout=600)
+    assert process.returncode == 2, stderr[-3000:]
+    assert "Traceback" not in stderr
+    assert stderr.strip().splitlines()[-1] == (
+        "error: the gradient of net.decoder.head.3.weight is not finite at step 4 (epoch 1); the run stops before the "
+        "optimiser step and the last checkpoint before it is kept: lower optimizer.lr or set trainer.gradient_clip_val")
+    last = torch.load(tmp_path / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
+    assert last["global_step"] == 4 and all(value.isfinite().all() for value in last["state_dict"].values()
+                                            if value.is_floating_point())
+    assert not (tmp_path / "metrics.json").exists()
+
+
+def test_ctrl_c_during_training_ends_the_run_with_its_checkpoints_whole(tmp_path: Path):
+    process = train(f"hydra.run.dir={tmp_path}", "logger=none", "+callbacks.signal._target_=tests.helpers.injection.SignalAtStep",
+                    "+callbacks.signal.at_step=4", f"+callbacks.signal.signum={int(signal.SIGINT)}",
+                    stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    _, stderr = process.communicate(timeout=600)
+    assert process.returncode == 1, stderr[-3000:]  # Lightning's graceful shutdown, never a success
+    assert "Traceback" not in stderr and "Detected KeyboardInterrupt" in stderr
+    last = torch.load(tmp_path / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
+    assert last["global_step"] in (4, 5)  # the last step saved before the interrupt, whole
+    assert [path.name for path in (tmp_path / "checkpoints").iterdir() if path.name.startswith(".")] == []
+    assert not (tmp_path / "metrics.json").exists()

@@ -4,7 +4,7 @@
 ground truth of the batch at optimiser step N 1e30 m inside its loss mask (its square overflows
 float32; the loss drops non-finite ground truth itself), so that the loss
 of that step, and only that step, is not finite. ``tests.helpers.injection.SignalAtStep`` sends a real
-signal to the run at a chosen step, ``WaitForFile`` holds it there.
+signal to the run at a chosen step, ``WaitForFile`` holds it there, ``PoisonGradient`` makes one gradient NaN.
 """
 from __future__ import annotations
 
@@ -48,3 +48,15 @@ class WaitForFile(L.Callback):
         deadline = time.monotonic() + self.timeout
         while trainer.global_step == self.at_step and not os.path.exists(self.path) and time.monotonic() < deadline:
             time.sleep(0.1)
+
+
+class PoisonGradient(L.Callback):
+    """Makes the gradient of the parameter ``name`` NaN after the backward pass of global step ``at_step``
+    (the loss stays finite: only the non-finite-gradient stop can catch it)."""
+
+    def __init__(self, at_step: int, name: str) -> None:
+        self.at_step, self.name = int(at_step), name
+
+    def on_after_backward(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if trainer.global_step == self.at_step:
+            dict(pl_module.named_parameters())[self.name].grad.fill_(float("nan"))

@@ -15,7 +15,6 @@ import random
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +22,7 @@ import pytest
 import torch
 
 from tests.helpers import REPO_ROOT, TINY_RUN, subprocess_env
+from tests.test_reliability import kill_when
 
 pytestmark = pytest.mark.slow
 ENV = subprocess_env(PYTHONWARNINGS="ignore", PYTHONPATH=os.pathsep.join([str(REPO_ROOT), os.environ.get("PYTHONPATH", "")]))
@@ -72,17 +72,7 @@ def test_sigkill_at_a_seeded_step_then_resume_ends_bitwise_like_the_uninterrupte
     step = random.Random(25).randint(1, STEPS - 1)  # seeded: a failure names a step that reproduces
     killed, resumed = tmp_path / "killed", tmp_path / "resumed"
     last = killed / "checkpoints" / "last.ckpt"
-    process = train(f"hydra.run.dir={killed}", stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    held, seen = -1, None
-    while process.poll() is None:
-        if last.is_file() and last.stat().st_mtime_ns != seen:
-            seen = last.stat().st_mtime_ns
-            held = torch.load(last, map_location="cpu", weights_only=True)["global_step"]
-            if held >= step:
-                process.send_signal(signal.SIGKILL)
-                break
-        time.sleep(0.05)
-    assert process.wait(timeout=60) == -signal.SIGKILL, f"the run ended by itself before step {step}"
+    held = kill_when(train(f"hydra.run.dir={killed}", stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL), last, step)
     assert held < STEPS and not (killed / "metrics.json").exists()
     result = train(f"ckpt_path={last}", f"hydra.run.dir={resumed}", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     _, stderr = result.communicate(timeout=600)

@@ -47,7 +47,7 @@ def kill_when(process: subprocess.Popen, checkpoint: Path, step: int, timeout: f
     while process.poll() is None and time.monotonic() < deadline:
         if checkpoint.is_file() and checkpoint.stat().st_mtime_ns != seen:
             seen = checkpoint.stat().st_mtime_ns
-            held = torch.load(checkpoint, map_location="cpu", weights_only=False)["global_step"]
+            held = torch.load(checkpoint, map_location="cpu", weights_only=True)["global_step"]
             if held >= step:
                 process.send_signal(signal.SIGKILL)
                 break

@@ -9,7 +9,6 @@ resumed from, and the same losses as the uninterrupted run at the steps it did l
 """
 from __future__ import annotations
 
-import csv
 import os
 import random
 import signal
@@ -22,7 +21,7 @@ import pytest
 import torch
 
 from tests.helpers import REPO_ROOT, TINY_RUN, subprocess_env
-from tests.test_reliability import kill_when
+from tests.helpers.resume import assert_same_state, kill_when, logged_losses
 
 pytestmark = pytest.mark.slow
 ENV = subprocess_env(PYTHONWARNINGS="ignore", PYTHONPATH=os.pathsep.join([str(REPO_ROOT), os.environ.get("PYTHONPATH", "")]))
@@ -32,29 +31,6 @@ STEPS = 6  # TINY_RUN: 2 epochs x 3 steps
 def train(*overrides: str, env: dict[str, str] = ENV, **popen: Any) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, str(REPO_ROOT / "train.py"), *TINY_RUN, *overrides], cwd=REPO_ROOT,
                             env=env, text=True, **popen)
-
-
-def logged_losses(run_dir: Path) -> dict[int, str]:
-    """``{step: train/loss_step}`` of a run's CSV log (Lightning's step index, 0 = the first optimiser step)."""
-    with open(run_dir / "csv" / "metrics.csv") as handle:
-        return {int(row["step"]): row["train/loss_step"] for row in csv.DictReader(handle) if row["train/loss_step"]}
-
-
-def assert_same_state(got: Any, expected: Any, where: str = "") -> None:
-    """Nested dicts / lists of tensors and numbers, equal bit for bit."""
-    assert type(got) is type(expected), where
-    if isinstance(expected, torch.Tensor):
-        assert got.dtype == expected.dtype and torch.equal(got, expected), where
-    elif isinstance(expected, dict):
-        assert got.keys() == expected.keys(), where
-        for key in expected:
-            assert_same_state(got[key], expected[key], f"{where}/{key}")
-    elif isinstance(expected, (list, tuple)):
-        assert len(got) == len(expected), where
-        for index, (a, b) in enumerate(zip(got, expected)):
-            assert_same_state(a, b, f"{where}[{index}]")
-    else:
-        assert got == expected, where
 
 
 def assert_resumed_like_the_uninterrupted_run(resumed: Path, reference: Path, from_step: int) -> None:

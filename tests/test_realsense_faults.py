@@ -32,3 +32,42 @@ def test_librealsense_2_59_cannot_record_a_bag_file(tmp_path: Path):
     with pytest.raises(RuntimeError, match=r"Output file must have \.db3 extension"):
         rs.recorder(str(tmp_path / "recording.bag"), device)
     assert not (tmp_path / "recording.bag").exists()
+
+
+@pytest.mark.slow
+def test_ctrl_c_during_a_stream_ends_it_with_its_summary_and_whole_files(tmp_path: Path):
+    """A real SIGINT to ``predict.py recording=...`` in the middle of the stream: exit status 0, the
+    summary line, every frame written so far in frames.csv and completed.mp4, no temporary left."""
+    import csv
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import cv2
+
+    from tests.helpers import REPO_ROOT, subprocess_env
+    from tests.helpers.recordings import RecordingSpec, write_recording
+    from tests.test_checkpoint_files import FORMAT_0
+
+    recording = write_recording(tmp_path / "long.db3", RecordingSpec(frames=150))
+    out_dir = tmp_path / "out"
+    process = subprocess.Popen(
+        [sys.executable, str(REPO_ROOT / "predict.py"), f"ckpt_path={FORMAT_0}", f"recording={recording}",
+         f"out_dir={out_dir}"], cwd=REPO_ROOT, env=subprocess_env(PYTHONWARNINGS="ignore"),
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 300
+    while len(list(out_dir.glob("*_depth.npy"))) < 3 and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    process.send_signal(signal.SIGINT)
+    output, _ = process.communicate(timeout=300)
+    assert process.returncode == 0, output[-3000:]
+    assert "Traceback" not in output and "stopped with Ctrl-C" in output
+    completed = sorted(out_dir.glob("*_depth.npy"))
+    assert 3 <= len(completed) < 150, "the stream ended by itself, not by the interrupt"
+    assert f"completed {len(completed)} frame(s) of " in output
+    with open(out_dir / "frames.csv") as handle:
+        assert len(list(csv.DictReader(handle))) == len(completed)
+    video = cv2.VideoCapture(str(out_dir / "completed.mp4"))
+    assert int(video.get(cv2.CAP_PROP_FRAME_COUNT)) == len(completed)
+    assert [path.name for path in out_dir.iterdir() if path.name.startswith(".")] == []

@@ -12,7 +12,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +20,7 @@ import torch
 from omegaconf import OmegaConf
 
 from tests.helpers import REPO_ROOT, subprocess_env
+from tests.helpers.resume import assert_same_state, kill_when, logged_losses
 from htmnet.core.files import PendingFile, atomic_open, atomic_path, atomic_write_text, temporary_path
 from htmnet.core.checkpoint import load_network, read_checkpoint
 from htmnet.data.resumable import EpochShuffleSampler, ResumableDataLoader
@@ -39,22 +39,6 @@ TINY = ["debug=smoke", "data.image_size=[16,16]", "trainer.limit_val_batches=1",
 def train(*overrides: str, env: dict | None = None, timeout: int = 600) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, str(REPO_ROOT / "train.py"), *overrides], cwd=REPO_ROOT,
                           env=env or ENV, capture_output=True, text=True, timeout=timeout)
-
-
-def kill_when(process: subprocess.Popen, checkpoint: Path, step: int, timeout: float = 600) -> int:
-    """SIGKILL ``process`` as soon as ``checkpoint`` holds global step ``step`` or later; returns that step."""
-    deadline, seen, held = time.monotonic() + timeout, None, -1
-    while process.poll() is None and time.monotonic() < deadline:
-        if checkpoint.is_file() and checkpoint.stat().st_mtime_ns != seen:
-            seen = checkpoint.stat().st_mtime_ns
-            held = torch.load(checkpoint, map_location="cpu", weights_only=True)["global_step"]
-            if held >= step:
-                process.send_signal(signal.SIGKILL)
-                break
-        time.sleep(0.05)
-    process.wait(timeout=60)
-    assert process.returncode == -signal.SIGKILL, f"the run ended by itself (rc {process.returncode}) before step {step}"
-    return held
 
 
 # ---------------------------------------------------------------- atomic files
@@ -294,7 +278,7 @@ def test_sweep_killed_during_job_2_resumes_to_the_uninterrupted_table(tmp_path: 
 
     process = subprocess.Popen(sweep_command(f"hydra.sweep.dir={killed}"), cwd=REPO_ROOT, env=ENV,
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    kill_when(process, killed / "1" / "checkpoints" / "last.ckpt", step=2)
+    held = kill_when(process, killed / "1" / "checkpoints" / "last.ckpt", step=2)
     states = {num: json.loads((killed / str(num) / "status.json").read_text())["status"] for num in (0, 1)}
     assert states == {0: "COMPLETED", 1: "RUNNING"} and not (killed / "2").exists()
     done = (killed / "0" / "metrics.json").read_bytes()
@@ -309,6 +293,14 @@ def test_sweep_killed_during_job_2_resumes_to_the_uninterrupted_table(tmp_path: 
     assert table_rows(killed) == table_rows(full)
     assert all(row["Status"] == "" for row in table_rows(killed))
     assert "jobs: 3 completed, 0 failed, 0 unfinished." in (killed / "table.md").read_text()
+    # job 1 went on from where it was killed (logged no step before it) and ended as in the uninterrupted sweep
+    resumed, expected = (torch.load(sweep / "1" / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
+                         for sweep in (killed, full))
+    for key in ("state_dict", "optimizer_states", "lr_schedulers"):
+        assert_same_state(resumed[key], expected[key], key)
+    full_log = logged_losses(full / "1")
+    assert sorted(full_log) == [0, 1, 2, 3]
+    assert logged_losses(killed / "1") == {step: loss for step, loss in full_log.items() if step >= held}
 
 
 def test_resume_of_a_failed_job_moves_its_attempt_aside(tmp_path: Path):

@@ -1,0 +1,50 @@
+"""Checks of killed and resumed runs: a kill at a chosen step, the losses a run logged, states equal bit for bit."""
+from __future__ import annotations
+
+import csv
+import signal
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+
+def kill_when(process: subprocess.Popen, checkpoint: Path, step: int, timeout: float = 600) -> int:
+    """SIGKILL ``process`` as soon as ``checkpoint`` holds global step ``step`` or later; returns that step."""
+    deadline, seen, held = time.monotonic() + timeout, None, -1
+    while process.poll() is None and time.monotonic() < deadline:
+        if checkpoint.is_file() and checkpoint.stat().st_mtime_ns != seen:
+            seen = checkpoint.stat().st_mtime_ns
+            held = torch.load(checkpoint, map_location="cpu", weights_only=True)["global_step"]
+            if held >= step:
+                process.send_signal(signal.SIGKILL)
+                break
+        time.sleep(0.05)
+    process.wait(timeout=60)
+    assert process.returncode == -signal.SIGKILL, f"the run ended by itself (rc {process.returncode}) before step {step}"
+    return held
+
+
+def logged_losses(run_dir: Path) -> dict[int, str]:
+    """``{step: train/loss_step}`` of a run's CSV log (Lightning's step index, 0 = the first optimiser step)."""
+    with open(run_dir / "csv" / "metrics.csv") as handle:
+        return {int(row["step"]): row["train/loss_step"] for row in csv.DictReader(handle) if row["train/loss_step"]}
+
+
+def assert_same_state(got: Any, expected: Any, where: str = "") -> None:
+    """Nested dicts / lists of tensors and numbers, equal bit for bit."""
+    assert type(got) is type(expected), where
+    if isinstance(expected, torch.Tensor):
+        assert got.dtype == expected.dtype and torch.equal(got, expected), where
+    elif isinstance(expected, dict):
+        assert got.keys() == expected.keys(), where
+        for key in expected:
+            assert_same_state(got[key], expected[key], f"{where}/{key}")
+    elif isinstance(expected, (list, tuple)):
+        assert len(got) == len(expected), where
+        for index, (a, b) in enumerate(zip(got, expected)):
+            assert_same_state(a, b, f"{where}[{index}]")
+    else:
+        assert got == expected, where

@@ -111,3 +111,17 @@ def test_a_checkpoint_of_a_newer_format_is_refused_by_name(tmp_path: Path):
         load_network(path)
     assert str(error.value) == (f"{path}: written by a newer htmnet ({FORMAT_KEY}={CHECKPOINT_FORMAT + 1}; this "
                                 f"version reads up to {CHECKPOINT_FORMAT}): upgrade htmnet to load it")
+
+
+def test_any_pickled_object_is_refused_by_name_and_a_damaged_pickle_by_its_reason(tmp_path: Path):
+    contents = torch.load(FORMAT_0, map_location="cpu", weights_only=False)
+    torch.save({**contents, "output_dir": Path("/runs/1")}, tmp_path / "with-a-path.ckpt")
+    (tmp_path / "text.ckpt").write_bytes(b"model: htmnet\n")
+    with pytest.raises(UserInputError, match=r"with-a-path.ckpt: refused, it holds pickled objects, not only weights "
+                                             r"and settings \(pathlib.Path\); loading it could run code"):
+        read_checkpoint(tmp_path / "with-a-path.ckpt")
+    with pytest.raises(UserInputError) as error:
+        read_checkpoint(tmp_path / "text.ckpt")
+    assert str(error.value) == (f"{tmp_path / 'text.ckpt'}: cannot read checkpoint (UnpicklingError: Unsupported "
+                                "operand 109); it is truncated or damaged, use another .ckpt (e.g. the epoch "
+                                "checkpoint beside it)")  # torch's advice to load it unsafely is not passed on

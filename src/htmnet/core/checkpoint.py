@@ -43,7 +43,7 @@ CHECKPOINT_FORMAT = 1
 """The format this version writes and the newest it reads (1: RNG states as tensors and plain data only)."""
 FORMAT_0_GLOBALS = (np._core.multiarray._reconstruct, np.ndarray, np.dtype, np.dtypes.UInt32DType)
 """The only objects besides tensors and plain data a checkpoint may hold: the numpy RNG state of format 0."""
-WEIGHTS_ONLY_ADVICE = ("Weights only load failed", "Please file an issue", "Check the documentation")
+WEIGHTS_ONLY_ADVICE = ("Weights only load failed", "Please file an issue", "Check the documentation", "(1)", "(2)")
 """The lines of torch's refusal of a pickle that are advice (to load it unsafely, among others), not its reason."""
 CONFIG_MISMATCH_ERRORS = (ImportError, AttributeError, TypeError, ValueError)
 """What a network's constructor raises when a stored config does not fit this version of the code."""
@@ -76,15 +76,15 @@ def read_checkpoint(path: str | Path, map_location: Any = "cpu", resumable: bool
             checkpoint = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as error:  # torch and pickle raise many types for a damaged file
         if isinstance(error, pickle.UnpicklingError):  # torch's own reason, without its advice to load it unsafely
-            reason = next((line.strip() for line in str(error).splitlines()
-                           if line.strip() and not line.startswith(WEIGHTS_ONLY_ADVICE)), "")
-            refused = re.search(r"GLOBAL (\S+)", reason)
+            refused = re.search(r"GLOBAL ([\w.]+)", str(error))
             if refused is not None:
                 raise UserInputError(
                     f"{path}: refused, it holds pickled objects, not only weights and settings ({refused.group(1)}); "
                     "loading it could run code, so it is not loaded: use a checkpoint written by `python train.py` "
                     "from a source you trust"
                 ) from error
+            reason = next((line.strip() for line in str(error).splitlines()
+                           if line.strip() and not line.strip().startswith(WEIGHTS_ONLY_ADVICE)), "")
             reason = f"UnpicklingError: {reason}"
         else:
             reason = _first_line(error)

@@ -118,7 +118,7 @@ def test_any_pickled_object_is_refused_by_name_and_a_damaged_pickle_by_its_reaso
     torch.save({**contents, "output_dir": Path("/runs/1")}, tmp_path / "with-a-path.ckpt")
     (tmp_path / "text.ckpt").write_bytes(b"model: htmnet\n")
     with pytest.raises(UserInputError, match=r"with-a-path.ckpt: refused, it holds pickled objects, not only weights "
-                                             r"and settings \(pathlib.Path\); loading it could run code"):
+                                             r"and settings \(pathlib.PosixPath\); loading it could run code"):
         read_checkpoint(tmp_path / "with-a-path.ckpt")
     with pytest.raises(UserInputError) as error:
         read_checkpoint(tmp_path / "text.ckpt")

@@ -1,6 +1,7 @@
 """librealsense's own failures, as the camera and the recorder raise them (no stand-in exceptions)."""
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -65,7 +66,8 @@ def test_ctrl_c_during_a_stream_ends_it_with_its_summary_and_whole_files(tmp_pat
     assert "Traceback" not in output and "stopped with Ctrl-C" in output
     completed = sorted(out_dir.glob("*_depth.npy"))
     assert 3 <= len(completed) < 150, "the stream ended by itself, not by the interrupt"
-    assert f"completed {len(completed)} frame(s) of " in output
+    summary = re.search(r"completed (\d+) frame\(s\) of ", output)
+    assert summary is not None and int(summary.group(1)) == len(completed), output[-1500:]
     with open(out_dir / "frames.csv") as handle:
         assert len(list(csv.DictReader(handle))) == len(completed)
     video = cv2.VideoCapture(str(out_dir / "completed.mp4"))

@@ -18,6 +18,8 @@ from __future__ import annotations
 import contextlib
 import csv
 import logging
+import signal
+import threading
 import time
 from collections import defaultdict
 from collections.abc import Iterator, Sequence
@@ -101,6 +103,23 @@ def open_source(camera: dict | None, recording: str | None) -> RealSenseSource:
     return RealSenseCamera(**camera)
 
 
+@contextlib.contextmanager
+def ctrl_c_after_the_block() -> Iterator[None]:
+    """Hold a Ctrl-C (SIGINT) that arrives inside the block until it has finished, then raise it:
+    a frame being written is written whole (its files, its frames.csv row, its video frame)."""
+    if threading.current_thread() is not threading.main_thread():  # signals reach the main thread only
+        yield
+        return
+    received = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: received.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if received:
+        raise KeyboardInterrupt
+
+
 class StreamWriter:
     """The files of a run: per-frame outputs, ``frames.csv`` and the MP4; ``out_dir`` made at the first frame."""
 
@@ -114,6 +133,10 @@ class StreamWriter:
         self._video = None
 
     def write(self, frame, panel) -> None:
+        with ctrl_c_after_the_block():
+            self._write(frame, panel)
+
+    def _write(self, frame, panel) -> None:
         if self._csv is None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             self._csv = (self.out_dir / FRAMES_CSV).open("w", newline="")

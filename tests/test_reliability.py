@@ -1,19 +1,17 @@
 """Killed runs resume to the same result, checkpoints are never half-written, NaN losses stop the run.
 
-The kills are real: ``SIGKILL`` to a ``train.py`` subprocess at a random optimiser step, and to a
-process in the middle of writing a checkpoint.
+The kills are real: ``SIGKILL`` to a sweep's ``train.py`` during a job, and to a process in the
+middle of writing a checkpoint (single runs killed, preempted and resumed: tests/test_preemption.py).
 """
 from __future__ import annotations
 
 import json
 import os
-import random
 import re
 import signal
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +26,7 @@ from htmnet.models.checkpoint import load_network, read_checkpoint
 from htmnet.sweeps.callback import SweepTables
 from htmnet.sweeps.resume import check_same_sweep, job_resume_point
 from tests.helpers import REPO_ROOT, subprocess_env
+from tests.helpers.resume import assert_same_state, kill_when, logged_losses
 from tests.test_sweeps import BASIC_SWEEPER, CHEAP, METRICS, fake_job, fake_sweep, job_config, read_markdown_table
 
 # the environment of the shared smoke run (conftest.smoke_run): same threads, so the same float sums
@@ -40,24 +39,6 @@ TINY = ["debug=smoke", "data.image_size=[16,16]", "trainer.limit_val_batches=1",
 def train(*overrides: str, env: dict | None = None, timeout: int = 600) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, str(REPO_ROOT / "train.py"), *overrides], cwd=REPO_ROOT,
                           env=env or ENV, capture_output=True, text=True, timeout=timeout)
-
-
-def kill_when(process: subprocess.Popen, checkpoint: Path, step: int, timeout: float = 600) -> int:
-    """SIGKILL ``process`` as soon as ``checkpoint`` holds global step ``step`` or later; returns that step."""
-    deadline, seen, held = time.monotonic() + timeout, None, -1
-    while process.poll() is None and time.monotonic() < deadline:
-        if checkpoint.is_file() and checkpoint.stat().st_mtime_ns != seen:
-            seen = checkpoint.stat().st_mtime_ns
-            held = torch.load(checkpoint, map_location="cpu", weights_only=False)["global_step"]
-            if held >= step:
-                process.send_signal(signal.SIGKILL)
-                break
-        time.sleep(0.05)
-    process.wait(timeout=60)
-    assert process.returncode == -signal.SIGKILL, (
-        f"the run ended by itself (rc {process.returncode}) before step {step}"
-    )
-    return held
 
 
 # ---------------------------------------------------------------- atomic files
@@ -205,37 +186,45 @@ def test_epoch_order_depends_on_seed_and_epoch_only_and_resumes_mid_epoch():
     partial = iter(loader)
     first_two = [next(partial).tolist(), next(partial).tolist()]
     state = loader.state_dict()
-    assert state == {"epoch": 2, "batches_served": 2}
+    assert state == {"epoch": 2, "batches_served": 2, "num_samples": 10, "batch_size": 3, "seed": 7}
     resumed = ResumableDataLoader(dataset, sampler=EpochShuffleSampler(10, seed=7), batch_size=3)
     resumed.load_state_dict(state)
     resumed.sampler.set_epoch(2)  # what Lightning calls as the resumed epoch starts
     rest = [batch.tolist() for batch in resumed]
     assert first_two + rest == epoch2
-    assert resumed.state_dict() == {"epoch": 2, "batches_served": 4}
+    assert resumed.state_dict() == {"epoch": 2, "batches_served": 4, "num_samples": 10, "batch_size": 3, "seed": 7}
     resumed.sampler.set_epoch(3)  # the next epoch is whole again
     assert len(list(resumed)) == 4
 
 
-@pytest.mark.slow
-def test_sigkill_at_a_random_step_then_resume_ends_like_the_uninterrupted_run(smoke_run: Path, tmp_path: Path):
-    """debug=smoke trains 2 epochs x 3 steps. The run is killed once its last.ckpt (written every
-    step) reaches a random step, mid-epoch or not, and resumed with ckpt_path=: its test metrics
-    equal those of the uninterrupted smoke run bit for bit."""
-    step = random.Random().randint(1, 5)
-    killed, resumed = tmp_path / "killed", tmp_path / "resumed"
-    common = ["debug=smoke", "callbacks.last_checkpoint.every_n_train_steps=1"]
-    process = subprocess.Popen([sys.executable, str(REPO_ROOT / "train.py"), *common, f"hydra.run.dir={killed}"],
-                               cwd=REPO_ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    held = kill_when(process, killed / "checkpoints" / "last.ckpt", step)
-    assert not (killed / "metrics.json").exists()
-    result = train(*common, f"ckpt_path={killed / 'checkpoints' / 'last.ckpt'}", f"hydra.run.dir={resumed}")
-    assert result.returncode == 0, result.stderr[-3000:]
-    assert "not resumable" not in result.stderr
-    expected = json.loads((smoke_run / "metrics.json").read_text())["metrics"]
-    got = json.loads((resumed / "metrics.json").read_text())["metrics"]
-    assert got == expected, f"killed at step {held} (target {step}): {got} != {expected}"
-    final = torch.load(resumed / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
-    assert final["global_step"] == 6 and final["epoch"] == 1
+@pytest.mark.parametrize(("key", "num_samples", "batch_size", "seed", "setting"), [
+    ("num_samples", 12, 3, 7, "the training set's length (data.num_train, or the dataset's files)"),
+    ("batch_size", 10, 4, 7, "data.batch_size"),
+    ("seed", 10, 3, 8, "seed"),
+])
+def test_a_stored_data_position_is_refused_by_a_loader_that_would_shift_it(key, num_samples, batch_size, seed, setting):
+    state = {"epoch": 2, "batches_served": 2, "num_samples": 10, "batch_size": 3, "seed": 7}
+    other = ResumableDataLoader(list(range(num_samples)), sampler=EpochShuffleSampler(num_samples, seed=seed),
+                                batch_size=batch_size)
+    with pytest.raises(UserInputError) as error:
+        other.load_state_dict(state)
+    assert str(error.value) == (
+        f"the checkpoint's place in the training data was stored with {key}={state[key]}, this run has "
+        f"{dict(num_samples=num_samples, batch_size=batch_size, seed=seed)[key]}: resuming would serve other samples "
+        f"than the interrupted run; resume with {setting} as it was, or train a new run")
+    assert other.sampler.start == 0  # nothing restored
+    old = {"epoch": 2, "batches_served": 2}  # a checkpoint of before the settings were stored: taken as it is
+    other.load_state_dict(old)
+    assert (other.sampler.epoch, other.sampler.start) == (2, 2 * batch_size)
+
+
+def test_a_data_position_that_ddp_cannot_restore_is_said():
+    from torch.utils.data.distributed import DistributedSampler
+
+    dataset = list(range(10))
+    loader = ResumableDataLoader(dataset, sampler=DistributedSampler(dataset, num_replicas=2, rank=0), batch_size=3)
+    with pytest.warns(UserWarning, match=r"place in the training data \(epoch 2, batch 2\) is not restored: under DDP"):
+        loader.load_state_dict({"epoch": 2, "batches_served": 2, "num_samples": 10, "batch_size": 3, "seed": 7})
 
 
 def test_resume_refuses_a_checkpoint_of_another_network(smoke_checkpoint: Path, tmp_path: Path):
@@ -295,7 +284,7 @@ def test_sweep_killed_during_job_2_resumes_to_the_uninterrupted_table(tmp_path: 
 
     process = subprocess.Popen(sweep_command(f"hydra.sweep.dir={killed}"), cwd=REPO_ROOT, env=ENV,
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    kill_when(process, killed / "1" / "checkpoints" / "last.ckpt", step=2)
+    held = kill_when(process, killed / "1" / "checkpoints" / "last.ckpt", step=2)
     states = {num: json.loads((killed / str(num) / "status.json").read_text())["status"] for num in (0, 1)}
     assert states == {0: "COMPLETED", 1: "RUNNING"} and not (killed / "2").exists()
     done = (killed / "0" / "metrics.json").read_bytes()
@@ -310,6 +299,14 @@ def test_sweep_killed_during_job_2_resumes_to_the_uninterrupted_table(tmp_path: 
     assert table_rows(killed) == table_rows(full)
     assert all(row["Status"] == "" for row in table_rows(killed))
     assert "jobs: 3 completed, 0 failed, 0 unfinished." in (killed / "table.md").read_text()
+    # job 1 went on from where it was killed (logged no step before it) and ended as in the uninterrupted sweep
+    resumed, expected = (torch.load(sweep / "1" / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
+                         for sweep in (killed, full))
+    for key in ("state_dict", "optimizer_states", "lr_schedulers"):
+        assert_same_state(resumed[key], expected[key], key)
+    full_log = logged_losses(full / "1")
+    assert sorted(full_log) == [0, 1, 2, 3]
+    assert logged_losses(killed / "1") == {step: loss for step, loss in full_log.items() if step >= held}
 
 
 def test_resume_of_a_failed_job_moves_its_attempt_aside(tmp_path: Path):

@@ -19,7 +19,8 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from htmnet.app.resolvers import register_resolvers
-from htmnet.core.errors import USER_ERRORS, ArgumentError, UserInputError, named_by_config
+from htmnet.core.errors import USER_ERRORS, ArgumentError, RunStopped, UserInputError, named_by_config
+from htmnet.core.folder_lock import release_all
 from htmnet.core.precision import benchmark_precision
 
 # conf/ resolves ${htmnet.*} when the entry scripts compose their config, and again inside a
@@ -71,6 +72,9 @@ def run_cli(task: Callable[[DictConfig], dict[str, float]], cfg: DictConfig) -> 
         if multirun:
             raise
         _exit_user_error(error)
+    except RunStopped as stop:  # also in a multirun: the whole sweep stops, the job stays unfinished (resumable)
+        print(f"stopped: {stop}", file=sys.stderr)
+        sys.exit(stop.exit_status)
     return results.get("rmse") if results else None
 
 
@@ -143,3 +147,5 @@ def run_entry_point(main: Callable[[], Any]) -> None:
     except (HydraException, OmegaConfBaseException) as error:
         override = getattr(error, "override", None)  # a malformed override: name it
         _exit_user_error(UserInputError((f"override {override!r}: " if override else "") + one_line(error)))
+    finally:
+        release_all()  # the run folder's lock, also when the task ended by sys.exit (htmnet.app.run_folder_lock)

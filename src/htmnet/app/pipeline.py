@@ -7,6 +7,7 @@ the six metrics, the parameter count, the command-line overrides and the checkpo
 from __future__ import annotations
 
 import logging
+import os
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +15,9 @@ import lightning as L
 import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.utils import instantiate
+from lightning.fabric.plugins.environments import SLURMEnvironment
 from lightning.pytorch.callbacks import LearningRateMonitor
+from lightning.pytorch.utilities.exceptions import SIGTERMException
 from omegaconf import DictConfig, OmegaConf
 
 from htmnet.app.cli import bench_settings, config_settings, in_multirun, one_line
@@ -28,6 +31,7 @@ from htmnet.perf.allocator import reuse_freed_memory
 from htmnet.sweeps.resume import job_resume_point
 from htmnet.train.checkpointing import AtomicCheckpointIO
 from htmnet.train.module import METRIC_NAMES, DepthCompletionModule
+from htmnet.train.preemption import stopped_by_signal
 
 log = logging.getLogger("htmnet")
 
@@ -85,12 +89,17 @@ def _instantiate_group(group: DictConfig | None) -> list[Any]:
 
 
 def build_trainer(cfg: DictConfig) -> L.Trainer:
-    """The configured Trainer with its callbacks and loggers."""
+    """The configured Trainer with its callbacks and loggers, the atomic checkpoint writer and,
+    in a SLURM job, Lightning's SLURM environment with auto-requeue on SIGUSR1 (see
+    :mod:`htmnet.train.preemption`)."""
     loggers = _instantiate_group(cfg.get("logger"))
     callbacks = _instantiate_group(cfg.get("callbacks"))
     if not loggers:  # a learning-rate monitor has nowhere to write without a logger
         callbacks = [c for c in callbacks if not isinstance(c, LearningRateMonitor)]
-    return instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False, plugins=[AtomicCheckpointIO()])
+    plugins = [AtomicCheckpointIO()]
+    if SLURMEnvironment.detect():
+        plugins.append(SLURMEnvironment(auto_requeue=True))
+    return instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False, plugins=plugins)
 
 
 def build_module(cfg: DictConfig) -> DepthCompletionModule:
@@ -188,6 +197,17 @@ def check_resumable(cfg: DictConfig, ckpt_path: str | Path) -> None:
         )
 
 
+def requeued_resume_point(cfg: DictConfig) -> str | None:
+    """The run folder's ``last.ckpt`` when this is a requeued SLURM job (``SLURM_RESTART_COUNT`` > 0) that
+    has one: the state its preempted run saved (htmnet.train.preemption), resumed exactly. It takes the
+    place of Lightning's own ``hpc_ckpt_*.ckpt``, which its SIGUSR1 handler saves in the middle of a step."""
+    last = _output_dir(cfg) / "checkpoints" / "last.ckpt"
+    if int(os.environ.get("SLURM_RESTART_COUNT", "0") or 0) < 1 or not last.is_file():
+        return None
+    log.info("requeued SLURM job %s: resuming from %s", os.environ.get("SLURM_JOB_ID"), last)
+    return str(last)
+
+
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit the configured model, test the best checkpoint, write ``metrics.json``; returns test metrics."""
     print_config_tree(cfg)
@@ -197,7 +217,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
     recorded, resume_from = job_resume_point(cfg, _output_dir(cfg)) if in_multirun() else (None, None)
     if recorded is not None:
         return recorded
-    ckpt_path = cfg.ckpt_path if cfg.ckpt_path is not None else resume_from
+    ckpt_path = cfg.ckpt_path if cfg.ckpt_path is not None else resume_from or requeued_resume_point(cfg)
     _set_process(cfg)
     _seed(cfg)
     datamodule = instantiate(cfg.data)
@@ -209,7 +229,10 @@ def train(cfg: DictConfig) -> dict[str, float]:
     if module.has_trainable_parameters:
         if ckpt_path is not None:
             check_resumable(cfg, ckpt_path)
-        trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
+        try:
+            trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
+        except SIGTERMException as stop:  # SIGTERM or SIGUSR1 (htmnet.train.preemption)
+            raise stopped_by_signal(trainer, stop, fitting=True) from stop
         if trainer.interrupted:
             log.warning("training was interrupted; checkpoints so far are in %s", _output_dir(cfg))
             return {}
@@ -219,7 +242,10 @@ def train(cfg: DictConfig) -> dict[str, float]:
         log.info("model %s has no trainable parameters: evaluating it directly", cfg.model._target_)
     if not cfg.get("test_after_fit", True):
         return {}
-    trainer.test(module, datamodule=datamodule, ckpt_path=checkpoint)
+    try:
+        trainer.test(module, datamodule=datamodule, ckpt_path=checkpoint)
+    except SIGTERMException as stop:
+        raise stopped_by_signal(trainer, stop, fitting=False) from stop
     if not trainer.is_global_zero:  # the other DDP ranks hold the same, synced metrics
         return module.test_results
     path = write_metrics_json(cfg, module, checkpoint)

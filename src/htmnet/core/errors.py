@@ -60,5 +60,14 @@ class CorruptFileError(UserInputError):
         super().__init__(f"{self.path}: {problem}")
 
 
+class RunStopped(Exception):
+    """A run stopped by a signal (SIGTERM, SIGUSR1: :mod:`htmnet.train.preemption`); the message says
+    which step is saved where. ``exit_status`` is 128 + the signal's number."""
+
+    def __init__(self, message: str, signum: int) -> None:
+        super().__init__(message)
+        self.exit_status = 128 + int(signum)
+
+
 USER_ERRORS = (UserInputError, FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError)
 """What bad input raises: htmnet's own errors and the OS's for a missing or unreadable path."""

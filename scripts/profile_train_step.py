@@ -112,9 +112,9 @@ def main() -> None:
 
     def step() -> int:
         batch = next(batches)
-        pred = module(batch["rgb"], batch["depth"], batch["mask"])
+        output = module(batch["rgb"], batch["depth"], batch["mask"])
         with record_function("loss forward"):
-            loss = module.loss_fn(pred, batch["depth_gt"], batch["loss_mask"], batch["intrinsics"])["loss"]
+            loss = module._loss(output, batch)["loss"]  # the training step's loss, every term of it
         loss.backward()
         with record_function("optimizer"):
             optimizer.step()

@@ -5,7 +5,9 @@
 Scores the ClearGrasp real-val D435 frames (through the ClearGrasp loader, as
 ``eval.py data=cleargrasp ... native=true`` does) and the ClearPose L515 frame (read without the
 ``metadata.mat`` the sample lacks) with :mod:`htmnet.app.real_eval`: raw / inpaint / model rows per
-frame and their means. For a network that blends the reading back by a trust (the default
+frame and their means, with the kept-reading figures (the valid readings off the objects: RMSE
+against the ground truth, RMSE against the reading, share within 1 cm of it). For a network
+that blends the reading back by a trust (the default
 ``model=sensor_merge``) it prints the mean trust ``t`` at native resolution on each frame's object
 readings that are wrong and right (beyond / within the default ``loss.trust_tolerance`` of the ground truth,
 :func:`htmnet.train.losses.trust_target`) and on its readings off the objects. For the camera
@@ -17,15 +19,13 @@ import argparse
 import sys
 from pathlib import Path
 
-import cv2
 import numpy as np
-import torch
 
-from htmnet.data.cleargrasp import ClearGraspDataset
+from htmnet.app.real_eval import KEPT_TOLERANCE_M, evaluate_frames, format_table, shared_frames
+from htmnet.app.trust_calibration import frame_trust
 from htmnet.data.io import read_depth_png, read_rgb
 from htmnet.infer.completer import DepthCompleter
-from htmnet.app.real_eval import clearpose_folder_frames, dataset_frames, evaluate_frames, format_table
-from htmnet.train.losses import DepthCompletionLoss, trust_target
+from htmnet.train.losses import DepthCompletionLoss
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -33,17 +33,11 @@ REPO = Path(__file__).resolve().parents[1]
 def trust_line(completer: DepthCompleter, tolerance: float, name: str, rgb, raw, gt, mask) -> str | None:
     """The mean trust on the frame's wrong and right object readings and on those off the
     objects; None for a network without a trust."""
-    split = getattr(completer.net, "completion_and_trust", None)
-    if split is None:
+    judged_trust = frame_trust(completer, tolerance, rgb, raw, gt)
+    if judged_trust is None:
         return None
-    rgb_c, depth_c, _ = completer.check_frame(rgb, raw)
-    with torch.inference_mode():
-        trust = split(*completer.network_inputs([rgb_c], [depth_c])[:2])[1][0, 0].float().cpu().numpy()
-    trust = cv2.resize(trust, (raw.shape[1], raw.shape[0]), interpolation=cv2.INTER_LINEAR)
-    gt_t = torch.from_numpy(gt)[None, None]
-    target, judged = (m[0, 0].numpy() for m in trust_target(torch.from_numpy(depth_c)[None, None], gt_t,
-                                                             torch.isfinite(gt_t) & (gt_t >= 0.01), tolerance))
-    groups = {"object readings wrong": judged & mask & ~target, "right": judged & mask & target,
+    trust, right, judged = judged_trust
+    groups = {"object readings wrong": judged & mask & ~right, "right": judged & mask & right,
               "off the objects": judged & ~mask}
     return f"{name}: trust t on the " + ", ".join(
         f"{label} {trust[pixels].mean():.3f} ({pixels.sum()} px)" if pixels.any() else f"{label} -"
@@ -56,12 +50,7 @@ def main(argv=None) -> int:
     parser.add_argument("--shared", type=Path, default=REPO.parent / "shared" / "data")
     args = parser.parse_args(argv)
     completer = DepthCompleter.from_checkpoint(args.ckpt)
-    frames = []
-    if (args.shared / "cleargrasp-sample").is_dir():
-        dataset = ClearGraspDataset(args.shared / "cleargrasp-sample", "real-val", image_size=None)
-        frames += [("cleargrasp/" + frame[0], *frame[1:]) for frame in dataset_frames(dataset)]
-    if (args.shared / "clearpose-sample").is_dir():
-        frames += [("clearpose/" + frame[0], *frame[1:]) for frame in clearpose_folder_frames(args.shared / "clearpose-sample")]
+    frames = shared_frames(args.shared)
     print(format_table(evaluate_frames(completer, frames)))
     tolerance = DepthCompletionLoss().trust_tolerance
     for name, rgb, raw, gt, mask in frames:
@@ -76,7 +65,8 @@ def main(argv=None) -> int:
         change = 1000 * np.abs(out[read] - raw[read])
         print(f"{folder.name}: valid readings ({read.mean():.1%} of the pixels, {raw[read].min():.2f}-"
               f"{raw[read].max():.2f} m) changed by median {np.median(change):.1f} mm, 95th percentile "
-              f"{np.percentile(change, 95):.1f} mm; completion {out.min():.2f}-{out.max():.2f} m")
+              f"{np.percentile(change, 95):.1f} mm, {np.mean(change <= 1000 * KEPT_TOLERANCE_M):.1%} within "
+              f"1 cm; completion {out.min():.2f}-{out.max():.2f} m")
     return 0
 
 

@@ -10,6 +10,7 @@ from hydra.errors import ConfigCompositionException
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
+from htmnet.models.sensor_merge import output_depth
 from tests.helpers import REPO_ROOT
 
 CONF = REPO_ROOT / "conf"
@@ -63,7 +64,7 @@ def test_every_option_composes_and_resolves(group: str, option: str):
 def test_every_model_variant_builds_from_config(fusion: str, decoder: str):
     cfg = compose_train([f"fusion={fusion}", f"decoder={decoder}", "data.image_size=[64,80]", "bfm.depth=2"])
     net = instantiate(cfg.model)
-    out = net(torch.rand(1, 3, 64, 80), torch.rand(1, 1, 64, 80), None)
+    out = output_depth(net(torch.rand(1, 3, 64, 80), torch.rand(1, 1, 64, 80), None))
     assert out.shape == (1, 1, 64, 80)
 
 

@@ -13,6 +13,7 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
 from htmnet.models.mamba import mamba_ssm_scan_fn, selective_scan
+from htmnet.models.sensor_merge import output_depth
 from tests.helpers import REPO_ROOT
 from tests.test_mamba import relative_error, run_scan, scan_inputs
 
@@ -67,10 +68,10 @@ def _inputs(device, image_size=(64, 96)):
 def test_htmnet_forward_on_gpu_matches_cpu():
     net = _network()
     with torch.no_grad():
-        expected = net(*_inputs("cpu"))
+        expected = output_depth(net(*_inputs("cpu")))
         torch.backends.cuda.matmul.allow_tf32 = False
         torch.backends.cudnn.allow_tf32 = False
-        actual = net.cuda()(*_inputs("cuda"))
+        actual = output_depth(net.cuda()(*_inputs("cuda")))
     assert relative_error(actual.cpu(), expected) < 1e-4
 
 
@@ -82,7 +83,7 @@ def test_bf16_training_step_on_gpu_is_close_to_fp32():
     def loss_and_grad(autocast: bool):
         net.zero_grad()
         with torch.autocast("cuda", dtype=torch.bfloat16, enabled=autocast):
-            loss = torch.nn.functional.mse_loss(net(rgb, depth, mask).float(), target)
+            loss = torch.nn.functional.mse_loss(output_depth(net(rgb, depth, mask)).float(), target)
         loss.backward()
         return loss.item(), torch.cat([p.grad.flatten() for p in net.parameters() if p.grad is not None])
 

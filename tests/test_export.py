@@ -25,6 +25,7 @@ from htmnet.core.errors import UserInputError
 from htmnet.data.io import read_exr_depth, read_rgb
 from htmnet.infer.completer import load
 from htmnet.infer.onnx_export import _parity_inputs
+from htmnet.models.sensor_merge import output_depth
 from tests.helpers import REPO_ROOT
 
 
@@ -97,7 +98,7 @@ def test_onnx_graph_matches_pytorch_on_real_frame(exported, lifted_checkpoint, f
     rgb_t, depth_t, _ = completer.network_inputs([rgb, rgb[::-1].copy(), rgb], [depth, depth[::-1].copy(), depth * 0.9])
     (onnx_pred,) = _session(path).run(None, {"rgb": rgb_t.numpy(), "depth": depth_t.numpy()})
     with torch.inference_mode():
-        torch_pred = completer.net(rgb_t, depth_t).numpy()
+        torch_pred = output_depth(completer.net(rgb_t, depth_t)).numpy()
     assert onnx_pred.shape == (3, 1, 64, 80)
     assert (torch_pred > 0).mean() > 0.9  # compared on (almost) every pixel, not on ReLU zeros
     assert np.abs(onnx_pred - torch_pred).max() < 1e-3

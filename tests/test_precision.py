@@ -45,6 +45,7 @@ def test_generator_workers_beside_a_gpu_only(tmp_path, monkeypatch):
 
 def test_validation_and_test_predict_in_fp32_under_bf16_autocast(tmp_path):
     from htmnet.app.pipeline import build_module
+    from htmnet.models.sensor_merge import output_depth
 
     module = build_module(compose_config("train", ["debug=smoke"], tmp_path)).eval()
     generator = torch.Generator().manual_seed(0)
@@ -52,9 +53,9 @@ def test_validation_and_test_predict_in_fp32_under_bf16_autocast(tmp_path):
              "depth": 0.5 + torch.rand(2, 1, 64, 80, generator=generator),
              "mask": torch.rand(2, 1, 64, 80, generator=generator) > 0.8}
     with torch.no_grad():
-        plain = module._predict(batch)
+        plain = output_depth(module._predict(batch))
         with torch.autocast("cpu", dtype=torch.bfloat16):
-            evaluated = module._predict_fp32(batch)
-            mixed = module._predict(batch)
+            evaluated = output_depth(module._predict_fp32(batch))
+            mixed = output_depth(module._predict(batch))
     assert evaluated.dtype == torch.float32 and torch.equal(evaluated, plain)
     assert not torch.equal(mixed.float(), plain)  # the training steps' autocast does change the figures

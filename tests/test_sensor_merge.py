@@ -8,7 +8,7 @@ from torch import nn
 
 from htmnet.data.preprocess import working_size
 from htmnet.infer.completer import DepthCompleter
-from htmnet.models.sensor_merge import SensorMergeNet, fill_holes, median_valid_depth
+from htmnet.models.sensor_merge import MergedDepth, SensorMergeNet, fill_holes, median_valid_depth, output_depth
 from htmnet.train.losses import DepthCompletionLoss
 from htmnet.train.module import DepthCompletionModule
 
@@ -66,14 +66,14 @@ def test_untrained_design_returns_the_filled_reading_and_is_scale_free():
     depth = torch.rand(2, 1, 16, 20) + 0.5
     depth[:, :, 4:8, 5:9] = 0
     rgb = torch.rand(2, 3, 16, 20)
-    out = net(rgb, depth)
+    out = net(rgb, depth).depth
     valid = depth > 0
     # factor 1: the completion is the reading itself, so any trust blends it with itself
     assert torch.allclose(out[valid], depth[valid], atol=1e-6)
     assert (out[~valid] > 0.5).all()
     # the network sees depth over its per-map median: the same for the scene at 3x the range
     seen = inner.seen.clone()
-    far = net(rgb, 3 * depth)
+    far = net(rgb, 3 * depth).depth
     assert torch.allclose(inner.seen, seen, atol=1e-6)
     assert torch.allclose(far, 3 * out, rtol=1e-5)
 
@@ -130,9 +130,9 @@ def test_trust_term_teaches_full_trust_where_the_depth_loss_gives_no_signal():
         optimiser = torch.optim.Adam(net.confidence.parameters(), lr=0.2)
         for _ in range(40):
             optimiser.zero_grad()
-            pred = net(torch.rand(4, 3, 8, 8), raw)
-            pred = torch.where(glass, gt, pred)  # the completion is right on the glass
-            loss(pred, gt, everywhere, intrinsics, trust_logit=net.take_trust_logit(), reading=raw)["loss"].backward()
+            out = net(torch.rand(4, 3, 8, 8), raw)
+            pred = torch.where(glass, gt, out.depth)  # the completion is right on the glass
+            loss(pred, gt, everywhere, intrinsics, trust_logit=out.trust_logit, reading=raw)["loss"].backward()
             optimiser.step()
         trusts[weight] = net.completion_and_trust(torch.rand(4, 3, 8, 8), raw)[1]
     near = torch.zeros_like(glass)
@@ -141,16 +141,20 @@ def test_trust_term_teaches_full_trust_where_the_depth_loss_gives_no_signal():
     assert (trusts[1.0][~near] > 0.99).all() and (trusts[1.0][glass] < 0.1).all()
 
 
-def test_forward_keeps_its_trust_logits_for_the_loss_once():
+def test_forward_returns_the_blend_with_the_completion_and_trust_logits_the_loss_needs():
     net = merge_net(0.9)
     depth = torch.rand(2, 1, 8, 8) + 0.5
+    depth[0, 0, 0, 0] = 0  # a hole: the completion there
     rgb = torch.rand(2, 3, 8, 8)
     out = net(rgb, depth)
-    logit = net.take_trust_logit()
+    assert isinstance(out, MergedDepth)
     completed, trust = net.completion_and_trust(rgb, depth)
-    assert torch.allclose(torch.sigmoid(logit), trust)
-    assert torch.allclose(out, trust * depth + (1 - trust) * completed)
-    assert net.take_trust_logit() is None
+    assert torch.allclose(torch.sigmoid(out.trust_logit), trust)
+    assert torch.allclose(out.completion, completed)
+    assert torch.allclose(out.depth, torch.where(depth > 0, trust * depth + (1 - trust) * completed, completed))
+    assert torch.isclose(out.depth[0, 0, 0, 0], completed[0, 0, 0, 0])
+    assert output_depth(out) is out.depth and output_depth(depth) is depth
+    assert not any(isinstance(value, torch.Tensor) for value in vars(net).values())  # no state kept between calls
 
 
 def test_training_step_adds_the_trust_term_of_a_sensor_merge_network():
@@ -184,7 +188,6 @@ def test_training_step_scores_the_completion_under_the_readings_on_the_mask():
              "mask": mask, "loss_mask": mask, "intrinsics": torch.eye(3)[None]}
     parts = module._loss(module._predict(batch), batch)
     assert float(parts["completion"]) == pytest.approx(0.01, rel=1e-5)
-    assert net.take_completion() is None  # taken once by the loss
 
 
 def test_a_factor_pulls_glass_read_through_forward():
@@ -192,7 +195,7 @@ def test_a_factor_pulls_glass_read_through_forward():
     depth = torch.full((1, 1, 8, 8), 1.0)
     completed, trust = net.completion_and_trust(torch.rand(1, 3, 8, 8), depth)
     assert torch.allclose(completed, torch.full_like(completed, 0.9))
-    assert torch.allclose(net(torch.rand(1, 3, 8, 8), depth), trust * 1.0 + (1 - trust) * 0.9)
+    assert torch.allclose(net(torch.rand(1, 3, 8, 8), depth).depth, trust * 1.0 + (1 - trust) * 0.9)
 
 
 @pytest.mark.parametrize(

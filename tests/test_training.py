@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from htmnet.app.pipeline import build_module, evaluate, train
+from htmnet.models.sensor_merge import output_depth
 from tests.helpers import REPO_ROOT, subprocess_env
 from tests.helpers.pipeline import compose_config
 
@@ -181,7 +182,7 @@ def test_cross_dataset_eval_uses_the_evaluated_datasets_range_and_mask(smoke_che
     dataset = ClearPoseDataset(root, "new-background", opaque_ids=[2], image_size=(48, 64))
     batch = {key: torch.stack([dataset[i][key] for i in range(len(dataset))]) for key in ("rgb", "depth", "depth_gt", "mask")}
     with torch.no_grad():
-        pred = net(batch["rgb"], batch["depth"], batch["mask"])
+        pred = output_depth(net(batch["rgb"], batch["depth"], batch["mask"]))
     expected = DepthMetrics("tdcnet", 0.0, 10.0)
     expected.update(pred, batch["depth_gt"], batch["mask"])
     for name, value in expected.compute().items():

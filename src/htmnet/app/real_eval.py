@@ -12,9 +12,12 @@ every real frame has:
 * ``model``: the checkpoint's completion, given the RGB and the raw reading only.
 
 The figures (:func:`frame_figures`) are RMSE, MAE and REL over the object-mask pixels with valid
-ground truth, and ``kept_rmse``: the RMSE over the pixels off the objects where the sensor has a
-valid reading (the readings a completion should leave as they are). Each is computed per frame
-at native resolution; the ``mean`` row averages the frames.
+ground truth, and three of the kept readings, the sensor's valid readings off the objects (what
+a completion should leave as they are): ``kept_rmse``, their RMSE against the ground truth (the
+``raw`` row's is the sensor's own), ``kept_change``, the RMSE of the output against the reading
+itself, and ``kept_1cm``, the share of them the output returns within 1 cm of the reading. Each
+is computed per frame at native resolution; the ``mean`` row averages the frames. The readings
+are read as the sensor gave them, at any depth: the loader's depth range is opened for this.
 """
 from __future__ import annotations
 
@@ -35,23 +38,32 @@ from htmnet.core.files import write_new_json
 
 log = logging.getLogger("htmnet")
 
-FIGURES = ("rmse", "mae", "rel", "kept_rmse")
+FIGURES = ("rmse", "mae", "rel", "kept_rmse", "kept_change", "kept_1cm")
 METHODS = ("raw", "inpaint", "model")
+KEPT_TOLERANCE_M = 0.01
+"""``kept_1cm``'s tolerance: a kept reading returned within this many metres of itself counts as kept."""
 
 
 def frame_figures(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray, raw: np.ndarray) -> dict[str, float]:
-    """RMSE / MAE / REL of ``pred`` on ``mask`` pixels with ``gt > 0``, and ``kept_rmse`` on the
-    pixels off ``mask`` where ``raw > 0`` and ``gt > 0`` (NaN when a region is empty); metres."""
+    """RMSE / MAE / REL of ``pred`` on ``mask`` pixels with ``gt > 0``; on the kept readings (off
+    ``mask``, ``raw > 0``): ``kept_rmse`` against ``gt`` (where ``gt > 0``), ``kept_change``, the
+    RMSE of ``pred - raw``, and ``kept_1cm``, the share with ``|pred - raw| <=``
+    :data:`KEPT_TOLERANCE_M`. Metres (the share in [0, 1]); NaN where a region is empty."""
     on_object = mask & (gt > 0)
-    kept = ~mask & (raw > 0) & (gt > 0)
+    readings = ~mask & (raw > 0)
+    kept = readings & (gt > 0)
     error = pred.astype(np.float64) - gt
-    figures = {"rmse": math.nan, "mae": math.nan, "rel": math.nan, "kept_rmse": math.nan}
+    change = pred[readings].astype(np.float64) - raw[readings]
+    figures = dict.fromkeys(FIGURES, math.nan)
     if on_object.any():
         figures["rmse"] = float(np.sqrt(np.mean(error[on_object] ** 2)))
         figures["mae"] = float(np.mean(np.abs(error[on_object])))
         figures["rel"] = float(np.mean(np.abs(error[on_object]) / gt[on_object]))
     if kept.any():
         figures["kept_rmse"] = float(np.sqrt(np.mean(error[kept] ** 2)))
+    if readings.any():
+        figures["kept_change"] = float(np.sqrt(np.mean(change ** 2)))
+        figures["kept_1cm"] = float(np.mean(np.abs(change) <= KEPT_TOLERANCE_M))
     return figures
 
 
@@ -73,6 +85,23 @@ def clearpose_folder_frames(root: str | Path) -> Iterator[tuple[str, np.ndarray,
         gt = read_depth_png(stem + "-depth_true.png", 1000.0)
         yield (f"{color.parent.parent.name}/{color.parent.name}/{color.name[:6]}", read_rgb(color), raw, gt,
                read_label_map(stem + "-label.png") > 0)
+
+
+def shared_frames(shared: str | Path) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """The shared real frames with ground truth under ``shared`` (``../shared/data``): the
+    ClearGrasp real-val D435 frames (``cleargrasp/...``, through the ClearGrasp loader, every
+    reading kept) and the ClearPose L515 frame (``clearpose/...``); a missing sample is left out."""
+    from htmnet.data.cleargrasp import ClearGraspDataset
+
+    shared = Path(shared)
+    frames = []
+    if (shared / "cleargrasp-sample").is_dir():
+        dataset = ClearGraspDataset(shared / "cleargrasp-sample", "real-val", image_size=None, depth_min=0.0,
+                                    depth_max=math.inf)
+        frames += [("cleargrasp/" + frame[0], *frame[1:]) for frame in dataset_frames(dataset)]
+    if (shared / "clearpose-sample").is_dir():
+        frames += [("clearpose/" + frame[0], *frame[1:]) for frame in clearpose_folder_frames(shared / "clearpose-sample")]
+    return frames
 
 
 def evaluate_frames(completer, frames, inpaint: InpaintBaseline | None = None) -> list[dict]:
@@ -106,12 +135,14 @@ def mean_figures(records: list[dict]) -> dict[str, dict[str, float]]:
 
 
 def format_table(records: list[dict]) -> str:
-    """Markdown table: one row per frame and method, then the means; figures in metres."""
-    lines = ["| frame | method | RMSE | MAE | REL | kept RMSE |", "|---|---|---|---|---|---|"]
+    """Markdown table: one row per frame and method, then the means; figures in metres, the
+    share of kept readings within 1 cm in percent."""
+    lines = ["| frame | method | RMSE | MAE | REL | kept RMSE | kept change | kept within 1 cm |",
+             "|---|---|---|---|---|---|---|---|"]
     rows = [(r["name"], r["figures"]) for r in records] + [("mean", mean_figures(records))]
     for name, figures in rows:
         for method, values in figures.items():
-            cells = " | ".join(f"{values[f]:.4f}" for f in FIGURES)
+            cells = " | ".join(f"{values[f]:.1%}" if f == "kept_1cm" else f"{values[f]:.4f}" for f in FIGURES)
             lines.append(f"| {name} | {method} | {cells} |")
     return "\n".join(lines)
 
@@ -124,9 +155,11 @@ def evaluate_native(cfg: DictConfig) -> dict[str, float]:
     """
     from htmnet.infer.completer import DepthCompleter
 
-    if "root" in cfg.data:  # a dataset of files: read every frame at its own size
+    if "root" in cfg.data:  # a dataset of files: every frame at its own size, its readings at any depth
         with open_dict(cfg):
             cfg.data.image_size = None
+            cfg.data.depth_min = 0.0
+            cfg.data.depth_max = math.inf
     dataset = instantiate(cfg.data).dataset("test")
     if len(dataset) == 0:
         raise UserInputError("data: the test split has no frame; check data.root and data.split")

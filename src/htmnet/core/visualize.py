@@ -3,7 +3,9 @@
 Used by the validation image logger and by ``predict.py``. The error map is the paper's
 ``|d - d*| / d*`` (Sec. IV-C), shown on valid ground-truth pixels only. The change map shows
 what the network did to the sensor's depth: the same relative difference, to the raw reading,
-where there was one, and the filled holes in one flat colour.
+where there was one, and the filled holes in one flat colour. The trust map shows the
+network's probability that each reading is right, on a fixed 0..1 scale, black where there is
+no reading.
 """
 from __future__ import annotations
 
@@ -43,6 +45,19 @@ def change_map(raw: np.ndarray, pred: np.ndarray, max_change: float = 0.1) -> np
     return out
 
 
+def trust_map(trust: np.ndarray, raw: np.ndarray) -> np.ndarray:
+    """The trust in each reading, (H, W, 3) uint8: 0 (dark blue) to 1 (yellow), VIRIDIS; black
+    where ``raw`` has no reading."""
+    rgb = cv2.applyColorMap(trust_to_u8(trust), cv2.COLORMAP_VIRIDIS)[..., ::-1].copy()
+    rgb[~(raw > 0)] = 0
+    return rgb
+
+
+def trust_to_u8(trust: np.ndarray) -> np.ndarray:
+    """A trust map in [0, 1] as 8 bits: ``round(255 * trust)`` (``predict.py``'s ``<stem>_trust.png``)."""
+    return np.round(np.clip(trust, 0.0, 1.0) * 255.0).astype(np.uint8)
+
+
 def depth_range(*maps: np.ndarray) -> tuple[float, float]:
     """A shared colour scale for several depth maps: the 1st..99th percentile of their valid pixels."""
     values = np.concatenate([m[m > 0].ravel() for m in maps])
@@ -69,12 +84,15 @@ def depth_panel(
     pred: np.ndarray,
     gt: np.ndarray | None = None,
     change: bool = False,
+    trust: np.ndarray | None = None,
 ) -> np.ndarray:
-    """One row: input RGB | raw depth | completed depth [| ground truth | relative error] [| change].
+    """One row: input RGB | raw depth | completed depth [| ground truth | relative error] [| change]
+    [| trust].
 
     Args:
         rgb: (H, W, 3) uint8 RGB. raw, pred, gt: (H, W) metres, 0 = no depth.
         change: add the :func:`change_map` of ``pred`` against ``raw``.
+        trust: (H, W) trust in the readings, [0, 1]: add its :func:`trust_map`.
     """
     maps = [raw, pred] + ([gt] if gt is not None else [])
     vmin, vmax = depth_range(*maps)
@@ -88,4 +106,6 @@ def depth_panel(
         tiles.append(label(relative_error_map(pred, gt), "|d-d*|/d*"))
     if change:
         tiles.append(label(change_map(raw, pred), "change"))
+    if trust is not None:
+        tiles.append(label(trust_map(trust, raw), "trust"))
     return np.concatenate(tiles, axis=1)

@@ -10,7 +10,8 @@ goes through, so that the network sees at inference what it saw in training:
 * each map is resized to it on its own: RGB bilinearly, depth and masks by nearest neighbour
   (a map stored at another resolution than the RGB reaches the same working size);
 * depth that is NaN, Inf, <= 0 or outside ``[depth_min, depth_max]`` becomes 0, "no reading"
-  (:func:`valid_depth`);
+  (:func:`valid_depth`); at inference a reading outside the range is passed through to the
+  output as it is (:func:`out_of_range_readings`), the network never judged it;
 * the camera matrix is rescaled to the working size (:func:`htmnet.core.camera.scale_intrinsics`).
 
 :func:`rgb_tensor` and :func:`map_tensor` turn the prepared maps into the tensors of
@@ -18,6 +19,7 @@ goes through, so that the network sees at inference what it saw in training:
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -48,11 +50,18 @@ def working_size(frame_hw: Sequence[int], image_size: Sequence[int] | None, aspe
 
 
 def valid_depth(depth: np.ndarray, depth_min: float, depth_max: float) -> np.ndarray:
-    """Pixels whose depth is positive and inside ``[depth_min, depth_max]``.
+    """Pixels whose depth is positive, finite and inside ``[depth_min, depth_max]``.
 
-    NaN fails every comparison and +Inf the upper bound, so neither is ever valid.
+    NaN fails every comparison and +Inf the finiteness test, so neither is ever valid (also for
+    ``depth_max = inf``). Works on numpy arrays and torch tensors alike.
     """
-    return (depth > 0) & (depth >= depth_min) & (depth <= depth_max)
+    return (depth > 0) & (depth < math.inf) & (depth >= depth_min) & (depth <= depth_max)
+
+
+def out_of_range_readings(depth: np.ndarray, depth_min: float, depth_max: float) -> np.ndarray:
+    """Sensor readings (finite, > 0) outside ``[depth_min, depth_max]``: the network sees them as
+    holes, and the completed depth returns them as they are. Numpy arrays or torch tensors."""
+    return (depth > 0) & (depth < math.inf) & ~valid_depth(depth, depth_min, depth_max)
 
 
 def zero_outside_range(depth: np.ndarray, depth_min: float, depth_max: float) -> np.ndarray:

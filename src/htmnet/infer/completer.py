@@ -13,7 +13,9 @@ The network is the checkpoint's own (:func:`htmnet.core.checkpoint.load_network`
 LightningModule). It runs at the checkpoint's working size ``data.image_size`` (overridable) and
 sees its input prepared as in training (:func:`htmnet.data.preprocess.prepare_frame`): RGB resized
 bilinearly, depth and mask by nearest neighbour, and depth that is NaN, Inf, <= 0 or outside the
-training range ``[data.depth_min, data.depth_max]`` set to 0, "no reading". How a frame of
+training range ``[data.depth_min, data.depth_max]`` set to 0, "no reading". No reading is
+dropped for its range: a valid reading outside the training range is returned as it is, for
+every network (:func:`htmnet.data.preprocess.out_of_range_readings`). How a frame of
 another aspect ratio reaches the working size follows the checkpoint's ``data.aspect``:
 
 * ``stretch`` (the file datasets, whose loaders stretch every frame to ``image_size`` in
@@ -27,7 +29,8 @@ another aspect ratio reaches the working size follows the checkpoint's ``data.as
 The completed depth is resized back to the input size bilinearly. For a network with a
 ``completion_and_trust`` method (:class:`htmnet.models.SensorMergeNet`, the default job's) the
 completion and its trust in the reading are resized back and blended with the frame's own
-readings at the native resolution.
+readings at the native resolution; ``complete(..., return_trust=True)`` returns that trust too
+(a :class:`Completion`): per pixel, the probability that the sensor's reading is right.
 
 Bad input is refused with :class:`htmnet.core.errors.UserInputError` naming the array or file:
 a wrong shape or dtype (an integer depth map is raw sensor units, not metres), RGB and depth of
@@ -36,6 +39,7 @@ model's depth range — usually a unit mistake).
 """
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 
@@ -47,10 +51,28 @@ from torch import nn
 from htmnet.core.checkpoint import load_network
 from htmnet.core.device import resolve_device
 from htmnet.core.errors import UserInputError
-from htmnet.data.preprocess import ASPECTS, network_batch, prepare_frame, valid_depth
+from htmnet.data.preprocess import (ASPECTS, network_batch, out_of_range_readings, prepare_frame, valid_depth,
+                                    zero_outside_range)
 from htmnet.infer.domain import DomainWatch, TrainingDomain
 from htmnet.infer.frames import CameraFrame, CompletedFrame
 
+
+@dataclasses.dataclass(frozen=True)
+class Completion:
+    """One completed frame at its native resolution (``complete(..., return_trust=True)``).
+
+    Attributes:
+        depth: ``(H, W)`` float32 completed depth, metres.
+        trust: ``(H, W)`` float32 in [0, 1]: where the sensor has a reading inside the trained
+            range, the network's probability that the reading is right (within the sensor's
+            noise of the true surface, :func:`htmnet.train.losses.trust_target`), which is the
+            weight the output gives it; 0 where there is no reading; 1 where a reading outside
+            the trained range is returned as it is (not judged). ``None`` for a network without
+            a trust (``model=htmnet``).
+    """
+
+    depth: np.ndarray
+    trust: np.ndarray | None
 
 
 class DepthCompleter:
@@ -60,7 +82,8 @@ class DepthCompleter:
         net: ``forward(rgb (B,3,h,w) [0,1], depth (B,1,h,w) metres, mask=None) -> (B,1,h,w)``.
         image_size: the working size ``(h, w)`` every frame is resized to for the network.
         depth_min, depth_max: the depth range the network was trained on, metres; readings
-            outside it are given to the network as 0 (no reading), as in training.
+            outside it are given to the network as 0 (no reading), as in training, and returned
+            as they are.
         device: ``"cpu"``, ``"cuda"``, ``"cuda:N"`` or ``"auto"``.
         aspect: ``"stretch"`` or ``"keep"``, how a frame is brought to the working size (see
             :func:`htmnet.data.preprocess.working_size`).
@@ -197,7 +220,8 @@ class DepthCompleter:
         depths: Sequence[np.ndarray],
         masks: Sequence[np.ndarray] | None = None,
         keep_valid: bool = False,
-    ) -> list[np.ndarray]:
+        return_trust: bool = False,
+    ) -> list[np.ndarray] | list[Completion]:
         """Complete several frames in one forward pass; each may have its own resolution.
 
         Args:
@@ -206,9 +230,11 @@ class DepthCompleter:
             masks: optional ``(H_i, W_i)`` object masks (bool or 0/1), one per frame.
             keep_valid: return the sensor's reading where it has one and (with masks) outside
                 the object mask, the network's depth elsewhere (:func:`keep_valid_readings`).
+            return_trust: return a :class:`Completion` (depth and trust) per frame.
 
         Returns:
-            one ``(H_i, W_i)`` float32 completed depth in metres per frame.
+            one ``(H_i, W_i)`` float32 completed depth in metres per frame (a :class:`Completion`
+            with ``return_trust``). A reading outside the trained range is returned as it is.
         """
         if len(rgbs) != len(depths) or (masks is not None and len(masks) != len(rgbs)):
             raise UserInputError(
@@ -219,7 +245,8 @@ class DepthCompleter:
             return []
         if len({depth.shape for depth in depths}) > 1 and self.aspect == "keep":
             # frames of several sizes have several working sizes: one forward pass each
-            return [self.complete(*frame, keep_valid=keep_valid) for frame in zip(rgbs, depths, masks or [None] * len(rgbs))]
+            return [self.complete(*frame, keep_valid=keep_valid, return_trust=return_trust)
+                    for frame in zip(rgbs, depths, masks or [None] * len(rgbs))]
         checked = [
             self.check_frame(
                 rgb, depth, None if masks is None else masks[i],
@@ -233,18 +260,27 @@ class DepthCompleter:
         split = getattr(self.net, "completion_and_trust", None)
         if split is None:
             completed = self._to_native(self.net(rgb_t, depth_t, mask_t), checked)
+            trusts = [None] * len(checked)
         else:
             # the completion and the trust in the reading are resized back, then blended with the
             # frame's own readings at its native resolution
             completion, trust = split(rgb_t, depth_t, mask_t)
-            readings = [np.where(valid_depth(c[1], self.depth_min, self.depth_max), c[1], np.float32(0)) for c in checked]
+            readings = [zero_outside_range(c[1], self.depth_min, self.depth_max) for c in checked]
+            trusts = [np.where(r > 0, t, np.float32(0)) for t, r in zip(self._to_native(trust, checked), readings)]
             completed = [
                 self.net.merge_reading(torch.from_numpy(d), torch.from_numpy(t), torch.from_numpy(r)).numpy()
-                for d, t, r in zip(self._to_native(completion, checked), self._to_native(trust, checked), readings)
+                for d, t, r in zip(self._to_native(completion, checked), trusts, readings)
             ]
-        if not keep_valid:
-            return completed
-        return [keep_valid_readings(c[1], p, c[2]) for c, p in zip(checked, completed)]
+        results = []
+        for (_, depth, mask), pred, trust in zip(checked, completed, trusts):
+            passed = out_of_range_readings(depth, self.depth_min, self.depth_max)  # never seen, never changed
+            pred = np.where(passed, depth, pred)
+            if keep_valid:
+                pred = keep_valid_readings(depth, pred, mask)
+            if trust is not None:
+                trust = np.where(passed, np.float32(1), trust)
+            results.append(Completion(pred, trust) if return_trust else pred)
+        return results
 
     @staticmethod
     def _to_native(maps: torch.Tensor, checked) -> list[np.ndarray]:
@@ -256,10 +292,12 @@ class DepthCompleter:
         ]
 
     def complete(
-        self, rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray | None = None, keep_valid: bool = False
-    ) -> np.ndarray:
-        """Complete one frame: ``(H, W, 3)`` uint8 RGB + ``(H, W)`` metres -> ``(H, W)`` float32 metres."""
-        return self.complete_batch([rgb], [depth], None if mask is None else [mask], keep_valid)[0]
+        self, rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray | None = None, keep_valid: bool = False,
+        return_trust: bool = False,
+    ) -> np.ndarray | Completion:
+        """Complete one frame: ``(H, W, 3)`` uint8 RGB + ``(H, W)`` metres -> ``(H, W)`` float32 metres
+        (with ``return_trust``, a :class:`Completion`: the depth and the trust in each reading)."""
+        return self.complete_batch([rgb], [depth], None if mask is None else [mask], keep_valid, return_trust)[0]
 
     def complete_frame(
         self, frame: CameraFrame, mask: np.ndarray | None = None, keep_valid: bool = False

@@ -5,8 +5,10 @@
 * :func:`read_frame` reads and checks one frame's files (through
   :meth:`htmnet.infer.completer.DepthCompleter.check_frame`, the errors naming the files);
 * :func:`write_frame_outputs` writes a completed frame: ``<stem>_depth.png`` (uint16 mm),
-  ``<stem>_depth.npy`` (float32 m), ``<stem>_panel.png`` and, with intrinsics, ``<stem>.ply``,
-  each appearing whole (:mod:`htmnet.core.files`);
+  ``<stem>_depth.npy`` (float32 m), ``<stem>_panel.png``, for a network with a trust
+  ``<stem>_trust.png`` (8-bit, ``255 * t``) and ``<stem>_trust.npy`` (float32, ``t`` in [0, 1]:
+  the probability that the reading is right, :class:`htmnet.infer.completer.Completion`) and,
+  with intrinsics, ``<stem>.ply``, each appearing whole (:mod:`htmnet.core.files`);
 * :func:`predict_files` is ``predict.py rgb=... depth=...``: everything checked first, then
   batch by batch.
 """
@@ -27,7 +29,7 @@ from htmnet.core.camera import parse_intrinsics
 from htmnet.core.errors import USER_ERRORS, ArgumentError, UserInputError
 from htmnet.core.files import atomic_write_bytes
 from htmnet.core.pointcloud import depth_to_points, write_ply
-from htmnet.core.visualize import depth_panel
+from htmnet.core.visualize import depth_panel, trust_to_u8
 from htmnet.data.io import read_depth_any, read_mask, read_rgb
 from htmnet.infer.completer import DepthCompleter
 from htmnet.infer.domain import DomainWatch
@@ -183,18 +185,28 @@ def depth_to_png_mm(depth: np.ndarray) -> np.ndarray:
     return np.clip(np.round(depth * PNG_DEPTH_SCALE), 0, np.iinfo(np.uint16).max).astype(np.uint16)
 
 
+def _npy_bytes(array: np.ndarray) -> bytes:
+    buffer = io.BytesIO()
+    np.save(buffer, array.astype(np.float32))
+    return buffer.getvalue()
+
+
 def write_frame_outputs(
-    out_dir: Path, stem: str, rgb: np.ndarray, pred: np.ndarray, panel: np.ndarray, intrinsics: np.ndarray | None
+    out_dir: Path, stem: str, rgb: np.ndarray, pred: np.ndarray, panel: np.ndarray, intrinsics: np.ndarray | None,
+    trust: np.ndarray | None = None,
 ) -> list[Path]:
     """Write ``<stem>_depth.png`` (uint16 mm), ``<stem>_depth.npy`` (float32 m), ``<stem>_panel.png``
-    (the RGB ``panel``) and, with intrinsics, ``<stem>.ply`` (coloured by ``rgb``); each under a
-    temporary name, then moved into place."""
+    (the RGB ``panel``), with a ``trust`` map ``<stem>_trust.png`` (uint8, ``round(255 * t)``)
+    and ``<stem>_trust.npy`` (float32 in [0, 1]) and, with intrinsics, ``<stem>.ply`` (coloured
+    by ``rgb``); each under a temporary name, then moved into place."""
     written = [out_dir / f"{stem}_depth.png", out_dir / f"{stem}_depth.npy", out_dir / f"{stem}_panel.png"]
     atomic_write_bytes(written[0], _png_bytes(depth_to_png_mm(pred)))
-    buffer = io.BytesIO()
-    np.save(buffer, pred.astype(np.float32))
-    atomic_write_bytes(written[1], buffer.getvalue())
+    atomic_write_bytes(written[1], _npy_bytes(pred))
     atomic_write_bytes(written[2], _png_bytes(cv2.cvtColor(panel, cv2.COLOR_RGB2BGR)))
+    if trust is not None:
+        written += [out_dir / f"{stem}_trust.png", out_dir / f"{stem}_trust.npy"]
+        atomic_write_bytes(written[-2], _png_bytes(trust_to_u8(trust)))
+        atomic_write_bytes(written[-1], _npy_bytes(trust))
     if intrinsics is not None:
         points, colors = depth_to_points(pred, intrinsics, rgb)
         written.append(write_ply(out_dir / f"{stem}.ply", points, colors))
@@ -269,11 +281,12 @@ def predict_files(
         for start in range(0, len(frames), int(batch_size)):
             batch = [read_frame(completer, files, depth_scale) for files in frames[start : start + int(batch_size)]]
             masks = None if batch[0].mask is None else [f.mask for f in batch]
-            preds = completer.complete_batch([f.rgb for f in batch], [f.depth for f in batch], masks, keep_valid)
-            for frame, pred in zip(batch, preds):
-                matrix = None if camera is None else camera.for_size(pred.shape)
-                panel = depth_panel(frame.rgb, frame.depth, pred, frame.gt)
-                write_frame_outputs(out, frame.files.stem, frame.rgb, pred, panel, matrix)
+            done = completer.complete_batch([f.rgb for f in batch], [f.depth for f in batch], masks, keep_valid,
+                                            return_trust=True)
+            for frame, completion in zip(batch, done):
+                matrix = None if camera is None else camera.for_size(completion.depth.shape)
+                panel = depth_panel(frame.rgb, frame.depth, completion.depth, frame.gt, trust=completion.trust)
+                write_frame_outputs(out, frame.files.stem, frame.rgb, completion.depth, panel, matrix, completion.trust)
             progress.advance(task, len(batch))
     log.info("completed %d frame(s) at %dx%d%s; outputs in %s", len(frames), *completer.image_size[::-1],
              f", skipped {skipped} bad one(s)" if skipped else "", out)

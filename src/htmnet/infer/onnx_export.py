@@ -25,6 +25,8 @@ from torch import nn
 
 from htmnet.core.errors import ArgumentError, UserInputError
 from htmnet.core.files import atomic_path
+from htmnet.models.sensor_merge import output_depth
+from htmnet.data.preprocess import out_of_range_readings, valid_depth
 from htmnet.infer.completer import DepthCompleter
 from htmnet.infer.frame_files import FrameFiles, check_depth_scale, read_frame
 
@@ -41,15 +43,31 @@ def check_export_packages() -> None:
         raise UserInputError(f"ONNX export needs {', '.join(missing)}: pip install -e \".[export]\" (dev includes it)")
 
 
-class _RgbDepthGraph(nn.Module):
-    """The network as ``(rgb, depth) -> depth``, without the optional mask, for ONNX export."""
+class RgbDepthGraph(nn.Module):
+    """The network as ``(rgb, depth) -> depth``, without the optional mask: what is exported.
 
-    def __init__(self, net: nn.Module) -> None:
+    The range handling is inside: ``depth`` is the sensor's at the working size (NaN, Inf,
+    <= 0: no reading); what lies outside ``[depth_min, depth_max]`` reaches the network as 0,
+    as in training, and comes out as it went in
+    (:func:`htmnet.data.preprocess.out_of_range_readings`). The output is the depth alone, also
+    for a network that returns more (:func:`htmnet.models.sensor_merge.output_depth`).
+    """
+
+    def __init__(self, net: nn.Module, depth_min: float, depth_max: float) -> None:
         super().__init__()
         self.net = net
+        self.depth_min = float(depth_min)
+        self.depth_max = float(depth_max)
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
-        return self.net(rgb, depth)
+        inside = torch.where(valid_depth(depth, self.depth_min, self.depth_max), depth, torch.zeros_like(depth))
+        completed = output_depth(self.net(rgb, inside))
+        return torch.where(out_of_range_readings(depth, self.depth_min, self.depth_max), depth, completed)
+
+    @classmethod
+    def of(cls, completer: DepthCompleter) -> "RgbDepthGraph":
+        """The graph of ``completer``'s network and trained depth range."""
+        return cls(completer.net, completer.depth_min, completer.depth_max).eval()
 
 
 def export_onnx(completer: DepthCompleter, path: str | Path, dynamic_batch: bool = False, optimize: bool = True) -> Path:
@@ -57,8 +75,9 @@ def export_onnx(completer: DepthCompleter, path: str | Path, dynamic_batch: bool
     ``depth_completed``.
 
     The graph takes the network's tensors (``rgb`` (B,3,h,w) in [0, 1], ``depth`` (B,1,h,w)
-    metres, already prepared as :meth:`DepthCompleter.network_inputs` does) without the optional
-    mask. ``h, w`` are fixed: the Mamba scan's reduction depth follows the token count. With
+    metres, resized as :meth:`DepthCompleter.network_inputs` does) without the optional mask;
+    readings outside the trained range come out as they are (:class:`RgbDepthGraph`). ``h, w``
+    are fixed: the Mamba scan's reduction depth follows the token count. With
     ``dynamic_batch`` the batch size B is free, else it is 1. ``optimize`` runs onnxscript's
     graph optimiser (constant folding, fewer nodes; it takes most of the export time). The
     file, weights inside it, appears whole or not at all (:func:`htmnet.core.files.atomic_path`).
@@ -74,7 +93,7 @@ def export_onnx(completer: DepthCompleter, path: str | Path, dynamic_batch: bool
         dynamic_shapes = {"rgb": {0: batch_dim}, "depth": {0: batch_dim}}
     with atomic_path(path, keep_suffix=True) as tmp, _quiet_exporter():
         torch.onnx.export(
-            _RgbDepthGraph(completer.net).eval(),
+            RgbDepthGraph.of(completer),
             example,
             str(tmp),
             dynamo=True,
@@ -96,7 +115,7 @@ def onnx_max_abs_difference(completer: DepthCompleter, onnx_path: str | Path, rg
     options.log_severity_level = 3  # errors only: not the constant-folding notes on unoptimised graphs
     session = onnxruntime.InferenceSession(str(onnx_path), options, providers=["CPUExecutionProvider"])
     (onnx_pred,) = session.run(None, {"rgb": rgb.cpu().numpy(), "depth": depth.cpu().numpy()})
-    torch_pred = completer.net(rgb.to(completer.device), depth.to(completer.device)).float().cpu().numpy()
+    torch_pred = RgbDepthGraph.of(completer)(rgb.to(completer.device), depth.to(completer.device)).float().cpu().numpy()
     return float(np.abs(onnx_pred - torch_pred).max())
 
 

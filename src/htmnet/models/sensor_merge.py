@@ -20,21 +20,44 @@ the default of ``train.py``) and changes three things around it:
    (``loss.trust_weight``, :func:`htmnet.train.losses.trust_target`): ``t*`` = 1 where the
    reading lies within the sensor's noise of the ground truth, 0 where it is wrong (glass read
    through to the table behind, flying pixels), so ``t`` is the probability that the reading is
-   right and the blend the expected depth. :meth:`SensorMergeNet.forward` keeps the logits of
-   ``t`` for that term (:meth:`SensorMergeNet.take_trust_logit`) and the completion for the
-   loss's completion term (:meth:`SensorMergeNet.take_completion`): where the blend returns a
-   reading, the depth loss reaches the completion only in proportion to ``1 - t``, so on glass
-   that the sensor reads behind the surface the completion was hardly taught to correct it.
-   ``htmnet.infer.completer`` resizes the completion and ``t`` back to the frame's native resolution and blends there, so
-   the sensor's good pixels come back sharp.
+   right and the blend the expected depth. :meth:`SensorMergeNet.forward` returns a
+   :class:`MergedDepth`: the blend, and for the loss the logits of ``t`` (its trust term) and
+   the completion before the blend (its completion term: where the blend returns a reading,
+   the depth loss reaches the completion only in proportion to ``1 - t``, so on glass that the
+   sensor reads behind the surface the completion was hardly taught to correct it). Code that
+   wants a network's depth whatever it returns takes :func:`output_depth` of it.
+   ``htmnet.infer.completer`` resizes the completion and ``t`` back to the frame's native
+   resolution and blends there, so the sensor's good pixels come back sharp; it returns ``t``
+   as the frame's trust map.
 """
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from htmnet.core.errors import UserInputError
+
+
+class MergedDepth(NamedTuple):
+    """What :meth:`SensorMergeNet.forward` returns, each (B, 1, H, W).
+
+    Attributes:
+        depth: the output, metres: the reading blended with the completion by the trust.
+        completion: the completion before the blend, metres (the loss's completion term).
+        trust_logit: the trust in the reading before its sigmoid (the loss's trust term).
+    """
+
+    depth: torch.Tensor
+    completion: torch.Tensor
+    trust_logit: torch.Tensor
+
+
+def output_depth(output: torch.Tensor | MergedDepth) -> torch.Tensor:
+    """The depth (B, 1, H, W) of a network's output: a tensor itself, or a :class:`MergedDepth`'s ``depth``."""
+    return output.depth if isinstance(output, MergedDepth) else output
 
 
 def _readings(depth: torch.Tensor) -> torch.Tensor:
@@ -91,7 +114,8 @@ class SensorMergeNet(nn.Module):
         feature_channels: channels of that input.
 
     Forward: rgb (B, 3, H, W) in [0, 1], depth (B, 1, H, W) metres (0 = no reading), ``mask``
-    ignored (passed on to ``net``). Returns (B, 1, H, W) metres.
+    ignored (passed on to ``net``). Returns a :class:`MergedDepth` (the output depth, (B, 1, H, W)
+    metres, with the completion and the trust logits the loss needs).
     """
 
     def __init__(self, net: nn.Module, feature_layer: str = "decoder.head.3", feature_channels: int = 64) -> None:
@@ -105,8 +129,6 @@ class SensorMergeNet(nn.Module):
         self.feature_layer = feature_layer
         self.confidence = nn.Conv2d(int(feature_channels), 1, kernel_size=3, padding=1)
         self._features: torch.Tensor | None = None
-        self._trust_logit: torch.Tensor | None = None
-        self._completion: torch.Tensor | None = None
         layer.register_forward_pre_hook(self._keep_features)
 
     def _keep_features(self, module: nn.Module, inputs: tuple[torch.Tensor, ...]) -> None:
@@ -130,23 +152,11 @@ class SensorMergeNet(nn.Module):
         completed, logit = self.completion_and_trust_logit(rgb, depth, mask)
         return completed, torch.sigmoid(logit)
 
-    def take_trust_logit(self) -> torch.Tensor | None:
-        """The trust logits of the last :meth:`forward` (for the loss's trust term), then forgotten."""
-        logit, self._trust_logit = self._trust_logit, None
-        return logit
-
-    def take_completion(self) -> torch.Tensor | None:
-        """The completion (before the blend) of the last :meth:`forward`, then forgotten."""
-        completion, self._completion = self._completion, None
-        return completion
-
     @staticmethod
     def merge_reading(completed: torch.Tensor, trust: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         """``trust * depth + (1 - trust) * completed`` where there is a reading, else ``completed``."""
         return torch.where(depth > 0, trust * depth + (1 - trust) * completed, completed)
 
-    def forward(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None) -> MergedDepth:
         completed, logit = self.completion_and_trust_logit(rgb, depth, mask)
-        if not torch.onnx.is_in_onnx_export():  # kept for the loss; an exported graph has no state
-            self._trust_logit, self._completion = logit, completed
-        return self.merge_reading(completed, torch.sigmoid(logit), _readings(depth))
+        return MergedDepth(self.merge_reading(completed, torch.sigmoid(logit), _readings(depth)), completed, logit)

@@ -21,6 +21,7 @@ from torch import nn
 
 from htmnet.core.checkpoint import load_network
 from htmnet.models.parameters import count_parameters
+from htmnet.models.sensor_merge import MergedDepth, output_depth
 from htmnet.core.errors import TrainingDivergedError, UserInputError
 from htmnet.train.metrics import DepthMetrics
 
@@ -95,20 +96,19 @@ class DepthCompletionModule(L.LightningModule):
     def has_trainable_parameters(self) -> bool:
         return count_parameters(self.net, trainable_only=True) > 0
 
-    def forward(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor | MergedDepth:
         return self.net(rgb, depth, mask)
 
-    def _predict(self, batch: dict[str, Any]) -> torch.Tensor:
+    def _predict(self, batch: dict[str, Any]) -> torch.Tensor | MergedDepth:
         rgb, depth, mask = (batch[key].contiguous(memory_format=self.memory_format) for key in ("rgb", "depth", "mask"))
         return self(rgb, depth, mask)
 
-    def _loss(self, pred: torch.Tensor, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
+    def _loss(self, output: torch.Tensor | MergedDepth, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
         if self.loss_fn is None:
             raise UserInputError("this model was built without a loss: set `loss=` to train or validate it")
-        take_trust_logit = getattr(self.net, "take_trust_logit", None)  # a network that keeps readings by a trust
-        trust = {} if take_trust_logit is None else {"trust_logit": take_trust_logit(), "reading": batch["depth"],
-                                                     "completion": self.net.take_completion()}
-        return self.loss_fn(pred, batch["depth_gt"], batch["loss_mask"], batch["intrinsics"], **trust)
+        trust = {} if not isinstance(output, MergedDepth) else {  # a network that keeps readings by a trust
+            "trust_logit": output.trust_logit, "reading": batch["depth"], "completion": output.completion}
+        return self.loss_fn(output_depth(output), batch["depth_gt"], batch["loss_mask"], batch["intrinsics"], **trust)
 
     def _log_losses(self, stage: str, parts: dict[str, torch.Tensor], batch_size: int) -> None:
         on_step = stage == "train"
@@ -160,21 +160,22 @@ class DepthCompletionModule(L.LightningModule):
             "step and the last checkpoint before it is kept: lower optimizer.lr or set trainer.gradient_clip_val"
         )
 
-    def _predict_fp32(self, batch: dict[str, Any]) -> torch.Tensor:
+    def _predict_fp32(self, batch: dict[str, Any]) -> torch.Tensor | MergedDepth:
         """The prediction in fp32 whatever the trainer's precision: bf16 mixed precision speeds the
         training steps, and every figure (validation, test, eval.py, predict.py) is computed alike."""
         with torch.autocast(self.device.type, enabled=False):
             return self._predict(batch)
 
     def validation_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, torch.Tensor]:
-        pred = self._predict_fp32(batch)
+        output = self._predict_fp32(batch)
         if self.loss_fn is not None:
-            self._log_losses("val", self._loss(pred, batch), batch["rgb"].shape[0])
+            self._log_losses("val", self._loss(output, batch), batch["rgb"].shape[0])
+        pred = output_depth(output)
         self.val_metrics.update(pred, batch["depth_gt"], batch["mask"])
         return {"pred": pred.detach()}
 
     def test_step(self, batch: dict[str, Any], batch_idx: int) -> None:
-        pred = self._predict_fp32(batch)
+        pred = output_depth(self._predict_fp32(batch))
         self.test_metrics.update(pred, batch["depth_gt"], batch["mask"])
 
     def _log_metrics(self, stage: str, metrics: DepthMetrics) -> dict[str, float]:

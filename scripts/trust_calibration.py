@@ -8,8 +8,8 @@ the probability that the reading is right: within ``loss.trust_tolerance * z^2``
 at 1 m, :func:`htmnet.train.losses.trust_target`) of the ground truth. This bins the judged
 readings (inside the trained depth range, with ground truth) by ``t`` and prints, per bin, the
 readings, their mean trust and the share right, with the expected calibration error, for
-three sources: ``--synthetic`` test frames of the built-in scenes (the checkpoint's image size
-and depth range, seed of the test split), the shared ClearGrasp D435 frames and the shared
+three sources: ``--synthetic`` test frames of the built-in scenes (drawn with the checkpoint's
+stored data settings, the test split's seeds), the shared ClearGrasp D435 frames and the shared
 ClearPose L515 frame, each at native resolution (:mod:`htmnet.app.trust_calibration`).
 """
 from __future__ import annotations
@@ -19,10 +19,10 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from hydra.utils import instantiate
 
 from htmnet.app.real_eval import dataset_frames, shared_frames
 from htmnet.app.trust_calibration import format_reliability, frame_trust, reliability, reliability_diagram
-from htmnet.data.synthetic import SyntheticTabletopDataset
 from htmnet.infer.completer import DepthCompleter
 from htmnet.train.losses import DepthCompletionLoss
 
@@ -37,6 +37,16 @@ def pooled_reliability(completer: DepthCompleter, tolerance: float, frames, bins
         trusts.append(trust[judged])
         rights.append(right[judged])
     return reliability(np.concatenate(trusts), np.concatenate(rights), bins)
+
+
+def synthetic_test(completer: DepthCompleter, count: int):
+    """``count`` frames of the built-in scenes' test split: drawn as the checkpoint's training data
+    was (its stored ``data`` settings) when it was trained on them, else with the default ones."""
+    data = completer.trained_data or {}
+    if not str(data.get("_target_", "")).endswith("SyntheticDataModule"):
+        data = {"_target_": "htmnet.data.synthetic.SyntheticDataModule", "image_size": list(completer.image_size),
+                "depth_min": completer.depth_min, "depth_max": completer.depth_max}
+    return instantiate({**data, "num_test": count, "num_workers": 0}).dataset("test")
 
 
 def main(argv=None) -> int:
@@ -54,9 +64,7 @@ def main(argv=None) -> int:
     tolerance = DepthCompletionLoss().trust_tolerance
     sources = {}
     if args.synthetic > 0:
-        synthetic = SyntheticTabletopDataset(args.synthetic, completer.image_size, split="test",
-                                             depth_min=completer.depth_min, depth_max=completer.depth_max)
-        sources[f"synthetic ({args.synthetic} test frames)"] = list(dataset_frames(synthetic))
+        sources[f"synthetic ({args.synthetic} test frames)"] = list(dataset_frames(synthetic_test(completer, args.synthetic)))
     real = shared_frames(args.shared)
     for prefix, label in (("cleargrasp/", "ClearGrasp D435"), ("clearpose/", "ClearPose L515")):
         frames = [frame for frame in real if frame[0].startswith(prefix)]

@@ -8,7 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
-from htmnet.data.io import read_exr_depth, read_mask
+import htmnet
+from htmnet.data.io import read_exr_depth, read_mask, read_rgb
 from htmnet.app.real_eval import frame_figures
 from tests.test_training import run
 
@@ -25,6 +26,11 @@ def test_frame_figures_by_hand():
     assert figures["rel"] == pytest.approx((0.1 / 1 + 0.2 / 2) / 2)
     # off the mask where the sensor read: pixels (1, 0) and (1, 2), errors 0 and 0.1
     assert figures["kept_rmse"] == pytest.approx(np.sqrt(0.01 / 2))
+    # the same two readings against themselves: changed by 0 and -0.1 m, one of two within 1 cm
+    assert figures["kept_change"] == pytest.approx(np.sqrt(0.01 / 2)) and figures["kept_1cm"] == 0.5
+    near = frame_figures(np.where(mask, pred, raw + np.float32(0.009)), gt, mask, raw)
+    assert near["kept_change"] == pytest.approx(0.009, rel=1e-4) and near["kept_1cm"] == 1.0
+    assert frame_figures(np.where(mask, pred, raw + np.float32(0.011)), gt, mask, raw)["kept_1cm"] == 0.0
     empty = frame_figures(pred, gt, np.zeros_like(mask), raw)
     assert np.isnan(empty["rmse"]) and not np.isnan(empty["kept_rmse"])
 
@@ -32,7 +38,8 @@ def test_frame_figures_by_hand():
 def test_native_eval_on_the_real_cleargrasp_frames(smoke_checkpoint: Path, cleargrasp_sample: Path, tmp_path: Path):
     result = run("eval.py", "data=cleargrasp", f"data.root={cleargrasp_sample}", "data.split=real-val",
                  "data.val_split=real-val", f"ckpt_path={smoke_checkpoint}", "native=true", f"hydra.run.dir={tmp_path}")
-    assert "| frame | method | RMSE | MAE | REL | kept RMSE |" in result.stdout
+    assert "| frame | method | RMSE | MAE | REL | kept RMSE | kept change | kept within 1 cm |" in result.stdout
+    completer = htmnet.load(smoke_checkpoint)
     record = json.loads((tmp_path / "real_frames.json").read_text())
     assert [f["name"] for f in record["frames"]] == [f"real-val/d435/{n:09d}" for n in (80, 123, 130)]
     folder = cleargrasp_sample / "real-val" / "d435"
@@ -55,8 +62,16 @@ def test_native_eval_on_the_real_cleargrasp_frames(smoke_checkpoint: Path, clear
             assert figures["mae"] == pytest.approx(np.mean(np.abs(error)), rel=1e-5)
         kept = ~mask & (raw > 0) & (gt > 0)
         assert frame["figures"]["raw"]["kept_rmse"] == pytest.approx(np.sqrt(np.mean((raw - gt)[kept] ** 2)), rel=1e-5)
-        # the model's completion is scored on the same pixels at the same (native) size
-        assert np.isfinite(frame["figures"]["model"]["rmse"]) and np.isfinite(frame["figures"]["model"]["kept_rmse"])
+        # the kept readings: the valid readings off the objects, against themselves
+        readings = ~mask & (raw > 0)
+        for method in ("raw", "inpaint"):  # both return them untouched
+            assert frame["figures"][method]["kept_change"] == 0.0 and frame["figures"][method]["kept_1cm"] == 1.0
+        # the model's completion, as the API gives it, scored on the same pixels at the same (native) size
+        change = (completer.complete(read_rgb(f"{stem}-transparent-rgb-img.jpg"), raw) - raw)[readings].astype(np.float64)
+        model = frame["figures"]["model"]
+        assert model["kept_change"] == pytest.approx(np.sqrt(np.mean(change**2)), rel=1e-4)
+        assert model["kept_1cm"] == pytest.approx(np.mean(np.abs(change) <= 0.01), abs=1e-4)
+        assert np.isfinite(model["rmse"]) and np.isfinite(model["kept_rmse"])
     means = record["mean"]
     assert means["raw"]["rmse"] == pytest.approx(np.mean([f["figures"]["raw"]["rmse"] for f in record["frames"]]))
     # ClearGrasp's raw depth on glass is mostly holes: inpainting beats it by far

@@ -87,6 +87,8 @@ class DepthCompleter:
         device: ``"cpu"``, ``"cuda"``, ``"cuda:N"`` or ``"auto"``.
         aspect: ``"stretch"`` or ``"keep"``, how a frame is brought to the working size (see
             :func:`htmnet.data.preprocess.working_size`).
+        trained_data: the ``data`` config the network was trained on (kept as
+            :attr:`trained_data`; :meth:`from_checkpoint` gives the checkpoint's), or ``None``.
     """
 
     def __init__(
@@ -97,6 +99,7 @@ class DepthCompleter:
         depth_max: float,
         device: str | torch.device = "cpu",
         aspect: str = "stretch",
+        trained_data: dict | None = None,
     ) -> None:
         if aspect not in ASPECTS:
             raise UserInputError(f"aspect must be one of {ASPECTS}, got {aspect!r}")
@@ -110,6 +113,7 @@ class DepthCompleter:
         self.depth_min = float(depth_min)
         self.depth_max = float(depth_max)
         self.aspect = aspect
+        self.trained_data = trained_data
         self.domain = TrainingDomain(self.image_size, self.depth_min, self.depth_max, aspect=aspect)
 
     @classmethod
@@ -141,6 +145,7 @@ class DepthCompleter:
             depth_max=data["depth_max"],
             device=device,
             aspect=data.get("aspect", "stretch"),
+            trained_data=dict(data),
         )
 
     def check_frame(

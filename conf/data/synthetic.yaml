@@ -29,3 +29,4 @@ depth_noise_mm: [1.5, 5.0]     # raw-depth noise sigma at 1 m (grows with depth 
 hole_blobs: 2.0                # mean number of random hole blobs per raw depth map
 lidar_prob: 0.3                # share of scenes seen by a lidar (L515: reads through glass) instead of a stereo pair (D4xx)
 gt_from_readings: true         # ground truth = the reading off the glass objects, as real datasets build it (ClearPose)
+mild_transparent_prob: 0.0     # share of a stereo pair's transparent objects that are mildly transparent (plastic, thick glass): read on 40-88% of the pixels, 0.5-3 cm behind

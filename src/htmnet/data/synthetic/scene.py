@@ -60,6 +60,9 @@ class TabletopObject:
         haze: share of the light crossing a transparent object that its walls scatter diffusely
             in the visible (clear glass ~0, frosted glass and translucent plastic up to 0.5): it
             lightens and greys the object in the colour image (:mod:`~htmnet.data.synthetic.shading`).
+        read_behind_m: when > 0 (a mildly transparent object seen by a stereo pair: thick glass,
+            plastic containers), the reading lies this many metres behind the surface instead of
+            ``read_through`` of the way (at most on the surface behind), varied across the object.
     """
 
     shape: str
@@ -77,6 +80,7 @@ class TabletopObject:
     backscatter: float = 0.0
     absorption: float = 0.0
     haze: float = 0.0
+    read_behind_m: float = 0.0
 
     @property
     def footprint_radius(self) -> float:
@@ -119,6 +123,7 @@ class SceneOptions:
     hole_blobs: float = 2.0
     lidar_prob: float = 0.0
     gt_from_readings: bool = False
+    mild_transparent_prob: float = 0.0
 
     def __post_init__(self) -> None:
         where = "SyntheticTabletopDataset / conf/data/synthetic.yaml"
@@ -142,8 +147,9 @@ class SceneOptions:
                 f"{where}: shape_weights must give one weight >= 0 per entry of shapes {self.shapes} "
                 f"(not all 0), got {weights}"
             )
-        if not 0 <= self.lidar_prob <= 1:
-            raise UserInputError(f"{where}: lidar_prob must lie in [0, 1], got {self.lidar_prob}")
+        for key in ("lidar_prob", "mild_transparent_prob"):
+            if not 0 <= getattr(self, key) <= 1:
+                raise UserInputError(f"{where}: {key} must lie in [0, 1], got {getattr(self, key)}")
         for key in ("camera_distance", "camera_tilt_deg", "depth_noise_mm"):
             lo, hi = getattr(self, key)
             if not 0 <= lo <= hi:
@@ -227,6 +233,7 @@ def _sample_object(rng, options: SceneOptions, origin, axes, material: str, sens
     # a lidar by the mix of its returns (``optics``, :mod:`htmnet.data.synthetic.multipath`).
     lidar = sensor == "lidar"
     read_through = rng.uniform(0.1, 0.9)
+    read_behind = 0.0
     optics = (1.5, 0.0, 0.0)  # refractive index, back-scatter, absorption: transparent objects only
     haze = 0.0
     if material == "diffuse":
@@ -236,6 +243,9 @@ def _sample_object(rng, options: SceneOptions, origin, axes, material: str, sens
         colour = (1.0 - rng.uniform(0.0, 0.25, 3) * rng.uniform()).astype(F32)
         shininess, distortion = rng.uniform(400, 2000), rng.uniform(0.03, 0.08)
         missing = rng.uniform(0.0, 0.15) if lidar else rng.uniform(0.1, 0.9)
+        if not lidar and options.mild_transparent_prob > 0 and rng.random() < options.mild_transparent_prob:
+            # mildly transparent (plastic, thick glass): a D435 reads 41-88% of it, 0.5-3 cm behind
+            missing, read_behind = rng.uniform(0.12, 0.6), rng.uniform(0.005, 0.03)
         if lidar:  # glass 1.45-1.55, acrylic 1.49, PET / polycarbonate 1.57-1.59; back-scatter
             # log-uniform from polished glass to frosted or dusty plastic; clear to tinted glass
             optics = (rng.uniform(1.45, 1.6), np.exp(rng.uniform(np.log(0.003), np.log(0.3))), rng.uniform(0.5, 20))
@@ -247,7 +257,8 @@ def _sample_object(rng, options: SceneOptions, origin, axes, material: str, sens
         missing = rng.uniform(0.1, 0.6) if lidar else rng.uniform(0.4, 1.0)
     return TabletopObject(shape, tuple(float(s) for s in size), origin.astype(F32), axes.astype(F32),
                           material, colour.astype(F32), float(shininess), float(distortion), float(missing),
-                          float(read_through), profile, *(float(value) for value in optics), float(haze))
+                          float(read_through), profile, *(float(value) for value in optics), float(haze),
+                          read_behind_m=float(read_behind))
 
 
 def _place_objects(rng, options: SceneOptions, image_size, intrinsics, origin, up, forward, right, extent, sensor):
@@ -365,6 +376,7 @@ class ObjectTable(NamedTuple):
     material: np.ndarray
     read_through: np.ndarray
     haze: np.ndarray
+    read_behind: np.ndarray
 
 
 def object_table(objects: Sequence[TabletopObject]) -> ObjectTable:
@@ -378,6 +390,7 @@ def object_table(objects: Sequence[TabletopObject]) -> ObjectTable:
         material=np.zeros(pad + len(objects), np.int32),
         read_through=np.ones(pad + len(objects), F32),
         haze=np.zeros(pad + len(objects), F32),
+        read_behind=np.zeros(pad + len(objects), F32),
     )
     for k, obj in enumerate(objects):
         table.colour[:, pad + k] = obj.colour
@@ -387,6 +400,7 @@ def object_table(objects: Sequence[TabletopObject]) -> ObjectTable:
         table.material[pad + k] = MATERIALS.index(obj.material)
         table.read_through[pad + k] = obj.read_through
         table.haze[pad + k] = obj.haze
+        table.read_behind[pad + k] = obj.read_behind_m
     return table
 
 

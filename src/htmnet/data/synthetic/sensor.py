@@ -45,7 +45,10 @@ def sensor_depth(scene: TabletopScene, rays: np.ndarray, geometry, depth_min: fl
                          (width, height), interpolation=cv2.INTER_CUBIC)
     fraction = np.clip(table.read_through[ids_front] * (0.6 + 0.8 * through), 0, 1)
     behind = np.where(np.isfinite(depth_opaque), depth_opaque, np.inf)
-    sensed = np.where(mask, depth_front + fraction * (behind - depth_front), depth_front)
+    offset = np.where(table.read_behind[ids_front] > 0,  # a mildly transparent object: a fixed distance
+                      np.minimum(table.read_behind[ids_front] * (0.6 + 0.8 * through), behind - depth_front),
+                      fraction * (behind - depth_front))
+    sensed = np.where(mask, depth_front + offset, depth_front)
     if scene.sensor == "lidar":
         glass = mask & (table.material[ids_front] == MATERIALS.index("transparent"))
         sensed[glass] = _lidar_glass(scene, rays, glass, depth_opaque, normals_opaque, depth_front, ids_front,

@@ -74,7 +74,7 @@ def main(argv=None) -> int:
     for name, table in tables.items():
         print(format_reliability(name, table) + "\n")
     path = reliability_diagram(tables, args.out, f"trust calibration of {args.ckpt.name} "
-                                                 f"(right: within {tolerance * 100:g} cm x z^2 of the ground truth)")
+                                                 f"(right: within {tolerance * 100:g} cm x (z / 1 m)^2, at least 1 mm, of the ground truth)")
     print(f"reliability diagram written to {path}")
     return 0
 

@@ -206,7 +206,7 @@ def test_predict_one_frame_writes_every_output(smoke_checkpoint, frame80, comple
     assert status == 0, stderr
     stem = f"{FRAME}-transparent-rgb-img"
     assert sorted(p.name for p in out_dir.iterdir()) == sorted(
-        f"{stem}{suffix}" for suffix in ("_depth.png", "_depth.npy", "_panel.png", ".ply"))
+        f"{stem}{suffix}" for suffix in ("_depth.png", "_depth.npy", "_panel.png", "_trust.png", "_trust.npy", ".ply"))
     pred = np.load(out_dir / f"{stem}_depth.npy")
     assert pred.shape == (720, 1280) and pred.dtype == np.float32
     png = read_depth_png(out_dir / f"{stem}_depth.png", 1000.0)
@@ -214,7 +214,17 @@ def test_predict_one_frame_writes_every_output(smoke_checkpoint, frame80, comple
     expected = completer.complete(read_rgb(frame80["rgb"]), read_exr_depth(frame80["depth"]), read_mask(frame80["mask"]))
     np.testing.assert_allclose(pred, expected, atol=1e-5)
     panel = read_rgb(out_dir / f"{stem}_panel.png")
-    assert panel.shape == (720, 5 * 1280, 3)  # rgb | raw | completed | gt | |d-d*|/d*
+    assert panel.shape == (720, 6 * 1280, 3)  # rgb | raw | completed | gt | |d-d*|/d* | trust
+    # the trust of the default model: the probability that each reading is right, 0 without one
+    trust = np.load(out_dir / f"{stem}_trust.npy")
+    expected = completer.complete(read_rgb(frame80["rgb"]), read_exr_depth(frame80["depth"]), return_trust=True).trust
+    assert trust.shape == (720, 1280) and trust.dtype == np.float32
+    np.testing.assert_allclose(trust, expected, atol=1e-6)
+    raw = read_exr_depth(frame80["depth"])
+    assert (trust[~(np.isfinite(raw) & (raw > 0))] == 0).all() and 0 < trust.max() <= 1
+    png = cv2.imread(str(out_dir / f"{stem}_trust.png"), cv2.IMREAD_UNCHANGED)
+    assert png.dtype == np.uint8 and png.shape == (720, 1280)
+    assert np.abs(png.astype(int) - np.round(255 * trust)).max() == 0
     header, vertices = _read_ply(out_dir / f"{stem}.ply")
     assert f"element vertex {int((pred > 0).sum())}" in header and "property uchar red" in header
     assert len(vertices) == int((pred > 0).sum()) > 0  # one point per pixel with depth (invalid ones: see above)
@@ -251,7 +261,7 @@ def test_predict_folder_of_mixed_depth_formats(smoke_checkpoint, cleargrasp_samp
                                   "intrinsics=[460.5,460.5,321,179.5]", "intrinsics_size=[360,640]")
     assert status == 0, stderr
     written = sorted(p.name for p in (tmp_path / "out").iterdir())
-    assert len(written) == 12 and sum(name.endswith(".ply") for name in written) == 3
+    assert len(written) == 18 and sum(name.endswith(".ply") for name in written) == 3  # 6 files a frame
     depth_files = {80: f"{FRAME}-depth.png", 123: "000000123-depth.npy", 130: "000000130-depth.exr"}
     for number, name in depth_files.items():
         stem = f"{number:09d}-transparent-rgb-img"

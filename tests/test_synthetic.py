@@ -139,6 +139,26 @@ def test_glass_failure_modes_occur_at_their_configured_rates(lidar_prob):
 
 
 
+def test_mildly_transparent_objects_are_read_on_most_pixels_a_few_centimetres_behind():
+    dataset = SyntheticTabletopDataset(20, (96, 128), split="val", lidar_prob=0.0, transparent_prob=1.0,
+                                       specular_prob=0.0, mild_transparent_prob=1.0)
+    rows = []
+    for index in range(20):
+        sample, scene = dataset[index], dataset.scene(index)
+        depth_opaque, _, _, depth_front, ids_front, _, _, _ = cast_scene(scene, camera_rays(scene.intrinsics, 96, 128))
+        raw = sample["depth"][0].numpy()
+        for k, obj in enumerate(scene.objects):
+            read = (ids_front == 4 + k) & (depth_opaque - depth_front > 0.05) & (raw > 0)  # room behind the surface
+            if read.sum() >= 30:
+                rows.append((obj.read_behind_m, obj.missing_fraction, np.median(raw[read] - depth_front[read])))
+    behind, missing, offset = np.array(rows).T
+    assert len(rows) > 20 and 0.005 <= behind.min() and behind.max() <= 0.03 and missing.max() <= 0.6
+    # each object is read its own few millimetres to centimetres behind, not a share of the gap
+    assert abs(np.mean(offset - behind)) < 0.004 and np.corrcoef(behind, offset)[0, 1] > 0.6
+    default = SyntheticTabletopDataset(1, (96, 128), split="val", transparent_prob=1.0, specular_prob=0.0)
+    assert all(obj.read_behind_m == 0.0 for obj in default.scene(0).objects)
+
+
 def test_lidar_multipath_mix_by_hand():
     # A solid glass plate seen head-on at 1.00 m, its back face at 1.05 m, a table at 1.30 m:
     # n = 1.5 gives R = 0.04 at normal incidence; the glint returns in full (cos 0 = 1).

@@ -2,7 +2,7 @@
 
 A network trained at one size on one depth range, with the holes of its training sensor, sees
 anything else as something new: readings beyond the trained range are given to it as "no
-reading", a frame of another aspect ratio is stretched to the working size, a small frame is
+reading" (and returned as they are), a frame of another aspect ratio is stretched to the working size, a small frame is
 upsampled. :class:`TrainingDomain` says, per frame, how a frame differs; :class:`DomainWatch`
 logs each kind of difference once per run (with the first frame that shows it) and counts the
 frames, so that ``predict.py`` on files, a camera and a recording all warn the same way.
@@ -57,7 +57,7 @@ class TrainingDomain:
             found["range"] = (
                 f"{outside / count:.0%} of the depth readings lie outside the trained range "
                 f"[{self.depth_min:g}, {self.depth_max:g}] m (median {np.median(depth[readings]):.3g} m) "
-                "and reach the network as holes"
+                "and reach the network as holes (the output returns them as they are)"
             )
         missing = 1.0 - usable.mean()
         if missing > self.max_missing:

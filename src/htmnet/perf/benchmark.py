@@ -39,6 +39,7 @@ from torch.utils.flop_counter import FlopCounterMode, flop_registry, register_fl
 from htmnet.core.device import resolve_device
 from htmnet.core.errors import UserInputError
 from htmnet.models.parameters import count_parameters
+from htmnet.models.sensor_merge import output_depth
 from htmnet.perf import allocator
 from htmnet.perf.fold import fold_batch_norms
 from htmnet.perf.window_attention import use_window_attention_sdpa
@@ -360,7 +361,7 @@ def benchmark(
 
         def step() -> None:
             with autocast():
-                loss = nn.functional.mse_loss(runner(rgb, depth, mask).float(), depth_gt)
+                loss = nn.functional.mse_loss(output_depth(runner(rgb, depth, mask)).float(), depth_gt)
             loss.backward()
             optimizer.step()
             optimizer.zero_grad(set_to_none=True)

@@ -36,6 +36,15 @@ def merge_net(value: float = 1.0) -> SensorMergeNet:
     return SensorMergeNet(Constant(value), feature_layer="head", feature_channels=2)
 
 
+def constant_trust_completer(logit: float) -> DepthCompleter:
+    """A 48x64 completer (aspect kept, 0.1-6 m) of ``merge_net(1.0)`` whose trust is ``sigmoid(logit)`` everywhere."""
+    net = merge_net(1.0)
+    with torch.no_grad():
+        net.confidence.weight.zero_()
+        net.confidence.bias.fill_(logit)
+    return DepthCompleter(net, (48, 64), 0.1, 6.0, aspect="keep")
+
+
 def test_median_of_the_valid_readings_per_map():
     depth = torch.tensor([[0.0, 2.0, 0.0, 4.0, 3.0], [0.0, 0.0, 0.0, 0.0, 0.0]]).view(2, 1, 1, 5)
     # map 0: readings 2, 3, 4 -> 3; map 1 has none -> 1
@@ -208,11 +217,7 @@ def test_working_size_keeps_the_aspect_by_the_short_side(frame, aspect, expected
 
 
 def test_completer_blends_at_native_resolution():
-    net = merge_net(1.0)
-    with torch.no_grad():  # trust 0.98 everywhere
-        net.confidence.weight.zero_()
-        net.confidence.bias.fill_(4.0)
-    completer = DepthCompleter(net, (48, 64), 0.1, 6.0, aspect="keep")
+    completer = constant_trust_completer(4.0)  # trust 0.98 everywhere
     rng = np.random.default_rng(0)
     # a 16:9 frame of a slanted wall from 0.5 m to 2.5 m (beyond the old 1.5 m range), 1 mm noise
     depth = np.tile(np.linspace(0.5, 2.5, 160, dtype=np.float32), (90, 1)) + rng.normal(0, 1e-3, (90, 160)).astype(np.float32)
@@ -231,11 +236,7 @@ def test_completer_blends_at_native_resolution():
 def test_real_frames_script_reports_the_trust_on_wrong_and_right_object_readings():
     from scripts.real_frames import trust_line
 
-    net = merge_net(1.0)
-    with torch.no_grad():  # trust sigmoid(2) = 0.881 everywhere
-        net.confidence.weight.zero_()
-        net.confidence.bias.fill_(2.0)
-    completer = DepthCompleter(net, (48, 64), 0.1, 6.0, aspect="keep")
+    completer = constant_trust_completer(2.0)  # trust sigmoid(2) = 0.881 everywhere
     gt = np.full((48, 64), 1.0, dtype=np.float32)
     mask = np.zeros((48, 64), dtype=bool)
     mask[10:20, 10:30] = True  # 200 object pixels: 150 read 3 cm behind, 50 right, 10 of the rest without a reading

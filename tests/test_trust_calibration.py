@@ -6,11 +6,9 @@ import math
 import cv2
 import numpy as np
 import pytest
-import torch
 
 from htmnet.app.trust_calibration import format_reliability, frame_trust, reliability, reliability_diagram
-from htmnet.infer.completer import DepthCompleter
-from tests.test_sensor_merge import merge_net
+from tests.test_sensor_merge import constant_trust_completer
 
 
 def hand_case():
@@ -53,11 +51,7 @@ def test_format_and_diagram(tmp_path):
 
 
 def test_frame_trust_judges_the_readings_inside_the_range_with_ground_truth():
-    net = merge_net(1.0)
-    with torch.no_grad():  # trust sigmoid(2) = 0.881 everywhere
-        net.confidence.weight.zero_()
-        net.confidence.bias.fill_(2.0)
-    completer = DepthCompleter(net, (48, 64), 0.1, 6.0, aspect="keep")
+    completer = constant_trust_completer(2.0)  # trust sigmoid(2) = 0.881 everywhere
     gt = np.full((48, 64), 1.0, np.float32)
     raw = gt.copy()
     raw[:10, :10] += 0.03  # 100 readings 3 cm behind: wrong (tolerance 1 cm at 1 m)

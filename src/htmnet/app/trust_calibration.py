@@ -20,12 +20,14 @@ means: of the readings given ``t`` near 0.8, 80% are right.
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import io
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from htmnet.core.errors import UserInputError
 from htmnet.core.files import atomic_write_bytes
 from htmnet.data.preprocess import valid_depth
 from htmnet.train.losses import trust_target
@@ -94,6 +96,8 @@ def format_reliability(name: str, table: Reliability) -> str:
 def reliability_diagram(tables: dict[str, Reliability], path: str | Path, title: str = "") -> Path:
     """Write a reliability diagram PNG: one panel per table, the share of right readings per trust
     bin as bars over the diagonal, the readings per bin (log scale) below."""
+    if importlib.util.find_spec("matplotlib") is None:
+        raise UserInputError("the reliability diagram needs matplotlib: pip install -e \".[figures]\" (dev includes it)")
     import matplotlib
 
     matplotlib.use("Agg")

@@ -23,7 +23,7 @@ from htmnet.data.io import read_depth_png, read_rgb
 from htmnet.infer.completer import Completion, DepthCompleter
 from tests.helpers.fixtures import write_clearpose
 from tests.test_predict import _run_predict
-from tests.test_sensor_merge import Constant, merge_net
+from tests.test_sensor_merge import merge_net
 from tests.test_training import run
 
 NEAR_M, FAR_M = 8.0, 15.0

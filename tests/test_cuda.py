@@ -20,6 +20,7 @@ import torch
 from hydra.utils import instantiate
 
 from htmnet.models.mamba import mamba_ssm_scan_fn, selective_scan
+from htmnet.models.sensor_merge import output_depth
 from tests.helpers.pipeline import compose_config
 from tests.test_mamba import relative_error, run_scan, scan_inputs
 
@@ -120,8 +121,8 @@ def test_forward_on_gpu_matches_cpu(model, tmp_path):
     net, _ = _network(model, tmp_path)
     rgb, depth, mask, _, _ = _frame("cpu")
     with torch.no_grad():
-        expected = net(rgb, depth, mask)
-        actual = net.to(DEVICE)(*_frame(DEVICE)[:3])
+        expected = output_depth(net(rgb, depth, mask))
+        actual = output_depth(net.to(DEVICE)(*_frame(DEVICE)[:3]))
     holes = (depth == 0) & mask
     assert relative_error(actual.cpu(), expected) < 1e-4
     assert relative_error(actual.cpu()[holes], expected[holes]) < 1e-4  # the completed pixels

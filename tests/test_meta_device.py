@@ -7,6 +7,7 @@ import pytest
 import torch
 from hydra.utils import instantiate
 
+from htmnet.models.sensor_merge import MergedDepth, output_depth
 from htmnet.models.variants import VARIANTS
 from htmnet.train.losses import DepthCompletionLoss
 from tests.helpers.pipeline import compose_config
@@ -22,11 +23,12 @@ def _forward_loss_backward(net: torch.nn.Module, loss: DepthCompletionLoss) -> N
     rgb, depth = torch.rand(2, 3, *IMAGE_SIZE, device=META), torch.rand(2, 1, *IMAGE_SIZE, device=META)
     mask = torch.ones(2, 1, *IMAGE_SIZE, dtype=torch.bool, device=META)
     intrinsics = torch.eye(3, device=META).expand(2, 3, 3)
-    pred = net(rgb, depth, mask)
+    output = net(rgb, depth, mask)
+    pred = output_depth(output)
     assert pred.device == META and pred.shape == (2, 1, *IMAGE_SIZE)
     trust = {}
-    if hasattr(net, "take_trust_logit"):  # the default model: its trust and completion enter the loss
-        trust = {"trust_logit": net.take_trust_logit(), "reading": depth, "completion": net.take_completion()}
+    if isinstance(output, MergedDepth):  # the default model: its trust and completion enter the loss
+        trust = {"trust_logit": output.trust_logit, "reading": depth, "completion": output.completion}
     parts = loss(pred, depth, mask, intrinsics, **trust)
     assert all(value.device == META for value in parts.values())
     parts["loss"].backward()

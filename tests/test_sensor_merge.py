@@ -8,7 +8,7 @@ from torch import nn
 
 from htmnet.data.preprocess import working_size
 from htmnet.infer.completer import DepthCompleter
-from htmnet.models.sensor_merge import SensorMergeNet, fill_holes, median_valid_depth
+from htmnet.models.sensor_merge import MergedDepth, SensorMergeNet, fill_holes, median_valid_depth, output_depth
 from htmnet.train.losses import DepthCompletionLoss
 from htmnet.train.module import DepthCompletionModule
 
@@ -34,6 +34,15 @@ class Constant(nn.Module):
 
 def merge_net(value: float = 1.0) -> SensorMergeNet:
     return SensorMergeNet(Constant(value), feature_layer="head", feature_channels=2)
+
+
+def constant_trust_completer(logit: float) -> DepthCompleter:
+    """A 48x64 completer (aspect kept, 0.1-6 m) of ``merge_net(1.0)`` whose trust is ``sigmoid(logit)`` everywhere."""
+    net = merge_net(1.0)
+    with torch.no_grad():
+        net.confidence.weight.zero_()
+        net.confidence.bias.fill_(logit)
+    return DepthCompleter(net, (48, 64), 0.1, 6.0, aspect="keep")
 
 
 def test_median_of_the_valid_readings_per_map():
@@ -66,14 +75,14 @@ def test_untrained_design_returns_the_filled_reading_and_is_scale_free():
     depth = torch.rand(2, 1, 16, 20) + 0.5
     depth[:, :, 4:8, 5:9] = 0
     rgb = torch.rand(2, 3, 16, 20)
-    out = net(rgb, depth)
+    out = net(rgb, depth).depth
     valid = depth > 0
     # factor 1: the completion is the reading itself, so any trust blends it with itself
     assert torch.allclose(out[valid], depth[valid], atol=1e-6)
     assert (out[~valid] > 0.5).all()
     # the network sees depth over its per-map median: the same for the scene at 3x the range
     seen = inner.seen.clone()
-    far = net(rgb, 3 * depth)
+    far = net(rgb, 3 * depth).depth
     assert torch.allclose(inner.seen, seen, atol=1e-6)
     assert torch.allclose(far, 3 * out, rtol=1e-5)
 
@@ -130,9 +139,9 @@ def test_trust_term_teaches_full_trust_where_the_depth_loss_gives_no_signal():
         optimiser = torch.optim.Adam(net.confidence.parameters(), lr=0.2)
         for _ in range(40):
             optimiser.zero_grad()
-            pred = net(torch.rand(4, 3, 8, 8), raw)
-            pred = torch.where(glass, gt, pred)  # the completion is right on the glass
-            loss(pred, gt, everywhere, intrinsics, trust_logit=net.take_trust_logit(), reading=raw)["loss"].backward()
+            out = net(torch.rand(4, 3, 8, 8), raw)
+            pred = torch.where(glass, gt, out.depth)  # the completion is right on the glass
+            loss(pred, gt, everywhere, intrinsics, trust_logit=out.trust_logit, reading=raw)["loss"].backward()
             optimiser.step()
         trusts[weight] = net.completion_and_trust(torch.rand(4, 3, 8, 8), raw)[1]
     near = torch.zeros_like(glass)
@@ -141,16 +150,20 @@ def test_trust_term_teaches_full_trust_where_the_depth_loss_gives_no_signal():
     assert (trusts[1.0][~near] > 0.99).all() and (trusts[1.0][glass] < 0.1).all()
 
 
-def test_forward_keeps_its_trust_logits_for_the_loss_once():
+def test_forward_returns_the_blend_with_the_completion_and_trust_logits_the_loss_needs():
     net = merge_net(0.9)
     depth = torch.rand(2, 1, 8, 8) + 0.5
+    depth[0, 0, 0, 0] = 0  # a hole: the completion there
     rgb = torch.rand(2, 3, 8, 8)
     out = net(rgb, depth)
-    logit = net.take_trust_logit()
+    assert isinstance(out, MergedDepth)
     completed, trust = net.completion_and_trust(rgb, depth)
-    assert torch.allclose(torch.sigmoid(logit), trust)
-    assert torch.allclose(out, trust * depth + (1 - trust) * completed)
-    assert net.take_trust_logit() is None
+    assert torch.allclose(torch.sigmoid(out.trust_logit), trust)
+    assert torch.allclose(out.completion, completed)
+    assert torch.allclose(out.depth, torch.where(depth > 0, trust * depth + (1 - trust) * completed, completed))
+    assert torch.isclose(out.depth[0, 0, 0, 0], completed[0, 0, 0, 0])
+    assert output_depth(out) is out.depth and output_depth(depth) is depth
+    assert not any(isinstance(value, torch.Tensor) for value in vars(net).values())  # no state kept between calls
 
 
 def test_training_step_adds_the_trust_term_of_a_sensor_merge_network():
@@ -184,7 +197,6 @@ def test_training_step_scores_the_completion_under_the_readings_on_the_mask():
              "mask": mask, "loss_mask": mask, "intrinsics": torch.eye(3)[None]}
     parts = module._loss(module._predict(batch), batch)
     assert float(parts["completion"]) == pytest.approx(0.01, rel=1e-5)
-    assert net.take_completion() is None  # taken once by the loss
 
 
 def test_a_factor_pulls_glass_read_through_forward():
@@ -192,7 +204,7 @@ def test_a_factor_pulls_glass_read_through_forward():
     depth = torch.full((1, 1, 8, 8), 1.0)
     completed, trust = net.completion_and_trust(torch.rand(1, 3, 8, 8), depth)
     assert torch.allclose(completed, torch.full_like(completed, 0.9))
-    assert torch.allclose(net(torch.rand(1, 3, 8, 8), depth), trust * 1.0 + (1 - trust) * 0.9)
+    assert torch.allclose(net(torch.rand(1, 3, 8, 8), depth).depth, trust * 1.0 + (1 - trust) * 0.9)
 
 
 @pytest.mark.parametrize(
@@ -205,11 +217,7 @@ def test_working_size_keeps_the_aspect_by_the_short_side(frame, aspect, expected
 
 
 def test_completer_blends_at_native_resolution():
-    net = merge_net(1.0)
-    with torch.no_grad():  # trust 0.98 everywhere
-        net.confidence.weight.zero_()
-        net.confidence.bias.fill_(4.0)
-    completer = DepthCompleter(net, (48, 64), 0.1, 6.0, aspect="keep")
+    completer = constant_trust_completer(4.0)  # trust 0.98 everywhere
     rng = np.random.default_rng(0)
     # a 16:9 frame of a slanted wall from 0.5 m to 2.5 m (beyond the old 1.5 m range), 1 mm noise
     depth = np.tile(np.linspace(0.5, 2.5, 160, dtype=np.float32), (90, 1)) + rng.normal(0, 1e-3, (90, 160)).astype(
@@ -230,11 +238,7 @@ def test_completer_blends_at_native_resolution():
 def test_real_frames_script_reports_the_trust_on_wrong_and_right_object_readings():
     from scripts.real_frames import trust_line
 
-    net = merge_net(1.0)
-    with torch.no_grad():  # trust sigmoid(2) = 0.881 everywhere
-        net.confidence.weight.zero_()
-        net.confidence.bias.fill_(2.0)
-    completer = DepthCompleter(net, (48, 64), 0.1, 6.0, aspect="keep")
+    completer = constant_trust_completer(2.0)  # trust sigmoid(2) = 0.881 everywhere
     gt = np.full((48, 64), 1.0, dtype=np.float32)
     mask = np.zeros((48, 64), dtype=bool)
     mask[10:20, 10:30] = True  # 200 object pixels: 150 read 3 cm behind, 50 right, 10 of the rest without a reading

@@ -40,6 +40,7 @@ from htmnet.core.device import resolve_device
 from htmnet.core.errors import UserInputError
 from htmnet.models.mamba import SCAN_BACKENDS
 from htmnet.models.parameters import count_parameters
+from htmnet.models.sensor_merge import output_depth
 from htmnet.perf import allocator
 from htmnet.perf.fold import fold_batch_norms
 from htmnet.perf.window_attention import use_window_attention_sdpa
@@ -394,7 +395,7 @@ def benchmark(
 
         def step() -> None:
             with autocast():
-                loss = nn.functional.mse_loss(runner(rgb, depth, mask).float(), depth_gt)
+                loss = nn.functional.mse_loss(output_depth(runner(rgb, depth, mask)).float(), depth_gt)
             loss.backward()
             optimizer.step()
             optimizer.zero_grad(set_to_none=True)

@@ -3,7 +3,8 @@
 ``python predict.py ckpt_path=CKPT rgb=RGB depth=DEPTH [mask=MASK] [gt=GT] [intrinsics=...] out_dir=DIR``:
 one frame (files) or many (folders / globs, paired by frame number);
 ``python predict.py ckpt_path=CKPT camera=realsense`` or ``recording=FILE.db3``: a RealSense
-stream. See conf/predict.yaml and the README ("Using a trained model").
+stream. Without ``ckpt_path`` the pretrained model that ships with htmnet completes them
+(:mod:`htmnet.pretrained`; one log line says so). See conf/predict.yaml and the README ("Using a trained model").
 """
 import hydra
 from omegaconf import DictConfig, OmegaConf
@@ -11,16 +12,19 @@ from omegaconf import DictConfig, OmegaConf
 from htmnet.app.pipeline import run_cli, run_entry_point
 from htmnet.core.errors import UserInputError, named_by_config
 from htmnet.infer.frame_files import predict_files
+from htmnet.pretrained import checkpoint_or_pretrained
 
 STREAM_SETTINGS = {"camera": None, "recording": None, "skip_frames": None, "every": 1, "max_frames": None,
                    "duration": None, "video": True}
 """The settings of a RealSense stream, at their defaults."""
+USAGE = "python predict.py ckpt_path=CKPT rgb=RGB depth=DEPTH [out_dir=DIR] (or camera=realsense / recording=FILE)"
 
 
 def predict(cfg: DictConfig) -> dict[str, int]:
     options = OmegaConf.to_container(cfg, resolve=True)
     del options["task_name"]
     stream = {key: options.pop(key, default) for key, default in STREAM_SETTINGS.items()}
+    options["ckpt_path"] = checkpoint_or_pretrained(options["ckpt_path"], USAGE)
     if stream["camera"] is not None or stream["recording"] is not None:
         from htmnet.infer.stream import predict_stream
 

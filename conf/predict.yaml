@@ -8,7 +8,7 @@ defaults:
   - _self_
 
 task_name: predict
-ckpt_path: null        # a .ckpt written by train.py (its stored config rebuilds the network)
+ckpt_path: null        # a .ckpt written by train.py (its stored config rebuilds the network); null: the shipped pretrained model
 rgb: null              # RGB image(s): .png / .jpg
 depth: null            # raw depth: uint16 .png (value / depth_scale), or .exr / .npy in metres
 mask: null             # optional object mask(s) .png, for networks that use one

@@ -36,6 +36,10 @@ channels_last: true
 reuse_freed_memory: true
 # resume a killed run: ckpt_path=outputs/train/<run>/checkpoints/last.ckpt
 ckpt_path: null
+# fine-tune: a new run whose network starts from these weights (a .ckpt, a packed .safetensors, or
+# pretrained: the model that ships with htmnet) instead of a random initialisation; the network
+# config must be the checkpoint's (same model / encoder / fusion / decoder / bfm settings)
+init_from: null
 # evaluate the test split after fitting (best checkpoint by val/rmse) and write metrics.json
 test_after_fit: true
 # resume a killed sweep: its command again plus sweep.resume=<its sweep folder>. Jobs whose

@@ -21,10 +21,9 @@ import cv2
 import numpy as np
 import torch
 
-from htmnet.data.cleargrasp import ClearGraspDataset
 from htmnet.data.io import read_depth_png, read_rgb
 from htmnet.infer.completer import DepthCompleter
-from htmnet.app.real_eval import clearpose_folder_frames, dataset_frames, evaluate_frames, format_table
+from htmnet.app.real_eval import evaluate_frames, format_table, shared_real_frames
 from htmnet.train.losses import DepthCompletionLoss, trust_target
 
 REPO = Path(__file__).resolve().parents[1]
@@ -52,16 +51,11 @@ def trust_line(completer: DepthCompleter, tolerance: float, name: str, rgb, raw,
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("ckpt", type=Path)
+    parser.add_argument("ckpt", help="a .ckpt, a packed model's .safetensors, or pretrained")
     parser.add_argument("--shared", type=Path, default=REPO.parent / "shared" / "data")
     args = parser.parse_args(argv)
     completer = DepthCompleter.from_checkpoint(args.ckpt)
-    frames = []
-    if (args.shared / "cleargrasp-sample").is_dir():
-        dataset = ClearGraspDataset(args.shared / "cleargrasp-sample", "real-val", image_size=None)
-        frames += [("cleargrasp/" + frame[0], *frame[1:]) for frame in dataset_frames(dataset)]
-    if (args.shared / "clearpose-sample").is_dir():
-        frames += [("clearpose/" + frame[0], *frame[1:]) for frame in clearpose_folder_frames(args.shared / "clearpose-sample")]
+    frames = shared_real_frames(args.shared)
     print(format_table(evaluate_frames(completer, frames)))
     tolerance = DepthCompletionLoss().trust_tolerance
     for name, rgb, raw, gt, mask in frames:

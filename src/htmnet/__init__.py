@@ -1,7 +1,8 @@
 """HTMNet: depth completion for transparent and reflective objects.
 
 ``htmnet.load(ckpt_path, device="cpu")`` returns a :class:`htmnet.infer.completer.DepthCompleter`
-for a checkpoint written by ``train.py``. It is imported on first use, so that
+for a checkpoint written by ``train.py`` (or a packed ``.safetensors``); ``htmnet.load()`` for the
+pretrained model that ships with the package (:mod:`htmnet.pretrained`). It is imported on first use, so that
 ``import htmnet.<module>`` does not pull in torch and Lightning.
 """
 from __future__ import annotations

@@ -23,7 +23,7 @@ from lightning.fabric.utilities.exceptions import MisconfigurationException
 from lightning.pytorch.callbacks import LearningRateMonitor
 from omegaconf import DictConfig, OmegaConf
 
-from htmnet.core.checkpoint import read_checkpoint
+from htmnet.core.checkpoint import load_network, read_checkpoint
 from htmnet.core.device import register_resolvers
 from htmnet.train.checkpointing import AtomicCheckpointIO
 from htmnet.core.errors import USER_ERRORS, UserInputError
@@ -199,6 +199,20 @@ def check_resumable(cfg: DictConfig, ckpt_path: str | Path) -> None:
         )
 
 
+def initialise_from(module: DepthCompletionModule, source: str) -> None:
+    """Copy the network weights of ``source`` (``train.py init_from=``: a ``.ckpt``, a packed
+    ``.safetensors`` or ``pretrained``) into ``module``'s network, which must have the same layout."""
+    weights = load_network(source).net.state_dict()
+    try:
+        module.net.load_state_dict(weights)
+    except RuntimeError as error:  # missing, unexpected or differently shaped weights
+        raise UserInputError(
+            f"init_from={source}: its network differs from this run's ({one_line(error)[:200]}); use the model / "
+            "encoder / fusion / decoder / bfm settings it was trained with"
+        ) from error
+    log.info("network initialised from %s (%d tensors)", source, len(weights))
+
+
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit the configured model, test the best checkpoint, write ``metrics.json``; returns test metrics."""
     print_config_tree(cfg)
@@ -213,6 +227,8 @@ def train(cfg: DictConfig) -> dict[str, float]:
     _seed(cfg)
     datamodule = instantiate(cfg.data)
     module = build_module(cfg)
+    if cfg.get("init_from") is not None and ckpt_path is None:  # a resumed fine-tuning run restores its own weights
+        initialise_from(module, str(cfg.init_from))
     if module.has_trainable_parameters:
         module.configure_optimizers()  # the optimiser's and scheduler's settings, checked before anything is written
     trainer = build_trainer(cfg)

@@ -75,6 +75,22 @@ def clearpose_folder_frames(root: str | Path) -> Iterator[tuple[str, np.ndarray,
                read_label_map(stem + "-label.png") > 0)
 
 
+def shared_real_frames(shared: str | Path) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """The shared real frames with ground truth under ``shared`` (the folder of ``HTMNET_SHARED_DATA``):
+    the ClearGrasp real-val D435 frames (through the ClearGrasp loader at native size) and the
+    ClearPose L515 frame, named ``cleargrasp/...`` and ``clearpose/...``; those absent are left out."""
+    from htmnet.data.cleargrasp import ClearGraspDataset
+
+    shared = Path(shared)
+    frames = []
+    if (shared / "cleargrasp-sample").is_dir():
+        dataset = ClearGraspDataset(shared / "cleargrasp-sample", "real-val", image_size=None)
+        frames += [("cleargrasp/" + frame[0], *frame[1:]) for frame in dataset_frames(dataset)]
+    if (shared / "clearpose-sample").is_dir():
+        frames += [("clearpose/" + frame[0], *frame[1:]) for frame in clearpose_folder_frames(shared / "clearpose-sample")]
+    return frames
+
+
 def evaluate_frames(completer, frames, inpaint: InpaintBaseline | None = None) -> list[dict]:
     """One record per ``(name, rgb, raw, gt, mask)`` frame: name, size and the figures of each
     method (``model`` only with a ``completer``)."""

@@ -137,10 +137,16 @@ def load_network(path: str | Path, map_location: Any = "cpu") -> StoredNetwork:
     """The network of a ``train.py`` checkpoint with its trained weights, and the settings stored with it.
 
     Args:
-        path: the ``.ckpt`` file.
+        path: the ``.ckpt`` file, or a packed model (:mod:`htmnet.pretrained`): ``pretrained``, its
+            ``.safetensors`` file or its folder.
         map_location: where ``torch.load`` puts the stored tensors (the network is built on the
             CPU and the weights copied into it).
     """
+    from htmnet.pretrained import load_packed, packed_weights_path
+
+    packed = packed_weights_path(path)  # ``pretrained``, a .safetensors file or its folder: weights-only, no pickle
+    if packed is not None:
+        return load_packed(packed)
     checkpoint = read_checkpoint(path, map_location=map_location)
     hyper_parameters = checkpoint["hyper_parameters"]
     config = upgrade_fusion_config(hyper_parameters["config"])  # checkpoints from before the block factory load too

@@ -50,6 +50,7 @@ from htmnet.core.errors import UserInputError
 from htmnet.data.preprocess import ASPECTS, network_batch, prepare_frame, valid_depth
 from htmnet.infer.domain import DomainWatch, TrainingDomain
 from htmnet.infer.frames import CameraFrame, CompletedFrame
+from htmnet.pretrained import PRETRAINED
 
 
 
@@ -303,8 +304,11 @@ def keep_valid_readings(raw: np.ndarray, completed: np.ndarray, mask: np.ndarray
     return np.where(keep, raw, completed).astype(np.float32)
 
 
-def load(ckpt_path: str | Path, device: str | torch.device = "cpu", image_size: Sequence[int] | None = None) -> DepthCompleter:
-    """The :class:`DepthCompleter` of a ``train.py`` checkpoint (``htmnet.load("best.ckpt").complete(rgb, depth)``)."""
+def load(ckpt_path: str | Path = PRETRAINED, device: str | torch.device = "cpu",
+         image_size: Sequence[int] | None = None) -> DepthCompleter:
+    """The :class:`DepthCompleter` of a ``train.py`` checkpoint (``htmnet.load("best.ckpt").complete(rgb, depth)``),
+    of a packed model's ``.safetensors``, or, without a path, of the pretrained model that ships
+    with htmnet (:mod:`htmnet.pretrained`)."""
     return DepthCompleter.from_checkpoint(ckpt_path, device=device, image_size=image_size)
 
 

@@ -8,7 +8,7 @@ forward, loss (paper eq. 9), backward and AdamW. Each component's forward and ba
 the component whose forward operator has its sequence number (the profiler records both). Prints
 a table of milliseconds per step and share of the step, and the step's images/s.
 
-    python scripts/profile_train_step.py [--steps 5 --warmup 2] [train.py overrides ...]
+    python scripts/profile_train_step.py [--steps 5 --warmup 2] [--ops 25] [train.py overrides ...]
 """
 from __future__ import annotations
 
@@ -91,6 +91,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=5)
     parser.add_argument("--warmup", type=int, default=2)
+    parser.add_argument("--ops", type=int, default=0, help="also print the N operators of most self CPU time")
     parser.add_argument("overrides", nargs="*", help="train.py overrides, e.g. data.image_size=[240,320]")
     args = parser.parse_args()
 
@@ -137,6 +138,8 @@ def main() -> None:
         print(f"| {key} | {ms:.0f} | {100 * ms / step_ms:.1f} % |")
     rest = step_ms - sum(totals.values())
     print(f"| rest (data, autograd engine, hooks) | {rest:.0f} | {100 * rest / step_ms:.1f} % |")
+    if args.ops:
+        print(prof.key_averages(group_by_input_shape=True).table(sort_by="self_cpu_time_total", row_limit=args.ops))
 
 
 if __name__ == "__main__":

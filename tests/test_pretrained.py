@@ -145,8 +145,10 @@ def test_eval_by_name_scores_the_shipped_model_like_its_checkpoint(shipped, smok
         assert record["checkpoint"] == str(ckpt)
         figures[name] = record["mean"]["model"]
     assert np.isfinite(figures["pretrained"]["rmse"])
-    for figure in ("rmse", "mae", "kept_rmse"):  # fp16 weights: the same figures to a tenth of a millimetre
-        assert figures["pretrained"][figure] == pytest.approx(figures["checkpoint"][figure], abs=1e-4)
+    # fp16 weights of this barely trained smoke network: the same figures to half a millimetre (the
+    # shipped model's own difference is measured by the pack command, docs/pretrained.md)
+    for figure in ("rmse", "mae", "kept_rmse"):
+        assert figures["pretrained"][figure] == pytest.approx(figures["checkpoint"][figure], abs=5e-4)
     # the synthetic test split through eval.py's Lightning path, by name too
     results = evaluate(compose_config("eval", ["debug=smoke", f"ckpt_path={PRETRAINED}"], tmp_path / "synthetic"))
     assert 0 < results["rmse"] < 1

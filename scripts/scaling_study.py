@@ -3,7 +3,8 @@
     PYTHONPATH=src python scripts/scaling_study.py RUN_DIR [RUN_DIR ...] [--shared DIR]
                                                    [--png docs/scaling.png] [--json docs/scaling.json]
 
-Each ``RUN_DIR`` is a ``train.py`` run folder (``hydra.run.dir=``). A finished run (its
+Each ``RUN_DIR`` is a ``train.py`` run folder (``hydra.run.dir=``) or one of its checkpoints (an
+epoch's ``.ckpt``: a point of a run's way, without test metrics). A finished run (its
 ``metrics.json``) gives one point: the checkpoint it tested (the best by val/rmse), its optimisation
 steps (the checkpoint's ``global_step``), the synthetic test RMSE, and the real-frame figures of that
 checkpoint — mean object-mask RMSE and MAE and the kept-reading RMSE over the shared real frames at
@@ -33,7 +34,10 @@ REAL_FIGURES = {"rmse": "real frames: object RMSE", "mae": "real frames: object 
 
 
 def run_checkpoint(run_dir: Path) -> tuple[Path | None, dict | None]:
-    """The checkpoint a run folder's point is of and its ``metrics.json`` (None while it trains)."""
+    """The checkpoint a run folder's point is of and its ``metrics.json`` (None while it trains);
+    a ``.ckpt`` given instead of a folder is its own point, without test metrics."""
+    if run_dir.suffix == ".ckpt":
+        return run_dir, None
     metrics_path = run_dir / "metrics.json"
     if metrics_path.is_file():
         metrics = json.loads(metrics_path.read_text())
@@ -55,10 +59,11 @@ def score_point(run_dir: Path, frames: list, cached: dict[str, dict]) -> dict | 
         return cached[key]
     stored = read_checkpoint(checkpoint)
     config = stored["hyper_parameters"]["config"]
-    started = run_dir / ".hydra" / "config.yaml"
+    folder = checkpoint.parent.parent if checkpoint.parent.name == "checkpoints" else run_dir
+    started = folder / ".hydra" / "config.yaml"
     point = {
         "key": key,
-        "run": run_dir.name,
+        "run": run_dir.name if run_dir.is_dir() else f"{folder.name}/{checkpoint.stem}",
         "checkpoint": checkpoint.name,
         "finished": metrics is not None,
         "steps": int(stored["global_step"]),
@@ -122,7 +127,7 @@ def format_points(points: list[dict]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("runs", nargs="+", type=Path, help="train.py run folders")
+    parser.add_argument("runs", nargs="+", type=Path, help="train.py run folders or .ckpt files")
     parser.add_argument("--shared", type=Path,
                         default=Path(os.environ.get("HTMNET_SHARED_DATA", REPO.parent / "shared" / "data")))
     parser.add_argument("--png", type=Path, default=REPO / "docs" / "scaling.png")
@@ -134,8 +139,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     cached = {p["key"]: p for p in json.loads(args.json.read_text())["points"]} if args.json.is_file() else {}
     torch.set_grad_enabled(False)
-    points = [point for run in args.runs if (point := score_point(run, frames, cached)) is not None]
-    pending = [run.name for run in args.runs if not any(p["run"] == run.name for p in points)]
+    scored = {run: score_point(run, frames, cached) for run in args.runs}
+    points = [point for point in scored.values() if point is not None]
+    pending = [run.name for run, point in scored.items() if point is None]
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps({"points": points, "pending": pending}, indent=1) + "\n")
     plot(points, args.png)

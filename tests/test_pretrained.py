@@ -182,3 +182,12 @@ def test_init_from_starts_training_from_the_given_weights(shipped, smoke_checkpo
 def test_init_from_another_network_is_one_line(shipped, monkeypatch, tmp_path):
     with pytest.raises(UserInputError, match="init_from=pretrained: its network differs from this run's"):
         _network_at_fit_start(monkeypatch, ["bfm.depth=2", f"init_from={PRETRAINED}"], tmp_path)
+
+
+def test_synthetic_long_is_the_default_job_on_16x_the_scenes(tmp_path):
+    default = compose_config("train", [], tmp_path)
+    long = compose_config("train", ["experiment=synthetic_long"], tmp_path)
+    steps = long.data.num_train // long.data.batch_size * long.trainer.max_epochs
+    assert steps == 2560 == 16 * default.data.num_train // default.data.batch_size * default.trainer.max_epochs
+    assert long.model == default.model and long.loss == default.loss and long.scheduler == default.scheduler
+    assert list(long.data.image_size) == [96, 128] and long.task_name == "train"

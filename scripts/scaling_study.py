@@ -9,7 +9,7 @@ epoch's ``.ckpt``: a point of a run's way, without test metrics). A finished run
 steps (the checkpoint's ``global_step``), the synthetic test RMSE, and the real-frame figures of that
 checkpoint — mean object-mask RMSE and MAE and the kept-reading RMSE over the shared real frames at
 native resolution, as ``scripts/real_frames.py`` prints them (:mod:`htmnet.app.real_eval`). A run
-still training gives its ``last.ckpt`` as a point marked "in progress" (real frames only; its
+still training gives its ``last.ckpt`` as a point marked "mid-run" (real frames only; its
 learning-rate schedule has not finished). The figures go to ``--json`` (a checkpoint already scored
 there, same file and modification time, is not scored again) and the plot against steps to ``--png``.
 """
@@ -98,7 +98,7 @@ def plot(points: list[dict], png: Path) -> None:
         axis.axhline(1000 * inpaint, color="grey", linestyle=":", label="real frames: inpaint baseline RMSE")
     for p in points:
         if not p["finished"]:
-            axis.annotate("in progress", (p["steps"], 1000 * p["real"]["model"]["rmse"]), textcoords="offset points",
+            axis.annotate("mid-run", (p["steps"], 1000 * p["real"]["model"]["rmse"]), textcoords="offset points",
                           xytext=(4, 6), fontsize=7)
     axis.set_xscale("log")
     axis.set_xlabel("optimisation steps (batch 8)")
@@ -119,7 +119,7 @@ def format_points(points: list[dict]) -> str:
         real = p["real"]["model"]
         test = "pending" if p["synthetic_test_rmse"] is None else f"{1000 * p['synthetic_test_rmse']:.1f}"
         hours = "-" if p["hours"] is None else f"{p['hours']:.2f}"
-        lines.append(f"| {p['run']}{'' if p['finished'] else ' (in progress)'} | {p['steps']} | "
+        lines.append(f"| {p['run']}{'' if p['finished'] else ' (mid-run)'} | {p['steps']} | "
                      f"{p['image_size'][0]}x{p['image_size'][1]} | {p['num_train']} | {hours} | {1000 * real['rmse']:.1f} | "
                      f"{1000 * real['mae']:.1f} | {1000 * real['kept_rmse']:.1f} | {test} |")
     return "\n".join(lines)

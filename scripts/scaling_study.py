@@ -54,12 +54,12 @@ def score_point(run_dir: Path, frames: list, cached: dict[str, dict]) -> dict | 
     checkpoint, metrics = run_checkpoint(run_dir)
     if checkpoint is None or not checkpoint.is_file():
         return None
-    key = f"{checkpoint}@{checkpoint.stat().st_mtime:.0f}"
+    folder = checkpoint.parent.parent if checkpoint.parent.name == "checkpoints" else run_dir
+    key = f"{folder.name}/{checkpoint.name}@{checkpoint.stat().st_mtime:.0f}"  # no machine paths in the JSON
     if key in cached:
         return cached[key]
     stored = read_checkpoint(checkpoint)
     config = stored["hyper_parameters"]["config"]
-    folder = checkpoint.parent.parent if checkpoint.parent.name == "checkpoints" else run_dir
     started = folder / ".hydra" / "config.yaml"
     point = {
         "key": key,

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import pickle
+import re
 import runpy
 import sys
 from pathlib import Path
@@ -21,12 +22,12 @@ import yaml
 
 import htmnet
 from htmnet.app.pipeline import evaluate, train
-from htmnet.app.real_eval import evaluate_native
+from htmnet.app.real_eval import evaluate_frames, evaluate_native, mean_figures, shared_real_frames
 from htmnet.core.checkpoint import load_network
 from htmnet.core.errors import UserInputError
 from htmnet.data.io import read_exr_depth, read_rgb
 from htmnet.infer.completer import DepthCompleter
-from htmnet.pretrained import DIR_VARIABLE, PRETRAINED, load_packed, read_packed, save_packed
+from htmnet.pretrained import DIR_VARIABLE, PRETRAINED, has_pretrained, load_packed, read_packed, save_packed
 from htmnet.pretrained.__main__ import main as pack_main
 from tests.helpers import REPO_ROOT
 from tests.helpers.pipeline import compose_config
@@ -191,3 +192,15 @@ def test_synthetic_long_is_the_default_job_on_16x_the_scenes(tmp_path):
     assert steps == 2560 == 16 * default.data.num_train // default.data.batch_size * default.trainer.max_epochs
     assert long.model == default.model and long.loss == default.loss and long.scheduler == default.scheduler
     assert list(long.data.image_size) == [96, 128] and long.task_name == "train"
+
+
+def test_shipped_model_scores_the_model_cards_figure_on_the_shared_frames(shared_data, monkeypatch):
+    """Once weights ship in the package, htmnet.load() gives docs/pretrained.md's real-frame figure."""
+    monkeypatch.delenv(DIR_VARIABLE, raising=False)
+    if not has_pretrained():
+        pytest.skip("no weights ship in src/htmnet/pretrained/ yet (docs/pretrained.md, Status)")
+    card = (REPO_ROOT / "docs" / "pretrained.md").read_text()
+    stated = re.search(r"mean object-mask RMSE on the shared real frames: \*\*([0-9.]+) mm\*\*", card)
+    assert stated, "docs/pretrained.md must state the shipped model's 'mean object-mask RMSE on the shared real frames: **N mm**'"
+    records = evaluate_frames(htmnet.load(), shared_real_frames(shared_data))
+    assert 1000 * mean_figures(records)["model"]["rmse"] == pytest.approx(float(stated.group(1)), abs=0.05)

@@ -46,7 +46,7 @@ def trust_line(completer: DepthCompleter, tolerance: float, name: str, rgb, raw,
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("ckpt", type=Path)
+    parser.add_argument("ckpt", help="a .ckpt, a packed model's .safetensors, or pretrained")
     parser.add_argument("--shared", type=Path, default=REPO.parent / "shared" / "data")
     args = parser.parse_args(argv)
     completer = DepthCompleter.from_checkpoint(args.ckpt)

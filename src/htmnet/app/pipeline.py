@@ -23,7 +23,7 @@ from omegaconf import DictConfig, OmegaConf
 from htmnet.app.cli import bench_settings, config_settings, in_multirun, one_line
 from htmnet.core.errors import UserInputError
 from htmnet.core.files import write_new_json
-from htmnet.models.checkpoint import read_checkpoint
+from htmnet.models.checkpoint import load_network, read_checkpoint
 from htmnet.models.config_upgrade import upgrade_fusion_config
 from htmnet.models.fusion import FUSIONS_WITH_BLOCKS
 from htmnet.models.parameters import count_parameters
@@ -208,6 +208,20 @@ def requeued_resume_point(cfg: DictConfig) -> str | None:
     return str(last)
 
 
+def initialise_from(module: DepthCompletionModule, source: str) -> None:
+    """Copy the network weights of ``source`` (``train.py init_from=``: a ``.ckpt``, a packed
+    ``.safetensors`` or ``pretrained``) into ``module``'s network, which must have the same layout."""
+    weights = load_network(source).net.state_dict()
+    try:
+        module.net.load_state_dict(weights)
+    except RuntimeError as error:  # missing, unexpected or differently shaped weights
+        raise UserInputError(
+            f"init_from={source}: its network differs from this run's ({one_line(error)[:200]}); use the model / "
+            "encoder / fusion / decoder / bfm settings it was trained with"
+        ) from error
+    log.info("network initialised from %s (%d tensors)", source, len(weights))
+
+
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit the configured model, test the best checkpoint, write ``metrics.json``; returns test metrics."""
     print_config_tree(cfg)
@@ -222,6 +236,8 @@ def train(cfg: DictConfig) -> dict[str, float]:
     _seed(cfg)
     datamodule = instantiate(cfg.data)
     module = build_module(cfg)
+    if cfg.get("init_from") is not None and ckpt_path is None:  # a resumed fine-tuning run restores its own weights
+        initialise_from(module, str(cfg.init_from))
     if module.has_trainable_parameters:
         module.configure_optimizers()  # the optimiser's and scheduler's settings, checked before anything is written
     trainer = build_trainer(cfg)

@@ -13,7 +13,7 @@ from htmnet.core.errors import UserInputError, named_by_config
 from htmnet.infer.frame_files import predict_files
 
 STREAM_SETTINGS = {"camera": None, "recording": None, "skip_frames": None, "every": 1, "max_frames": None,
-                   "duration": None, "video": True}
+                   "duration": None, "queue_size": 2}
 """The settings of a RealSense stream, at their defaults."""
 
 

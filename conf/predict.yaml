@@ -22,6 +22,13 @@ image_size: null       # [H, W] to run the network at; null = the checkpoint's d
 device: cpu            # cpu | cuda | cuda:N | auto
 batch_size: 1          # frames per forward pass
 keep_valid: false      # true: the sensor's reading where it has one (outside the mask, when given), the network's elsewhere
+# What is written per frame, any of: depth (<stem>_depth.png, uint16 mm), npy (<stem>_depth.npy,
+# float32 m), trust (<stem>_trust.png, uint8: 255 = the reading trusted; networks with a trust),
+# panel (<stem>_panel.png), ply (<stem>.ply, with intrinsics) and, for a stream, video
+# (completed.mp4 of the panels). null: all of them for files, [depth,trust] for a stream (what
+# each costs a frame: docs/camera-loop.md). E.g. outputs=[depth,npy,video].
+outputs: null
+backend: torch         # torch | onnxruntime (CPU: the same network through export.py's graph, checked against PyTorch at load)
 
 # A bad frame (unreadable, corrupt, wrong size, no valid depth) stops the run before anything is
 # written (false), or is reported on one warning line and left out (true).
@@ -29,13 +36,14 @@ skip_bad: false
 
 # A RealSense stream instead of files: camera=realsense (live) or recording=FILE (.db3 / .bag).
 # Depth units, alignment to colour and the colour intrinsics (.ply) come from the device; mask=
-# is then one mask for every frame. Outputs: per frame as above, frames.csv and completed.mp4.
+# is then one mask for every frame. Outputs: per frame as above, and frames.csv. Capture, network
+# and writing run at once (docs/camera-loop.md).
 recording: null        # a RealSense recording: .db3 (librealsense 2.59's recorder) or .bag (older versions)
 skip_frames: null      # frames dropped at the start (auto-exposure settling); null = 30 from a camera, 0 from a recording
 every: 1               # complete one frame in every N
 max_frames: null       # stop after this many completed frames
 duration: null         # stop after this many seconds of the stream
-video: true            # write completed.mp4 of the panels rgb | raw | completed | change
+queue_size: 2          # frames waiting between capture, network and writing at most (back-pressure); 0 = one stage after the other
 out_dir: outputs/predict/${now:%Y-%m-%d_%H-%M-%S}
 
 # Nothing but the predictions is written: no .hydra/ folder and no log file (logs go to the

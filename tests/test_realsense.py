@@ -178,7 +178,7 @@ def test_predict_recording_writes_frames_video_and_clouds(recordings, smoke_chec
     path, spec = recordings["l515"]
     out_dir = tmp_path / "out"
     status, _ = _run_predict(monkeypatch, capsys, f"ckpt_path={smoke_checkpoint}", f"recording={path}",
-                             "skip_frames=1", f"out_dir={out_dir}")
+                             "skip_frames=1", "outputs=[depth,npy,panel,ply,video]", f"out_dir={out_dir}")
     assert status == 0
     rows = list(csv.DictReader((out_dir / "frames.csv").open()))
     assert [(r["stem"], r["frame_number"]) for r in rows] == [("000000", "1"), ("000001", "2"), ("000002", "3")]
@@ -210,7 +210,7 @@ def test_predict_recording_writes_frames_video_and_clouds(recordings, smoke_chec
 def test_predict_recording_summary_line(recordings, smoke_checkpoint, tmp_path, monkeypatch, capsys, htmnet_log):
     path, _ = recordings["d435"]
     status, _ = _run_predict(monkeypatch, capsys, f"ckpt_path={smoke_checkpoint}", f"recording={path}",
-                             "every=2", "video=false", f"out_dir={tmp_path / 'out'}")
+                             "every=2", "outputs=[depth]", f"out_dir={tmp_path / 'out'}")
     assert status == 0
     summary = [r.getMessage() for r in htmnet_log.records if r.getMessage().startswith("completed")]
     assert len(summary) == 1
@@ -236,7 +236,7 @@ def test_predict_camera_unplugged_mid_run_keeps_what_was_written(recordings, smo
     monkeypatch.setattr(RealSenseRecording, "_next_frame", unplugged_after_two)
     out_dir = tmp_path / "out"
     status, stderr = _run_predict(monkeypatch, capsys, f"ckpt_path={smoke_checkpoint}", f"recording={path}",
-                                  f"out_dir={out_dir}")
+                                  "outputs=[npy,video]", f"out_dir={out_dir}")
     assert status == 2
     lines = stderr.strip().splitlines()
     assert len(lines) == 1 and "unplugged" in lines[0], stderr
@@ -431,7 +431,8 @@ def test_predict_ctrl_c_ends_a_stream_with_its_summary(recordings, smoke_checkpo
 
     monkeypatch.setattr(htmnet.infer.stream, "select_frames", interrupted_after_one)
     status, stderr = _run_predict(monkeypatch, capsys, f"ckpt_path={smoke_checkpoint}",
-                                  f"recording={recordings['d435'][0]}", f"out_dir={tmp_path / 'out'}")
+                                  f"recording={recordings['d435'][0]}", "outputs=[depth,video]",
+                                  f"out_dir={tmp_path / 'out'}")
     assert status == 0, stderr
     assert any(r.getMessage().startswith("completed 1 frame(s) of recording") for r in htmnet_log.records)
     assert cv2.VideoCapture(str(tmp_path / "out" / "completed.mp4")).get(cv2.CAP_PROP_FRAME_COUNT) == 1

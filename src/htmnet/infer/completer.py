@@ -46,7 +46,7 @@ from torch import nn
 
 from htmnet.core.checkpoint import load_network
 from htmnet.core.device import resolve_device
-from htmnet.core.errors import UserInputError
+from htmnet.core.errors import ArgumentError, UserInputError
 from htmnet.data.preprocess import ASPECTS, network_batch, prepare_frame, valid_depth
 from htmnet.infer.domain import DomainWatch, TrainingDomain
 from htmnet.infer.frames import CameraFrame, CompletedFrame
@@ -91,7 +91,11 @@ class DepthCompleter:
 
     @classmethod
     def from_checkpoint(
-        cls, ckpt_path: str | Path, device: str | torch.device = "cpu", image_size: Sequence[int] | None = None
+        cls,
+        ckpt_path: str | Path,
+        device: str | torch.device = "cpu",
+        image_size: Sequence[int] | None = None,
+        backend: str = "torch",
     ) -> "DepthCompleter":
         """The network of a ``train.py`` checkpoint (:func:`htmnet.core.checkpoint.load_network`);
         working size, depth range and aspect rule from its stored data settings.
@@ -100,8 +104,14 @@ class DepthCompleter:
             ckpt_path: the ``.ckpt`` file.
             device: where the network runs.
             image_size: ``(h, w)`` to run at instead of the trained ``data.image_size``.
+            backend: ``"torch"``, or ``"onnxruntime"`` (CPU only): the same network exported to
+                ONNX and run by ONNX Runtime (:class:`htmnet.infer.onnx_runtime.OnnxRuntimeNet`).
         """
+        if backend not in BACKENDS:
+            raise ArgumentError(f"{{backend}} must be one of {', '.join(BACKENDS)}, got {backend!r}", "backend")
         device = resolve_device(device)
+        if backend == "onnxruntime" and device.type != "cpu":
+            raise ArgumentError(f"{{backend}}=onnxruntime runs on the CPU; use device=cpu, not {device}", "backend")
         stored = load_network(ckpt_path, map_location=device)
         data = stored.data
         needed = ("depth_min", "depth_max") + (("image_size",) if image_size is None else ())
@@ -111,14 +121,34 @@ class DepthCompleter:
                 f"{ckpt_path}: the config stored in the checkpoint has no data.{missing[0]}; "
                 "use a checkpoint written by `python train.py`"
             )
+        net = stored.net
+        if backend == "onnxruntime":
+            from htmnet.infer.onnx_runtime import onnxruntime_network
+
+            net = onnxruntime_network(net)
         return cls(
-            stored.net,
+            net,
             image_size=image_size if image_size is not None else data["image_size"],
             depth_min=data["depth_min"],
             depth_max=data["depth_max"],
             device=device,
             aspect=data.get("aspect", "stretch"),
         )
+
+    @property
+    def has_trust(self) -> bool:
+        """Whether the network gives a trust in the reading (``completion_and_trust``)."""
+        return hasattr(self.net, "completion_and_trust")
+
+    def warm_up(self, size_hw: Sequence[int]) -> None:
+        """Complete one made-up frame of ``size_hw`` (a tilted plane with a hole), so that the first
+        real frame does not wait for what a first call sets up (memory, the ONNX Runtime graph)."""
+        height, width = int(size_hw[0]), int(size_hw[1])
+        rows = np.linspace(0.25, 0.75, height, dtype=np.float32)[:, None]
+        depth = np.broadcast_to(self.depth_min + (self.depth_max - self.depth_min) * rows, (height, width)).copy()
+        depth[: height // 4, : width // 4] = 0
+        rgb = np.broadcast_to(np.linspace(0, 255, width).astype(np.uint8)[None, :, None], (height, width, 3))
+        self.complete(rgb, depth)
 
     def check_frame(
         self,
@@ -190,7 +220,6 @@ class DepthCompleter:
         rgb_t, depth_t, mask_t = network_batch(inputs)
         return rgb_t.to(self.device), depth_t.to(self.device), None if mask_t is None else mask_t.to(self.device)
 
-    @torch.inference_mode()
     def complete_batch(
         self,
         rgbs: Sequence[np.ndarray],
@@ -210,16 +239,31 @@ class DepthCompleter:
         Returns:
             one ``(H_i, W_i)`` float32 completed depth in metres per frame.
         """
+        return self._completed_and_trust(rgbs, depths, masks, keep_valid)[0]
+
+    @torch.inference_mode()
+    def _completed_and_trust(
+        self,
+        rgbs: Sequence[np.ndarray],
+        depths: Sequence[np.ndarray],
+        masks: Sequence[np.ndarray] | None,
+        keep_valid: bool,
+    ) -> tuple[list[np.ndarray], list[np.ndarray] | None]:
+        """:meth:`complete_batch`, and the network's trust in each frame's reading at its
+        resolution (``None`` for a network without ``completion_and_trust``)."""
         if len(rgbs) != len(depths) or (masks is not None and len(masks) != len(rgbs)):
             raise UserInputError(
                 f"complete_batch: got {len(rgbs)} RGB images, {len(depths)} depth maps"
                 + ("" if masks is None else f" and {len(masks)} masks") + "; give one of each per frame"
             )
         if not rgbs:
-            return []
+            return [], None
         if len({depth.shape for depth in depths}) > 1 and self.aspect == "keep":
             # frames of several sizes have several working sizes: one forward pass each
-            return [self.complete(*frame, keep_valid=keep_valid) for frame in zip(rgbs, depths, masks or [None] * len(rgbs))]
+            each = [self._completed_and_trust([rgb], [depth], None if mask is None else [mask], keep_valid)
+                    for rgb, depth, mask in zip(rgbs, depths, masks or [None] * len(rgbs))]
+            trust = None if each[0][1] is None else [t[0] for _, t in each]
+            return [c[0] for c, _ in each], trust
         checked = [
             self.check_frame(
                 rgb, depth, None if masks is None else masks[i],
@@ -231,20 +275,22 @@ class DepthCompleter:
             [c[0] for c in checked], [c[1] for c in checked], None if masks is None else [c[2] for c in checked]
         )
         split = getattr(self.net, "completion_and_trust", None)
+        trust = None
         if split is None:
             completed = self._to_native(self.net(rgb_t, depth_t, mask_t), checked)
         else:
             # the completion and the trust in the reading are resized back, then blended with the
             # frame's own readings at its native resolution
-            completion, trust = split(rgb_t, depth_t, mask_t)
+            completion, trust_t = split(rgb_t, depth_t, mask_t)
+            trust = self._to_native(trust_t, checked)
             readings = [np.where(valid_depth(c[1], self.depth_min, self.depth_max), c[1], np.float32(0)) for c in checked]
             completed = [
                 self.net.merge_reading(torch.from_numpy(d), torch.from_numpy(t), torch.from_numpy(r)).numpy()
-                for d, t, r in zip(self._to_native(completion, checked), self._to_native(trust, checked), readings)
+                for d, t, r in zip(self._to_native(completion, checked), trust, readings)
             ]
-        if not keep_valid:
-            return completed
-        return [keep_valid_readings(c[1], p, c[2]) for c, p in zip(checked, completed)]
+        if keep_valid:
+            completed = [keep_valid_readings(c[1], p, c[2]) for c, p in zip(checked, completed)]
+        return completed, trust
 
     @staticmethod
     def _to_native(maps: torch.Tensor, checked) -> list[np.ndarray]:
@@ -265,7 +311,7 @@ class DepthCompleter:
         self, frame: CameraFrame, mask: np.ndarray | None = None, keep_valid: bool = False
     ) -> CompletedFrame:
         """Complete one :class:`~htmnet.infer.frames.CameraFrame` (``mask``: an object mask of its size)."""
-        completed = self.complete(frame.rgb, frame.depth, mask, keep_valid)
+        (completed,), trust = self._completed_and_trust([frame.rgb], [frame.depth], None if mask is None else [mask], keep_valid)
         return CompletedFrame(
             rgb=frame.rgb,
             raw=np.where(np.isfinite(frame.depth), frame.depth, 0).astype(np.float32),
@@ -273,6 +319,7 @@ class DepthCompleter:
             intrinsics=frame.intrinsics,
             timestamp_ms=frame.timestamp_ms,
             number=frame.number,
+            trust=None if trust is None else trust[0],
         )
 
     def stream(
@@ -303,11 +350,15 @@ def keep_valid_readings(raw: np.ndarray, completed: np.ndarray, mask: np.ndarray
     return np.where(keep, raw, completed).astype(np.float32)
 
 
-def load(ckpt_path: str | Path, device: str | torch.device = "cpu", image_size: Sequence[int] | None = None) -> DepthCompleter:
+def load(
+    ckpt_path: str | Path, device: str | torch.device = "cpu", image_size: Sequence[int] | None = None, backend: str = "torch"
+) -> DepthCompleter:
     """The :class:`DepthCompleter` of a ``train.py`` checkpoint (``htmnet.load("best.ckpt").complete(rgb, depth)``)."""
-    return DepthCompleter.from_checkpoint(ckpt_path, device=device, image_size=image_size)
+    return DepthCompleter.from_checkpoint(ckpt_path, device=device, image_size=image_size, backend=backend)
 
 
+BACKENDS = ("torch", "onnxruntime")
+"""What runs the network: PyTorch, or ONNX Runtime on the graph ``export.py`` writes."""
 MIN_FRAME_SIDE = 8
 """The smallest frame side (pixels) :meth:`DepthCompleter.check_frame` accepts."""
 

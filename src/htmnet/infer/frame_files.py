@@ -4,9 +4,10 @@
   :class:`FrameFiles` of each frame, paired by frame number;
 * :func:`read_frame` reads and checks one frame's files (through
   :meth:`htmnet.infer.completer.DepthCompleter.check_frame`, the errors naming the files);
-* :func:`write_frame_outputs` writes a completed frame: ``<stem>_depth.png`` (uint16 mm),
-  ``<stem>_depth.npy`` (float32 m), ``<stem>_panel.png`` and, with intrinsics, ``<stem>.ply``,
-  each appearing whole (:mod:`htmnet.core.files`);
+* :func:`write_frame_outputs` writes the chosen :data:`FRAME_OUTPUTS` of a completed frame:
+  ``<stem>_depth.png`` (uint16 mm), ``<stem>_depth.npy`` (float32 m), ``<stem>_trust.png``,
+  ``<stem>_panel.png`` and, with intrinsics, ``<stem>.ply``, each appearing whole
+  (:mod:`htmnet.core.files`); :func:`check_outputs` reads ``outputs=``;
 * :func:`predict_files` is ``predict.py rgb=... depth=...``: everything checked first, then
   batch by batch.
 """
@@ -39,6 +40,11 @@ DEPTH_SUFFIXES = (".png", ".exr", ".npy")
 MASK_SUFFIXES = (".png",)
 PNG_DEPTH_SCALE = 1000.0
 """Units per metre of the ``<stem>_depth.png`` files predict writes (millimetres)."""
+FRAME_OUTPUTS = ("depth", "npy", "trust", "panel", "ply")
+"""The files ``predict.py outputs=[...]`` writes per frame: ``depth`` ``<stem>_depth.png`` (uint16
+mm), ``npy`` ``<stem>_depth.npy`` (float32 m), ``trust`` ``<stem>_trust.png`` (uint8, 255 = the
+reading fully trusted; for a network with a trust, :class:`htmnet.models.SensorMergeNet`),
+``panel`` ``<stem>_panel.png`` (rgb | raw | completed ...), ``ply`` ``<stem>.ply`` (with intrinsics)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -183,19 +189,48 @@ def depth_to_png_mm(depth: np.ndarray) -> np.ndarray:
     return np.clip(np.round(depth * PNG_DEPTH_SCALE), 0, np.iinfo(np.uint16).max).astype(np.uint16)
 
 
+def trust_to_png(trust: np.ndarray) -> np.ndarray:
+    """Trust in [0, 1] -> uint8 0..255 (rounded)."""
+    return np.round(np.clip(trust, 0.0, 1.0) * 255).astype(np.uint8)
+
+
+def check_outputs(outputs: Sequence[str] | None, allowed: Sequence[str], default: Sequence[str]) -> tuple[str, ...]:
+    """``outputs=`` as a tuple of names from ``allowed`` (``None``: ``default``), or one line naming the unknown one."""
+    if outputs is None:
+        return tuple(default)
+    if isinstance(outputs, str) or not all(isinstance(name, str) for name in outputs):
+        raise ArgumentError(f"{{outputs}} must be a list of names from [{','.join(allowed)}], got {outputs!r}", "outputs")
+    unknown = [name for name in outputs if name not in allowed]
+    if unknown:
+        raise ArgumentError(f"{{outputs}}: {unknown[0]!r} is not an output here; choose from [{','.join(allowed)}]", "outputs")
+    return tuple(dict.fromkeys(outputs))
+
+
 def write_frame_outputs(
-    out_dir: Path, stem: str, rgb: np.ndarray, pred: np.ndarray, panel: np.ndarray, intrinsics: np.ndarray | None
+    out_dir: Path,
+    stem: str,
+    rgb: np.ndarray,
+    pred: np.ndarray,
+    panel: np.ndarray | None,
+    intrinsics: np.ndarray | None,
+    trust: np.ndarray | None = None,
+    outputs: Sequence[str] = FRAME_OUTPUTS,
 ) -> list[Path]:
-    """Write ``<stem>_depth.png`` (uint16 mm), ``<stem>_depth.npy`` (float32 m), ``<stem>_panel.png``
-    (the RGB ``panel``) and, with intrinsics, ``<stem>.ply`` (coloured by ``rgb``); each under a
-    temporary name, then moved into place."""
-    written = [out_dir / f"{stem}_depth.png", out_dir / f"{stem}_depth.npy", out_dir / f"{stem}_panel.png"]
-    atomic_write_bytes(written[0], _png_bytes(depth_to_png_mm(pred)))
-    buffer = io.BytesIO()
-    np.save(buffer, pred.astype(np.float32))
-    atomic_write_bytes(written[1], buffer.getvalue())
-    atomic_write_bytes(written[2], _png_bytes(cv2.cvtColor(panel, cv2.COLOR_RGB2BGR)))
-    if intrinsics is not None:
+    """Write the ``outputs`` (:data:`FRAME_OUTPUTS`) of a completed frame ``pred`` (metres); each
+    under a temporary name, then moved into place. ``trust`` is written where given, ``ply``
+    (coloured by ``rgb``) with ``intrinsics``; ``panel``, the RGB picture, is needed with ``panel``."""
+    written = []
+    if "depth" in outputs:
+        written.append(atomic_write_bytes(out_dir / f"{stem}_depth.png", _png_bytes(depth_to_png_mm(pred))))
+    if "npy" in outputs:
+        buffer = io.BytesIO()
+        np.save(buffer, pred.astype(np.float32))
+        written.append(atomic_write_bytes(out_dir / f"{stem}_depth.npy", buffer.getvalue()))
+    if "trust" in outputs and trust is not None:
+        written.append(atomic_write_bytes(out_dir / f"{stem}_trust.png", _png_bytes(trust_to_png(trust))))
+    if "panel" in outputs:
+        written.append(atomic_write_bytes(out_dir / f"{stem}_panel.png", _png_bytes(cv2.cvtColor(panel, cv2.COLOR_RGB2BGR))))
+    if "ply" in outputs and intrinsics is not None:
         points, colors = depth_to_points(pred, intrinsics, rgb)
         written.append(write_ply(out_dir / f"{stem}.ply", points, colors))
     return written
@@ -216,6 +251,8 @@ def predict_files(
     batch_size: int = 1,
     keep_valid: bool = False,
     skip_bad: bool = False,
+    outputs: Sequence[str] | None = None,
+    backend: str = "torch",
 ) -> dict[str, int]:
     """``predict.py``: complete every frame named by ``rgb``/``depth`` and write its outputs to ``out_dir``.
 
@@ -226,13 +263,15 @@ def predict_files(
     and only a folder without one good frame stops the run. Frames are read, completed and
     written ``batch_size`` at a time, so memory does not grow with their number. See
     :func:`pair_frame_files` for folders / globs, :meth:`DepthCompleter.complete_batch` for
-    ``keep_valid`` and :func:`write_frame_outputs` for the files. Returns ``{"frames": written,
+    ``keep_valid`` and :func:`write_frame_outputs` for the files (``outputs``: which of
+    :data:`FRAME_OUTPUTS`, ``None`` = all; ``backend``: see :meth:`DepthCompleter.from_checkpoint`). Returns ``{"frames": written,
     "skipped": bad frames left out}``.
     """
     for key, value in (("ckpt_path", ckpt_path), ("rgb", rgb), ("depth", depth)):
         if value is None:
             raise UserInputError(f"{key}= is required: python predict.py ckpt_path=CKPT rgb=RGB depth=DEPTH [out_dir=DIR]")
     check_depth_scale(depth_scale)
+    outputs = check_outputs(outputs, FRAME_OUTPUTS, FRAME_OUTPUTS)
     if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
         raise UserInputError(f"batch_size must be an integer >= 1, got {batch_size!r}")
     camera = None if intrinsics is None else parse_intrinsics(intrinsics, intrinsics_size)
@@ -241,7 +280,7 @@ def predict_files(
     if len(set(stems)) != len(stems):
         duplicate = next(stem for stem in stems if stems.count(stem) > 1)
         raise UserInputError(f"rgb={rgb}: two frames are named {duplicate!r}; their outputs would overwrite each other")
-    completer = DepthCompleter.from_checkpoint(ckpt_path, device=device, image_size=image_size)
+    completer = DepthCompleter.from_checkpoint(ckpt_path, device=device, image_size=image_size, backend=backend)
     watch = DomainWatch(completer.domain)
     good = []
     for files in frames:
@@ -272,8 +311,8 @@ def predict_files(
             preds = completer.complete_batch([f.rgb for f in batch], [f.depth for f in batch], masks, keep_valid)
             for frame, pred in zip(batch, preds):
                 matrix = None if camera is None else camera.for_size(pred.shape)
-                panel = depth_panel(frame.rgb, frame.depth, pred, frame.gt)
-                write_frame_outputs(out, frame.files.stem, frame.rgb, pred, panel, matrix)
+                panel = depth_panel(frame.rgb, frame.depth, pred, frame.gt) if "panel" in outputs else None
+                write_frame_outputs(out, frame.files.stem, frame.rgb, pred, panel, matrix, None, outputs)
             progress.advance(task, len(batch))
     log.info("completed %d frame(s) at %dx%d%s; outputs in %s", len(frames), *completer.image_size[::-1],
              f", skipped {skipped} bad one(s)" if skipped else "", out)

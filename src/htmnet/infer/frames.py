@@ -39,6 +39,8 @@ class CompletedFrame:
         rgb, intrinsics, timestamp_ms, number: as in :class:`CameraFrame`.
         raw: the sensor's depth the network was given, float32 metres, 0 = no reading.
         completed: ``(H, W)`` float32 metres at the colour image's resolution.
+        trust: ``(H, W)`` float32 in [0, 1], the network's trust in the sensor's reading
+            (:class:`htmnet.models.SensorMergeNet`); ``None`` for a network without one.
     """
 
     rgb: np.ndarray
@@ -47,6 +49,7 @@ class CompletedFrame:
     intrinsics: np.ndarray
     timestamp_ms: float
     number: int
+    trust: np.ndarray | None = None
 
 
 def select_frames(

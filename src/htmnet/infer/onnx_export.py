@@ -2,7 +2,8 @@
 
 * :func:`export_onnx` writes a :class:`~htmnet.infer.completer.DepthCompleter`'s network at its
   working size as one ``.onnx`` file (``rgb``, ``depth`` -> ``depth_completed``, fixed h and w,
-  optionally a free batch size);
+  optionally a free batch size), through :func:`export_graph`, which ``backend=onnxruntime``
+  (:mod:`htmnet.infer.onnx_runtime`) uses too;
 * :func:`onnx_max_abs_difference` is the parity check: the largest ``|PyTorch - onnxruntime|``
   of the completed depth on the same network inputs;
 * :func:`export_checkpoint` is ``export.py``: export, then the parity check on a real frame
@@ -41,7 +42,7 @@ def check_export_packages() -> None:
         raise UserInputError(f"ONNX export needs {', '.join(missing)}: pip install -e \".[export]\" (dev includes it)")
 
 
-class _RgbDepthGraph(nn.Module):
+class RgbDepthGraph(nn.Module):
     """The network as ``(rgb, depth) -> depth``, without the optional mask, for ONNX export."""
 
     def __init__(self, net: nn.Module) -> None:
@@ -54,7 +55,21 @@ class _RgbDepthGraph(nn.Module):
 
 def export_onnx(completer: DepthCompleter, path: str | Path, dynamic_batch: bool = False, optimize: bool = True) -> Path:
     """Export ``completer``'s network at its working size to ONNX: inputs ``rgb``, ``depth``; output
-    ``depth_completed``.
+    ``depth_completed`` (:func:`export_graph`)."""
+    if completer.device.type != "cpu":
+        raise UserInputError(f"ONNX export runs on the CPU; build the DepthCompleter with device='cpu', not {completer.device}")
+    return export_graph(RgbDepthGraph(completer.net), path, completer.image_size, ("depth_completed",), dynamic_batch, optimize)
+
+
+def export_graph(
+    graph: nn.Module,
+    path: str | Path,
+    size_hw: tuple[int, int],
+    output_names: tuple[str, ...],
+    dynamic_batch: bool = False,
+    optimize: bool = True,
+) -> Path:
+    """Export ``graph(rgb, depth)`` (a CPU network's graph, e.g. :class:`RgbDepthGraph`) at ``size_hw`` to ONNX.
 
     The graph takes the network's tensors (``rgb`` (B,3,h,w) in [0, 1], ``depth`` (B,1,h,w)
     metres, already prepared as :meth:`DepthCompleter.network_inputs` does) without the optional
@@ -63,9 +78,7 @@ def export_onnx(completer: DepthCompleter, path: str | Path, dynamic_batch: bool
     graph optimiser (constant folding, fewer nodes; it takes most of the export time). The
     file, weights inside it, appears whole or not at all (:func:`htmnet.core.files.atomic_path`).
     """
-    if completer.device.type != "cpu":
-        raise UserInputError(f"ONNX export runs on the CPU; build the DepthCompleter with device='cpu', not {completer.device}")
-    height, width = completer.image_size
+    height, width = size_hw
     batch = 2 if dynamic_batch else 1
     example = (torch.rand(batch, 3, height, width), torch.rand(batch, 1, height, width) + 0.5)
     dynamic_shapes = None
@@ -74,12 +87,12 @@ def export_onnx(completer: DepthCompleter, path: str | Path, dynamic_batch: bool
         dynamic_shapes = {"rgb": {0: batch_dim}, "depth": {0: batch_dim}}
     with atomic_path(path, keep_suffix=True) as tmp, _quiet_exporter():
         torch.onnx.export(
-            _RgbDepthGraph(completer.net).eval(),
+            graph.eval(),
             example,
             str(tmp),
             dynamo=True,
             input_names=["rgb", "depth"],
-            output_names=["depth_completed"],
+            output_names=list(output_names),
             dynamic_shapes=dynamic_shapes,
             external_data=False,
             optimize=optimize,

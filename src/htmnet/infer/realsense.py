@@ -92,6 +92,7 @@ class RealSenseSource:
     Attributes (once open):
         description: the device or file, for messages.
         fps: the colour stream's frame rate.
+        color_size: ``(H, W)`` of the colour stream, the size of every frame.
         depth_units: metres per z16 step of the depth stream.
     """
 
@@ -101,6 +102,7 @@ class RealSenseSource:
         self.timeout_s = float(timeout_s)
         self.description = type(self).__name__
         self.fps = 0
+        self.color_size = (0, 0)
         self.depth_units = 0.0
         self._rs = None
         self._align = None
@@ -150,6 +152,7 @@ class RealSenseSource:
         """Take the colour frame rate and the depth units of the streams that will play, and log them."""
         depth, color = streams[rs.stream.depth], streams[rs.stream.color]
         self.fps = color.fps()
+        self.color_size = (color.height(), color.width())
         self.depth_units = float(depth_units)
         log.info(
             "%s: depth %dx%d z16 x %.6g m, colour %dx%d %s at %d fps; depth aligned to colour",

@@ -1,0 +1,145 @@
+"""Frames per second of ``predict.py recording=...`` per stage and end to end, without a camera.
+
+For each frame size a RealSense recording of ``--frames`` frames is written on the fly
+(``tests/helpers/recordings.py``: a ``pyrealsense2.software_device`` and its recorder; the
+frames are textured, a tilted depth plane with bumps, noise and holes, so that PNG encoding costs
+what it costs on real frames). Then, in this one process:
+
+* **capture**: the recording played back (read, depth aligned to colour, copied out);
+* **network**: :meth:`DepthCompleter.complete_frame` on the captured frames in memory, per
+  ``--backend`` (torch and onnxruntime measured in the same process): the network-only rate;
+* **outputs**: each output of ``outputs=[...]`` alone, milliseconds per frame (``panel`` and
+  ``video`` include drawing the panel);
+* **end to end**: :func:`htmnet.infer.stream.predict_stream` with the default stream outputs,
+  concurrent (``queue_size=2``) and one stage after the other (``queue_size=0``), and with every
+  output, as a fraction of the network-only rate.
+
+    python -m scripts.bench_stream --ckpt CKPT [--frames 30] [--sizes 480x640 720x1280] [--backend torch onnxruntime]
+
+(from the repository root). ``CKPT`` is any ``train.py`` checkpoint; the figures of
+docs/camera-loop.md are of the default job's.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from htmnet.data.preprocess import working_size
+from htmnet.infer.completer import DepthCompleter
+from htmnet.infer.realsense_recording import RealSenseRecording
+from htmnet.infer.stream import DEFAULT_STREAM_OUTPUTS, STREAM_OUTPUTS, StreamWriter, predict_stream
+from tests.helpers.fixtures import random_rgb, smooth_depth
+from tests.helpers.recordings import RecordingSpec, write_recording
+
+
+@dataclasses.dataclass(frozen=True)
+class TexturedRecording(RecordingSpec):
+    """A recording whose frames look like a camera's: structured colour, a bumpy tilted plane
+    0.4..1.2 m (moving 5 mm a frame) with 5% of readings missing."""
+
+    def rgb(self, n: int) -> np.ndarray:
+        return random_rgb(np.random.default_rng(n), self.color_size)
+
+    def depth_steps(self, n: int) -> np.ndarray:
+        rng = np.random.default_rng(1000 + n)
+        metres = smooth_depth(rng, self.depth_size, 0.4, 1.2) + 0.005 * n + rng.normal(0, 0.002, self.depth_size)
+        steps = np.round(metres / self.depth_units).astype(np.uint16)
+        steps[rng.random(self.depth_size) < 0.05] = 0
+        return steps
+
+
+def recording_spec(size_hw: tuple[int, int], frames: int) -> TexturedRecording:
+    """Depth and colour at ``size_hw``, the same field of view (a D435's, about 69 x 42 degrees)."""
+    height, width = size_hw
+    focal = 0.72 * width
+    intrinsics = (focal, focal, width / 2, height / 2)
+    return TexturedRecording(frames=frames, depth_size=size_hw, color_size=size_hw,
+                             depth_intrinsics=intrinsics, color_intrinsics=intrinsics)
+
+
+def per_second(count: int, seconds: float) -> str:
+    return f"{count / seconds:6.2f} frames/s ({1000 * seconds / count:7.1f} ms a frame)"
+
+
+def capture(path: Path) -> tuple[list, float]:
+    start = time.perf_counter()
+    with RealSenseRecording(path) as source:
+        frames = list(source)
+    return frames, time.perf_counter() - start
+
+
+def network_seconds(completer: DepthCompleter, frames: list) -> tuple[list, float]:
+    completer.warm_up(frames[0].depth.shape)
+    start = time.perf_counter()
+    done = [completer.complete_frame(frame) for frame in frames]
+    return done, time.perf_counter() - start
+
+
+def output_seconds(done: list, folder: Path, name: str) -> float:
+    """Seconds :class:`StreamWriter` spends on ``name`` alone over ``done`` (and on their frames.csv rows)."""
+    writer = StreamWriter(folder, fps=30, outputs=(name,))
+    start = time.perf_counter()
+    for frame in done:
+        writer.write(frame)
+    writer.close()
+    return time.perf_counter() - start
+
+
+def end_to_end(ckpt: str, path: Path, folder: Path, **settings) -> dict:
+    return predict_stream(ckpt, str(folder), recording=str(path), **settings)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--ckpt", required=True)
+    parser.add_argument("--frames", type=int, default=30)
+    parser.add_argument("--sizes", nargs="+", default=["480x640", "720x1280"], help="HxW of the recordings")
+    parser.add_argument("--backend", nargs="+", default=["torch", "onnxruntime"], choices=["torch", "onnxruntime"])
+    args = parser.parse_args()
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; checkpoint {args.ckpt}; {args.frames} frames")
+    completers = {backend: DepthCompleter.from_checkpoint(args.ckpt, backend=backend) for backend in args.backend}
+    real_from_checkpoint = DepthCompleter.from_checkpoint
+    # predict_stream loads its network: here the one built above (an ONNX graph is exported once per size)
+    DepthCompleter.from_checkpoint = classmethod(lambda cls, ckpt, backend="torch", **_: completers[backend])
+    try:
+        with tempfile.TemporaryDirectory(prefix="bench-stream-") as tmp:
+            for size in args.sizes:
+                height, width = (int(side) for side in size.split("x"))
+                folder = Path(tmp) / size
+                path = write_recording(folder.with_suffix(".db3"), recording_spec((height, width), args.frames))
+                frames, seconds = capture(path)
+                reference = completers[args.backend[0]]
+                work = working_size((height, width), reference.image_size, reference.aspect)
+                print(f"\n{width}x{height} (the network at {work[1]}x{work[0]})")
+                print(f"  capture                        {per_second(len(frames), seconds)}")
+                network = {}
+                for backend, completer in completers.items():
+                    done, network[backend] = network_seconds(completer, frames)
+                    print(f"  network ({backend:11s})          {per_second(len(done), network[backend])}")
+                for name in STREAM_OUTPUTS:
+                    spent = output_seconds(done, folder / f"output-{name}", name)
+                    print(f"  output {name:6s}                  {1000 * spent / len(done):7.1f} ms a frame")
+                for backend in completers:
+                    runs = {
+                        f"default outputs {list(DEFAULT_STREAM_OUTPUTS)}, concurrent": {"queue_size": 2},
+                        "default outputs, one stage after the other": {"queue_size": 0},
+                        "every output, concurrent": {"queue_size": 2, "outputs": list(STREAM_OUTPUTS)},
+                    }
+                    for label, settings in runs.items():
+                        result = end_to_end(args.ckpt, path, folder / f"e2e-{backend}-{len(label)}-{settings['queue_size']}",
+                                            backend=backend, **settings)
+                        rate = result["frames"] / network[backend]
+                        print(f"  end to end ({backend}) {label}: {result['fps']:6.2f} frames/s = "
+                              f"{result['fps'] / rate:.0%} of the network-only rate")
+    finally:
+        DepthCompleter.from_checkpoint = real_from_checkpoint
+
+
+if __name__ == "__main__":
+    main()

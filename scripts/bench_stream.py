@@ -7,14 +7,15 @@ what it costs on real frames). Then, in this one process:
 
 * **capture**: the recording played back (read, depth aligned to colour, copied out);
 * **network**: :meth:`DepthCompleter.complete_frame` on the captured frames in memory, per
-  ``--backend`` (torch and onnxruntime measured in the same process): the network-only rate;
+  ``--backend`` (torch and onnxruntime in the same process, taking turns frame by frame): the
+  network-only rate;
 * **outputs**: each output of ``outputs=[...]`` alone, milliseconds per frame (``panel`` and
   ``video`` include drawing the panel);
 * **end to end**: :func:`htmnet.infer.stream.predict_stream` with the default stream outputs,
   concurrent (``queue_size=2``) and one stage after the other (``queue_size=0``), and with every
   output, as a fraction of the network-only rate.
 
-    python -m scripts.bench_stream --ckpt CKPT [--frames 30] [--sizes 480x640 720x1280] [--backend torch onnxruntime]
+    python -m scripts.bench_stream --ckpt CKPT [--frames 30] [--sizes 480x640 720x1280] [--backend torch onnxruntime] [--threads N]
 
 (from the repository root). ``CKPT`` is any ``train.py`` checkpoint; the figures of
 docs/camera-loop.md are of the default job's.
@@ -74,11 +75,20 @@ def capture(path: Path) -> tuple[list, float]:
     return frames, time.perf_counter() - start
 
 
-def network_seconds(completer: DepthCompleter, frames: list) -> tuple[list, float]:
-    completer.warm_up(frames[0].depth.shape)
-    start = time.perf_counter()
-    done = [completer.complete_frame(frame) for frame in frames]
-    return done, time.perf_counter() - start
+def network_seconds(completers: dict[str, DepthCompleter], frames: list) -> tuple[list, dict[str, float]]:
+    """Seconds each backend takes over ``frames``, the backends taking turns frame by frame (so
+    that a machine others share slows them alike); the completed frames of the last."""
+    seconds = dict.fromkeys(completers, 0.0)
+    for completer in completers.values():
+        completer.warm_up(frames[0].depth.shape)
+    done = []
+    for frame in frames:
+        for backend, completer in completers.items():
+            start = time.perf_counter()
+            completed = completer.complete_frame(frame)
+            seconds[backend] += time.perf_counter() - start
+        done.append(completed)
+    return done, seconds
 
 
 def output_seconds(done: list, folder: Path, name: str) -> float:
@@ -101,7 +111,10 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=30)
     parser.add_argument("--sizes", nargs="+", default=["480x640", "720x1280"], help="HxW of the recordings")
     parser.add_argument("--backend", nargs="+", default=["torch", "onnxruntime"], choices=["torch", "onnxruntime"])
+    parser.add_argument("--threads", type=int, default=None, help="CPU threads of torch and onnxruntime (default: torch's)")
     args = parser.parse_args()
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; checkpoint {args.ckpt}; {args.frames} frames")
     completers = {backend: DepthCompleter.from_checkpoint(args.ckpt, backend=backend) for backend in args.backend}
     real_from_checkpoint = DepthCompleter.from_checkpoint
@@ -118,10 +131,9 @@ def main() -> None:
                 work = working_size((height, width), reference.image_size, reference.aspect)
                 print(f"\n{width}x{height} (the network at {work[1]}x{work[0]})")
                 print(f"  capture                        {per_second(len(frames), seconds)}")
-                network = {}
-                for backend, completer in completers.items():
-                    done, network[backend] = network_seconds(completer, frames)
-                    print(f"  network ({backend:11s})          {per_second(len(done), network[backend])}")
+                done, network = network_seconds(completers, frames)
+                for backend, seconds in network.items():
+                    print(f"  network ({backend:11s})          {per_second(len(done), seconds)}")
                 for name in STREAM_OUTPUTS:
                     spent = output_seconds(done, folder / f"output-{name}", name)
                     print(f"  output {name:6s}                  {1000 * spent / len(done):7.1f} ms a frame")

@@ -12,8 +12,8 @@ frame's resolution as it does with PyTorch. The graph files live in a temporary 
 life of the network.
 
 Why: on the 2-core AVX2 CPU the default job's network runs markedly faster under ONNX Runtime
-(fewer, fused kernels; the figures, measured in one process, are in docs/camera-loop.md). The
-export costs a minute or more at start-up on that machine.
+(the figures, measured in one process, are in docs/camera-loop.md). The export costs tens of
+seconds at start-up there.
 """
 from __future__ import annotations
 
@@ -76,7 +76,8 @@ class OnnxRuntimeNet(nn.Module):
 
         path = Path(self._folder.name) / f"network_{size[0]}x{size[1]}.onnx"
         with torch.inference_mode(False), torch.no_grad():  # the exporter traces; it refuses inference tensors
-            export_graph(self.graph(), path, size, self.OUTPUTS, dynamic_batch=True)
+            # without onnxscript's optimiser: three times quicker to export; ONNX Runtime optimises the graph itself
+            export_graph(self.graph(), path, size, self.OUTPUTS, dynamic_batch=True, optimize=False)
         options = onnxruntime.SessionOptions()
         options.log_severity_level = 3  # errors only
         options.intra_op_num_threads = torch.get_num_threads()  # the threads PyTorch would use (train.py's threads=)

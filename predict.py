@@ -17,7 +17,7 @@ from htmnet.infer.frame_files import predict_files
 from htmnet.pretrained import checkpoint_or_pretrained
 
 STREAM_SETTINGS = {"camera": None, "recording": None, "skip_frames": None, "every": 1, "max_frames": None,
-                   "duration": None, "video": True}
+                   "duration": None, "queue_size": 2}
 """The settings of a RealSense stream, at their defaults."""
 USAGE = "python predict.py ckpt_path=CKPT rgb=RGB depth=DEPTH [out_dir=DIR] (or camera=realsense / recording=FILE)"
 

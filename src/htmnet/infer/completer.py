@@ -49,7 +49,7 @@ import torch
 from torch import nn
 
 from htmnet.core.device import resolve_device
-from htmnet.core.errors import UserInputError
+from htmnet.core.errors import ArgumentError, UserInputError
 from htmnet.data.preprocess import (ASPECTS, network_batch, out_of_range_readings, prepare_frame, valid_depth,
                                     zero_outside_range)
 from htmnet.infer.domain import DomainWatch, TrainingDomain
@@ -118,8 +118,12 @@ class DepthCompleter:
 
     @classmethod
     def from_checkpoint(
-        cls, ckpt_path: str | Path, device: str | torch.device = "cpu", image_size: Sequence[int] | None = None
-    ) -> DepthCompleter:
+        cls,
+        ckpt_path: str | Path,
+        device: str | torch.device = "cpu",
+        image_size: Sequence[int] | None = None,
+        backend: str = "torch",
+    ) -> "DepthCompleter":
         """The network of a ``train.py`` checkpoint (:func:`htmnet.models.checkpoint.load_network`);
         working size, depth range and aspect rule from its stored data settings.
 
@@ -127,8 +131,14 @@ class DepthCompleter:
             ckpt_path: the ``.ckpt`` file.
             device: where the network runs.
             image_size: ``(h, w)`` to run at instead of the trained ``data.image_size``.
+            backend: ``"torch"``, or ``"onnxruntime"`` (CPU only): the same network exported to
+                ONNX and run by ONNX Runtime (:class:`htmnet.infer.onnx_runtime.OnnxRuntimeNet`).
         """
+        if backend not in BACKENDS:
+            raise ArgumentError(f"{{backend}} must be one of {', '.join(BACKENDS)}, got {backend!r}", "backend")
         device = resolve_device(device)
+        if backend == "onnxruntime" and device.type != "cpu":
+            raise ArgumentError(f"{{backend}}=onnxruntime runs on the CPU; use device=cpu, not {device}", "backend")
         stored = load_network(ckpt_path, map_location=device)
         data = stored.data
         needed = ("depth_min", "depth_max") + (("image_size",) if image_size is None else ())
@@ -138,8 +148,13 @@ class DepthCompleter:
                 f"{ckpt_path}: the config stored in the checkpoint has no data.{missing[0]}; "
                 "use a checkpoint written by `python train.py`"
             )
+        net = stored.net
+        if backend == "onnxruntime":
+            from htmnet.infer.onnx_runtime import onnxruntime_network
+
+            net = onnxruntime_network(net)
         return cls(
-            stored.net,
+            net,
             image_size=image_size if image_size is not None else data["image_size"],
             depth_min=data["depth_min"],
             depth_max=data["depth_max"],
@@ -147,6 +162,21 @@ class DepthCompleter:
             aspect=data.get("aspect", "stretch"),
             trained_data=dict(data),
         )
+
+    @property
+    def has_trust(self) -> bool:
+        """Whether the network gives a trust in the reading (``completion_and_trust``)."""
+        return hasattr(self.net, "completion_and_trust")
+
+    def warm_up(self, size_hw: Sequence[int]) -> None:
+        """Complete one made-up frame of ``size_hw`` (a tilted plane with a hole), so that the first
+        real frame does not wait for what a first call sets up (memory, the ONNX Runtime graph)."""
+        height, width = int(size_hw[0]), int(size_hw[1])
+        rows = np.linspace(0.25, 0.75, height, dtype=np.float32)[:, None]
+        depth = np.broadcast_to(self.depth_min + (self.depth_max - self.depth_min) * rows, (height, width)).copy()
+        depth[: height // 4, : width // 4] = 0
+        rgb = np.broadcast_to(np.linspace(0, 255, width).astype(np.uint8)[None, :, None], (height, width, 3))
+        self.complete(rgb, depth)
 
     def check_frame(
         self,
@@ -312,14 +342,15 @@ class DepthCompleter:
         self, frame: CameraFrame, mask: np.ndarray | None = None, keep_valid: bool = False
     ) -> CompletedFrame:
         """Complete one :class:`~htmnet.infer.frames.CameraFrame` (``mask``: an object mask of its size)."""
-        completed = self.complete(frame.rgb, frame.depth, mask, keep_valid)
+        completion = self.complete(frame.rgb, frame.depth, mask, keep_valid, return_trust=True)
         return CompletedFrame(
             rgb=frame.rgb,
             raw=np.where(np.isfinite(frame.depth), frame.depth, 0).astype(np.float32),
-            completed=completed,
+            completed=completion.depth,
             intrinsics=frame.intrinsics,
             timestamp_ms=frame.timestamp_ms,
             number=frame.number,
+            trust=completion.trust,
         )
 
     def stream(
@@ -351,13 +382,15 @@ def keep_valid_readings(raw: np.ndarray, completed: np.ndarray, mask: np.ndarray
 
 
 def load(ckpt_path: str | Path = PRETRAINED, device: str | torch.device = "cpu",
-         image_size: Sequence[int] | None = None) -> DepthCompleter:
+         image_size: Sequence[int] | None = None, backend: str = "torch") -> DepthCompleter:
     """The :class:`DepthCompleter` of a ``train.py`` checkpoint (``htmnet.load("best.ckpt").complete(rgb, depth)``),
     of a packed model's ``.safetensors``, or, without a path, of the pretrained model that ships
-    with htmnet (:mod:`htmnet.pretrained`)."""
-    return DepthCompleter.from_checkpoint(ckpt_path, device=device, image_size=image_size)
+    with htmnet (:mod:`htmnet.pretrained`); ``backend``: :meth:`DepthCompleter.from_checkpoint`."""
+    return DepthCompleter.from_checkpoint(ckpt_path, device=device, image_size=image_size, backend=backend)
 
 
+BACKENDS = ("torch", "onnxruntime")
+"""What runs the network: PyTorch, or ONNX Runtime on the graph ``export.py`` writes."""
 MIN_FRAME_SIDE = 8
 """The smallest frame side (pixels) :meth:`DepthCompleter.check_frame` accepts."""
 

@@ -15,11 +15,13 @@ what it costs on real frames). Then, in this one process:
   concurrent (``queue_size=2``) and one stage after the other (``queue_size=0``), and with every
   output, as a fraction of the network-only rate.
 
-    python -m scripts.bench_stream --ckpt CKPT [--frames 30] [--sizes 480x640 720x1280] [--backend torch onnxruntime] [--threads N]
+    python -m scripts.bench_stream --ckpt CKPT [--frames 30] [--sizes 480x640 720x1280] \
+        [--backend torch onnxruntime] [--threads N]
 
 (from the repository root). ``CKPT`` is any ``train.py`` checkpoint; the figures of
 docs/camera-loop.md are of the default job's.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -60,8 +62,9 @@ def recording_spec(size_hw: tuple[int, int], frames: int) -> TexturedRecording:
     height, width = size_hw
     focal = 0.72 * width
     intrinsics = (focal, focal, width / 2, height / 2)
-    return TexturedRecording(frames=frames, depth_size=size_hw, color_size=size_hw,
-                             depth_intrinsics=intrinsics, color_intrinsics=intrinsics)
+    return TexturedRecording(
+        frames=frames, depth_size=size_hw, color_size=size_hw, depth_intrinsics=intrinsics, color_intrinsics=intrinsics
+    )
 
 
 def per_second(count: int, seconds: float) -> str:
@@ -111,7 +114,9 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=30)
     parser.add_argument("--sizes", nargs="+", default=["480x640", "720x1280"], help="HxW of the recordings")
     parser.add_argument("--backend", nargs="+", default=["torch", "onnxruntime"], choices=["torch", "onnxruntime"])
-    parser.add_argument("--threads", type=int, default=None, help="CPU threads of torch and onnxruntime (default: torch's)")
+    parser.add_argument(
+        "--threads", type=int, default=None, help="CPU threads of torch and onnxruntime (default: torch's)"
+    )
     args = parser.parse_args()
     if args.threads is not None:
         torch.set_num_threads(args.threads)
@@ -144,11 +149,18 @@ def main() -> None:
                         "every output, concurrent": {"queue_size": 2, "outputs": list(STREAM_OUTPUTS)},
                     }
                     for label, settings in runs.items():
-                        result = end_to_end(args.ckpt, path, folder / f"e2e-{backend}-{len(label)}-{settings['queue_size']}",
-                                            backend=backend, **settings)
+                        result = end_to_end(
+                            args.ckpt,
+                            path,
+                            folder / f"e2e-{backend}-{len(label)}-{settings['queue_size']}",
+                            backend=backend,
+                            **settings,
+                        )
                         rate = result["frames"] / network[backend]
-                        print(f"  end to end ({backend}) {label}: {result['fps']:6.2f} frames/s = "
-                              f"{result['fps'] / rate:.0%} of the network-only rate")
+                        print(
+                            f"  end to end ({backend}) {label}: {result['fps']:6.2f} frames/s = "
+                            f"{result['fps'] / rate:.0%} of the network-only rate"
+                        )
     finally:
         DepthCompleter.from_checkpoint = real_from_checkpoint
 

@@ -34,7 +34,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-TIMINGS = {"fp32 eager": {}, "bf16 eager": {"precision": "bf16"}, "bf16 compile": {"precision": "bf16", "compile": True}}
+TIMINGS = {
+    "fp32 eager": {},
+    "bf16 eager": {"precision": "bf16"},
+    "bf16 compile": {"precision": "bf16", "compile": True},
+}
 FULL = {"image_size": [240, 320], "batch_size": 8, "warmup": 5, "repeats": 20}
 QUICK = {"image_size": [32, 48], "batch_size": 1, "warmup": 1, "repeats": 1}
 SMOKE = ["debug=smoke", "trainer=gpu", "logger=none"]
@@ -64,18 +68,51 @@ def plan(out: Path) -> list[Row]:
     train = [python, "train.py", *SMOKE]
     checkpoint = out / "smoke_default" / "checkpoints" / "last.ckpt"
     frame = shared_frame()
-    predict = ([python, "predict.py", f"ckpt_path={checkpoint}", f"rgb={frame / 'rgb.png'}", f"depth={frame / 'raw_depth.png'}",
-                "device=cuda", f"hydra.run.dir={out / 'predict'}"] if frame is not None
-               else [python, "-c", "raise SystemExit('no shared camera frame: set HTMNET_SHARED_DATA')"])
+    predict = (
+        [
+            python,
+            "predict.py",
+            f"ckpt_path={checkpoint}",
+            f"rgb={frame / 'rgb.png'}",
+            f"depth={frame / 'raw_depth.png'}",
+            "device=cuda",
+            f"hydra.run.dir={out / 'predict'}",
+        ]
+        if frame is not None
+        else [python, "-c", "raise SystemExit('no shared camera frame: set HTMNET_SHARED_DATA')"]
+    )
     rows = [
         Row("gpu", "check", ["nvidia-smi", "--query-gpu=name,memory.total,driver_version", "--format=csv"], 30),
         Row("cuda_tests", "check", [python, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_cuda.py"], 150),
         Row("smoke_htmnet", "check", [*train, "model=htmnet", f"hydra.run.dir={out / 'smoke_htmnet'}"], 90),
         Row("smoke_default", "check", [*train, "data.num_workers=2", f"hydra.run.dir={out / 'smoke_default'}"], 90),
-        Row("fp16_deterministic", "check", [*train, "model=htmnet", "trainer.precision=16-mixed",
-                                            "trainer.deterministic=true", f"hydra.run.dir={out / 'fp16_deterministic'}"], 90),
-        Row("ddp", "check", [python, "train.py", "debug=smoke", "logger=none", "trainer=ddp", "trainer.accelerator=gpu",
-                             "trainer.devices=1", f"hydra.run.dir={out / 'ddp'}"], 90),
+        Row(
+            "fp16_deterministic",
+            "check",
+            [
+                *train,
+                "model=htmnet",
+                "trainer.precision=16-mixed",
+                "trainer.deterministic=true",
+                f"hydra.run.dir={out / 'fp16_deterministic'}",
+            ],
+            90,
+        ),
+        Row(
+            "ddp",
+            "check",
+            [
+                python,
+                "train.py",
+                "debug=smoke",
+                "logger=none",
+                "trainer=ddp",
+                "trainer.accelerator=gpu",
+                "trainer.devices=1",
+                f"hydra.run.dir={out / 'ddp'}",
+            ],
+            90,
+        ),
         Row("predict", "check", predict, 60),
     ]
     rows += [Row(lever, "timing", [python, str(Path(__file__).resolve()), "--time", lever], 120) for lever in TIMINGS]
@@ -84,8 +121,10 @@ def plan(out: Path) -> list[Row]:
 
 def dry_run(rows: list[Row], results: Path) -> list[Row]:
     """The rows with stand-in commands: each prints, as JSON, how many rows ``results`` holds when it runs."""
-    count = (f"import json, pathlib; p = pathlib.Path({str(results)!r}); "
-             "print(json.dumps({'rows_written': len(p.read_text().splitlines()) if p.exists() else 0}))")
+    count = (
+        f"import json, pathlib; p = pathlib.Path({str(results)!r}); "
+        "print(json.dumps({'rows_written': len(p.read_text().splitlines()) if p.exists() else 0}))"
+    )
     return [Row(row.name, row.kind, [sys.executable, "-c", count], 30) for row in rows]
 
 
@@ -101,12 +140,20 @@ def run_rows(rows: list[Row], results: Path, budget_s: float, env: dict[str, str
         else:
             began = time.monotonic()
             try:
-                done = subprocess.run(row.command, check=False, cwd=REPO_ROOT, env=env, capture_output=True, text=True,
-                                      timeout=min(row.timeout_s, left))
+                done = subprocess.run(
+                    row.command,
+                    check=False,
+                    cwd=REPO_ROOT,
+                    env=env,
+                    capture_output=True,
+                    text=True,
+                    timeout=min(row.timeout_s, left),
+                )
                 output, status = done.stdout + done.stderr, "ok" if done.returncode == 0 else f"exit {done.returncode}"
             except subprocess.TimeoutExpired as error:
-                output = "".join(part.decode() if isinstance(part, bytes) else (part or "")
-                                 for part in (error.stdout, error.stderr))
+                output = "".join(
+                    part.decode() if isinstance(part, bytes) else (part or "") for part in (error.stdout, error.stderr)
+                )
                 status = f"timeout after {error.timeout:.0f} s"
             except OSError as error:  # the command does not exist (no nvidia-smi)
                 output, status = str(error), "not run"
@@ -138,12 +185,24 @@ def time_lever(lever: str, device: str, quick: bool) -> dict:
     torch.manual_seed(0)
     net = instantiate(cfg.model)
     settings = TIMINGS[lever]
-    record = benchmark(net, image_size=sizes["image_size"], batch_size=sizes["batch_size"], warmup=sizes["warmup"],
-                       repeats=sizes["repeats"], device=device, **settings)
-    summary = {"lever": lever, "device_name": record.get("device_name"), "image_size": sizes["image_size"],
-               "batch_size": sizes["batch_size"], "inference_images_per_s": record["inference"]["images_per_s"],
-               "train_images_per_s": record["train_step"]["images_per_s"],
-               "peak_gib": record["inference"]["memory"]["peak_bytes"] / 2**30}
+    record = benchmark(
+        net,
+        image_size=sizes["image_size"],
+        batch_size=sizes["batch_size"],
+        warmup=sizes["warmup"],
+        repeats=sizes["repeats"],
+        device=device,
+        **settings,
+    )
+    summary = {
+        "lever": lever,
+        "device_name": record.get("device_name"),
+        "image_size": sizes["image_size"],
+        "batch_size": sizes["batch_size"],
+        "inference_images_per_s": record["inference"]["images_per_s"],
+        "train_images_per_s": record["train_step"]["images_per_s"],
+        "peak_gib": record["inference"]["memory"]["peak_bytes"] / 2**30,
+    }
     if settings.get("compile"):
         summary["compile_vs_eager"] = compiled_parity(net.to(device).eval(), sizes["image_size"], device)
     return summary
@@ -169,8 +228,10 @@ def markdown_table(records: list[dict]) -> str:
         timing = record.get("timing", {})
         result = record.get("error", "")
         if "inference_images_per_s" in timing:
-            result = (f"{timing['inference_images_per_s']:.1f} img/s inference, {timing['train_images_per_s']:.1f} img/s "
-                      f"training, {timing['peak_gib']:.2f} GiB")
+            result = (
+                f"{timing['inference_images_per_s']:.1f} img/s inference, {timing['train_images_per_s']:.1f} img/s "
+                f"training, {timing['peak_gib']:.2f} GiB"
+            )
             if "compile_vs_eager" in timing:
                 result += f", compiled vs eager {timing['compile_vs_eager']:.1e}"
         lines.append(f"| {record['name']} | {record['status']} | {record['seconds']} | {result.replace('|', '/')} |")
@@ -180,8 +241,12 @@ def markdown_table(records: list[dict]) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=REPO_ROOT / "outputs" / "gpu_check", help="folder of the records")
-    parser.add_argument("--budget-s", type=float, default=450.0, help="wall time for all rows (the device's limit is 10 min)")
-    parser.add_argument("--dry-run", action="store_true", help="the loop with stand-in commands (a check of the script)")
+    parser.add_argument(
+        "--budget-s", type=float, default=450.0, help="wall time for all rows (the device's limit is 10 min)"
+    )
+    parser.add_argument(
+        "--dry-run", action="store_true", help="the loop with stand-in commands (a check of the script)"
+    )
     parser.add_argument("--time", choices=list(TIMINGS), help="run one timing row and print its record")
     parser.add_argument("--device", default="cuda", choices=["cuda", "cpu"], help="with --time")
     parser.add_argument("--quick", action="store_true", help="with --time: a tiny image, one repeat")

@@ -24,8 +24,8 @@ from pathlib import Path
 import torch
 
 from htmnet.app.real_eval import evaluate_frames, mean_figures, shared_frames
-from htmnet.models.checkpoint import read_checkpoint
 from htmnet.infer.completer import DepthCompleter
+from htmnet.models.checkpoint import read_checkpoint
 
 REPO = Path(__file__).resolve().parents[1]
 REAL_FIGURES = {"rmse": "real frames: object RMSE", "mae": "real frames: object MAE",
@@ -103,8 +103,10 @@ def plot(points: list[dict], png: Path) -> None:
     axis.set_xscale("log")
     axis.set_xlabel("optimisation steps (batch 8)")
     axis.set_ylabel("error (mm)")
-    axis.set_title(f"HTMNet default job: error against steps ({points[0]['frames'] if points else 0} shared real frames)",
-                   fontsize=9)
+    axis.set_title(
+        f"HTMNet default job: error against steps ({points[0]['frames'] if points else 0} shared real frames)",
+        fontsize=9,
+    )
     axis.grid(True, which="both", alpha=0.3)
     axis.legend(fontsize=7)
     figure.tight_layout()
@@ -113,23 +115,28 @@ def plot(points: list[dict], png: Path) -> None:
 
 def format_points(points: list[dict]) -> str:
     """Markdown table of the points, figures in millimetres."""
-    lines = ["| run | steps | size | scenes | hours | real RMSE | real MAE | kept RMSE | synthetic test RMSE |",
-             "|---|---:|---|---:|---:|---:|---:|---:|---:|"]
+    lines = [
+        "| run | steps | size | scenes | hours | real RMSE | real MAE | kept RMSE | synthetic test RMSE |",
+        "|---|---:|---|---:|---:|---:|---:|---:|---:|",
+    ]
     for p in sorted(points, key=lambda p: p["steps"]):
         real = p["real"]["model"]
         test = "pending" if p["synthetic_test_rmse"] is None else f"{1000 * p['synthetic_test_rmse']:.1f}"
         hours = "-" if p["hours"] is None else f"{p['hours']:.2f}"
-        lines.append(f"| {p['run']}{'' if p['finished'] else ' (mid-run)'} | {p['steps']} | "
-                     f"{p['image_size'][0]}x{p['image_size'][1]} | {p['num_train']} | {hours} | {1000 * real['rmse']:.1f} | "
-                     f"{1000 * real['mae']:.1f} | {1000 * real['kept_rmse']:.1f} | {test} |")
+        lines.append(
+            f"| {p['run']}{'' if p['finished'] else ' (mid-run)'} | {p['steps']} | "
+            f"{p['image_size'][0]}x{p['image_size'][1]} | {p['num_train']} | {hours} | {1000 * real['rmse']:.1f} | "
+            f"{1000 * real['mae']:.1f} | {1000 * real['kept_rmse']:.1f} | {test} |"
+        )
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("runs", nargs="+", type=Path, help="train.py run folders or .ckpt files")
-    parser.add_argument("--shared", type=Path,
-                        default=Path(os.environ.get("HTMNET_SHARED_DATA", REPO.parent / "shared" / "data")))
+    parser.add_argument(
+        "--shared", type=Path, default=Path(os.environ.get("HTMNET_SHARED_DATA", REPO.parent / "shared" / "data"))
+    )
     parser.add_argument("--png", type=Path, default=REPO / "docs" / "scaling.png")
     parser.add_argument("--json", type=Path, default=REPO / "docs" / "scaling.json")
     args = parser.parse_args(argv)

@@ -64,7 +64,9 @@ def main(argv=None) -> int:
     tolerance = DepthCompletionLoss().trust_tolerance
     sources = {}
     if args.synthetic > 0:
-        sources[f"synthetic ({args.synthetic} test frames)"] = list(dataset_frames(synthetic_test(completer, args.synthetic)))
+        sources[f"synthetic ({args.synthetic} test frames)"] = list(
+            dataset_frames(synthetic_test(completer, args.synthetic))
+        )
     real = shared_frames(args.shared)
     for prefix, label in (("cleargrasp/", "ClearGrasp D435"), ("clearpose/", "ClearPose L515")):
         frames = [frame for frame in real if frame[0].startswith(prefix)]
@@ -73,8 +75,12 @@ def main(argv=None) -> int:
     tables = {name: pooled_reliability(completer, tolerance, frames, args.bins) for name, frames in sources.items()}
     for name, table in tables.items():
         print(format_reliability(name, table) + "\n")
-    path = reliability_diagram(tables, args.out, f"trust calibration of {args.ckpt.name} "
-                                                 f"(right: within {tolerance * 100:g} cm x (z / 1 m)^2, at least 1 mm, of the ground truth)")
+    path = reliability_diagram(
+        tables,
+        args.out,
+        f"trust calibration of {args.ckpt.name} "
+        f"(right: within {tolerance * 100:g} cm x (z / 1 m)^2, at least 1 mm, of the ground truth)",
+    )
     print(f"reliability diagram written to {path}")
     return 0
 

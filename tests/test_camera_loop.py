@@ -16,16 +16,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from tests.helpers.recordings import RecordingSpec, write_recording
-from tests.test_predict import completer  # noqa: F401 (a shared fixture)
 
 from htmnet.core.errors import UserInputError
-from htmnet.infer.completer import DepthCompleter
 from htmnet.core.visualize import trust_to_u8
+from htmnet.infer.completer import DepthCompleter
 from htmnet.infer.frame_files import FRAME_OUTPUTS, predict_files
 from htmnet.infer.realsense_recording import RealSenseRecording
 from htmnet.infer.stages import WriteBehind, read_ahead
 from htmnet.infer.stream import DEFAULT_STREAM_OUTPUTS, predict_stream, stream_outputs
+from tests.helpers.recordings import RecordingSpec, write_recording
+from tests.test_predict import completer  # noqa: F401 (a shared fixture)
 
 SPEC = RecordingSpec(frames=6)
 
@@ -148,7 +148,11 @@ def test_concurrent_stream_writes_the_same_files_as_the_sequential_one(smoke_che
     stems = [f"{n:06d}" for n in range(SPEC.frames)]
     assert sorted(sequential) == sorted(
         ["completed.mp4", "frames.csv"]
-        + [f"{stem}{suffix}" for stem in stems for suffix in ("_depth.png", "_depth.npy", "_trust.png", "_panel.png", ".ply")]
+        + [
+            f"{stem}{suffix}"
+            for stem in stems
+            for suffix in ("_depth.png", "_depth.npy", "_trust.png", "_panel.png", ".ply")
+        ]
     )
     for name in sequential:
         if name != "completed.mp4":  # the rest byte for byte: same frames, same order
@@ -163,7 +167,12 @@ def test_stream_default_outputs_are_depth_and_trust_of_the_completer(smoke_check
     assert completer.has_trust  # the smoke job's network is the default job's SensorMergeNet
     _stream(smoke_checkpoint, recording, tmp_path / "out", max_frames=2)
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [
-        "000000_depth.png", "000000_trust.png", "000001_depth.png", "000001_trust.png", "frames.csv"]
+        "000000_depth.png",
+        "000000_trust.png",
+        "000001_depth.png",
+        "000001_trust.png",
+        "frames.csv",
+    ]
     with RealSenseRecording(recording) as source:
         frames = list(itertools.islice(source, 2))
     for index, frame in enumerate(frames):
@@ -177,7 +186,9 @@ def test_stream_default_outputs_are_depth_and_trust_of_the_completer(smoke_check
 
 
 def test_trust_to_png_by_hand():
-    np.testing.assert_array_equal(trust_to_u8(np.array([[0.0, 0.5, 1.0, 1.2, -0.1, 0.002]])), [[0, 128, 255, 255, 0, 1]])
+    np.testing.assert_array_equal(
+        trust_to_u8(np.array([[0.0, 0.5, 1.0, 1.2, -0.1, 0.002]])), [[0, 128, 255, 255, 0, 1]]
+    )
 
 
 def test_stream_output_choice():
@@ -186,20 +197,31 @@ def test_stream_output_choice():
     assert stream_outputs(["video", "npy", "video"], has_trust=False) == ("video", "npy")
     with pytest.raises(UserInputError, match=r"outputs: trust needs a network with a trust"):
         stream_outputs(["depth", "trust"], has_trust=False)
-    with pytest.raises(UserInputError, match=r"outputs: 'mesh' is not an output here; choose from \[depth,npy,trust,panel,ply,video\]"):
+    with pytest.raises(
+        UserInputError, match=r"outputs: 'mesh' is not an output here; choose from \[depth,npy,trust,panel,ply,video\]"
+    ):
         stream_outputs(["depth", "mesh"], has_trust=True)
     with pytest.raises(UserInputError, match="must be a list"):
         stream_outputs("depth", has_trust=True)
 
 
 def test_predict_files_writes_only_the_chosen_outputs(smoke_checkpoint, frame80, tmp_path):
-    predict_files(str(smoke_checkpoint), str(frame80["rgb"]), str(frame80["depth"]), str(tmp_path / "out"),
-                  intrinsics=str(frame80["intrinsics"]), outputs=["ply", "depth"])
+    predict_files(
+        str(smoke_checkpoint),
+        str(frame80["rgb"]),
+        str(frame80["depth"]),
+        str(tmp_path / "out"),
+        intrinsics=str(frame80["intrinsics"]),
+        outputs=["ply", "depth"],
+    )
     stem = frame80["rgb"].stem
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [f"{stem}.ply", f"{stem}_depth.png"]
-    with pytest.raises(UserInputError, match=r"'video' is not an output here; choose from \[depth,npy,trust,panel,ply\]"):
-        predict_files(str(smoke_checkpoint), str(frame80["rgb"]), str(frame80["depth"]), str(tmp_path / "no"),
-                      outputs=["video"])
+    with pytest.raises(
+        UserInputError, match=r"'video' is not an output here; choose from \[depth,npy,trust,panel,ply\]"
+    ):
+        predict_files(
+            str(smoke_checkpoint), str(frame80["rgb"]), str(frame80["depth"]), str(tmp_path / "no"), outputs=["video"]
+        )
     assert not (tmp_path / "no").exists()
 
 
@@ -211,8 +233,9 @@ def test_stream_settings_refused_in_one_line(smoke_checkpoint, recording, tmp_pa
     assert not (tmp_path / "out").exists()
 
 
-def test_ctrl_c_in_the_network_stage_ends_with_whole_files_and_the_summary(smoke_checkpoint, recording, tmp_path,
-                                                                           monkeypatch, caplog):
+def test_ctrl_c_in_the_network_stage_ends_with_whole_files_and_the_summary(
+    smoke_checkpoint, recording, tmp_path, monkeypatch, caplog
+):
     real_complete = DepthCompleter.complete_frame
     calls = []
 
@@ -233,7 +256,12 @@ def test_ctrl_c_in_the_network_stage_ends_with_whole_files_and_the_summary(smoke
     out = tmp_path / "out"
     assert result["frames"] == 3
     assert sorted(p.name for p in out.iterdir()) == [
-        "000000_depth.png", "000001_depth.png", "000002_depth.png", "completed.mp4", "frames.csv"]  # no temporaries
+        "000000_depth.png",
+        "000001_depth.png",
+        "000002_depth.png",
+        "completed.mp4",
+        "frames.csv",
+    ]  # no temporaries
     assert len(list(csv.DictReader((out / "frames.csv").open()))) == 3
     assert cv2.VideoCapture(str(out / "completed.mp4")).get(cv2.CAP_PROP_FRAME_COUNT) == 3
     messages = [record.getMessage() for record in caplog.records]

@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 import torch
 
-from htmnet.models.checkpoint import CHECKPOINT_FORMAT, FORMAT_KEY, load_network, read_checkpoint
 from htmnet.core.errors import UserInputError
+from htmnet.models.checkpoint import CHECKPOINT_FORMAT, FORMAT_KEY, load_network, read_checkpoint
 from htmnet.train.checkpointing import AtomicCheckpointIO, set_rng_states
 from tests.helpers import REPO_ROOT, subprocess_env
 

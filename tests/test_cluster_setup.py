@@ -65,10 +65,17 @@ def test_hydra_launcher_slurm_composes_into_an_sbatch_job(tmp_path: Path, monkey
     params = OmegaConf.to_container(launcher, resolve=False)
     params.pop("_target_")
     params.pop("submitit_folder")
-    executor = submitit.AutoExecutor(cluster="slurm", folder=tmp_path, slurm_max_num_timeout=params.pop("max_num_timeout"))
+    executor = submitit.AutoExecutor(
+        cluster="slurm", folder=tmp_path, slurm_max_num_timeout=params.pop("max_num_timeout")
+    )
     base = set(OmegaConf.structured(BaseQueueConf).keys())
     executor.update_parameters(**{key if key in base else f"slurm_{key}": value for key, value in params.items()})
     sbatch = executor._executor._make_submission_file_text("python train.py", "0")
-    for line in ("#SBATCH --partition=gpu", "#SBATCH --time=90", "#SBATCH --gpus-per-node=1", "#SBATCH --mem=64GB",
-                 "#SBATCH --cpus-per-task=8"):
+    for line in (
+        "#SBATCH --partition=gpu",
+        "#SBATCH --time=90",
+        "#SBATCH --gpus-per-node=1",
+        "#SBATCH --mem=64GB",
+        "#SBATCH --cpus-per-task=8",
+    ):
         assert line in sbatch, sbatch

@@ -55,8 +55,9 @@ def test_a_checkpoint_is_not_started_without_twice_its_size_free(tmp_path: Path)
     larger_than_the_disk = torch.empty(1 << 50, dtype=torch.uint8, device="meta")  # a petabyte, never allocated
     with pytest.raises(DiskFullError) as error:
         io.save_checkpoint({"global_step": 2, "weights": larger_than_the_disk}, path)
-    assert str(error.value).startswith(f"{path}: not written, ") and "MB free on its disk and it needs 2251799813.7 MB" \
-        in str(error.value)
+    assert str(error.value).startswith(
+        f"{path}: not written, "
+    ) and "MB free on its disk and it needs 2251799813.7 MB" in str(error.value)
     assert torch.load(path, weights_only=True)["global_step"] == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["last.ckpt"]
 

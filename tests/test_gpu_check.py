@@ -29,7 +29,10 @@ def test_plan_runs_the_correctness_checks_before_the_timings(tmp_path):
     assert [row.kind for row in rows] == ["check"] * 7 + ["timing"] * 3
     commands = {row.name: " ".join(row.command) for row in rows}
     assert "model=htmnet" in commands["smoke_htmnet"] and "trainer=gpu" in commands["smoke_htmnet"]
-    assert "trainer.precision=16-mixed" in commands["fp16_deterministic"] and "trainer.deterministic=true" in commands["fp16_deterministic"]
+    assert (
+        "trainer.precision=16-mixed" in commands["fp16_deterministic"]
+        and "trainer.deterministic=true" in commands["fp16_deterministic"]
+    )
     assert "trainer=ddp" in commands["ddp"] and "trainer.devices=1" in commands["ddp"]
     assert "device=cuda" in commands["predict"] and str(tmp_path / "smoke_default") in commands["predict"]
 
@@ -38,7 +41,9 @@ def test_rows_are_written_one_at_a_time_and_a_failing_row_does_not_stop_the_next
     gpu_check = _load()
     results = tmp_path / "gpu_check.jsonl"
     rows = gpu_check.dry_run(gpu_check.plan(tmp_path), results)
-    failing = gpu_check.Row("cuda_tests", "check", [sys.executable, "-c", "import sys; print('x'); sys.exit('3 failed')"], 30)
+    failing = gpu_check.Row(
+        "cuda_tests", "check", [sys.executable, "-c", "import sys; print('x'); sys.exit('3 failed')"], 30
+    )
     rows[1] = failing
     records = gpu_check.run_rows(rows, results, budget_s=300)
     written = [json.loads(line) for line in results.read_text().splitlines()]
@@ -53,7 +58,9 @@ def test_rows_are_written_one_at_a_time_and_a_failing_row_does_not_stop_the_next
 def test_a_timed_out_row_is_recorded_and_rows_past_the_budget_are_skipped(tmp_path):
     gpu_check = _load()
     results = tmp_path / "gpu_check.jsonl"
-    slow = gpu_check.Row("slow", "check", [sys.executable, "-c", "import time; print('started', flush=True); time.sleep(30)"], 1)
+    slow = gpu_check.Row(
+        "slow", "check", [sys.executable, "-c", "import time; print('started', flush=True); time.sleep(30)"], 1
+    )
     late = gpu_check.Row("late", "check", [sys.executable, "-c", "pass"], 30)
     records = gpu_check.run_rows([slow, late], results, budget_s=10.6)  # a row needs 10 s of it left to start
     assert records[0]["status"] == "timeout after 1 s" and "started" in records[0]["tail"]
@@ -62,8 +69,15 @@ def test_a_timed_out_row_is_recorded_and_rows_past_the_budget_are_skipped(tmp_pa
 
 def test_dry_run_of_the_script_writes_every_row_and_keeps_an_earlier_record(tmp_path):
     (tmp_path / "gpu_check.jsonl").write_text('{"name": "earlier"}\n')
-    done = subprocess.run([sys.executable, str(SCRIPT), "--dry-run", "--out", str(tmp_path)], check=False, cwd=REPO_ROOT,
-                          env=subprocess_env(), capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        [sys.executable, str(SCRIPT), "--dry-run", "--out", str(tmp_path)],
+        check=False,
+        cwd=REPO_ROOT,
+        env=subprocess_env(),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 0, done.stderr[-2000:]
     assert len((tmp_path / "gpu_check.jsonl").read_text().splitlines()) == 10
     assert [p.read_text() for p in tmp_path.glob("gpu_check.*.jsonl")] == ['{"name": "earlier"}\n']

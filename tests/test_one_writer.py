@@ -27,7 +27,9 @@ from tests.helpers import REPO_ROOT, TINY_RUN, subprocess_env
 from tests.test_checkpoint_files import FORMAT_0
 from tests.test_predict import _run_predict
 
-ENV = subprocess_env(PYTHONWARNINGS="ignore", PYTHONPATH=os.pathsep.join([str(REPO_ROOT), os.environ.get("PYTHONPATH", "")]))
+ENV = subprocess_env(
+    PYTHONWARNINGS="ignore", PYTHONPATH=os.pathsep.join([str(REPO_ROOT), os.environ.get("PYTHONPATH", "")])
+)
 
 
 def hold_lock(folder: Path, then: str) -> subprocess.Popen:
@@ -39,7 +41,9 @@ def hold_lock(folder: Path, then: str) -> subprocess.Popen:
         print("locked", flush=True)
         {then}
     """)
-    process = subprocess.Popen([sys.executable, "-c", script], cwd=REPO_ROOT, env=ENV, stdout=subprocess.PIPE, text=True)
+    process = subprocess.Popen(
+        [sys.executable, "-c", script], cwd=REPO_ROOT, env=ENV, stdout=subprocess.PIPE, text=True
+    )
     assert process.stdout.readline().strip() == "locked"
     return process
 
@@ -48,10 +52,23 @@ def hold_lock(folder: Path, then: str) -> subprocess.Popen:
 def test_a_second_train_into_a_working_run_folder_is_refused_and_the_first_completes(tmp_path: Path):
     folder, go_on = tmp_path / "run", tmp_path / "go-on"
     first = subprocess.Popen(
-        [sys.executable, str(REPO_ROOT / "train.py"), *TINY_RUN, "trainer.max_epochs=1", "logger=none",
-         f"hydra.run.dir={folder}", "+callbacks.hold._target_=tests.helpers.injection.WaitForFile",
-         "+callbacks.hold.at_step=1", f"+callbacks.hold.path={go_on}"],
-        cwd=REPO_ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        [
+            sys.executable,
+            str(REPO_ROOT / "train.py"),
+            *TINY_RUN,
+            "trainer.max_epochs=1",
+            "logger=none",
+            f"hydra.run.dir={folder}",
+            "+callbacks.hold._target_=tests.helpers.injection.WaitForFile",
+            "+callbacks.hold.at_step=1",
+            f"+callbacks.hold.path={go_on}",
+        ],
+        cwd=REPO_ROOT,
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.monotonic() + 300
     while not (folder / "checkpoints" / "last.ckpt").is_file() and first.poll() is None and time.monotonic() < deadline:
         time.sleep(0.1)  # the first run is at step 1 now, held there until go_on exists
@@ -59,12 +76,20 @@ def test_a_second_train_into_a_working_run_folder_is_refused_and_the_first_compl
     assert owner["pid"] == first.pid and owner["host"] == socket.gethostname()
     config_before = (folder / ".hydra" / "config.yaml").read_bytes()
 
-    second = subprocess.run([sys.executable, str(REPO_ROOT / "train.py"), *TINY_RUN, "seed=7", f"hydra.run.dir={folder}"],
-                            cwd=REPO_ROOT, env=ENV, capture_output=True, text=True, timeout=300)
+    second = subprocess.run(
+        [sys.executable, str(REPO_ROOT / "train.py"), *TINY_RUN, "seed=7", f"hydra.run.dir={folder}"],
+        cwd=REPO_ROOT,
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     go_on.touch()
     assert second.returncode == 2, second.stderr[-3000:]
+    owner = f"(pid {first.pid} on {socket.gethostname()}, since "
     assert second.stderr.strip().splitlines()[-1].startswith(
-        f"error: {folder}: another htmnet process works in this folder (pid {first.pid} on {socket.gethostname()}, since ")
+        f"error: {folder}: another htmnet process works in this folder {owner}"
+    )
     assert "Traceback" not in second.stderr
     assert (folder / ".hydra" / "config.yaml").read_bytes() == config_before  # nothing of the second run written
 
@@ -82,8 +107,9 @@ def test_a_live_process_keeps_its_lock_and_a_killed_one_leaves_it_to_the_next(tm
         with pytest.raises(UserInputError) as refused:
             FolderLock(folder, "hydra.run.dir").acquire()
         assert f"(pid {live.pid} on {socket.gethostname()}, since " in str(refused.value)
-        assert str(refused.value).endswith(f"choose another hydra.run.dir, or wait for it to end (if it is gone, "
-                                           f"delete {folder / LOCK_NAME})")
+        assert str(refused.value).endswith(
+            f"choose another hydra.run.dir, or wait for it to end (if it is gone, delete {folder / LOCK_NAME})"
+        )
     finally:
         live.send_signal(signal.SIGKILL)
         live.wait(timeout=60)
@@ -95,8 +121,9 @@ def test_a_live_process_keeps_its_lock_and_a_killed_one_leaves_it_to_the_next(tm
 
 
 def test_a_lock_of_another_host_is_kept_unless_it_is_an_earlier_run_of_this_slurm_job(tmp_path: Path, monkeypatch):
-    (tmp_path / LOCK_NAME).write_text(json.dumps({"host": "node-17", "pid": 4242, "slurm_job": "9001",
-                                                  "since": "2026-12-21 08:00:00"}))
+    (tmp_path / LOCK_NAME).write_text(
+        json.dumps({"host": "node-17", "pid": 4242, "slurm_job": "9001", "since": "2026-12-21 08:00:00"})
+    )
     with pytest.raises(UserInputError, match=r"another htmnet process works in this folder \(pid 4242 on node-17, "):
         FolderLock(tmp_path, "hydra.run.dir").acquire()
     monkeypatch.setenv("SLURM_JOB_ID", "9001")  # the same job, requeued onto another node
@@ -134,14 +161,21 @@ def test_predict_into_a_folder_that_holds_files_is_refused_unless_overwrite(tmp_
     out_dir = tmp_path / "out"
     out_dir.mkdir()
     (out_dir / "frames.csv").write_text("an earlier run's frames\n")
-    command = [f"ckpt_path={FORMAT_0}", f"rgb={tmp_path / '0001-rgb.png'}", f"depth={tmp_path / '0001-depth.png'}",
-               f"out_dir={out_dir}"]
+    command = [
+        f"ckpt_path={FORMAT_0}",
+        f"rgb={tmp_path / '0001-rgb.png'}",
+        f"depth={tmp_path / '0001-depth.png'}",
+        f"out_dir={out_dir}",
+    ]
     status, stderr = _run_predict(monkeypatch, capsys, *command)
     assert status == 2
     assert stderr.strip().splitlines()[-1] == (
         f"error: out_dir={out_dir} already holds 1 files (e.g. frames.csv); refused, so that they are neither "
-        "overwritten nor mixed with this run's: choose a new out_dir, or pass overwrite=true")
+        "overwritten nor mixed with this run's: choose a new out_dir, or pass overwrite=true"
+    )
     assert sorted(p.name for p in out_dir.iterdir()) == ["frames.csv"]
     status, stderr = _run_predict(monkeypatch, capsys, *command, "overwrite=true")
     assert status == 0, stderr
-    assert (out_dir / "0001-rgb_depth.npy").is_file() and (out_dir / "frames.csv").read_text() == "an earlier run's frames\n"
+    assert (out_dir / "0001-rgb_depth.npy").is_file() and (
+        out_dir / "frames.csv"
+    ).read_text() == "an earlier run's frames\n"

@@ -168,8 +168,17 @@ def _fit_steps(tmp_path, steps: int, **trainer_settings):
         module.net.decoder.head[3].weight.normal_(std=0.05)
     before = [p.detach().clone() for p in module.net.parameters()]
     losses = _StepLosses()
-    trainer = L.Trainer(accelerator="cpu", max_steps=steps, logger=False, enable_checkpointing=False, callbacks=[losses],
-                        enable_progress_bar=False, enable_model_summary=False, limit_val_batches=0, **trainer_settings)
+    trainer = L.Trainer(
+        accelerator="cpu",
+        max_steps=steps,
+        logger=False,
+        enable_checkpointing=False,
+        callbacks=[losses],
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        limit_val_batches=0,
+        **trainer_settings,
+    )
     trainer.fit(module, torch.utils.data.DataLoader(frames, batch_size=batch["rgb"].shape[0]))
     return module, losses.values, before, trainer
 

@@ -24,13 +24,16 @@ from tests.helpers import REPO_ROOT, TINY_RUN, subprocess_env
 from tests.helpers.resume import assert_same_state, kill_when, logged_losses
 
 pytestmark = pytest.mark.slow
-ENV = subprocess_env(PYTHONWARNINGS="ignore", PYTHONPATH=os.pathsep.join([str(REPO_ROOT), os.environ.get("PYTHONPATH", "")]))
+ENV = subprocess_env(
+    PYTHONWARNINGS="ignore", PYTHONPATH=os.pathsep.join([str(REPO_ROOT), os.environ.get("PYTHONPATH", "")])
+)
 STEPS = 6  # TINY_RUN: 2 epochs x 3 steps
 
 
 def train(*overrides: str, env: dict[str, str] = ENV, **popen: Any) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, str(REPO_ROOT / "train.py"), *TINY_RUN, *overrides], cwd=REPO_ROOT,
-                            env=env, text=True, **popen)
+    return subprocess.Popen(
+        [sys.executable, str(REPO_ROOT / "train.py"), *TINY_RUN, *overrides], cwd=REPO_ROOT, env=env, text=True, **popen
+    )
 
 
 def assert_resumed_like_the_uninterrupted_run(resumed: Path, reference: Path, from_step: int) -> None:
@@ -63,40 +66,62 @@ def fake_slurm_job(tmp_path: Path) -> dict[str, str]:
     scontrol = bin_dir / "scontrol"
     scontrol.write_text(f"#!/bin/sh\necho \"$@\" >> {tmp_path / 'scontrol.log'}\n")
     scontrol.chmod(0o755)
-    return {"PATH": f"{bin_dir}{os.pathsep}{os.environ['PATH']}", "SLURM_JOB_ID": "4242", "SLURM_JOB_NAME": "train",
-            "SLURM_NTASKS": "1", "SLURM_NODELIST": "localhost", "SLURM_PROCID": "0", "SLURM_LOCALID": "0",
-            "SLURM_NODEID": "0"}
+    return {
+        "PATH": f"{bin_dir}{os.pathsep}{os.environ['PATH']}",
+        "SLURM_JOB_ID": "4242",
+        "SLURM_JOB_NAME": "train",
+        "SLURM_NTASKS": "1",
+        "SLURM_NODELIST": "localhost",
+        "SLURM_PROCID": "0",
+        "SLURM_LOCALID": "0",
+        "SLURM_NODEID": "0",
+    }
 
 
-@pytest.mark.parametrize(("signum", "at_step", "saved_step", "slurm"), [
-    (signal.SIGTERM, 1, 2, False),  # mid-epoch: the step in progress finishes and is saved
-    # SLURM's warning signal on the epoch's last batch: its validation runs, the epoch checkpoint is the saved
-    # state; Lightning's SLURMEnvironment requeues the job, which resumes in its folder from that state
-    (signal.SIGUSR1, 2, 3, True),
-])
+@pytest.mark.parametrize(
+    ("signum", "at_step", "saved_step", "slurm"),
+    [
+        (signal.SIGTERM, 1, 2, False),  # mid-epoch: the step in progress finishes and is saved
+        # SLURM's warning signal on the epoch's last batch: its validation runs, the epoch checkpoint is the saved
+        # state; Lightning's SLURMEnvironment requeues the job, which resumes in its folder from that state
+        (signal.SIGUSR1, 2, 3, True),
+    ],
+)
 def test_preempting_signal_saves_the_current_step_exits_non_zero_and_resumes_bitwise(
-        tiny_run: Path, tmp_path: Path, signum: int, at_step: int, saved_step: int, slurm: bool):
+    tiny_run: Path, tmp_path: Path, signum: int, at_step: int, saved_step: int, slurm: bool
+):
     preempted, resumed = tmp_path / "preempted", tmp_path / "resumed"
     last = preempted / "checkpoints" / "last.ckpt"
     job = fake_slurm_job(tmp_path) if slurm else {}
-    process = train(f"hydra.run.dir={preempted}", "callbacks.last_checkpoint.every_n_train_steps=null",
-                    "+callbacks.signal._target_=tests.helpers.injection.SignalAtStep",
-                    f"+callbacks.signal.at_step={at_step}", f"+callbacks.signal.signum={int(signum)}",
-                    env={**ENV, **job}, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    process = train(
+        f"hydra.run.dir={preempted}",
+        "callbacks.last_checkpoint.every_n_train_steps=null",
+        "+callbacks.signal._target_=tests.helpers.injection.SignalAtStep",
+        f"+callbacks.signal.at_step={at_step}",
+        f"+callbacks.signal.signum={int(signum)}",
+        env={**ENV, **job},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
     _, stderr = process.communicate(timeout=600)
     assert process.returncode == 128 + signum, stderr[-3000:]
     assert "Traceback" not in stderr
     assert stderr.strip().splitlines()[-1] == (
         f"stopped: training stopped by {signal.Signals(signum).name} at step {saved_step}; its whole state is saved "
-        f"in {last}: resume with ckpt_path={last}")
+        f"in {last}: resume with ckpt_path={last}"
+    )
     assert torch.load(last, map_location="cpu", weights_only=True)["global_step"] == saved_step
     assert not (preempted / "metrics.json").exists()
     assert [path.name for path in last.parent.iterdir() if path.name.startswith(".")] == []  # no temporary left
 
     if slurm:  # requeued by Lightning; SLURM restarts the same command in the same folder
         assert (tmp_path / "scontrol.log").read_text() == "requeue 4242\n"
-        result = train(f"hydra.run.dir={preempted}", env={**ENV, **job, "SLURM_RESTART_COUNT": "1"},
-                       stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        result = train(
+            f"hydra.run.dir={preempted}",
+            env={**ENV, **job, "SLURM_RESTART_COUNT": "1"},
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+        )
         resumed = preempted
     else:
         result = train(f"ckpt_path={last}", f"hydra.run.dir={resumed}", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -106,25 +131,39 @@ def test_preempting_signal_saves_the_current_step_exits_non_zero_and_resumes_bit
 
 
 def test_a_non_finite_gradient_stops_the_run_before_the_optimiser_step(tmp_path: Path):
-    process = train(f"hydra.run.dir={tmp_path}", "logger=none", "+callbacks.poison._target_=tests.helpers.injection.PoisonGradient",
-                    "+callbacks.poison.at_step=4", "+callbacks.poison.name=net.decoder.head.3.weight",
-                    stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    process = train(
+        f"hydra.run.dir={tmp_path}",
+        "logger=none",
+        "+callbacks.poison._target_=tests.helpers.injection.PoisonGradient",
+        "+callbacks.poison.at_step=4",
+        "+callbacks.poison.name=net.decoder.head.3.weight",
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
     _, stderr = process.communicate(timeout=600)
     assert process.returncode == 2, stderr[-3000:]
     assert "Traceback" not in stderr
     assert stderr.strip().splitlines()[-1] == (
         "error: the gradient of net.decoder.head.3.weight is not finite at step 4 (epoch 1); the run stops before the "
-        "optimiser step and the last checkpoint before it is kept: lower optimizer.lr or set trainer.gradient_clip_val")
+        "optimiser step and the last checkpoint before it is kept: lower optimizer.lr or set trainer.gradient_clip_val"
+    )
     last = torch.load(tmp_path / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
-    assert last["global_step"] == 4 and all(value.isfinite().all() for value in last["state_dict"].values()
-                                            if value.is_floating_point())
+    assert last["global_step"] == 4 and all(
+        value.isfinite().all() for value in last["state_dict"].values() if value.is_floating_point()
+    )
     assert not (tmp_path / "metrics.json").exists()
 
 
 def test_ctrl_c_during_training_ends_the_run_with_its_checkpoints_whole(tmp_path: Path):
-    process = train(f"hydra.run.dir={tmp_path}", "logger=none", "+callbacks.signal._target_=tests.helpers.injection.SignalAtStep",
-                    "+callbacks.signal.at_step=4", f"+callbacks.signal.signum={int(signal.SIGINT)}",
-                    stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    process = train(
+        f"hydra.run.dir={tmp_path}",
+        "logger=none",
+        "+callbacks.signal._target_=tests.helpers.injection.SignalAtStep",
+        "+callbacks.signal.at_step=4",
+        f"+callbacks.signal.signum={int(signal.SIGINT)}",
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
     _, stderr = process.communicate(timeout=600)
     assert process.returncode == 1, stderr[-3000:]  # Lightning's graceful shutdown, never a success
     assert "Traceback" not in stderr and "Detected KeyboardInterrupt" in stderr

@@ -23,10 +23,10 @@ import yaml
 import htmnet
 from htmnet.app.pipeline import evaluate, train
 from htmnet.app.real_eval import evaluate_frames, evaluate_native, mean_figures, shared_frames
-from htmnet.models.checkpoint import load_network
 from htmnet.core.errors import UserInputError
 from htmnet.data.io import read_exr_depth, read_rgb
 from htmnet.infer.completer import DepthCompleter
+from htmnet.models.checkpoint import load_network
 from htmnet.pretrained import DIR_VARIABLE, PRETRAINED, has_pretrained, load_packed, read_packed, save_packed
 from htmnet.pretrained.__main__ import main as pack_main
 from tests.helpers import REPO_ROOT
@@ -123,24 +123,38 @@ def test_htmnet_load_without_a_path_completes_like_the_checkpoint(shipped, smoke
 def test_predict_without_ckpt_path_uses_the_shipped_model_and_says_so(shipped, smoke_checkpoint, frame80, tmp_path,
                                                                       monkeypatch, capsys):
     out_dir = tmp_path / "out"
-    monkeypatch.setattr(sys, "argv", ["predict.py", f"rgb={frame80['rgb']}", f"depth={frame80['depth']}", f"out_dir={out_dir}"])
+    monkeypatch.setattr(
+        sys, "argv", ["predict.py", f"rgb={frame80['rgb']}", f"depth={frame80['depth']}", f"out_dir={out_dir}"]
+    )
     monkeypatch.chdir(REPO_ROOT)
     runpy.run_path(str(REPO_ROOT / "predict.py"), run_name="__main__")
     said = [line for line in capsys.readouterr().out.splitlines() if "pretrained model shipped with htmnet" in line]
     assert len(said) == 1 and said[0].endswith(
-        f"no ckpt_path given: using the pretrained model shipped with htmnet ({shipped / 'htmnet.safetensors'})"), said
+        f"no ckpt_path given: using the pretrained model shipped with htmnet ({shipped / 'htmnet.safetensors'})"
+    ), said
     predicted = np.load(next(out_dir.glob("*.npy")))
     expected = _frame80_completion(DepthCompleter.from_checkpoint(shipped / "htmnet.safetensors"), frame80)
     np.testing.assert_allclose(predicted, expected, atol=1e-6)
 
 
-def test_eval_by_name_scores_the_shipped_model_like_its_checkpoint(shipped, smoke_checkpoint, cleargrasp_sample,
-                                                                   tmp_path):
+def test_eval_by_name_scores_the_shipped_model_like_its_checkpoint(
+    shipped, smoke_checkpoint, cleargrasp_sample, tmp_path
+):
     figures = {}
     for name, ckpt in (("checkpoint", smoke_checkpoint), ("pretrained", PRETRAINED)):
-        cfg = compose_config("eval", ["debug=smoke", "data=cleargrasp", f"data.root={cleargrasp_sample}",
-                                      "data.split=real-val", "data.val_split=real-val", f"ckpt_path={ckpt}",
-                                      "native=true"], tmp_path / name)
+        cfg = compose_config(
+            "eval",
+            [
+                "debug=smoke",
+                "data=cleargrasp",
+                f"data.root={cleargrasp_sample}",
+                "data.split=real-val",
+                "data.val_split=real-val",
+                f"ckpt_path={ckpt}",
+                "native=true",
+            ],
+            tmp_path / name,
+        )
         evaluate_native(cfg)
         record = json.loads((tmp_path / name / "real_frames.json").read_text())
         assert record["checkpoint"] == str(ckpt)
@@ -176,7 +190,9 @@ def test_init_from_starts_training_from_the_given_weights(shipped, smoke_checkpo
         assert started.keys() == expected.keys()
         for key, value in expected.items():
             assert torch.equal(started[key], value), key
-    changed = [key for key, value in fresh.items() if value.is_floating_point() and not torch.equal(value, original[key])]
+    changed = [
+        key for key, value in fresh.items() if value.is_floating_point() and not torch.equal(value, original[key])
+    ]
     assert len(changed) > len(fresh) // 2  # without init_from the network starts elsewhere
 
 
@@ -201,6 +217,8 @@ def test_shipped_model_scores_the_model_cards_figure_on_the_shared_frames(shared
         pytest.skip("no weights ship in src/htmnet/pretrained/ yet (docs/pretrained.md, Status)")
     card = (REPO_ROOT / "docs" / "pretrained.md").read_text()
     stated = re.search(r"mean object-mask RMSE on the shared real frames: \*\*([0-9.]+) mm\*\*", card)
-    assert stated, "docs/pretrained.md must state the shipped model's 'mean object-mask RMSE on the shared real frames: **N mm**'"
+    assert stated, (
+        "docs/pretrained.md must state the shipped model's 'mean object-mask RMSE on the shared real frames: **N mm**'"
+    )
     records = evaluate_frames(htmnet.load(), shared_frames(shared_data))
     assert 1000 * mean_figures(records)["model"]["rmse"] == pytest.approx(float(stated.group(1)), abs=0.05)

@@ -9,9 +9,8 @@ import numpy as np
 import pytest
 
 import htmnet
-from htmnet.data.io import read_exr_depth, read_mask, read_rgb
 from htmnet.app.real_eval import frame_figures
-from htmnet.data.io import read_exr_depth, read_mask
+from htmnet.data.io import read_exr_depth, read_mask, read_rgb
 from tests.test_training import run
 
 
@@ -68,7 +67,9 @@ def test_native_eval_on_the_real_cleargrasp_frames(smoke_checkpoint: Path, clear
         for method in ("raw", "inpaint"):  # both return them untouched
             assert frame["figures"][method]["kept_change"] == 0.0 and frame["figures"][method]["kept_1cm"] == 1.0
         # the model's completion, as the API gives it, scored on the same pixels at the same (native) size
-        change = (completer.complete(read_rgb(f"{stem}-transparent-rgb-img.jpg"), raw) - raw)[readings].astype(np.float64)
+        change = (completer.complete(read_rgb(f"{stem}-transparent-rgb-img.jpg"), raw) - raw)[readings].astype(
+            np.float64
+        )
         model = frame["figures"]["model"]
         assert model["kept_change"] == pytest.approx(np.sqrt(np.mean(change**2)), rel=1e-4)
         assert model["kept_1cm"] == pytest.approx(np.mean(np.abs(change) <= 0.01), abs=1e-4)

@@ -18,10 +18,24 @@ def subprocess_env(**variables: str) -> dict[str, str]:
     return {**os.environ, "OMP_NUM_THREADS": str(TORCH_THREADS), **variables}
 
 
-TINY_NETWORK = ["model=htmnet", "fusion=none", "decoder=plain", "encoder.channels=[2,4,8,16]", "encoder.swin_depths=[1,1,1,1]",
-                "encoder.swin_num_heads=[1,1,1,1]", "encoder.window_size=2", "decoder.up_channels=[4,4,4,4]",
-                "data.image_size=[32,32]"]
+TINY_NETWORK = [
+    "model=htmnet",
+    "fusion=none",
+    "decoder=plain",
+    "encoder.channels=[2,4,8,16]",
+    "encoder.swin_depths=[1,1,1,1]",
+    "encoder.swin_num_heads=[1,1,1,1]",
+    "encoder.window_size=2",
+    "decoder.up_channels=[4,4,4,4]",
+    "data.image_size=[32,32]",
+]
 """An HTMNet of 32k weights at 32x32 pixels (that of ``tests/fixtures/checkpoint-format0.ckpt``)."""
-TINY_RUN = ["debug=smoke", *TINY_NETWORK, "trainer.limit_val_batches=1", "trainer.limit_test_batches=1",
-            "callbacks.validation_images=null", "callbacks.last_checkpoint.every_n_train_steps=1"]
+TINY_RUN = [
+    "debug=smoke",
+    *TINY_NETWORK,
+    "trainer.limit_val_batches=1",
+    "trainer.limit_test_batches=1",
+    "callbacks.validation_images=null",
+    "callbacks.last_checkpoint.every_n_train_steps=1",
+]
 """``debug=smoke``'s 2 epochs x 3 steps with :data:`TINY_NETWORK`, last.ckpt after every step, the CSV log."""

@@ -23,7 +23,9 @@ def kill_when(process: subprocess.Popen, checkpoint: Path, step: int, timeout: f
                 break
         time.sleep(0.05)
     process.wait(timeout=60)
-    assert process.returncode == -signal.SIGKILL, f"the run ended by itself (rc {process.returncode}) before step {step}"
+    assert process.returncode == -signal.SIGKILL, (
+        f"the run ended by itself (rc {process.returncode}) before step {step}"
+    )
     return held
 
 

@@ -100,7 +100,9 @@ def shared_frames(shared: str | Path) -> list[tuple[str, np.ndarray, np.ndarray,
                                     depth_max=math.inf)
         frames += [("cleargrasp/" + frame[0], *frame[1:]) for frame in dataset_frames(dataset)]
     if (shared / "clearpose-sample").is_dir():
-        frames += [("clearpose/" + frame[0], *frame[1:]) for frame in clearpose_folder_frames(shared / "clearpose-sample")]
+        frames += [
+            ("clearpose/" + frame[0], *frame[1:]) for frame in clearpose_folder_frames(shared / "clearpose-sample")
+        ]
     return frames
 
 
@@ -115,11 +117,13 @@ def evaluate_frames(completer, frames, inpaint: InpaintBaseline | None = None) -
         outputs = {"raw": raw, "inpaint": inpaint(torch.zeros(1, 3, *raw.shape), depth_t, mask_t)[0, 0].numpy()}
         if completer is not None:
             outputs["model"] = completer.complete(rgb, raw)
-        records.append({
-            "name": name,
-            "size": list(raw.shape),
-            "figures": {method: frame_figures(pred, gt, mask, raw) for method, pred in outputs.items()},
-        })
+        records.append(
+            {
+                "name": name,
+                "size": list(raw.shape),
+                "figures": {method: frame_figures(pred, gt, mask, raw) for method, pred in outputs.items()},
+            }
+        )
     return records
 
 
@@ -129,16 +133,19 @@ def mean_figures(records: list[dict]) -> dict[str, dict[str, float]]:
     means = {}
     for method in methods:
         values = {name: [r["figures"][method][name] for r in records] for name in FIGURES}
-        means[method] = {name: float(np.nanmean(v)) if not all(map(math.isnan, v)) else math.nan
-                         for name, v in values.items()}
+        means[method] = {
+            name: float(np.nanmean(v)) if not all(map(math.isnan, v)) else math.nan for name, v in values.items()
+        }
     return means
 
 
 def format_table(records: list[dict]) -> str:
     """Markdown table: one row per frame and method, then the means; figures in metres, the
     share of kept readings within 1 cm in percent."""
-    lines = ["| frame | method | RMSE | MAE | REL | kept RMSE | kept change | kept within 1 cm |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| frame | method | RMSE | MAE | REL | kept RMSE | kept change | kept within 1 cm |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     rows = [(r["name"], r["figures"]) for r in records] + [("mean", mean_figures(records))]
     for name, figures in rows:
         for method, values in figures.items():

@@ -97,14 +97,22 @@ def reliability_diagram(tables: dict[str, Reliability], path: str | Path, title:
     """Write a reliability diagram PNG: one panel per table, the share of right readings per trust
     bin as bars over the diagonal, the readings per bin (log scale) below."""
     if importlib.util.find_spec("matplotlib") is None:
-        raise UserInputError("the reliability diagram needs matplotlib: pip install -e \".[figures]\" (dev includes it)")
+        raise UserInputError(
+            "the reliability diagram needs matplotlib: pip install -e \".[figures]\" (dev includes it)"
+        )
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    figure, axes = plt.subplots(2, len(tables), figsize=(3.6 * len(tables), 5.2), squeeze=False,
-                                gridspec_kw={"height_ratios": [3, 1]}, sharex=True)
+    figure, axes = plt.subplots(
+        2,
+        len(tables),
+        figsize=(3.6 * len(tables), 5.2),
+        squeeze=False,
+        gridspec_kw={"height_ratios": [3, 1]},
+        sharex=True,
+    )
     for column, (name, table) in enumerate(tables.items()):
         width = np.diff(table.edges)
         centres = table.edges[:-1] + width / 2

@@ -48,7 +48,8 @@ def disk_full_reported(path: str | os.PathLike) -> Iterator[None]:
 
 
 def check_free_space(path: str | os.PathLike, needed: int) -> None:
-    """Refuse (:class:`DiskFullError`) to start writing ``path`` when its file system has less than ``needed`` bytes free."""
+    """Refuse (:class:`DiskFullError`) to start writing ``path`` when its file system has less than
+    ``needed`` bytes free."""
     folder = Path(path).parent
     free = shutil.disk_usage(folder).free
     if free < needed:
@@ -83,7 +84,12 @@ def remove_stale_temporaries(path: str | os.PathLike) -> list[Path]:
     removed = []
     for tmp in path.parent.glob(f".{path.name}.*.tmp*"):
         pid, _, rest = tmp.name[len(path.name) + 2 :].partition(".")
-        if rest in ("tmp", f"tmp{path.suffix}") and pid.isdigit() and int(pid) != os.getpid() and not pid_alive(int(pid)):
+        if (
+            rest in ("tmp", f"tmp{path.suffix}")
+            and pid.isdigit()
+            and int(pid) != os.getpid()
+            and not pid_alive(int(pid))
+        ):
             tmp.unlink(missing_ok=True)
             removed.append(tmp)
     return removed

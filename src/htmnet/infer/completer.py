@@ -50,12 +50,19 @@ from torch import nn
 
 from htmnet.core.device import resolve_device
 from htmnet.core.errors import ArgumentError, UserInputError
-from htmnet.data.preprocess import (ASPECTS, network_batch, out_of_range_readings, prepare_frame, valid_depth,
-                                    zero_outside_range)
+from htmnet.data.preprocess import (
+    ASPECTS,
+    network_batch,
+    out_of_range_readings,
+    prepare_frame,
+    valid_depth,
+    zero_outside_range,
+)
 from htmnet.infer.domain import DomainWatch, TrainingDomain
 from htmnet.infer.frames import CameraFrame, CompletedFrame
 from htmnet.models.checkpoint import load_network
 from htmnet.pretrained import PRETRAINED
+
 
 @dataclasses.dataclass(frozen=True)
 class Completion:
@@ -123,7 +130,7 @@ class DepthCompleter:
         device: str | torch.device = "cpu",
         image_size: Sequence[int] | None = None,
         backend: str = "torch",
-    ) -> "DepthCompleter":
+    ) -> DepthCompleter:
         """The network of a ``train.py`` checkpoint (:func:`htmnet.models.checkpoint.load_network`);
         working size, depth range and aspect rule from its stored data settings.
 

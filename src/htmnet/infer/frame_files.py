@@ -208,10 +208,13 @@ def check_outputs(outputs: Sequence[str] | None, allowed: Sequence[str], default
     if outputs is None:
         return tuple(default)
     if isinstance(outputs, str) or not all(isinstance(name, str) for name in outputs):
-        raise ArgumentError(f"{{outputs}} must be a list of names from [{','.join(allowed)}], got {outputs!r}", "outputs")
+        raise ArgumentError(f"{{outputs}} must be a list of names from [{','.join(allowed)}], got {outputs!r}",
+                            "outputs")
     unknown = [name for name in outputs if name not in allowed]
     if unknown:
-        raise ArgumentError(f"{{outputs}}: {unknown[0]!r} is not an output here; choose from [{','.join(allowed)}]", "outputs")
+        raise ArgumentError(
+            f"{{outputs}}: {unknown[0]!r} is not an output here; choose from [{','.join(allowed)}]", "outputs"
+        )
     return tuple(dict.fromkeys(outputs))
 
 
@@ -239,7 +242,9 @@ def write_frame_outputs(
     if "trust" in outputs and trust is not None:
         written.append(atomic_write_bytes(out_dir / f"{stem}_trust.png", _png_bytes(trust_to_u8(trust))))
     if "panel" in outputs:
-        written.append(atomic_write_bytes(out_dir / f"{stem}_panel.png", _png_bytes(cv2.cvtColor(panel, cv2.COLOR_RGB2BGR))))
+        written.append(
+            atomic_write_bytes(out_dir / f"{stem}_panel.png", _png_bytes(cv2.cvtColor(panel, cv2.COLOR_RGB2BGR)))
+        )
     if "ply" in outputs and intrinsics is not None:
         points, colors = depth_to_points(pred, intrinsics, rgb)
         written.append(write_ply(out_dir / f"{stem}.ply", points, colors))
@@ -274,8 +279,8 @@ def predict_files(
     written ``batch_size`` at a time, so memory does not grow with their number. See
     :func:`pair_frame_files` for folders / globs, :meth:`DepthCompleter.complete_batch` for
     ``keep_valid`` and :func:`write_frame_outputs` for the files (``outputs``: which of
-    :data:`FRAME_OUTPUTS`, ``None`` = all; ``backend``: see :meth:`DepthCompleter.from_checkpoint`). Returns ``{"frames": written,
-    "skipped": bad frames left out}``.
+    :data:`FRAME_OUTPUTS`, ``None`` = all; ``backend``: see :meth:`DepthCompleter.from_checkpoint`).
+    Returns ``{"frames": written, "skipped": bad frames left out}``.
     """
     for key, value in (("ckpt_path", ckpt_path), ("rgb", rgb), ("depth", depth)):
         if value is None:
@@ -320,15 +325,25 @@ def predict_files(
         for start in range(0, len(frames), int(batch_size)):
             batch = [read_frame(completer, files, depth_scale) for files in frames[start : start + int(batch_size)]]
             masks = None if batch[0].mask is None else [f.mask for f in batch]
-            done = completer.complete_batch([f.rgb for f in batch], [f.depth for f in batch], masks, keep_valid,
-                                            return_trust=True)
+            done = completer.complete_batch(
+                [f.rgb for f in batch], [f.depth for f in batch], masks, keep_valid, return_trust=True
+            )
             for frame, completion in zip(batch, done):
                 matrix = None if camera is None else camera.for_size(completion.depth.shape)
-                panel = None if "panel" not in outputs else depth_panel(frame.rgb, frame.depth, completion.depth,
-                                                                         frame.gt, trust=completion.trust)
-                write_frame_outputs(out, frame.files.stem, frame.rgb, completion.depth, panel, matrix, completion.trust,
-                                    outputs)
+                panel = (
+                    None
+                    if "panel" not in outputs
+                    else depth_panel(frame.rgb, frame.depth, completion.depth, frame.gt, trust=completion.trust)
+                )
+                write_frame_outputs(
+                    out, frame.files.stem, frame.rgb, completion.depth, panel, matrix, completion.trust, outputs
+                )
             progress.advance(task, len(batch))
-    log.info("completed %d frame(s) at %dx%d%s; outputs in %s", len(frames), *completer.image_size[::-1],
-             f", skipped {skipped} bad one(s)" if skipped else "", out)
+    log.info(
+        "completed %d frame(s) at %dx%d%s; outputs in %s",
+        len(frames),
+        *completer.image_size[::-1],
+        f", skipped {skipped} bad one(s)" if skipped else "",
+        out,
+    )
     return {"frames": len(frames), "skipped": skipped}

@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import contextlib
 import importlib.util
-import math
 import io
 import logging
+import math
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
@@ -27,10 +27,10 @@ from torch import nn
 
 from htmnet.core.errors import ArgumentError, UserInputError
 from htmnet.core.files import atomic_path
-from htmnet.models.sensor_merge import output_depth
 from htmnet.data.preprocess import out_of_range_readings, valid_depth
 from htmnet.infer.completer import DepthCompleter
 from htmnet.infer.frame_files import FrameFiles, check_depth_scale, read_frame
+from htmnet.models.sensor_merge import output_depth
 
 log = logging.getLogger("htmnet")
 
@@ -68,7 +68,7 @@ class RgbDepthGraph(nn.Module):
         return torch.where(out_of_range_readings(depth, self.depth_min, self.depth_max), depth, completed)
 
     @classmethod
-    def of(cls, completer: DepthCompleter) -> "RgbDepthGraph":
+    def of(cls, completer: DepthCompleter) -> RgbDepthGraph:
         """The graph of ``completer``'s network and trained depth range."""
         return cls(completer.net, completer.depth_min, completer.depth_max).eval()
 
@@ -79,9 +79,12 @@ def export_onnx(
     """Export ``completer``'s network at its working size to ONNX: inputs ``rgb``, ``depth``; output
     ``depth_completed`` (:func:`export_graph`)."""
     if completer.device.type != "cpu":
-        raise UserInputError(f"ONNX export runs on the CPU; build the DepthCompleter with device='cpu', not {completer.device}")
-    return export_graph(RgbDepthGraph.of(completer), path, completer.image_size, ("depth_completed",), dynamic_batch,
-                        optimize)
+        raise UserInputError(
+            f"ONNX export runs on the CPU; build the DepthCompleter with device='cpu', not {completer.device}"
+        )
+    return export_graph(
+        RgbDepthGraph.of(completer), path, completer.image_size, ("depth_completed",), dynamic_batch, optimize
+    )
 
 
 def export_graph(
@@ -220,8 +223,9 @@ def export_checkpoint(
             f"give both height= and width= (or neither, for the trained size), got height={height} width={width}"
         )
     if (check_rgb is None) != (check_depth is None):
-        raise ArgumentError("give both {check_rgb}= and {check_depth}= (or neither, for the default frame)",
-                            "check_rgb", "check_depth")
+        raise ArgumentError(
+            "give both {check_rgb}= and {check_depth}= (or neither, for the default frame)", "check_rgb", "check_depth"
+        )
     check_depth_scale(depth_scale)
     if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float)) or not tolerance >= 0:
         raise ArgumentError(f"{{tolerance}} must be a number of metres >= 0, got {tolerance!r}", "tolerance")

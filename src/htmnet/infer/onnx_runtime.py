@@ -127,4 +127,5 @@ def onnxruntime_network(net: nn.Module) -> OnnxRuntimeNet:
 
 
 def _feeds(rgb: torch.Tensor, depth: torch.Tensor) -> dict[str, np.ndarray]:
-    return {"rgb": np.ascontiguousarray(rgb.float().cpu().numpy()), "depth": np.ascontiguousarray(depth.float().cpu().numpy())}
+    return {"rgb": np.ascontiguousarray(rgb.float().cpu().numpy()),
+            "depth": np.ascontiguousarray(depth.float().cpu().numpy())}

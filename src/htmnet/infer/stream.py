@@ -232,7 +232,8 @@ def predict_stream(
         )
     _check_settings(file_settings, skip_frames, every, max_frames, duration)
     if isinstance(queue_size, bool) or not isinstance(queue_size, int) or queue_size < 0:
-        raise ArgumentError(f"{{queue_size}} must be a number of frames >= 0 (0: no threads), got {queue_size!r}", "queue_size")
+        raise ArgumentError(f"{{queue_size}} must be a number of frames >= 0 (0: no threads), got {queue_size!r}",
+                            "queue_size")
     check_outputs(outputs, STREAM_OUTPUTS, DEFAULT_STREAM_OUTPUTS)
     source = open_source(camera, recording)
     if skip_frames is None:
@@ -240,8 +241,9 @@ def predict_stream(
     object_mask = None if mask is None else read_mask(mask)
     with source:  # the device or file is checked first: quicker than the checkpoint
         completer = DepthCompleter.from_checkpoint(ckpt_path, device=device, image_size=image_size, backend=backend)
-        writer = StreamWriter(Path(out_dir), fps=max(source.fps, 1) / int(every),
-                              outputs=stream_outputs(outputs, completer.has_trust))
+        writer = StreamWriter(
+            Path(out_dir), fps=max(source.fps, 1) / int(every), outputs=stream_outputs(outputs, completer.has_trust)
+        )
         completer.warm_up(source.color_size)  # the first frame does not wait for what a first call sets up
         timer = StageTimer()
         watch = DomainWatch(completer.domain)
@@ -251,8 +253,10 @@ def predict_stream(
             with timer("writing"):
                 writer.write(done)
 
-        frames = read_ahead(timer.iterate("capture", select_frames(source, int(skip_frames), int(every), max_frames, duration)),
-                            queue_size)
+        frames = read_ahead(
+            timer.iterate("capture", select_frames(source, int(skip_frames), int(every), max_frames, duration)),
+            queue_size,
+        )
         behind = WriteBehind(write, queue_size)
         try:
             try:
@@ -308,7 +312,12 @@ def _summary(source: RealSenseSource, writer: StreamWriter, timer: StageTimer, s
     stages = ", ".join(f"{stage} {seconds:.2f} s ({seconds / total:.0%})" for stage, seconds in spent.items())
     log.info(
         "completed %d frame(s) of %s in %.2f s: %.2f frames/s end to end; busy: %s%s; outputs in %s",
-        writer.frames, source.description, total, fps, stages,
-        f"; {skipped} skipped" if skipped else "", writer.out_dir,
+        writer.frames,
+        source.description,
+        total,
+        fps,
+        stages,
+        f"; {skipped} skipped" if skipped else "",
+        writer.out_dir,
     )
     return {"frames": writer.frames, "skipped": skipped, "fps": fps, **{f"{k}_s": v for k, v in spent.items()}}

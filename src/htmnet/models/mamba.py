@@ -202,16 +202,21 @@ def selective_scan_parallel(
     batch, channels, length = u.shape
     inputs = (u, delta, A, B, C, D, z, delta_bias)
     block = channels
-    if u.device.type == "cpu" and not (torch.is_grad_enabled() and any(t is not None and t.requires_grad for t in inputs)):
+    needs_grad = torch.is_grad_enabled() and any(t is not None and t.requires_grad for t in inputs)
+    if u.device.type == "cpu" and not needs_grad:
         block = max(1, SCAN_BLOCK_BYTES // (4 * length * batch * A.shape[1]))
     if block >= channels:
         out, last_state = _scan_channels(*inputs, delta_softplus)
     else:
         blocks = -(-channels // block)
-        by_channel = [[None] * blocks if t is None else t.split(block, dim=1 if t.dim() == 3 else 0)
-                      for t in (u, delta, A, D, z, delta_bias)]
-        pieces = [_scan_channels(u_, delta_, A_, B, C, D_, z_, bias_, delta_softplus)
-                  for u_, delta_, A_, D_, z_, bias_ in zip(*by_channel)]
+        by_channel = [
+            [None] * blocks if t is None else t.split(block, dim=1 if t.dim() == 3 else 0)
+            for t in (u, delta, A, D, z, delta_bias)
+        ]
+        pieces = [
+            _scan_channels(u_, delta_, A_, B, C, D_, z_, bias_, delta_softplus)
+            for u_, delta_, A_, D_, z_, bias_ in zip(*by_channel)
+        ]
         out = torch.cat([piece[0] for piece in pieces], dim=1)
         last_state = torch.cat([piece[1] for piece in pieces], dim=1)
     return (out, last_state) if return_last_state else out
@@ -227,9 +232,7 @@ def _scan_channels(u, delta, A, B, C, D, z, delta_bias, delta_softplus):
         return x.float().permute(2, 0, 1).contiguous()
 
     with autocast_off(u.device):
-        y, last_state = _SelectiveScan.apply(
-            time_first(delta), A.float(), time_first(u), time_first(B), time_first(C)
-        )
+        y, last_state = _SelectiveScan.apply(time_first(delta), A.float(), time_first(u), time_first(B), time_first(C))
     return _scan_output(y.permute(1, 2, 0), u, D, z, dtype_in), last_state
 
 
@@ -379,9 +382,9 @@ class Mamba(nn.Module):
             nn.init.constant_(self.dt_proj.weight, dt_init_std)
         else:
             nn.init.uniform_(self.dt_proj.weight, -dt_init_std, dt_init_std)
-        dt = torch.exp(
-            torch.rand(self.d_inner) * (math.log(dt_max) - math.log(dt_min)) + math.log(dt_min)
-        ).clamp(min=dt_init_floor)
+        dt = torch.exp(torch.rand(self.d_inner) * (math.log(dt_max) - math.log(dt_min)) + math.log(dt_min)).clamp(
+            min=dt_init_floor
+        )
         with torch.no_grad():
             self.dt_proj.bias.copy_(dt + torch.log(-torch.expm1(-dt)))  # inverse of softplus
         self.dt_proj.bias._no_reinit = True

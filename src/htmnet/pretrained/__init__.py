@@ -163,18 +163,27 @@ def read_packed(weights_path: str | Path) -> tuple[dict[str, torch.Tensor], dict
     try:
         tensors = load_file(str(weights_path))
     except (SafetensorError, OSError) as error:
-        raise UserInputError(f"{weights_path}: cannot read the weights ({error}); the file is truncated or damaged") from error
+        raise UserInputError(
+            f"{weights_path}: cannot read the weights ({error}); the file is truncated or damaged"
+        ) from error
     try:
         description = yaml.safe_load(config_path.read_text())
     except yaml.YAMLError as error:
         raise UserInputError(f"{config_path}: not valid YAML ({str(error).splitlines()[0]})") from error
-    if not isinstance(description, dict) or not isinstance(description.get("config"), dict) \
-            or "model" not in description["config"]:
-        raise UserInputError(f"{config_path}: not a packed htmnet config (no config.model); "
-                             "pack the checkpoint again (python -m htmnet.pretrained pack CKPT)")
+    if (
+        not isinstance(description, dict)
+        or not isinstance(description.get("config"), dict)
+        or "model" not in description["config"]
+    ):
+        raise UserInputError(
+            f"{config_path}: not a packed htmnet config (no config.model); "
+            "pack the checkpoint again (python -m htmnet.pretrained pack CKPT)"
+        )
     if description.get("format", 0) > FORMAT_VERSION:
-        raise UserInputError(f"{config_path}: format {description['format']} is newer than this htmnet reads "
-                             f"({FORMAT_VERSION}); upgrade htmnet")
+        raise UserInputError(
+            f"{config_path}: format {description['format']} is newer than this htmnet reads "
+            f"({FORMAT_VERSION}); upgrade htmnet"
+        )
     return tensors, description
 
 
@@ -185,5 +194,6 @@ def load_packed(weights_path: str | Path):
     tensors, description = read_packed(weights_path)
     state_dict = {NET_PREFIX + key: value for key, value in tensors.items()}
     net = build_network(weights_path, description["config"]["model"], state_dict)  # copies into the fp32 parameters
-    return StoredNetwork(net=net.float(), config=description["config"],
-                         hyper_parameters=description.get("hyper_parameters") or {})
+    return StoredNetwork(
+        net=net.float(), config=description["config"], hyper_parameters=description.get("hyper_parameters") or {}
+    )

@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from htmnet.models.checkpoint import load_network, read_checkpoint
 from htmnet.core.errors import UserInputError
+from htmnet.models.checkpoint import load_network, read_checkpoint
 from htmnet.pretrained import MODEL_NAME, WEIGHTS_SUFFIX, load_packed, pretrained_dir, save_packed
 
 DTYPES = {"float16": torch.float16, "float32": torch.float32}
@@ -58,23 +58,37 @@ def main(argv: list[str] | None = None) -> int:
     commands = parser.add_subparsers(dest="command", required=True)
     pack_parser = commands.add_parser("pack", help="a train.py checkpoint -> weights-only safetensors + YAML")
     pack_parser.add_argument("ckpt", type=Path)
-    pack_parser.add_argument("--out", type=Path, default=None,
-                             help=f"the .safetensors file (default: {MODEL_NAME}{WEIGHTS_SUFFIX} in the package folder)")
+    pack_parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help=f"the .safetensors file (default: {MODEL_NAME}{WEIGHTS_SUFFIX} in the package folder)",
+    )
     pack_parser.add_argument("--dtype", choices=sorted(DTYPES), default="float16")
     pack_parser.add_argument("--replace", action="store_true", help="replace an existing packed model")
-    pack_parser.add_argument("--shared", type=Path, default=os.environ.get("HTMNET_SHARED_DATA"),
-                             help="the shared data folder whose real frames check the packed weights")
+    pack_parser.add_argument(
+        "--shared",
+        type=Path,
+        default=os.environ.get("HTMNET_SHARED_DATA"),
+        help="the shared data folder whose real frames check the packed weights",
+    )
     args = parser.parse_args(argv)
     out = args.out or pretrained_dir() / f"{MODEL_NAME}{WEIGHTS_SUFFIX}"
     try:
         written = pack(args.ckpt, out, DTYPES[args.dtype], replace=args.replace)
         load_packed(out)  # it reads back
-        print(f"packed {args.ckpt} ({args.dtype}) -> " + ", ".join(f"{p} ({p.stat().st_size / 2**20:.1f} MiB)" for p in written))
+        print(
+            f"packed {args.ckpt} ({args.dtype}) -> "
+            + ", ".join(f"{p} ({p.stat().st_size / 2**20:.1f} MiB)" for p in written)
+        )
         if args.shared is not None and Path(args.shared).is_dir():
             figures = packing_difference(args.ckpt, out, Path(args.shared))
-            print(f"on the {figures['frames']} shared real frames: completed depth differs by at most "
-                  f"{1000 * figures['max_abs_diff_m']:.3f} mm; mean object-mask RMSE {1000 * figures['checkpoint_rmse_m']:.3f} mm "
-                  f"(checkpoint) vs {1000 * figures['packed_rmse_m']:.3f} mm (packed)")
+            print(
+                f"on the {figures['frames']} shared real frames: completed depth differs by at most "
+                f"{1000 * figures['max_abs_diff_m']:.3f} mm; mean object-mask RMSE "
+                f"{1000 * figures['checkpoint_rmse_m']:.3f} mm "
+                f"(checkpoint) vs {1000 * figures['packed_rmse_m']:.3f} mm (packed)"
+            )
     except (UserInputError, FileNotFoundError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

@@ -30,9 +30,9 @@ import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
-from htmnet.models.checkpoint import CHECKPOINT_FORMAT, FORMAT_KEY, read_checkpoint
 from htmnet.core.errors import UserInputError
 from htmnet.core.files import atomic_open, check_free_space, disk_full_reported
+from htmnet.models.checkpoint import CHECKPOINT_FORMAT, FORMAT_KEY, read_checkpoint
 
 
 def tensor_bytes(contents: Any) -> int:

@@ -97,7 +97,9 @@ class DepthCompletionModule(L.LightningModule):
     def has_trainable_parameters(self) -> bool:
         return count_parameters(self.net, trainable_only=True) > 0
 
-    def forward(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor | MergedDepth:
+    def forward(
+        self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None
+    ) -> torch.Tensor | MergedDepth:
         return self.net(rgb, depth, mask)
 
     def _predict(self, batch: dict[str, Any]) -> torch.Tensor | MergedDepth:
@@ -107,15 +109,29 @@ class DepthCompletionModule(L.LightningModule):
     def _loss(self, output: torch.Tensor | MergedDepth, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
         if self.loss_fn is None:
             raise UserInputError("this model was built without a loss: set `loss=` to train or validate it")
-        trust = {} if not isinstance(output, MergedDepth) else {  # a network that keeps readings by a trust
-            "trust_logit": output.trust_logit, "reading": batch["depth"], "completion": output.completion}
+        trust = (
+            {}
+            if not isinstance(output, MergedDepth)
+            else {  # a network that keeps readings by a trust
+                "trust_logit": output.trust_logit,
+                "reading": batch["depth"],
+                "completion": output.completion,
+            }
+        )
         return self.loss_fn(output_depth(output), batch["depth_gt"], batch["loss_mask"], batch["intrinsics"], **trust)
 
     def _log_losses(self, stage: str, parts: dict[str, torch.Tensor], batch_size: int) -> None:
         on_step = stage == "train"
         for name, value in parts.items():
-            self.log(f"{stage}/{name}", value, on_step=on_step, on_epoch=True, batch_size=batch_size,
-                     prog_bar=name == "loss", sync_dist=not on_step)
+            self.log(
+                f"{stage}/{name}",
+                value,
+                on_step=on_step,
+                on_epoch=True,
+                batch_size=batch_size,
+                prog_bar=name == "loss",
+                sync_dist=not on_step,
+            )
 
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
         pred = self._predict(batch)
@@ -153,8 +169,9 @@ class DepthCompletionModule(L.LightningModule):
             if finite_grads is not None:
                 skipped = getattr(self, "_skipped_steps", None)
                 self._skipped_steps = (~finite_grads).long() + (0 if skipped is None else skipped)
-                self.log("train/skipped_steps", self._skipped_steps.float(), on_step=True, on_epoch=False,
-                         reduce_fx="max")
+                self.log(
+                    "train/skipped_steps", self._skipped_steps.float(), on_step=True, on_epoch=False, reduce_fx="max"
+                )
             return
         checks = [flag for flag in (finite_losses, finite_grads) if flag is not None]
         if not checks or bool(torch.stack(checks).all()):
@@ -177,8 +194,11 @@ class DepthCompletionModule(L.LightningModule):
     def on_train_end(self) -> None:
         skipped = getattr(self, "_skipped_steps", None)
         if skipped is not None and int(skipped) > 0:
-            warnings.warn(f"the fp16 gradient scaler skipped {int(skipped)} of {self.global_step} optimiser steps "
-                          "(non-finite gradients): see train/skipped_steps; bf16-mixed needs no scaler", stacklevel=1)
+            warnings.warn(
+                f"the fp16 gradient scaler skipped {int(skipped)} of {self.global_step} optimiser steps "
+                "(non-finite gradients): see train/skipped_steps; bf16-mixed needs no scaler",
+                stacklevel=1,
+            )
 
     def _predict_fp32(self, batch: dict[str, Any]) -> torch.Tensor | MergedDepth:
         """The prediction in fp32 whatever the trainer's precision: bf16 mixed precision speeds the

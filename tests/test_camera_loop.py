@@ -151,7 +151,7 @@ def test_concurrent_stream_writes_the_same_files_as_the_sequential_one(smoke_che
         + [
             f"{stem}{suffix}"
             for stem in stems
-            for suffix in ("_depth.png", "_depth.npy", "_trust.png", "_panel.png", ".ply")
+            for suffix in ("_depth.png", "_depth.npy", "_trust.npy", "_trust.png", "_panel.png", ".ply")
         ]
     )
     for name in sequential:

@@ -53,8 +53,9 @@ def test_every_option_composes_and_resolves(group: str, option: str):
     for key in ("data", "model", "trainer", "loss", "optimizer"):
         assert key in resolved
     if group == "experiment":
-        assert option in cfg.data._target_.lower()
-        if option != "synthetic":
+        dataset = option.removesuffix("_long")  # synthetic_long: the default job's recipe, longer
+        assert dataset in cfg.data._target_.lower()
+        if dataset != "synthetic":
             assert list(cfg.data.image_size) == [240, 320]
             assert cfg.trainer.max_epochs == 40
 

@@ -132,7 +132,7 @@ def test_predict_without_ckpt_path_uses_the_shipped_model_and_says_so(shipped, s
     assert len(said) == 1 and said[0].endswith(
         f"no ckpt_path given: using the pretrained model shipped with htmnet ({shipped / 'htmnet.safetensors'})"
     ), said
-    predicted = np.load(next(out_dir.glob("*.npy")))
+    predicted = np.load(next(out_dir.glob("*_depth.npy")))
     expected = _frame80_completion(DepthCompleter.from_checkpoint(shipped / "htmnet.safetensors"), frame80)
     np.testing.assert_allclose(predicted, expected, atol=1e-6)
 

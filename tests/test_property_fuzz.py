@@ -26,7 +26,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from omegaconf import OmegaConf
 
-from htmnet.app.pipeline import run_cli
+from htmnet.app.cli import run_cli
 from tests.helpers import REPO_ROOT
 from tests.test_checkpoint_files import FORMAT_0
 

@@ -193,12 +193,12 @@ def test_predict_recording_writes_frames_video_and_clouds(recordings, smoke_chec
         points, colors = depth_to_points(pred, k, spec.rgb(n))  # the colour stream's intrinsics
         np.testing.assert_allclose(np.stack([vertices[c] for c in "xyz"], 1), points, rtol=1e-6)
         panel = cv2.imread(str(out_dir / f"{stem}_panel.png"))
-        assert panel.shape == (60, 4 * 80, 3)  # rgb | raw | completed | change
+        assert panel.shape == (60, 5 * 80, 3)  # rgb | raw | completed | change | trust
     video = cv2.VideoCapture(str(out_dir / "completed.mp4"))
     frames = []
     while (read := video.read())[0]:
         frames.append(read[1])
-    assert len(frames) == 3 and frames[0].shape == (60, 320, 3)
+    assert len(frames) == 3 and frames[0].shape == (60, 400, 3)
     assert video.get(cv2.CAP_PROP_FPS) == pytest.approx(30)
     panels = [cv2.imread(str(out_dir / f"{index:06d}_panel.png")).astype(int) for index in range(3)]
     distances = np.array([[np.abs(frame.astype(int) - panel).mean() for panel in panels] for frame in frames])

@@ -55,7 +55,7 @@ def test_ctrl_c_during_a_stream_ends_it_with_its_summary_and_whole_files(tmp_pat
     out_dir = tmp_path / "out"
     process = subprocess.Popen(
         [sys.executable, str(REPO_ROOT / "predict.py"), f"ckpt_path={FORMAT_0}", f"recording={recording}",
-         f"out_dir={out_dir}"], cwd=REPO_ROOT, env=subprocess_env(PYTHONWARNINGS="ignore"),
+         "outputs=[depth,npy,video]", f"out_dir={out_dir}"], cwd=REPO_ROOT, env=subprocess_env(PYTHONWARNINGS="ignore"),
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     deadline = time.monotonic() + 300
     while len(list(out_dir.glob("*_depth.npy"))) < 3 and process.poll() is None and time.monotonic() < deadline:

@@ -12,7 +12,8 @@ import torch
 
 
 def kill_when(process: subprocess.Popen, checkpoint: Path, step: int, timeout: float = 600) -> int:
-    """SIGKILL ``process`` as soon as ``checkpoint`` holds global step ``step`` or later; returns that step."""
+    """SIGKILL ``process`` as soon as ``checkpoint`` holds global step ``step`` or later; returns the step the
+    checkpoint holds once the process is dead (the run may have replaced it between the look and the kill)."""
     deadline, seen, held = time.monotonic() + timeout, None, -1
     while process.poll() is None and time.monotonic() < deadline:
         if checkpoint.is_file() and checkpoint.stat().st_mtime_ns != seen:
@@ -26,7 +27,7 @@ def kill_when(process: subprocess.Popen, checkpoint: Path, step: int, timeout: f
     assert process.returncode == -signal.SIGKILL, (
         f"the run ended by itself (rc {process.returncode}) before step {step}"
     )
-    return held
+    return torch.load(checkpoint, map_location="cpu", weights_only=True)["global_step"]
 
 
 def logged_losses(run_dir: Path) -> dict[int, str]:

@@ -7,6 +7,7 @@ the refused value.
 """
 from __future__ import annotations
 
+import copy
 import os
 import re
 import sys
@@ -50,6 +51,7 @@ def run_cli(task: Callable[[DictConfig], dict[str, float]], cfg: DictConfig) -> 
     Hydra sweeper optimises), or None when there is none.
     """
     multirun = in_multirun()
+    composed = copy.deepcopy(cfg)  # the interpolations as written: instantiating resolves nodes of ``cfg`` in place
     try:
         if cfg.get("sweep") and cfg.sweep.get("resume") and not multirun:
             raise UserInputError(f"sweep.resume={cfg.sweep.resume} resumes a --multirun sweep; a single run "
@@ -62,11 +64,11 @@ def run_cli(task: Callable[[DictConfig], dict[str, float]], cfg: DictConfig) -> 
         lines = str(error).splitlines()
         key = next((line.split(":", 1)[1].strip() for line in lines if line.startswith("full_key:")), "")
         if isinstance(cause, ArgumentError):  # a constructor named its refused arguments: name their config keys
-            _exit_user_error(UserInputError(cause.naming(argument_keys(cfg, key, cause.arguments))))
+            _exit_user_error(UserInputError(cause.naming(argument_keys(composed, key, cause.arguments))))
         if isinstance(cause, USER_ERRORS):
             _exit_user_error(cause)
         if isinstance(cause, config_value_errors()):  # a constructor refused the values of a config node
-            _exit_user_error(UserInputError(f"{key or 'config'}: {one_line(cause)}; {config_settings(cfg, key)}"))
+            _exit_user_error(UserInputError(f"{key or 'config'}: {one_line(cause)}; {config_settings(composed, key)}"))
         raise
     except USER_ERRORS as error:
         if multirun:

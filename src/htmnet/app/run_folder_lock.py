@@ -8,6 +8,7 @@ status 2, leaving the first one's files untouched (:class:`htmnet.core.folder_lo
 """
 from __future__ import annotations
 
+import os
 import sys
 from typing import Any
 
@@ -16,6 +17,13 @@ from omegaconf import DictConfig
 
 from htmnet.core.errors import UserInputError
 from htmnet.core.folder_lock import FolderLock
+
+
+def _secondary_rank() -> bool:
+    """Whether this process is a rank > 0 of a distributed run (Lightning's DDP launcher starts the
+    script again per rank with ``LOCAL_RANK``; torchrun sets ``RANK``, srun ``SLURM_PROCID``): the
+    run's rank 0 holds the folder's lock for all of them."""
+    return any(int(os.environ.get(name, "0") or 0) > 0 for name in ("LOCAL_RANK", "RANK", "SLURM_PROCID"))
 
 
 class RunFolderLock(Callback):
@@ -37,7 +45,8 @@ class RunFolderLock(Callback):
             self.lock = None
 
     def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
-        self._acquire(config.hydra.run.dir, "hydra.run.dir")
+        if not _secondary_rank():
+            self._acquire(config.hydra.run.dir, "hydra.run.dir")
 
     def on_run_end(self, config: DictConfig, **kwargs: Any) -> None:
         self._release()

@@ -137,8 +137,9 @@ def test_bfm_overrides_that_change_nothing_are_refused():
     (["data.num_val=0"], "data", "error: SyntheticDataModule: data.num_val must be >= 1, got 0"),
     (["data.aspect=wide"], "data", "error: data.aspect must be keep or stretch, got 'wide'"),
     (["data.batch_size=0"], "data", "error: data.batch_size must be an integer >= 1, got 0"),
+    # decoder.encoder_channels is ${encoder.channels}: the key a user sets is named
     (["model=htmnet", "decoder.up_channels=[8,8]"], "model",
-     "error: FusionDecoder: decoder.encoder_channels ([24, 48, 96, 192]) and decoder.up_channels ([8, 8]) "
+     "error: FusionDecoder: encoder.channels ([24, 48, 96, 192]) and decoder.up_channels ([8, 8]) "
      "need four entries"),
 ])
 def test_the_entry_layer_names_the_config_key_of_a_refused_argument(overrides, node, expected, capsys):

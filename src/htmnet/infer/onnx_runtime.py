@@ -26,7 +26,7 @@ import torch
 from torch import nn
 
 from htmnet.infer.onnx_export import RgbDepthGraph, check_export_packages, export_graph
-from htmnet.models.sensor_merge import _readings
+from htmnet.models.sensor_merge import sensor_readings
 
 log = logging.getLogger("htmnet")
 
@@ -117,7 +117,7 @@ class OnnxRuntimeTrustNet(OnnxRuntimeNet):
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
         completion, trust = self.run(rgb, depth)
-        return self.merge_reading(completion, trust, _readings(depth))
+        return self.merge_reading(completion, trust, sensor_readings(depth))
 
 
 def onnxruntime_network(net: nn.Module) -> OnnxRuntimeNet:

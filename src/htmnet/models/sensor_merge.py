@@ -60,7 +60,7 @@ def output_depth(output: torch.Tensor | MergedDepth) -> torch.Tensor:
     return output.depth if isinstance(output, MergedDepth) else output
 
 
-def _readings(depth: torch.Tensor) -> torch.Tensor:
+def sensor_readings(depth: torch.Tensor) -> torch.Tensor:
     """Depth with NaN, Inf and negative values as 0 (no reading)."""
     return torch.nan_to_num(depth, nan=0.0, posinf=0.0, neginf=0.0).clamp(min=0)
 
@@ -138,7 +138,7 @@ class SensorMergeNet(nn.Module):
         """The completion (B, 1, H, W) metres and the logit of the trust in the reading (B, 1, H, W)."""
         if depth.dim() != 4 or depth.shape[1] != 1:
             raise UserInputError(f"SensorMergeNet expects depth (B, 1, H, W), got {tuple(depth.shape)}")
-        depth = _readings(depth)
+        depth = sensor_readings(depth)
         scale = median_valid_depth(depth)
         normalised = depth / scale
         factor = self.net(rgb, normalised, mask)
@@ -159,4 +159,5 @@ class SensorMergeNet(nn.Module):
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None) -> MergedDepth:
         completed, logit = self.completion_and_trust_logit(rgb, depth, mask)
-        return MergedDepth(self.merge_reading(completed, torch.sigmoid(logit), _readings(depth)), completed, logit)
+        merged = self.merge_reading(completed, torch.sigmoid(logit), sensor_readings(depth))
+        return MergedDepth(merged, completed, logit)

@@ -349,6 +349,7 @@ def test_bench_py_measures_the_configured_network(tmp_path, capsys):
     assert "GFLOP/s dense 2048x2048 float32 matmul" in printed and record["device_name"] in printed
 
 
+@pytest.mark.slow
 def test_profile_train_step_attributes_the_step_to_components(monkeypatch, capsys):
     spec = importlib.util.spec_from_file_location("profile_train_step", REPO_ROOT / "scripts" / "profile_train_step.py")
     profiler_script = importlib.util.module_from_spec(spec)
@@ -414,6 +415,7 @@ def test_folded_batch_norms_give_the_same_depth_and_leave_the_network_alone():
     assert torch.allclose(actual, expected, atol=1e-5, rtol=1e-5)
 
 
+@pytest.mark.slow
 def test_bench_py_measures_a_checkpoints_network(smoke_checkpoint, tmp_path):
     """``ckpt_path=`` measures the trained network, loaded without the LightningModule."""
     from htmnet.models.checkpoint import load_network

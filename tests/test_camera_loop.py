@@ -139,6 +139,7 @@ def _stream(smoke_checkpoint, recording, out_dir, **settings) -> dict:
     return predict_stream(str(smoke_checkpoint), str(out_dir), recording=str(recording), **settings)
 
 
+@pytest.mark.slow
 def test_concurrent_stream_writes_the_same_files_as_the_sequential_one(smoke_checkpoint, recording, tmp_path):
     runs = {size: _stream(smoke_checkpoint, recording, tmp_path / str(size), outputs=ALL_STREAM_OUTPUTS,
                           queue_size=size, intrinsics=None) for size in (0, 2)}
@@ -270,6 +271,7 @@ def test_ctrl_c_in_the_network_stage_ends_with_whole_files_and_the_summary(
 
 
 # ----------------------------------------------------------------------------- ONNX Runtime
+@pytest.mark.slow
 def test_onnxruntime_backend_matches_pytorch(smoke_checkpoint, recording, completer, caplog):
     from htmnet.infer.onnx_runtime import OnnxRuntimeTrustNet
 

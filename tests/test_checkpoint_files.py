@@ -51,6 +51,7 @@ def malicious_checkpoint(path: Path, marker: Path) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_a_checkpoint_carrying_code_is_refused_by_predict_and_the_code_does_not_run(tmp_path: Path):
     import cv2
 

@@ -12,6 +12,7 @@ from tests.test_mamba import scan_inputs
 
 
 @pytest.mark.parametrize("grad", [True, False], ids=["training", "inference"])
+@pytest.mark.slow
 def test_a_bfm_block_compiles_into_one_graph_without_breaks(grad):
     """Before: 11 graphs, 10 breaks (the mamba_ssm import inside the forward pass, addcmul ``out=``
     into strided views of the scan)."""

@@ -44,6 +44,7 @@ def test_every_group_has_options():
 
 
 @pytest.mark.parametrize("group,option", CASES, ids=[f"{g}={o}" for g, o in CASES])
+@pytest.mark.slow
 def test_every_option_composes_and_resolves(group: str, option: str):
     overrides = [f"{group}={option}"]
     cfg = compose_train(overrides)
@@ -62,6 +63,7 @@ def test_every_option_composes_and_resolves(group: str, option: str):
 
 @pytest.mark.parametrize("fusion", options("fusion"))
 @pytest.mark.parametrize("decoder", options("decoder"))
+@pytest.mark.slow
 def test_every_model_variant_builds_from_config(fusion: str, decoder: str):
     cfg = compose_train([f"fusion={fusion}", f"decoder={decoder}", "data.image_size=[64,80]", "bfm.depth=2"])
     net = instantiate(cfg.model)
@@ -112,6 +114,7 @@ def test_transcg_experiment_uses_tdcnets_depth_range_and_keeps_the_old_one_reach
     assert (cfg.metrics.depth_min, cfg.metrics.depth_max) == (0.3, 1.5)
 
 
+@pytest.mark.slow
 def test_bfm_overrides_that_change_nothing_are_refused():
     from htmnet.app.pipeline import check_bfm_overrides
     from htmnet.core.errors import UserInputError

@@ -118,6 +118,7 @@ def test_onnx_graph_matches_pytorch_on_real_frame(exported, lifted_checkpoint, f
     assert np.median(np.abs(full - api)[holes]) < 0.05
 
 
+@pytest.mark.slow
 def test_onnx_graph_returns_readings_outside_the_trained_range_as_they_are(exported, lifted_checkpoint):
     # the working-size depth as the sensor gives it: a table at 1 m, a background at 8 m and
     # 15 m (beyond the trained 0.1-6 m), and NaN / Inf / 0 / negative pixels (no reading)
@@ -138,6 +139,7 @@ def test_onnx_graph_returns_readings_outside_the_trained_range_as_they_are(expor
     assert np.abs(onnx_pred[:, :, 20:] - torch_pred[:, :, 20:]).max() < 1e-3
 
 
+@pytest.mark.slow
 def test_parity_frame_defaults_to_shared_cleargrasp_else_synthetic(smoke_checkpoint, shared_data, tmp_path):
     completer = load(smoke_checkpoint)
     _, _, source = _parity_inputs(completer, None, None, 1000.0, str(shared_data))
@@ -162,6 +164,7 @@ def test_parity_frame_defaults_to_shared_cleargrasp_else_synthetic(smoke_checkpo
     ],
     ids=["missing-ckpt", "height-only", "no-folder", "missing-frame", "rgb-only", "depth-scale", "tolerance"],
 )
+@pytest.mark.slow
 def test_export_bad_input_one_line_exit_2_nothing_written(overrides, message, smoke_checkpoint, tmp_path):
     settings = {"ckpt_path": str(smoke_checkpoint), "output": f"{tmp_path}/model.onnx",
                 **{k: v.format(tmp=tmp_path) for k, v in overrides.items()}}

@@ -96,6 +96,7 @@ def test_predict_writes_far_readings_and_the_trust(smoke_checkpoint, far_root, t
     assert panel.shape == (48, 4 * 64, 3)  # rgb | raw | completed | trust
 
 
+@pytest.mark.slow
 def test_native_eval_keeps_far_readings(smoke_checkpoint, far_root, tmp_path):
     run("eval.py", "data=clearpose", f"data.root={far_root}", "data.split=new-background",
         f"ckpt_path={smoke_checkpoint}", "native=true", f"hydra.run.dir={tmp_path}")

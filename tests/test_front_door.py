@@ -13,6 +13,7 @@ import textwrap
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from tests.helpers import REPO_ROOT, subprocess_env
 
@@ -36,6 +37,7 @@ def _run(script: str) -> list[str]:
     return result.stdout.strip().splitlines()
 
 
+@pytest.mark.slow
 def test_a_completion_through_htmnet_load_and_the_export_script_import_no_training_code(smoke_checkpoint: Path):
     # a real completion; then export.py's module and everything it imports (the export itself
     # runs in tests/test_export.py)
@@ -55,6 +57,7 @@ def test_a_completion_through_htmnet_load_and_the_export_script_import_no_traini
     assert lines == ["(48, 64) True", "[]", "[]"]
 
 
+@pytest.mark.slow
 def test_a_predict_run_imports_no_training_code(smoke_checkpoint: Path, frame80: dict[str, Path], tmp_path: Path):
     lines = _run(f"""
         import runpy, sys

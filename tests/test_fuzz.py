@@ -376,6 +376,7 @@ def test_at_least_200_malformed_inputs_each_exit_2_with_one_line_naming_it(fuzz_
     ("eval.py", ("debug=smoke", "data=no_such_option"), "data/no_such_option"),
     ("train.py", ("debug=smoke", "data.batch_size=0"), "data.batch_size"),
 ])
+@pytest.mark.slow
 def test_cli_contract_in_real_processes(script, overrides, names, smoke_checkpoint, tmp_path):
     overrides = [
         o.replace("RGB", str(tmp_path / "missing.png")).replace("DEPTH", str(tmp_path / "d.npy")) for o in overrides

@@ -38,12 +38,14 @@ def _forward_loss_backward(net: torch.nn.Module, loss: DepthCompletionLoss) -> N
 
 
 @pytest.mark.parametrize("key", NETWORKS)
+@pytest.mark.slow
 def test_variant_runs_forward_loss_and_backward_on_the_meta_device(key):
     with META:
         net = VARIANTS[key].build(IMAGE_SIZE)
     _forward_loss_backward(net, DepthCompletionLoss())
 
 
+@pytest.mark.slow
 def test_default_model_runs_forward_loss_and_backward_on_the_meta_device(tmp_path):
     cfg = compose_config("train", [f"data.image_size=[{IMAGE_SIZE[0]},{IMAGE_SIZE[1]}]"], tmp_path)
     assert cfg.model._target_ == "htmnet.models.SensorMergeNet"

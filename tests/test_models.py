@@ -69,6 +69,7 @@ def upsample_block_params(c_in: int, c_out: int) -> int:
 @pytest.mark.parametrize(
     "fusion,depth,decoder", VARIANTS, ids=[f"{f}{'' if d is None else d}-{c}" for f, d, c in VARIANTS]
 )
+@pytest.mark.slow
 def test_every_variant_composes_and_trains_one_step(fusion, depth, decoder):
     overrides = ["model=htmnet", f"fusion={fusion}", f"decoder={decoder}", "data.image_size=[32,48]"]
     if depth is not None:
@@ -398,6 +399,7 @@ def test_bfm_depth_counts_the_blocks_of_both_fusions():
     assert layerwise_placement(9, 4) == (2, 2, 2, 3) and layerwise_placement(1, 4) == (0, 0, 0, 1)
 
 
+@pytest.mark.slow
 def test_parameter_summary_prints_the_hand_counts_without_hydra_or_the_training_layer():
     # `python -m htmnet.models.summary`: every fusion variant with each decoder, at 240x320; then
     # the modules it loaded: no config composition (hydra, omegaconf), no training layer

@@ -128,6 +128,7 @@ def test_cleargrasp_names_pair_by_frame_number(cleargrasp_sample):
 
 
 # ----------------------------------------------------------------------------- the Python API
+@pytest.mark.slow
 def test_api_completes_at_input_resolution(completer, frame80):
     rgb, depth, mask = read_rgb(frame80["rgb"]), read_exr_depth(frame80["depth"]), read_mask(frame80["mask"])
     assert completer.image_size == (64, 80)
@@ -292,6 +293,7 @@ def test_predict_folder_of_mixed_depth_formats(smoke_checkpoint, cleargrasp_samp
     np.testing.assert_allclose(np.stack([vertices[c] for c in "xyz"], 1), points, rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_predict_bad_input_exits_2_in_a_real_process(smoke_checkpoint, frame80, tmp_path):
     small_depth = tmp_path / "small.npy"
     np.save(small_depth, read_exr_depth(frame80["depth"])[::2, ::2])
@@ -404,6 +406,7 @@ def bad_input_table(tmp_path_factory, frame80, smoke_checkpoint):
 
 
 @pytest.mark.parametrize("case", BAD_INPUTS)
+@pytest.mark.slow
 def test_predict_bad_input_one_line_exit_2_nothing_written(case, bad_input_table, smoke_checkpoint, frame80, tmp_path,
                                                             monkeypatch, capsys):
     changes, expected = bad_input_table[case]

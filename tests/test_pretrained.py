@@ -80,6 +80,7 @@ def test_safetensors_round_trip_fp32_exact_fp16_rounded(smoke_checkpoint, tmp_pa
     assert description["hyper_parameters"]["depth_max"] == stored.hyper_parameters["depth_max"]
 
 
+@pytest.mark.slow
 def test_loading_packed_weights_unpickles_nothing(packed_dir, monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("a packed model must load without unpickling")
@@ -137,6 +138,7 @@ def test_predict_without_ckpt_path_uses_the_shipped_model_and_says_so(shipped, s
     np.testing.assert_allclose(predicted, expected, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_eval_by_name_scores_the_shipped_model_like_its_checkpoint(
     shipped, smoke_checkpoint, cleargrasp_sample, tmp_path
 ):
@@ -181,6 +183,7 @@ def _network_at_fit_start(monkeypatch, overrides, output_dir) -> dict[str, torch
     return seen
 
 
+@pytest.mark.slow
 def test_init_from_starts_training_from_the_given_weights(shipped, smoke_checkpoint, monkeypatch, tmp_path):
     packed = load_packed(shipped / "htmnet.safetensors").net.state_dict()
     original = load_network(smoke_checkpoint).net.state_dict()

@@ -84,6 +84,7 @@ def run_predict(predict_task, capsys, tmp_path: Path, rgb: np.ndarray | None, de
     arrays(np.uint8, st.tuples(st.integers(1, 70), st.integers(1, 70), st.sampled_from([1, 3, 4]))),
     arrays(np.uint16, st.tuples(st.integers(1, 70), st.integers(1, 70))),
 ))
+@pytest.mark.slow
 def test_any_png_frame_completes_or_is_one_line(rgb, predict_task, capsys, tmp_path):
     run_predict(predict_task, capsys, tmp_path, rgb, None)
 
@@ -115,6 +116,7 @@ SETTING_VALUES = st.one_of(st.none(), st.integers(-5, 5), st.floats(width=32), s
 @FUZZ
 @given(key=st.sampled_from(["batch_size", "depth_scale", "image_size", "device", "keep_valid", "skip_bad",
                             "intrinsics_size", "overwrite"]), value=SETTING_VALUES)
+@pytest.mark.slow
 def test_any_setting_value_completes_or_is_one_line(key, value, predict_task, capsys, tmp_path):
     run_predict(predict_task, capsys, tmp_path, None, None, **{key: value})
 

@@ -35,6 +35,7 @@ def test_frame_figures_by_hand():
     assert np.isnan(empty["rmse"]) and not np.isnan(empty["kept_rmse"])
 
 
+@pytest.mark.slow
 def test_native_eval_on_the_real_cleargrasp_frames(smoke_checkpoint: Path, cleargrasp_sample: Path, tmp_path: Path):
     result = run("eval.py", "data=cleargrasp", f"data.root={cleargrasp_sample}", "data.split=real-val",
                  "data.val_split=real-val", f"ckpt_path={smoke_checkpoint}", "native=true", f"hydra.run.dir={tmp_path}")

@@ -297,6 +297,7 @@ def _assert_one_line_exit_2(status: int, stderr: str, expected: str, out_dir: Pa
 
 
 @pytest.mark.parametrize("case", STREAM_BAD_INPUTS)
+@pytest.mark.slow
 def test_predict_stream_bad_input_one_line_exit_2(case, stream_bad_inputs, smoke_checkpoint, tmp_path, monkeypatch,
                                                   capsys):
     changes, expected = stream_bad_inputs[case]
@@ -380,6 +381,7 @@ def test_domain_watch_warns_once_per_kind(caplog):
     assert watch.summary() == "range: 3 of 3 frames, missing: 3 of 3 frames"
 
 
+@pytest.mark.slow
 def test_predict_files_warns_about_frames_unlike_training(smoke_checkpoint, frame80, tmp_path, monkeypatch, capsys,
                                                           htmnet_log):
     """The smoke checkpoint keeps the aspect (the built-in scenes' `data.aspect: keep`): the 1280x720
@@ -431,6 +433,7 @@ def test_panel_video_pads_odd_sizes_and_counts_frames(tmp_path):
     assert means == pytest.approx([0, 120, 240], abs=6)
 
 
+@pytest.mark.slow
 def test_predict_ctrl_c_ends_a_stream_with_its_summary(recordings, smoke_checkpoint, tmp_path, monkeypatch, capsys,
                                                        htmnet_log):
     import htmnet.infer.stream

@@ -78,6 +78,7 @@ def test_atomic_path_renames_a_whole_file_and_keeps_its_suffix_when_asked(tmp_pa
     assert [p.name for p in tmp_path.iterdir()] == ["completed.mp4"]
 
 
+@pytest.mark.slow
 def test_sigkill_while_writing_a_checkpoint_keeps_the_previous_one(tmp_path: Path):
     """A process writes last.ckpt through the Trainer's checkpoint plugin, then starts a second
     write that stalls half-way (a slow disk); SIGKILL then leaves the first checkpoint whole."""
@@ -123,6 +124,7 @@ def test_truncated_and_foreign_checkpoints_are_one_line_errors(smoke_checkpoint:
         read_checkpoint(weights_only, resumable=True)
 
 
+@pytest.mark.slow
 def test_inference_loads_a_checkpoint_without_the_lightning_module(smoke_checkpoint: Path):
     """``htmnet.load`` builds the network from the stored config through the one loader: the
     training layer (the LightningModule, its losses and metrics) is not even imported."""
@@ -227,6 +229,7 @@ def test_a_data_position_that_ddp_cannot_restore_is_said():
         loader.load_state_dict({"epoch": 2, "batches_served": 2, "num_samples": 10, "batch_size": 3, "seed": 7})
 
 
+@pytest.mark.slow
 def test_resume_refuses_a_checkpoint_of_another_network(smoke_checkpoint: Path, tmp_path: Path):
     result = train(*TINY, "bfm.depth=2", f"ckpt_path={smoke_checkpoint}", f"hydra.run.dir={tmp_path}")
     assert result.returncode == 2
@@ -238,6 +241,7 @@ def test_resume_refuses_a_checkpoint_of_another_network(smoke_checkpoint: Path, 
 
 # ---------------------------------------------------------------- non-finite loss
 
+@pytest.mark.slow
 def test_non_finite_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path: Path):
     env = {**ENV, "PYTHONPATH": os.pathsep.join([str(REPO_ROOT), ENV.get("PYTHONPATH", "")])}
     result = train(
@@ -407,6 +411,7 @@ def test_predict_streams_a_folder_batch_by_batch(smoke_checkpoint: Path, tmp_pat
     assert len(list((tmp_path / "out").glob("*_depth.npy"))) == 7
 
 
+@pytest.mark.slow
 def test_predict_bad_frame_stops_before_writing_or_is_skipped(smoke_checkpoint: Path, tmp_path: Path):
     frames = write_frames(tmp_path / "frames", 4, bad={2})
     command = [sys.executable, str(REPO_ROOT / "predict.py"), f"ckpt_path={smoke_checkpoint}",

@@ -90,6 +90,7 @@ def test_fusion_sweep_jobs():
     assert all(cfg.data.image_size == [64, 80] for cfg in jobs)  # debug=smoke applies on top of the sweep
 
 
+@pytest.mark.slow
 def test_bfm_depth_sweep_crosses_fusion_and_depth_with_a_no_fusion_row():
     jobs = [compose_job(o) for o in sweep_jobs("bfm_depth")]
     built = [(cfg.fusion._target_.rsplit(".", 1)[-1], cfg.fusion.get("num_blocks")) for cfg in jobs]
@@ -136,6 +137,7 @@ def architecture(net: torch.nn.Module) -> tuple[str, dict[str, tuple[int, ...]]]
     return type(net).__name__, {name: tuple(value.shape) for name, value in net.state_dict().items()}
 
 
+@pytest.mark.slow
 def test_each_sweep_row_builds_the_network_its_variant_names():
     for name, layout in sweep_layouts().items():
         for job in sweep_jobs(name):
@@ -147,6 +149,7 @@ def test_each_sweep_row_builds_the_network_its_variant_names():
             assert architecture(built) == architecture(named), (name, value)
 
 
+@pytest.mark.slow
 def test_every_sweep_job_is_checked_against_its_variant_as_it_starts():
     # the check SweepTables.on_job_start runs: each job's choices are its row's Variant.config_choices
     def job_config(overrides):
@@ -392,6 +395,7 @@ def test_sweep_name_is_detected_or_asked_for(tmp_path):
         build_table(tmp_path / "missing", sweep="main")
 
 
+@pytest.mark.slow
 def test_tables_cli(tmp_path, capsys):
     sweep = fusion_sweep_with_two_seeds(tmp_path / "sweep")
     result = subprocess.run([sys.executable, str(REPO_ROOT / "tables.py"), str(sweep)], capture_output=True, text=True,

@@ -429,6 +429,7 @@ def test_primitive_intersection_matches_ray_marching(shape):
     assert ((normal[:, both] * directions[:, both]).sum(axis=0) < 0).all()
 
 
+@pytest.mark.slow
 def test_lathe_shapes_ray_cast_exactly_against_a_brute_force_march():
     rng = np.random.default_rng(3)
     profiles = [lathe_profile(rng) for _ in range(8)]

@@ -46,6 +46,7 @@ def test_smoke_run_writes_checkpoints_metrics_and_images(smoke_run: Path):
     assert sorted((smoke_run / "images" / "val").glob("epoch*.png"))
 
 
+@pytest.mark.slow
 def test_resume_from_checkpoint_continues_training(smoke_run: Path, tmp_path: Path):
     last = smoke_run / "checkpoints" / "last.ckpt"
     run("train.py", "debug=smoke", "trainer.max_epochs=3", f"ckpt_path={last}", f"hydra.run.dir={tmp_path}")
@@ -57,6 +58,7 @@ def test_resume_from_checkpoint_continues_training(smoke_run: Path, tmp_path: Pa
     assert resumed["global_step"] == original["global_step"] + 3
 
 
+@pytest.mark.slow
 def test_same_seed_gives_identical_metrics(smoke_run: Path, tmp_path: Path):
     """The task run in this process reproduces the ``train.py`` subprocess bit for bit."""
     results = train(compose_config("train", ["debug=smoke"], tmp_path))
@@ -65,6 +67,7 @@ def test_same_seed_gives_identical_metrics(smoke_run: Path, tmp_path: Path):
     assert {name: results[name] for name in expected} == pytest.approx(expected, rel=1e-6)
 
 
+@pytest.mark.slow
 def test_channels_last_default_keeps_nhwc_weights_and_nchw_gives_close_metrics(tmp_path: Path):
     """channels_last (the default): the module holds NHWC convolution weights; channels_last=false
     holds NCHW ones, its one-step run's metrics agree with the default format's to float rounding
@@ -91,6 +94,7 @@ def test_channels_last_default_keeps_nhwc_weights_and_nchw_gives_close_metrics(t
     default.load_state_dict(state)
 
 
+@pytest.mark.slow
 def test_eval_of_checkpoint_reproduces_test_metrics(smoke_run: Path, tmp_path: Path):
     record = metrics_of(smoke_run)
     result = run("eval.py", "debug=smoke", f"ckpt_path={record['checkpoint']}", f"hydra.run.dir={tmp_path}")
@@ -101,6 +105,7 @@ def test_eval_of_checkpoint_reproduces_test_metrics(smoke_run: Path, tmp_path: P
 
 
 @pytest.mark.parametrize("overrides", [(), ("fusion=layerwise", "bfm.depth=6")], ids=["default", "layerwise"])
+@pytest.mark.slow
 def test_fast_dev_run(overrides, tmp_path: Path):
     result = run("train.py", *overrides, "trainer.fast_dev_run=true", "data.image_size=[64,80]", "data.batch_size=2",
                  "data.num_workers=0", f"hydra.run.dir={tmp_path}")
@@ -114,6 +119,7 @@ def test_baselines_evaluate_without_checkpoint(model: str, tmp_path: Path, capsy
     assert metrics_of(tmp_path)["params"] == 0
 
 
+@pytest.mark.slow
 def test_user_errors_are_one_line(tmp_path: Path):
     result = run(
         "eval.py", "ckpt_path=/nonexistent/model.ckpt", "debug=smoke", f"hydra.run.dir={tmp_path}", check=False
@@ -125,6 +131,7 @@ def test_user_errors_are_one_line(tmp_path: Path):
     assert result.returncode == 2 and "pass ckpt_path=" in result.stderr
 
 
+@pytest.mark.slow
 def test_ddp_two_cpu_processes(tmp_path: Path):
     run("train.py", "debug=smoke", "trainer=ddp", "trainer.accelerator=cpu", "trainer.devices=2",
         "trainer.sync_batchnorm=false", f"hydra.run.dir={tmp_path}", timeout=600)
@@ -133,6 +140,7 @@ def test_ddp_two_cpu_processes(tmp_path: Path):
     assert (tmp_path / "checkpoints" / "last.ckpt").is_file()
 
 
+@pytest.mark.slow
 def test_eval_on_real_cleargrasp_frames(smoke_checkpoint: Path, cleargrasp_sample: Path, tmp_path: Path):
     data = ["data=cleargrasp", f"data.root={cleargrasp_sample}", "data.split=real-val", "data.num_workers=0",
             "data.image_size=[96,128]"]
@@ -149,6 +157,7 @@ def test_eval_on_real_cleargrasp_frames(smoke_checkpoint: Path, cleargrasp_sampl
     assert metrics_of(tmp_path / "inpaint")["metrics"]["rmse"] < raw["rmse"]
 
 
+@pytest.mark.slow
 def test_tensorboard_logger_records_scalars_and_pictures(tmp_path: Path):
     run("train.py", "debug=smoke", "logger=tensorboard", f"hydra.run.dir={tmp_path}")
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
@@ -159,11 +168,13 @@ def test_tensorboard_logger_records_scalars_and_pictures(tmp_path: Path):
     assert "val/prediction" in events.Tags()["images"]
 
 
+@pytest.mark.slow
 def test_wandb_logger_runs_offline(tmp_path: Path):
     run("train.py", "debug=smoke", "logger=wandb", f"hydra.run.dir={tmp_path}")
     assert list((tmp_path / "wandb").glob("offline-run-*/run-*.wandb"))
 
 
+@pytest.mark.slow
 def test_cross_dataset_eval_uses_the_evaluated_datasets_range_and_mask(smoke_checkpoint: Path, tmp_path: Path):
     # The smoke checkpoint was trained on the synthetic scenes (depth range 0.3 - 1.5 m). Evaluated
     # on ClearPose's new-background split it must use ClearPose's range (0 - 10 m) and its

@@ -7,8 +7,8 @@ what it costs on real frames). Then, in this one process:
 
 * **capture**: the recording played back (read, depth aligned to colour, copied out);
 * **network**: :meth:`DepthCompleter.complete_frame` on the captured frames in memory, per
-  ``--backend`` (torch and onnxruntime in the same process, taking turns frame by frame): the
-  network-only rate;
+  ``--backend`` (torch and onnxruntime in the same process, one after the other): the
+  network-only rate (on an otherwise idle machine: another process's load lowers it);
 * **outputs**: each output of ``outputs=[...]`` alone, milliseconds per frame (``panel`` and
   ``video`` include drawing the panel);
 * **end to end**: :func:`htmnet.infer.stream.predict_stream` with the default stream outputs,
@@ -79,18 +79,15 @@ def capture(path: Path) -> tuple[list, float]:
 
 
 def network_seconds(completers: dict[str, DepthCompleter], frames: list) -> tuple[list, dict[str, float]]:
-    """Seconds each backend takes over ``frames``, the backends taking turns frame by frame (so
-    that a machine others share slows them alike); the completed frames of the last."""
-    seconds = dict.fromkeys(completers, 0.0)
-    for completer in completers.values():
+    """Seconds each backend takes over ``frames``, one backend after the other, each warmed up
+    first (so that neither runtime's idle threads compete with the other's); the completed
+    frames of the last."""
+    seconds = {}
+    for backend, completer in completers.items():
         completer.warm_up(frames[0].depth.shape)
-    done = []
-    for frame in frames:
-        for backend, completer in completers.items():
-            start = time.perf_counter()
-            completed = completer.complete_frame(frame)
-            seconds[backend] += time.perf_counter() - start
-        done.append(completed)
+        start = time.perf_counter()
+        done = [completer.complete_frame(frame) for frame in frames]
+        seconds[backend] = time.perf_counter() - start
     return done, seconds
 
 

@@ -8,16 +8,15 @@ import hydra
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
-from htmnet.app.cli import bench_settings, run_cli, run_entry_point
+from htmnet.app.cli import measure_as_configured, run_cli, run_entry_point
 from htmnet.models.checkpoint import load_network
-from htmnet.perf.benchmark import measure as measure_network
 from htmnet.perf.report import format_bench_report, write_bench_json
 
 
 def measure(cfg: DictConfig) -> dict[str, float]:
     """Benchmark the configured network (or the checkpoint's) and write bench.json."""
     net = load_network(cfg.ckpt_path).net if cfg.ckpt_path else instantiate(cfg.model)
-    record = measure_network(net, **bench_settings(cfg))
+    record = measure_as_configured(net, cfg)
     path = write_bench_json(cfg.paths.output_dir, record)
     print(format_bench_report(record))
     print(f"written to {path}")

@@ -13,7 +13,8 @@ from hydra.utils import instantiate
 from timm.models.swin_transformer import WindowAttention
 from torch import nn
 
-from htmnet.core.errors import UserInputError
+from htmnet.app.cli import run_cli
+from htmnet.core.errors import ArgumentError, UserInputError
 from htmnet.models import Mamba
 from htmnet.perf import benchmark as benchmark_module
 from htmnet.perf.benchmark import LEVERS, _prepare, benchmark, benchmark_levers, count_forward_flops, measure
@@ -47,6 +48,14 @@ HAND_PARAMS = 8 * 4 * 9 + 8 + 8 + 1
 # conv 8 out x 4 in x 9 taps per pixel, linear 8 x 1 per pixel
 HAND_CONV_FLOPS = 2 * 8 * 4 * 9 * HEIGHT * WIDTH
 HAND_LINEAR_FLOPS = 2 * 8 * 1 * HEIGHT * WIDTH
+
+
+def load_bench_py():
+    """bench.py as a module (its task ``measure``)."""
+    spec = importlib.util.spec_from_file_location("bench_cli", REPO_ROOT / "bench.py")
+    bench_cli = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench_cli)
+    return bench_cli
 
 
 def _run(net: nn.Module, **overrides) -> dict:
@@ -164,9 +173,27 @@ def test_matmul_bound_stops_growing_where_a_product_gets_slow(monkeypatch):
         ({"freeze": True}, "bench.freeze"),
     ],
 )
-def test_bad_settings_name_the_key(setting, message):
-    with pytest.raises(ValueError, match=message.replace(".", r"\.")):
+def test_bad_settings_name_the_argument(setting, message):
+    # the benchmark names its arguments; bench.py names their keys (test_bench_py_names_the_key_of_a_bad_setting)
+    with pytest.raises(ArgumentError) as refused:
         _run(TinyDepthNet(), **setting)
+    assert message.removeprefix("bench.") in refused.value.arguments and "bench." not in str(refused.value)
+
+
+@pytest.mark.parametrize(("overrides", "expected"), [
+    (["bench.batch_size=0"], "bench.batch_size=0: must be at least 1"),
+    (["bench.device=tpu"], "bench.device='tpu' is not a torch device"),
+    (["bench.compile=true", "bench.warmup=0"], "bench.compile=true needs bench.warmup >= 1"),
+    (["bench.levers=[fp64]"], "bench.levers=['fp64']: choose among 'fp32 eager'"),
+    (["bench.scan_backend=triton"], "bench.scan_backend='triton': choose one of auto, parallel"),
+])
+def test_bench_py_names_the_key_of_a_bad_setting(overrides, expected, capsys):
+    with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
+        cfg = compose("bench", overrides=["debug=smoke", "fusion=none", *overrides])
+    with pytest.raises(SystemExit) as exit_info:
+        run_cli(load_bench_py().measure, cfg)
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert exit_info.value.code == 2 and len(lines) == 1 and lines[0].startswith(f"error: {expected}"), lines
 
 
 def test_levers_are_rows_against_the_first():
@@ -184,7 +211,7 @@ def test_levers_are_rows_against_the_first():
             row["inference"]["images_per_s"] / rows[0]["inference"]["images_per_s"])
         assert row["speedup"]["train_step"] == pytest.approx(
             row["train_step"]["images_per_s"] / rows[0]["train_step"]["images_per_s"])
-    with pytest.raises(UserInputError, match="bench.levers"):
+    with pytest.raises(ArgumentError, match=r"^levers=\['fp64 eager'\]: choose among"):
         benchmark_levers(TinyDepthNet(), levers=["fp64 eager"], image_size=(HEIGHT, WIDTH), device="cpu")
 
 
@@ -274,7 +301,7 @@ def test_measure_with_levers_keeps_the_fastest_row(monkeypatch):
     chosen = measure(TinyDepthNet(), levers=["bf16 eager"], image_size=(HEIGHT, WIDTH), batch_size=1, repeats=1,
                      device="cpu", warmup=0)
     assert [row["lever"] for row in chosen["levers"]] == ["bf16 eager"]
-    with pytest.raises(UserInputError, match="bench.levers"):
+    with pytest.raises(ArgumentError, match="^levers='fp32 eager': give true, false or a list"):
         measure(TinyDepthNet(), levers="fp32 eager", image_size=(HEIGHT, WIDTH), device="cpu")
 
 
@@ -297,7 +324,7 @@ def test_scan_backend_reaches_every_mixer_of_the_copy():
     if not torch.cuda.is_available():  # the kernel cannot run on CPU tensors: the mixer's own error says so
         with pytest.raises(UserInputError, match="backend='cuda'"):
             _run(net, scan_backend="cuda", repeats=1)
-    with pytest.raises(UserInputError, match="bench.scan_backend"):
+    with pytest.raises(ArgumentError, match="^scan_backend='triton': choose one of"):
         _run(net, scan_backend="triton")
 
 
@@ -331,9 +358,7 @@ def test_report_names_device_precision_and_matmul():
 
 
 def test_bench_py_measures_the_configured_network(tmp_path, capsys):
-    spec = importlib.util.spec_from_file_location("bench_cli", REPO_ROOT / "bench.py")
-    bench_cli = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench_cli)
+    bench_cli = load_bench_py()
     overrides = ["debug=smoke", "fusion=none", "bench.image_size=[16,16]", "bench.batch_size=1", "bench.repeats=1",
                  "bench.train_step=false", f"paths.output_dir={tmp_path}"]
     with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
@@ -418,9 +443,7 @@ def test_bench_py_measures_a_checkpoints_network(smoke_checkpoint, tmp_path):
     """``ckpt_path=`` measures the trained network, loaded without the LightningModule."""
     from htmnet.models.checkpoint import load_network
 
-    spec = importlib.util.spec_from_file_location("bench_cli", REPO_ROOT / "bench.py")
-    bench_cli = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench_cli)
+    bench_cli = load_bench_py()
     stored = load_network(smoke_checkpoint)
     height, width = stored.data["image_size"]
     overrides = [

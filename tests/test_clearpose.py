@@ -128,7 +128,7 @@ def test_datamodule_config_and_errors(clearpose_root, tmp_path):
     batch = next(iter(module.test_dataloader()))
     assert batch["depth_gt"].shape == (5, 1, 240, 320) and batch["mask"].dtype == torch.bool
 
-    with pytest.raises(UserInputError, match=r"data.split: ClearPose splits are .*'new-background'"):
+    with pytest.raises(UserInputError, match=r"^split: ClearPose splits are .*'new-background'"):  # eval.py: data.split
         ClearPoseDataModule(root, split="new_background")
     with pytest.raises(DatasetLayoutError, match=r"(?s)no set1/ ... set9/.*github.com/opipari/ClearPose"):
         ClearPoseDataset(tmp_path, "train")

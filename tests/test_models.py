@@ -11,7 +11,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from htmnet.core.errors import UserInputError
+from htmnet.core.errors import ArgumentError, UserInputError
 from htmnet.models import (
     BottleneckFusion,
     BottleneckFusionModule,
@@ -261,16 +261,19 @@ def test_decoder_without_msfm_feeds_encoder_maps_directly():
 
 
 def test_bad_configurations_fail_with_clear_errors():
-    with pytest.raises(UserInputError, match=r"encoder.channels must be \(c, 2c, 4c, 8c\)"):
+    # the components name their arguments; train.py names the config keys (test_config.py)
+    with pytest.raises(ArgumentError, match=r"^DualBranchEncoder: channels must be \(c, 2c, 4c, 8c\)"):
         DualBranchEncoder(channels=(24, 48, 96, 100))
     with pytest.raises(UserInputError, match=r"num_blocks must be >= 1"):  # train.py says bfm.depth (test_config.py)
         LayerwiseFusion((24, 48, 96, 192), num_blocks=0)
-    with pytest.raises(UserInputError, match=r"bfm.head_dim=16 must divide every fused width \(here 24\)"):
+    with pytest.raises(ArgumentError, match=r"^block.head_dim=16 must divide every fused width \(here 24\)"):
         LayerwiseFusion((24, 48, 96, 192), block=partial(transmamba_block, head_dim=16))
     with pytest.raises(UserInputError, match="must divide dim"):
         TransMambaBlock(20, num_heads=8)
     with pytest.raises(UserInputError, match="num_blocks must be >= 1"):  # train.py says bfm.depth
         BottleneckFusionModule(16, num_blocks=0)
+    with pytest.raises(ArgumentError, match=r"^MultiScaleFusionModule: need 1 <= msfm_reduction <= channels=48"):
+        FusionDecoder(msfm_reduction=100)  # the decoder's name for the MSFM's reduction
     with pytest.raises(UserInputError, match="multiple of prev_channels"):
         MultiScaleFusionModule(48, 20)
     with pytest.raises(UserInputError, match="stage 4"):
@@ -320,7 +323,7 @@ def test_inpaint_baseline_fills_holes_and_mask(method):
 
 
 def test_inpaint_baseline_rejects_unknown_method():
-    with pytest.raises(UserInputError, match="model.method"):
+    with pytest.raises(ArgumentError, match="^InpaintBaseline: method must be one of"):  # train.py: model.method
         InpaintBaseline(method="biharmonic")
 
 

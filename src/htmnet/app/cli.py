@@ -83,13 +83,20 @@ def run_cli(task: Callable[[DictConfig], dict[str, float]], cfg: DictConfig) -> 
 def source_key(cfg: DictConfig, key: str) -> str:
     """The key a user sets for the config value at ``key``: ``key`` itself, or, where the value (or
     a node above it) is an interpolation, the key it reads (``model.net.fusion.num_blocks`` ->
-    ``fusion.num_blocks`` -> ``bfm.depth``)."""
+    ``fusion.num_blocks`` -> ``bfm.depth``; a relative one from its node: ``bfm.block.head_dim``
+    is ``${..head_dim}``, so ``bfm.head_dim``)."""
     parent_key, _, name = key.rpartition(".")
     parent_key = source_key(cfg, parent_key) if parent_key else ""
     parent = OmegaConf.select(cfg, parent_key) if parent_key else cfg
     value = OmegaConf.to_container(parent, resolve=False).get(name) if isinstance(parent, DictConfig) else None
-    interpolated = re.fullmatch(r"\$\{([\w.]+)\}", value) if isinstance(value, str) else None
-    return source_key(cfg, interpolated.group(1)) if interpolated else ".".join(filter(None, (parent_key, name)))
+    interpolated = re.fullmatch(r"\$\{(\.*)(\w[\w.]*)\}", value) if isinstance(value, str) else None
+    if not interpolated:
+        return ".".join(filter(None, (parent_key, name)))
+    dots, read = interpolated.groups()
+    if dots:  # ${.x}: a key of the same node, ${..x}: of the node above it, ...
+        node = parent_key.split(".") if parent_key else []
+        read = ".".join([*node[: max(len(node) + 1 - len(dots), 0)], read])
+    return source_key(cfg, read)
 
 
 def argument_keys(cfg: DictConfig, key: str, arguments: tuple[str, ...]) -> dict[str, str]:
@@ -104,6 +111,15 @@ def bench_settings(cfg: DictConfig) -> dict[str, Any]:
     with named_by_config({"precision": "bench.precision"}):
         settings["precision"] = benchmark_precision(settings["precision"])
     return settings
+
+
+def measure_as_configured(net: Any, cfg: DictConfig) -> dict[str, Any]:
+    """:func:`htmnet.perf.benchmark.measure` of ``net`` with the ``bench`` node's settings: a refused
+    setting named by its key (``bench.batch_size=0: must be at least 1``)."""
+    from htmnet.perf.benchmark import measure  # the network's wings: not for the entry points that never measure
+
+    with named_by_config({name: f"bench.{name}" for name in cfg.bench}):
+        return measure(net, **bench_settings(cfg))
 
 
 def config_settings(cfg: DictConfig, key: str) -> str:

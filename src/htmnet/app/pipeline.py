@@ -20,7 +20,7 @@ from lightning.pytorch.callbacks import LearningRateMonitor
 from lightning.pytorch.utilities.exceptions import SIGTERMException
 from omegaconf import DictConfig, OmegaConf
 
-from htmnet.app.cli import bench_settings, config_settings, in_multirun, one_line
+from htmnet.app.cli import config_settings, in_multirun, measure_as_configured, one_line
 from htmnet.core.errors import UserInputError
 from htmnet.core.files import write_new_json
 from htmnet.models.checkpoint import load_network, read_checkpoint
@@ -267,10 +267,9 @@ def train(cfg: DictConfig) -> dict[str, float]:
     path = write_metrics_json(cfg, module, checkpoint)
     log.info("test metrics written to %s\n%s", path, format_table_row(module.test_results))
     if cfg.get("bench") and cfg.bench.enabled:
-        from htmnet.perf.benchmark import measure
         from htmnet.perf.report import write_bench_json
 
-        bench_path = write_bench_json(_output_dir(cfg), measure(module.net, **bench_settings(cfg)))
+        bench_path = write_bench_json(_output_dir(cfg), measure_as_configured(module.net, cfg))
         log.info("size and speed written to %s", bench_path)
     return module.test_results
 

@@ -35,6 +35,14 @@ class ArgumentError(UserInputError):
             text = text.replace("{" + name + "}", keys.get(name, name))
         return text
 
+    def renamed(self, names: Mapping[str, str]) -> ArgumentError:
+        """This error in a caller's words: each argument in ``names`` (argument -> the caller's name for
+        it) renamed, e.g. ``reduction`` -> ``msfm_reduction``, or ``head_dim`` of a factory passed as
+        ``block`` -> ``block.head_dim`` (a dotted name: a setting of the config node ``block``)."""
+        arguments = [names.get(name, name) for name in self.arguments]
+        return ArgumentError(self.naming({name: "{" + new + "}" for name, new in zip(self.arguments, arguments)}),
+                             *arguments)
+
 
 @contextmanager
 def named_by_config(keys: Mapping[str, str]) -> Iterator[None]:

@@ -137,7 +137,6 @@ class ClearPoseDataset(FrameDataset):
 
     layout = LAYOUT
     splits = tuple(SPLITS)
-    split_hint = " (data.split)"
 
     def __init__(self, root: str | Path, split: str, opaque_ids: Sequence[int] = (), **settings: Any) -> None:
         super().__init__(root, split, **settings)

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from htmnet.core.errors import UserInputError
+from htmnet.core.errors import ArgumentError, UserInputError
 from htmnet.data.datamodule import DepthDataModule, Stage
 from htmnet.data.io import CorruptFileError, DatasetLayout
 from htmnet.data.transforms import Augmentation, make_sample, transcg_augmentation
@@ -84,8 +84,9 @@ class FrameDataset(Dataset):
         if not self.depth_max > self.depth_min:
             raise UserInputError(f"depth_max ({depth_max}) must be greater than depth_min ({depth_min})")
         if split not in self.splits:
-            raise UserInputError(
-                f"{self.layout.name} split must be one of {tuple(self.splits)}, got {split!r}{self.split_hint}")
+            raise ArgumentError(
+                f"{self.layout.name} {{split}} must be one of {tuple(self.splits)}, got {split!r}{self.split_hint}",
+                "split")
         self.root = self.layout.existing_root(root)
         self.split = split
         self.augment = augment
@@ -200,7 +201,8 @@ class RealDataModule(DepthDataModule):
         layout = self.dataset_class.layout
         for key, value in (("val_split", val_split), ("split", split)):
             if value not in self.split_choices:
-                raise UserInputError(f"data.{key}: {layout.name} splits are {tuple(self.split_choices)}, got {value!r}")
+                raise ArgumentError(
+                    f"{{{key}}}: {layout.name} splits are {tuple(self.split_choices)}, got {value!r}", key)
         self.root = layout.existing_root(root)
         self.splits: dict[Stage, str] = {"train": self.train_split, "val": val_split, "test": split}
         self.augment = bool(augment)

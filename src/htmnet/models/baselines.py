@@ -12,7 +12,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from htmnet.core.errors import UserInputError
+from htmnet.core.errors import ArgumentError, UserInputError
 
 MILLIMETRES_PER_METRE = 1000.0
 
@@ -51,9 +51,10 @@ class InpaintBaseline(nn.Module):
     def __init__(self, method: str = "telea", radius: float = 5) -> None:
         super().__init__()
         if method not in self.methods:
-            raise UserInputError(f"InpaintBaseline: model.method must be one of {sorted(self.methods)}, got {method!r}")
+            raise ArgumentError(f"InpaintBaseline: {{method}} must be one of {sorted(self.methods)}, got {method!r}",
+                                "method")
         if radius <= 0:
-            raise UserInputError(f"InpaintBaseline: model.radius must be positive, got {radius}")
+            raise ArgumentError(f"InpaintBaseline: {{radius}} must be positive, got {radius}", "radius")
         self.method = method
         self.radius = float(radius)
 

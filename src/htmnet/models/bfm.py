@@ -53,9 +53,8 @@ class TransMambaBlock(nn.Module):
     ) -> None:
         super().__init__()
         if dim % num_heads:
-            raise UserInputError(
-                f"TransMambaBlock: num_heads={num_heads} must divide dim={dim} (heads = width / bfm.head_dim)"
-            )
+            raise ArgumentError(f"TransMambaBlock: {{num_heads}}={num_heads} must divide {{dim}}={dim}",
+                                "num_heads", "dim")
         self.mamba_residual = mamba_residual
         self.attn = Attention(dim, num_heads=num_heads, qkv_bias=True, attn_drop=dropout, proj_drop=dropout)
         self.norm1 = nn.LayerNorm(dim)
@@ -77,9 +76,9 @@ BlockFactory = Callable[[int], nn.Module]
 def heads_for(width: int, head_dim: int) -> int:
     """Attention heads of a block of ``width`` channels: ``width / head_dim`` (``bfm.head_dim``)."""
     if head_dim < 1 or width % head_dim:
-        raise UserInputError(
-            f"bfm.head_dim={head_dim} must divide every fused width (here {width}); "
-            "choose a divisor of the encoder's first width, e.g. 24, 12 or 8"
+        raise ArgumentError(
+            f"{{head_dim}}={head_dim} must divide every fused width (here {width}); "
+            "choose a divisor of the encoder's first width, e.g. 24, 12 or 8", "head_dim"
         )
     return width // head_dim
 
@@ -109,7 +108,10 @@ class BottleneckFusionModule(nn.Module):
         if num_blocks < 1:
             raise ArgumentError(f"BottleneckFusionModule: {{num_blocks}} must be >= 1, got {num_blocks}", "num_blocks")
         self.dim = dim
-        self.blocks = nn.Sequential(*(block(dim) for _ in range(num_blocks)))
+        try:
+            self.blocks = nn.Sequential(*(block(dim) for _ in range(num_blocks)))
+        except ArgumentError as error:  # the factory's settings are those of the argument `block`
+            raise error.renamed({name: f"block.{name}" for name in error.arguments}) from error
 
     def forward(self, rgbd: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         """``rgbd``: the RGB-D branch's map X_r; ``depth``: the depth branch's map X_d (eq. 3)."""

@@ -93,10 +93,13 @@ class FusionDecoder(nn.Module):
                 f"({list(up_channels)}) need four entries", "encoder_channels", "up_channels"
             )
         self.use_msfm = use_msfm
-        self.msfm = nn.ModuleList(
-            MultiScaleFusionModule(width, prev_width, msfm_reduction)
-            for prev_width, width in zip(self.encoder_channels[:-1], self.encoder_channels[1:])
-        ) if use_msfm else None
+        try:
+            self.msfm = nn.ModuleList(
+                MultiScaleFusionModule(width, prev_width, msfm_reduction)
+                for prev_width, width in zip(self.encoder_channels[:-1], self.encoder_channels[1:])
+            ) if use_msfm else None
+        except ArgumentError as error:
+            raise error.renamed({"reduction": "msfm_reduction"}) from error
         f1, f2, f3, f4 = self.encoder_channels
         self.up1 = UpsampleBlock(f4, up_channels[0], tdcnet_bn_eps)
         self.up2 = UpsampleBlock(up_channels[0] + f3, up_channels[1], tdcnet_bn_eps)

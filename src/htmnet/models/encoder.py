@@ -22,7 +22,7 @@ import timm
 import torch
 from torch import nn
 
-from htmnet.core.errors import UserInputError
+from htmnet.core.errors import ArgumentError, UserInputError
 
 
 class DualBranchEncoder(nn.Module):
@@ -55,11 +55,12 @@ class DualBranchEncoder(nn.Module):
         super().__init__()
         channels = tuple(int(c) for c in channels)
         if len(channels) != 4 or any(c != channels[0] * 2**i for i, c in enumerate(channels)):
-            raise UserInputError(f"DualBranchEncoder: encoder.channels must be (c, 2c, 4c, 8c), got {list(channels)}")
+            raise ArgumentError(f"DualBranchEncoder: {{channels}} must be (c, 2c, 4c, 8c), got {list(channels)}",
+                                "channels")
         if len(swin_depths) != 4 or len(swin_num_heads) != 4:
-            raise UserInputError(
-                f"DualBranchEncoder: encoder.swin_depths ({list(swin_depths)}) and encoder.swin_num_heads "
-                f"({list(swin_num_heads)}) need four entries"
+            raise ArgumentError(
+                f"DualBranchEncoder: {{swin_depths}} ({list(swin_depths)}) and {{swin_num_heads}} "
+                f"({list(swin_num_heads)}) need four entries", "swin_depths", "swin_num_heads"
             )
         self.swin = timm.create_model(
             self.swin_variant,

@@ -29,7 +29,7 @@ import torch.nn.functional as F
 from timm.layers.adaptive_avgmax_pool import FastAdaptiveAvgPool
 from torch import nn
 
-from htmnet.core.errors import UserInputError
+from htmnet.core.errors import ArgumentError, UserInputError
 
 
 def interleave_channels(first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
@@ -63,9 +63,8 @@ class MultiScaleFusionModule(nn.Module):
                 "for the channel repeat"
             )
         if not 1 <= reduction <= channels:
-            raise UserInputError(
-                f"MultiScaleFusionModule: need 1 <= reduction <= channels={channels} (decoder.msfm_reduction), "
-                f"got {reduction}"
+            raise ArgumentError(
+                f"MultiScaleFusionModule: need 1 <= {{reduction}} <= channels={channels}, got {reduction}", "reduction"
             )
         self.channels = channels
         self.prev_channels = prev_channels

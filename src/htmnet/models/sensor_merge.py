@@ -38,7 +38,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from htmnet.core.errors import UserInputError
+from htmnet.core.errors import ArgumentError, UserInputError
 
 
 class MergedDepth(NamedTuple):
@@ -124,8 +124,8 @@ class SensorMergeNet(nn.Module):
         try:
             layer = net.get_submodule(feature_layer)
         except AttributeError as error:
-            raise UserInputError(f"SensorMergeNet: model.feature_layer={feature_layer!r} is not a layer of "
-                                 f"{type(net).__name__} ({error})") from error
+            raise ArgumentError(f"SensorMergeNet: {{feature_layer}}={feature_layer!r} is not a layer of "
+                                f"{type(net).__name__} ({error})", "feature_layer") from error
         self.feature_layer = feature_layer
         self.confidence = nn.Conv2d(int(feature_channels), 1, kernel_size=3, padding=1)
         self._features: torch.Tensor | None = None

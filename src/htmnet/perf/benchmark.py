@@ -37,7 +37,7 @@ from torch import nn
 from torch.utils.flop_counter import FlopCounterMode, flop_registry, register_flop_formula
 
 from htmnet.core.device import resolve_device
-from htmnet.core.errors import UserInputError
+from htmnet.core.errors import ArgumentError
 from htmnet.models.mamba import SCAN_BACKENDS
 from htmnet.models.parameters import count_parameters
 from htmnet.models.sensor_merge import output_depth
@@ -245,23 +245,22 @@ class PeakMemory:
 def _check_settings(image_size: Sequence[int], batch_size: int, warmup: int, repeats: int,
                     precision: str, compile: bool, scan_backend: str, freeze: bool = False) -> None:
     if len(image_size) != 2 or any(int(side) <= 0 for side in image_size):
-        raise UserInputError(f"image_size={list(image_size)} (bench.image_size): give [height, width], both positive")
+        raise ArgumentError(f"{{image_size}}={list(image_size)}: give [height, width], both positive", "image_size")
     if batch_size < 1:
-        raise UserInputError(f"batch_size={batch_size} (bench.batch_size): must be at least 1")
+        raise ArgumentError(f"{{batch_size}}={batch_size}: must be at least 1", "batch_size")
     if warmup < 0 or repeats < 1:
-        raise UserInputError(
-            f"warmup={warmup}, repeats={repeats} (bench.warmup, bench.repeats): need warmup >= 0 and repeats >= 1"
-        )
+        raise ArgumentError(f"{{warmup}}={warmup}, {{repeats}}={repeats}: need warmup >= 0 and repeats >= 1",
+                            "warmup", "repeats")
     if precision not in PRECISIONS:
-        raise UserInputError(f"precision={precision!r} (bench.precision): choose one of {', '.join(PRECISIONS)}")
+        raise ArgumentError(f"{{precision}}={precision!r}: choose one of {', '.join(PRECISIONS)}", "precision")
     if compile and warmup < 1:
-        raise UserInputError("compile=true (bench.compile) needs warmup >= 1: the first call compiles the network")
+        raise ArgumentError("{compile}=true needs {warmup} >= 1: the first call compiles the network",
+                            "compile", "warmup")
     if freeze and not compile:
-        raise UserInputError("freeze=true (bench.freeze) is a setting of torch.compile: set bench.compile=true too")
+        raise ArgumentError("{freeze}=true is a setting of torch.compile: set {compile}=true too", "freeze", "compile")
     if scan_backend not in SCAN_BACKENDS:
-        raise UserInputError(
-            f"scan_backend={scan_backend!r} (bench.scan_backend): choose one of {', '.join(SCAN_BACKENDS)}"
-        )
+        raise ArgumentError(f"{{scan_backend}}={scan_backend!r}: choose one of {', '.join(SCAN_BACKENDS)}",
+                            "scan_backend")
 
 
 def use_fused_attention(net: nn.Module) -> None:
@@ -362,7 +361,7 @@ def benchmark(
     if reuse_freed_memory:
         allocator.reuse_freed_memory()
     image_size = [int(side) for side in image_size]
-    target = resolve_device(device, setting="bench.device")
+    target = resolve_device(device)
     dtype = PRECISIONS[precision]
     memory_format = torch.channels_last if channels_last else torch.contiguous_format
     rgb, depth, mask = (
@@ -452,7 +451,7 @@ def benchmark_levers(net: nn.Module, levers: Sequence[str] | None = None, **sett
     names = list(LEVERS) if levers is None else list(levers)
     unknown = [name for name in names if name not in LEVERS]
     if unknown or not names:
-        raise UserInputError(f"levers={names} (bench.levers): choose among {', '.join(repr(n) for n in LEVERS)}")
+        raise ArgumentError(f"{{levers}}={names}: choose among {', '.join(repr(n) for n in LEVERS)}", "levers")
     by_name = {}
     for name in sorted(names, key=lambda name: LEVERS[name].get("reuse_freed_memory", False)):  # stable sort
         by_name[name] = {**benchmark(net, **{**settings, **EAGER_FP32, **LEVERS[name]}), "lever": name}
@@ -480,7 +479,7 @@ def measure(
     if levers is False:
         return benchmark(net, **settings)
     if isinstance(levers, str) or not (levers is True or isinstance(levers, Sequence)):
-        raise UserInputError(f"levers={levers!r} (bench.levers): give true, false or a list of lever rows")
+        raise ArgumentError(f"{{levers}}={levers!r}: give true, false or a list of lever rows", "levers")
     rows = benchmark_levers(net, levers=None if levers is True else list(levers), **settings)
     fastest = max(rows, key=lambda row: row["inference"]["images_per_s"])
     return {**fastest, "levers": rows}

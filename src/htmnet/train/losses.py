@@ -29,7 +29,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from htmnet.core.autocast import autocast_off
-from htmnet.core.errors import UserInputError
+from htmnet.core.errors import ArgumentError, UserInputError
 from htmnet.train.metrics import GT_MIN_VALID
 
 NORMAL_EPS = 1e-8
@@ -116,10 +116,11 @@ class DepthCompletionLoss(nn.Module):
     ) -> None:
         super().__init__()
         if min(alpha, outside_weight, trust_weight, trust_tolerance, completion_weight) < 0:
-            raise UserInputError(
-                f"DepthCompletionLoss: loss.alpha, loss.outside_weight, loss.trust_weight, loss.trust_tolerance and "
-                f"loss.completion_weight must be >= 0, got {alpha}, {outside_weight}, {trust_weight}, "
-                f"{trust_tolerance} and {completion_weight}"
+            raise ArgumentError(
+                f"DepthCompletionLoss: {{alpha}}, {{outside_weight}}, {{trust_weight}}, {{trust_tolerance}} and "
+                f"{{completion_weight}} must be >= 0, got {alpha}, {outside_weight}, {trust_weight}, "
+                f"{trust_tolerance} and {completion_weight}",
+                "alpha", "outside_weight", "trust_weight", "trust_tolerance", "completion_weight",
             )
         self.alpha = float(alpha)
         self.outside_weight = float(outside_weight)

@@ -18,7 +18,7 @@ from typing import NamedTuple
 import numpy as np
 
 from htmnet.core.camera import camera_matrix
-from htmnet.core.errors import UserInputError
+from htmnet.core.errors import ArgumentError
 from htmnet.data.synthetic.geometry import F32, LatheProfile, cross, intersect_shape, lathe_profile, unit
 
 SHAPES = ("box", "cylinder", "sphere", "cone", "lathe")
@@ -126,36 +126,36 @@ class SceneOptions:
     mild_transparent_prob: float = 0.0
 
     def __post_init__(self) -> None:
-        where = "SyntheticTabletopDataset / conf/data/synthetic.yaml"
         if not 0 <= self.min_objects <= self.max_objects:
-            raise UserInputError(
-                f"{where}: need 0 <= min_objects <= max_objects, got {self.min_objects} and "
-                f"{self.max_objects}"
+            raise ArgumentError(
+                f"SceneOptions: need 0 <= {{min_objects}} <= {{max_objects}}, got {self.min_objects} and "
+                f"{self.max_objects}", "min_objects", "max_objects"
             )
         if not (0 <= self.transparent_prob <= 1 and 0 <= self.specular_prob <= 1
                 and self.transparent_prob + self.specular_prob <= 1):
-            raise UserInputError(
-                f"{where}: transparent_prob ({self.transparent_prob}) and specular_prob "
-                f"({self.specular_prob}) must lie in [0, 1] and sum to at most 1"
+            raise ArgumentError(
+                f"SceneOptions: {{transparent_prob}} ({self.transparent_prob}) and {{specular_prob}} "
+                f"({self.specular_prob}) must lie in [0, 1] and sum to at most 1", "transparent_prob", "specular_prob"
             )
         unknown = [s for s in self.shapes if s not in SHAPES]
         if unknown or not self.shapes:
-            raise UserInputError(f"{where}: shapes must be a non-empty subset of {SHAPES}, got {self.shapes}")
+            raise ArgumentError(f"SceneOptions: {{shapes}} must be a non-empty subset of {SHAPES}, got {self.shapes}",
+                                "shapes")
         weights = self.shape_weights
         if weights is not None and (len(weights) != len(self.shapes) or min(weights) < 0 or sum(weights) <= 0):
-            raise UserInputError(
-                f"{where}: shape_weights must give one weight >= 0 per entry of shapes {self.shapes} "
-                f"(not all 0), got {weights}"
+            raise ArgumentError(
+                f"SceneOptions: {{shape_weights}} must give one weight >= 0 per entry of {{shapes}} {self.shapes} "
+                f"(not all 0), got {weights}", "shape_weights", "shapes"
             )
         for key in ("lidar_prob", "mild_transparent_prob"):
             if not 0 <= getattr(self, key) <= 1:
-                raise UserInputError(f"{where}: {key} must lie in [0, 1], got {getattr(self, key)}")
+                raise ArgumentError(f"SceneOptions: {{{key}}} must lie in [0, 1], got {getattr(self, key)}", key)
         for key in ("camera_distance", "camera_tilt_deg", "depth_noise_mm"):
             lo, hi = getattr(self, key)
             if not 0 <= lo <= hi:
-                raise UserInputError(f"{where}: {key} must be a range [low, high] with 0 <= low <= high")
+                raise ArgumentError(f"SceneOptions: {{{key}}} must be a range [low, high] with 0 <= low <= high", key)
         if self.hole_blobs < 0:
-            raise UserInputError(f"{where}: hole_blobs must be >= 0, got {self.hole_blobs}")
+            raise ArgumentError(f"SceneOptions: {{hole_blobs}} must be >= 0, got {self.hole_blobs}", "hole_blobs")
 
 
 @dataclass(frozen=True)

@@ -141,6 +141,23 @@ def test_bfm_overrides_that_change_nothing_are_refused():
     (["model=htmnet", "decoder.up_channels=[8,8]"], "model",
      "error: FusionDecoder: encoder.channels ([24, 48, 96, 192]) and decoder.up_channels ([8, 8]) "
      "need four entries"),
+    (["encoder.channels=[1,2,3]"], "model", "error: DualBranchEncoder: encoder.channels must be (c, 2c, 4c, 8c), "
+     "got [1, 2, 3]"),
+    # the block factory's head_dim: fusion.block is ${bfm.block}, whose head_dim is ${..head_dim}
+    (["fusion=layerwise", "bfm.head_dim=16"], "model", "error: bfm.head_dim=16 must divide every fused width "
+     "(here 24); choose a divisor of the encoder's first width, e.g. 24, 12 or 8"),
+    (["model=htmnet", "decoder.msfm_reduction=100"], "model",
+     "error: MultiScaleFusionModule: need 1 <= decoder.msfm_reduction <= channels=48, got 100"),
+    (["model=inpaint", "model.radius=0"], "model", "error: InpaintBaseline: model.radius must be positive, got 0"),
+    (["model.feature_layer=decoder.nope"], "model", "error: SensorMergeNet: model.feature_layer='decoder.nope' is "
+     "not a layer of HTMNet (FusionDecoder has no attribute `nope`)"),
+    (["loss.alpha=-1"], "loss", "error: DepthCompletionLoss: loss.alpha, loss.outside_weight, loss.trust_weight, "
+     "loss.trust_tolerance and loss.completion_weight must be >= 0, got -1, 0.2, 0.05, 0.01 and 1.0"),
+    (["data.min_objects=7"], "data", "error: SceneOptions: need 0 <= data.min_objects <= data.max_objects, "
+     "got 7 and 6"),
+    (["data=clearpose", "data.root=/data/not-read", "data.split=nope"], "data", "error: data.split: ClearPose splits "
+     "are ('train', 'heavy-occlusion', 'new-background', 'opaque-objects', 'translucent-cover', 'non-planar', "
+     "'filled-liquid', 'test'), got 'nope'"),
 ])
 def test_the_entry_layer_names_the_config_key_of_a_refused_argument(overrides, node, expected, capsys):
     # the components name their arguments (ArgumentError); run_cli names the key that set each:

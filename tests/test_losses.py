@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from htmnet.core.errors import UserInputError
+from htmnet.core.errors import ArgumentError, UserInputError
 from htmnet.train.losses import DepthCompletionLoss, away_from_holes, surface_normals, trust_target
 
 NAN = float("nan")
@@ -194,8 +194,8 @@ def test_bad_inputs_raise_clear_errors():
         loss(depth, torch.ones(1, 1, 4, 5), mask, intrinsics(1, torch.float32))
     with pytest.raises(ValueError, match="loss_mask must be a bool tensor"):
         loss(depth, depth, mask.float(), intrinsics(1, torch.float32))
-    with pytest.raises(UserInputError, match="must be >= 0"):
-        DepthCompletionLoss(alpha=-0.1)
+    with pytest.raises(ArgumentError, match="^DepthCompletionLoss: alpha, outside_weight, .* must be >= 0"):
+        DepthCompletionLoss(alpha=-0.1)  # train.py names loss.alpha (test_config.py)
 
 
 # ----------------------------------------------------------------------------- the trust term
@@ -238,7 +238,7 @@ def test_trust_term_refuses_a_trust_without_its_reading():
     mask = torch.ones(1, 1, 4, 4, dtype=torch.bool)
     with pytest.raises(UserInputError, match="trust_logit .* and reading None must both be given"):
         DepthCompletionLoss()(depth, depth, mask, intrinsics(1, torch.float32), trust_logit=depth)
-    with pytest.raises(UserInputError, match="loss.trust_weight"):
+    with pytest.raises(ArgumentError, match=r"^DepthCompletionLoss: .*\btrust_weight\b"):  # train.py: loss.trust_weight
         DepthCompletionLoss(trust_weight=-1.0)
 
 

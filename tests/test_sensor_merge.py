@@ -6,6 +6,7 @@ import pytest
 import torch
 from torch import nn
 
+from htmnet.core.errors import ArgumentError
 from htmnet.data.preprocess import working_size
 from htmnet.infer.completer import DepthCompleter
 from htmnet.models.sensor_merge import MergedDepth, SensorMergeNet, fill_holes, median_valid_depth, output_depth
@@ -34,6 +35,12 @@ class Constant(nn.Module):
 
 def merge_net(value: float = 1.0) -> SensorMergeNet:
     return SensorMergeNet(Constant(value), feature_layer="head", feature_channels=2)
+
+
+def test_a_feature_layer_the_network_lacks_is_named_by_its_argument():
+    # train.py names the key model.feature_layer (test_config.py)
+    with pytest.raises(ArgumentError, match=r"^SensorMergeNet: feature_layer='neck' is not a layer of Constant"):
+        SensorMergeNet(Constant(), feature_layer="neck", feature_channels=2)
 
 
 def constant_trust_completer(logit: float) -> DepthCompleter:

@@ -259,5 +259,5 @@ def test_completion_term_scores_the_completion_where_the_blend_returns_a_reading
     assert "completion" not in base
     with pytest.raises(UserInputError, match="completion .* must have the shape of pred"):
         loss(gt, gt, mask, intrinsics(1), **parts, completion=completion[..., :2])
-    with pytest.raises(UserInputError, match="loss.completion_weight"):
-        DepthCompletionLoss(completion_weight=-1.0)
+    with pytest.raises(ArgumentError, match=r"^DepthCompletionLoss: .*\bcompletion_weight\b"):
+        DepthCompletionLoss(completion_weight=-1.0)  # train.py names loss.completion_weight (test_config.py)

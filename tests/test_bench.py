@@ -106,11 +106,10 @@ def test_record_figures_are_consistent():
     assert record["fraction_of_matmul"] == pytest.approx(
         record["achieved_gflops_per_s"] / record["matmul"]["gflops_per_s"]
     )
-    assert record["matmul"] == {
-        "size": 2048,
-        "dtype": "float32",
-        "gflops_per_s": pytest.approx(record["matmul"]["gflops_per_s"]),
-    }
+    # fp32 is native: measured at 2048 unless a 1024 product already took 50 ms (a loaded machine;
+    # the doubling rule itself: test_matmul_bound_stops_growing_where_a_product_gets_slow)
+    assert set(record["matmul"]) == {"size", "dtype", "gflops_per_s"} and record["matmul"]["dtype"] == "float32"
+    assert record["matmul"]["size"] in (1024, 2048)
     assert record["matmul"]["gflops_per_s"] > 1.0
     assert record["device"] == "cpu" and record["device_name"]
     assert record["image_size"] == [HEIGHT, WIDTH] and record["batch_size"] == 2

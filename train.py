@@ -6,7 +6,7 @@ import hydra
 from omegaconf import DictConfig
 
 from htmnet.app.cli import run_cli, run_entry_point
-from htmnet.app.pipeline import train
+from htmnet.app.pipeline import stopped_outside_training, train
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")
@@ -15,4 +15,4 @@ def main(cfg: DictConfig) -> float | None:
 
 
 if __name__ == "__main__":
-    run_entry_point(main)
+    run_entry_point(main, stop_standing=stopped_outside_training)

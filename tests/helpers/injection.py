@@ -4,7 +4,8 @@
 ground truth of the batch at optimiser step N 1e30 m inside its loss mask (its square overflows
 float32; the loss drops non-finite ground truth itself), so that the loss
 of that step, and only that step, is not finite. ``tests.helpers.injection.SignalAtStep`` sends a real
-signal to the run at a chosen step, ``WaitForFile`` holds it there, ``PoisonGradient`` makes one gradient NaN.
+signal to the run at a chosen step, ``SignalAtTestEnd`` as its test ends, ``WaitForFile`` holds it at a step and
+``HoldWhileBuilt`` in its start-up, ``PoisonGradient`` makes one gradient NaN.
 """
 from __future__ import annotations
 
@@ -39,15 +40,41 @@ class SignalAtStep(L.Callback):
 
 class WaitForFile(L.Callback):
     """Holds the run at the start of global step ``at_step`` until ``path`` exists (at most ``timeout`` s):
-    a run that is certainly still working while a test starts a second process beside it."""
+    a run that is certainly still working while a test starts a second process beside it, or signals it.
+    With ``announce``, the file created when it starts to wait (not when ``path`` is there already)."""
 
-    def __init__(self, at_step: int, path: str, timeout: float = 300) -> None:
-        self.at_step, self.path, self.timeout = int(at_step), path, float(timeout)
+    def __init__(self, at_step: int, path: str, timeout: float = 300, announce: str | None = None) -> None:
+        self.at_step, self.path, self.timeout, self.announce = int(at_step), path, float(timeout), announce
 
     def on_train_batch_start(self, trainer: L.Trainer, pl_module: L.LightningModule, batch, batch_idx: int) -> None:
+        if trainer.global_step != self.at_step or os.path.exists(self.path):
+            return
+        if self.announce is not None:
+            open(self.announce, "x").close()
         deadline = time.monotonic() + self.timeout
-        while trainer.global_step == self.at_step and not os.path.exists(self.path) and time.monotonic() < deadline:
+        while not os.path.exists(self.path) and time.monotonic() < deadline:
             time.sleep(0.1)
+
+
+class HoldWhileBuilt(L.Callback):
+    """Holds the run's start-up while Hydra builds it (in ``build_trainer``, after the data and the network),
+    having created the file ``announce``, for at most ``timeout`` s: a run that is certainly starting up."""
+
+    def __init__(self, announce: str, timeout: float = 300) -> None:
+        open(announce, "x").close()
+        deadline = time.monotonic() + float(timeout)
+        while time.monotonic() < deadline:
+            time.sleep(0.1)
+
+
+class SignalAtTestEnd(L.Callback):
+    """Sends the real signal ``signum`` to its own process as the test after training ends, its results complete."""
+
+    def __init__(self, signum: int) -> None:
+        self.signum = int(signum)
+
+    def on_test_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        os.kill(os.getpid(), self.signum)
 
 
 class PoisonGradient(L.Callback):

@@ -23,6 +23,7 @@ from htmnet.app.resolvers import register_resolvers
 from htmnet.core.errors import USER_ERRORS, ArgumentError, RunStopped, UserInputError, named_by_config
 from htmnet.core.folder_lock import release_all
 from htmnet.core.precision import benchmark_precision
+from htmnet.core.stop_signals import Standing, stop_handler
 
 # conf/ resolves ${htmnet.*} when the entry scripts compose their config, and again inside a
 # launcher's job process (submitit, joblib), which unpickles the task and imports this module
@@ -75,8 +76,7 @@ def run_cli(task: Callable[[DictConfig], dict[str, float]], cfg: DictConfig) -> 
             raise
         _exit_user_error(error)
     except RunStopped as stop:  # also in a multirun: the whole sweep stops, the job stays unfinished (resumable)
-        print(f"stopped: {stop}", file=sys.stderr)
-        sys.exit(stop.exit_status)
+        _exit_stopped(stop)
     return results.get("rmse") if results else None
 
 
@@ -129,7 +129,12 @@ def _exit_user_error(error: BaseException) -> None:
     sys.exit(2)
 
 
-def run_entry_point(main: Callable[[], Any]) -> None:
+def _exit_stopped(stop: RunStopped) -> None:
+    print(f"stopped: {stop}", file=sys.stderr)
+    sys.exit(stop.exit_status)
+
+
+def run_entry_point(main: Callable[[], Any], stop_standing: Standing | None = None) -> None:
     """Run a script's ``@hydra.main`` function; a config that does not compose (an unknown option of
     a group, an unknown key, a malformed override) is one line on stderr and exit status 2.
 
@@ -137,10 +142,16 @@ def run_entry_point(main: Callable[[], Any]) -> None:
     (``HYDRA_FULL_ERROR=1``) and they are reported like every other user error. Errors of the
     task itself are unchanged: user errors are handled by :func:`run_cli`, anything else is a
     bug and keeps its traceback.
+
+    With ``stop_standing`` (where the run stands if SIGTERM stops it, or the function that says it:
+    :mod:`htmnet.core.stop_signals`), SIGTERM from the start on is one ``stopped:`` line and exit
+    status 143; the task updates the standing as it goes.
     """
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
+    if stop_standing is not None:
+        stop_handler.install(stop_standing)
     os.environ["HYDRA_FULL_ERROR"] = "1"
     try:
         main()
@@ -149,5 +160,7 @@ def run_entry_point(main: Callable[[], Any]) -> None:
     except (HydraException, OmegaConfBaseException) as error:
         override = getattr(error, "override", None)  # a malformed override: name it
         _exit_user_error(UserInputError((f"override {override!r}: " if override else "") + one_line(error)))
+    except RunStopped as stop:  # SIGTERM while Hydra composed the config or launched a sweep's next job
+        _exit_stopped(stop)
     finally:
         release_all()  # the run folder's lock, also when the task ended by sys.exit (htmnet.app.run_folder_lock)

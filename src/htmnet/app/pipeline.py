@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +24,7 @@ from omegaconf import DictConfig, OmegaConf
 from htmnet.app.cli import bench_settings, config_settings, in_multirun, one_line
 from htmnet.core.errors import UserInputError
 from htmnet.core.files import write_new_json
+from htmnet.core.stop_signals import stop_handler
 from htmnet.models.checkpoint import load_network, read_checkpoint
 from htmnet.models.config_upgrade import upgrade_fusion_config
 from htmnet.models.fusion import FUSIONS_WITH_BLOCKS
@@ -222,8 +224,40 @@ def initialise_from(module: DepthCompletionModule, source: str) -> None:
     log.info("network initialised from %s (%d tensors)", source, len(weights))
 
 
+def sweep_resume_override() -> str | None:
+    """How a stopped sweep goes on, ``sweep.resume=<its sweep folder>`` (its command again with it), in a
+    ``--multirun``; None in a single run, which resumes with ``ckpt_path=`` its last.ckpt."""
+    return f"sweep.resume={HydraConfig.get().sweep.dir}" if in_multirun() else None
+
+
+def stopped_before_training(resume: str | None = None) -> str:
+    """What a SIGTERM during a training run's start-up says (a standing of :mod:`htmnet.core.stop_signals`, its
+    ``{signal}`` still to fill); ``resume``: the override that resumes its sweep."""
+    again = f"resume the sweep with {resume}" if resume else "run it again"
+    return f"training stopped by {{signal}} before its first step; nothing was saved: {again}"
+
+
+def stopped_outside_training() -> str:
+    """What a SIGTERM to ``train.py`` outside a training job says (its standing, :func:`run_entry_point`'s
+    ``stop_standing``): during the start-up, or in a sweep's own process between its jobs or while a
+    launcher's job processes run them."""
+    resume = sweep_resume_override()
+    if resume is None:
+        return stopped_before_training()
+    return f"sweep stopped by {{signal}}; its jobs' folders keep what they saved: resume it with {resume}"
+
+
 def train(cfg: DictConfig) -> dict[str, float]:
-    """Fit the configured model, test the best checkpoint, write ``metrics.json``; returns test metrics."""
+    """Fit the configured model, test the best checkpoint, write ``metrics.json``; returns test metrics.
+
+    A SIGTERM outside Lightning's loops says where the run stands (:mod:`htmnet.core.stop_signals`); the
+    standing goes back to the sweep's when a sweep's job ends."""
+    resume = sweep_resume_override()
+    with stop_handler.standing_during(stopped_before_training(resume)):
+        return _fit_and_test(cfg, resume)
+
+
+def _fit_and_test(cfg: DictConfig, resume: str | None) -> dict[str, float]:
     print_config_tree(cfg)
     check_bfm_overrides(cfg, _overrides())
     if not isinstance(cfg.get("test_after_fit", True), bool):
@@ -247,8 +281,10 @@ def train(cfg: DictConfig) -> dict[str, float]:
             check_resumable(cfg, ckpt_path)
         try:
             trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
-        except SIGTERMException as stop:  # SIGTERM or SIGUSR1 (htmnet.train.preemption)
-            raise stopped_by_signal(trainer, stop, fitting=True) from stop
+        except SIGTERMException:  # SIGTERM or SIGUSR1 (htmnet.train.preemption)
+            raise stopped_by_signal(trainer, fitting=True, resume=resume) from None
+        if trainer.received_sigterm:  # as the fit ended, after Lightning's last look: its last step is saved
+            raise stopped_by_signal(trainer, fitting=True, resume=resume)
         if trainer.interrupted:
             log.warning("training was interrupted; checkpoints so far are in %s", _output_dir(cfg))
             return {}
@@ -258,19 +294,28 @@ def train(cfg: DictConfig) -> dict[str, float]:
         log.info("model %s has no trainable parameters: evaluating it directly", cfg.model._target_)
     if not cfg.get("test_after_fit", True):
         return {}
+    # between the fit and the test's results (during the test: htmnet.train.preemption.stopped_by_signal)
+    stop_handler.standing = (f"stopped by {{signal}} after training, before its test results; the trained "
+                             f"checkpoints are in {_output_dir(cfg)}")
     try:
         trainer.test(module, datamodule=datamodule, ckpt_path=checkpoint)
-    except SIGTERMException as stop:
-        raise stopped_by_signal(trainer, stop, fitting=False) from stop
+    except SIGTERMException:
+        raise stopped_by_signal(trainer, fitting=False) from None
     if not trainer.is_global_zero:  # the other DDP ranks hold the same, synced metrics
         return module.test_results
-    path = write_metrics_json(cfg, module, checkpoint)
+    with stop_handler.held():  # a SIGTERM from here on stops the run once the file is whole
+        if trainer.received_sigterm:  # one at the test's end, which Lightning lets finish
+            stop_handler.hold(signal.SIGTERM)
+        path = write_metrics_json(cfg, module, checkpoint)
+        stop_handler.standing = f"stopped by {{signal}} after training; its test results are in {path}"
     log.info("test metrics written to %s\n%s", path, format_table_row(module.test_results))
     if cfg.get("bench") and cfg.bench.enabled:
         from htmnet.perf.benchmark import measure
         from htmnet.perf.report import write_bench_json
 
-        bench_path = write_bench_json(_output_dir(cfg), measure(module.net, **bench_settings(cfg)))
+        measured = measure(module.net, **bench_settings(cfg))
+        with stop_handler.held():
+            bench_path = write_bench_json(_output_dir(cfg), measured)
         log.info("size and speed written to %s", bench_path)
     return module.test_results
 

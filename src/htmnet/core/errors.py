@@ -60,9 +60,15 @@ class CorruptFileError(UserInputError):
         super().__init__(f"{self.path}: {problem}")
 
 
-class RunStopped(Exception):
-    """A run stopped by a signal (SIGTERM, SIGUSR1: :mod:`htmnet.train.preemption`); the message says
-    which step is saved where. ``exit_status`` is 128 + the signal's number."""
+class RunStopped(BaseException):
+    """A run stopped by a signal (SIGTERM, SIGUSR1: :mod:`htmnet.train.preemption`,
+    :mod:`htmnet.core.stop_signals`); the message says which step is saved where. ``exit_status`` is
+    128 + the signal's number.
+
+    Raised by a signal handler wherever the run is, it is no error of that code: like
+    ``KeyboardInterrupt`` it is a ``BaseException``, which the libraries' ``except Exception`` blocks
+    let through (Hydra wraps what a constructor raises in ``InstantiationException``, marks a sweep
+    job that raised FAILED and turns a callback's exceptions into warnings)."""
 
     def __init__(self, message: str, signum: int) -> None:
         super().__init__(message)

@@ -28,7 +28,6 @@ from types import FrameType
 from typing import Any
 
 import lightning as L
-from lightning.pytorch.utilities.exceptions import SIGTERMException
 
 from htmnet.core.errors import RunStopped
 
@@ -94,21 +93,23 @@ class PreemptionCheckpoint(L.Callback):
                    for callback in trainer.checkpoint_callbacks)
 
 
-def stopped_by_signal(trainer: L.Trainer, stop: SIGTERMException, fitting: bool) -> RunStopped:
-    """The :class:`RunStopped` to raise for Lightning's ``SIGTERMException`` out of ``trainer.fit`` (``fitting``)
-    or ``trainer.test``."""
+def stopped_by_signal(trainer: L.Trainer, fitting: bool, resume: str | None = None) -> RunStopped:
+    """The :class:`RunStopped` to raise for a signal the Trainer received in ``trainer.fit`` (``fitting``) or
+    ``trainer.test`` (its ``SIGTERMException``, or a signal as the fit ended); ``resume``: the override that
+    resumes it (a sweep's ``sweep.resume=``), by default ``ckpt_path=`` the saved checkpoint."""
     callback = next((c for c in trainer.callbacks if isinstance(c, PreemptionCheckpoint)), None)
     signum = callback.received if callback is not None and callback.received is not None else signal.SIGTERM
     name = signal.Signals(signum).name
     folder = Path(trainer.default_root_dir)
+    resume = resume or (f"ckpt_path={callback.path}" if callback is not None else None)
     if not fitting:
         message = f"stopped by {name} during the test after training; the trained checkpoints are in {folder}"
     elif callback is not None and callback.saved_current_step(trainer):
         message = (f"training stopped by {name} at step {trainer.global_step}; its whole state is saved in "
-                   f"{callback.path}: resume with ckpt_path={callback.path}")
+                   f"{callback.path}: resume with {resume}")
     elif callback is not None and callback.path.is_file():
         message = (f"training stopped by {name} before step {trainer.global_step} was saved; resume from the last "
-                   f"save with ckpt_path={callback.path}")
+                   f"save with {resume}")
     else:
         message = f"training stopped by {name} before any checkpoint was written (in {folder})"
     return RunStopped(message, signum)

@@ -26,7 +26,7 @@ from htmnet.models.checkpoint import load_network, read_checkpoint
 from htmnet.sweeps.callback import SweepTables
 from htmnet.sweeps.resume import check_same_sweep, job_resume_point
 from tests.helpers import REPO_ROOT, subprocess_env
-from tests.helpers.resume import assert_same_state, kill_when, logged_losses
+from tests.helpers.resume import assert_same_state, kill_when, logged_losses, saved_step, wait_for_step, wait_until
 from tests.test_sweeps import BASIC_SWEEPER, CHEAP, METRICS, fake_job, fake_sweep, job_config, read_markdown_table
 
 # the environment of the shared smoke run (conftest.smoke_run): same threads, so the same float sums
@@ -262,11 +262,12 @@ def test_non_finite_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_pa
 
 # ---------------------------------------------------------------- sweeps: resume, and submitit's local executor
 
-def sweep_command(sweep_dir_override: str, *extra: str) -> list[str]:
-    """A three-job bfm_depth smoke sweep (the BF rows) of two 2-step epochs per job, last.ckpt after every step."""
+def sweep_command(sweep_dir_override: str, *extra: str, rows: str = "bf2,bf4,bf6") -> list[str]:
+    """A bfm_depth smoke sweep of the BF ``rows`` (three jobs) of two 2-step epochs per job, last.ckpt after every
+    step."""
     steps = [override for override in CHEAP if not override.startswith(("trainer.max_epochs", "trainer.limit_train"))]
     return [sys.executable, str(REPO_ROOT / "train.py"), "--multirun", "sweep=bfm_depth",
-            "sweep/bfm_depth_variant=bf2,bf4,bf6", "debug=smoke", *steps,
+            f"sweep/bfm_depth_variant={rows}", "debug=smoke", *steps,
             "trainer.max_epochs=2", "trainer.limit_train_batches=2", "callbacks.last_checkpoint.every_n_train_steps=1",
             sweep_dir_override, *extra]
 
@@ -275,18 +276,45 @@ def table_rows(sweep_dir: Path) -> list[dict[str, str]]:
     return read_markdown_table(sweep_dir / "table.md")
 
 
-@pytest.mark.slow
-def test_sweep_killed_during_job_2_resumes_to_the_uninterrupted_table(tmp_path: Path):
-    full, killed = tmp_path / "full", tmp_path / "killed"
+@pytest.fixture(scope="module")
+def uninterrupted_sweep(tmp_path_factory) -> Path:
+    """The folder of one uninterrupted :func:`sweep_command` sweep: what the killed and resumed sweeps must end as."""
+    full = tmp_path_factory.mktemp("uninterrupted-sweep")
     result = subprocess.run(sweep_command(f"hydra.sweep.dir={full}"), cwd=REPO_ROOT, env=ENV, capture_output=True,
                             text=True, timeout=900)
     assert result.returncode == 0, result.stderr[-3000:]
+    return full
 
+
+def assert_job_resumed_like_the_uninterrupted_one(job: Path, reference: Path, from_step: int) -> None:
+    """The resumed job ``job`` logged no step before ``from_step`` and ended with ``reference``'s weights, optimiser
+    and scheduler state bit for bit, its losses at the steps it logged and its test metrics."""
+    resumed, expected = (torch.load(folder / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
+                         for folder in (job, reference))
+    for key in ("state_dict", "optimizer_states", "lr_schedulers"):
+        assert_same_state(resumed[key], expected[key], key)
+    assert recorded_metrics(job) == recorded_metrics(reference)
+    full_log = logged_losses(reference)
+    assert sorted(full_log) == [0, 1, 2, 3]
+    assert logged_losses(job) == {step: loss for step, loss in full_log.items() if step >= from_step}
+
+
+def recorded_metrics(job: Path) -> dict[str, float]:
+    return json.loads((job / "metrics.json").read_text())["metrics"]
+
+
+def job_states(sweep: Path) -> dict[int, str]:
+    """``{job number: status}`` of the jobs of a sweep folder that have a status.json."""
+    return {int(path.parent.name): json.loads(path.read_text())["status"] for path in sweep.glob("*/status.json")}
+
+
+@pytest.mark.slow
+def test_sweep_killed_during_job_2_resumes_to_the_uninterrupted_table(uninterrupted_sweep: Path, tmp_path: Path):
+    full, killed = uninterrupted_sweep, tmp_path / "killed"
     process = subprocess.Popen(sweep_command(f"hydra.sweep.dir={killed}"), cwd=REPO_ROOT, env=ENV,
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     held = kill_when(process, killed / "1" / "checkpoints" / "last.ckpt", step=2)
-    states = {num: json.loads((killed / str(num) / "status.json").read_text())["status"] for num in (0, 1)}
-    assert states == {0: "COMPLETED", 1: "RUNNING"} and not (killed / "2").exists()
+    assert job_states(killed) == {0: "COMPLETED", 1: "RUNNING"} and not (killed / "2").exists()
     done = (killed / "0" / "metrics.json").read_bytes()
 
     result = subprocess.run(sweep_command(f"sweep.resume={killed}"), cwd=REPO_ROOT, env=ENV, capture_output=True,
@@ -300,13 +328,40 @@ def test_sweep_killed_during_job_2_resumes_to_the_uninterrupted_table(tmp_path: 
     assert all(row["Status"] == "" for row in table_rows(killed))
     assert "jobs: 3 completed, 0 failed, 0 unfinished." in (killed / "table.md").read_text()
     # job 1 went on from where it was killed (logged no step before it) and ended as in the uninterrupted sweep
-    resumed, expected = (torch.load(sweep / "1" / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
-                         for sweep in (killed, full))
-    for key in ("state_dict", "optimizer_states", "lr_schedulers"):
-        assert_same_state(resumed[key], expected[key], key)
-    full_log = logged_losses(full / "1")
-    assert sorted(full_log) == [0, 1, 2, 3]
-    assert logged_losses(killed / "1") == {step: loss for step, loss in full_log.items() if step >= held}
+    assert_job_resumed_like_the_uninterrupted_one(killed / "1", full / "1", from_step=held)
+
+
+@pytest.mark.slow
+def test_sigterm_to_a_running_sweep_saves_its_job_s_step_and_the_resume_ends_like_the_uninterrupted_sweep(
+    uninterrupted_sweep: Path, tmp_path: Path
+):
+    stopped, go_on, waiting = tmp_path / "stopped", tmp_path / "go-on", tmp_path / "waiting"
+    hold = ["+callbacks.hold._target_=tests.helpers.injection.WaitForFile", "+callbacks.hold.at_step=2",
+            "+callbacks.hold.job=1", f"+callbacks.hold.path={go_on}", f"+callbacks.hold.announce={waiting}"]
+    process = subprocess.Popen(sweep_command(f"hydra.sweep.dir={stopped}", *hold), cwd=REPO_ROOT, env=ENV,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    wait_until(waiting.exists, process)  # job 1 waits at the start of step 2
+    os.killpg(process.pid, signal.SIGTERM)  # the sweep's whole process group, as SLURM or `kill -- -PGID` does
+    go_on.touch()  # the step in progress finishes
+    _, stderr = process.communicate(timeout=600)
+    last = stopped / "1" / "checkpoints" / "last.ckpt"
+    assert process.returncode == 143, stderr[-3000:]
+    assert "Traceback" not in stderr
+    assert stderr.strip().splitlines()[-1] == (
+        f"stopped: training stopped by SIGTERM at step 3; its whole state is saved in {last}: resume with "
+        f"sweep.resume={stopped}"
+    )
+    assert saved_step(last) == 3
+    assert job_states(stopped) == {0: "COMPLETED", 1: "RUNNING"} and not (stopped / "2").exists()  # not FAILED
+
+    result = subprocess.run(sweep_command(f"sweep.resume={stopped}", *hold), cwd=REPO_ROOT, env=ENV,
+                            capture_output=True, text=True, timeout=900)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert f"resuming the unfinished job from {last}" in (stopped / "1" / "train.log").read_text()
+    assert job_states(stopped) == {0: "COMPLETED", 1: "COMPLETED", 2: "COMPLETED"}
+    assert "jobs: 3 completed, 0 failed, 0 unfinished." in (stopped / "table.md").read_text()
+    assert_job_resumed_like_the_uninterrupted_one(stopped / "1", uninterrupted_sweep / "1", from_step=3)
+    assert_job_resumed_like_the_uninterrupted_one(stopped / "2", uninterrupted_sweep / "2", from_step=0)
 
 
 def test_resume_of_a_failed_job_moves_its_attempt_aside(tmp_path: Path):
@@ -374,6 +429,43 @@ def test_two_job_sweep_through_submitit_local_executor_and_its_resume(tmp_path: 
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     assert table_rows(sweep) == rows
     assert all("job already completed" in (sweep / str(num) / "train.log").read_text() for num in (0, 1))
+
+
+def submitit_job_process(sweep: Path) -> int:
+    """The pid of the one running job of a submitit_local sweep: the child of submitit's controller process, which
+    names the job's folder in ``<sweep>/.submitit/`` (Linux: /proc/<pid>/task/<pid>/children)."""
+    controllers = [path.name for path in (sweep / ".submitit").iterdir() if path.name.isdigit()]
+    assert len(controllers) == 1, controllers
+    children = Path(f"/proc/{controllers[0]}/task/{controllers[0]}/children").read_text().split()
+    assert len(children) == 1, children
+    return int(children[0])
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux's /proc")
+def test_a_job_of_submitit_local_executor_killed_mid_job_resumes_to_the_uninterrupted_job(
+    uninterrupted_sweep: Path, tmp_path: Path
+):
+    """hydra/launcher=submitit_local runs the job in its own process, as the SLURM launcher does on a node."""
+    sweep = tmp_path / "submitit"
+    last = sweep / "0" / "checkpoints" / "last.ckpt"
+    launcher = ["hydra/launcher=submitit_local", "hydra.launcher.timeout_min=20"]
+    process = subprocess.Popen(sweep_command(f"hydra.sweep.dir={sweep}", *launcher, rows="bf2"), cwd=REPO_ROOT,
+                               env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    wait_for_step(process, last, step=2)
+    os.kill(submitit_job_process(sweep), signal.SIGKILL)
+    _, stderr = process.communicate(timeout=300)
+    assert process.returncode != 0, "the sweep ended as a success with its job killed"
+    held = saved_step(last)
+    assert held < 4 and job_states(sweep) == {0: "RUNNING"} and not (sweep / "0" / "metrics.json").exists()
+
+    result = subprocess.run(sweep_command(f"sweep.resume={sweep}", *launcher, rows="bf2"), cwd=REPO_ROOT, env=ENV,
+                            capture_output=True, text=True, timeout=900)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert len([path for path in (sweep / ".submitit").iterdir() if path.name.isdigit()]) == 2  # a new job process
+    assert f"resuming the unfinished job from {last}" in (sweep / "0" / "train.log").read_text()
+    assert job_states(sweep) == {0: "COMPLETED"}
+    assert_job_resumed_like_the_uninterrupted_one(sweep / "0", uninterrupted_sweep / "0", from_step=held)
 
 
 # ---------------------------------------------------------------- predict.py on folders: streaming, skip_bad

@@ -16,6 +16,7 @@ import pytest
 from htmnet.core.errors import RunStopped
 from htmnet.core.stop_signals import StopHandler
 from tests.helpers import REPO_ROOT, TINY_RUN, subprocess_env
+from tests.helpers.resume import wait_until
 
 ENV = subprocess_env(
     PYTHONWARNINGS="ignore", PYTHONPATH=os.pathsep.join([str(REPO_ROOT), os.environ.get("PYTHONPATH", "")])
@@ -75,14 +76,6 @@ def handles_sigterm(pid: int) -> bool:
     """Whether process ``pid`` has a handler for SIGTERM (Linux: the SigCgt mask of /proc/<pid>/status)."""
     caught = next(line for line in Path(f"/proc/{pid}/status").read_text().splitlines() if line.startswith("SigCgt:"))
     return bool(int(caught.split()[1], 16) & (1 << (signal.SIGTERM - 1)))
-
-
-def wait_until(ready, process: subprocess.Popen, timeout: float = 300) -> None:
-    deadline = time.monotonic() + timeout
-    while not ready() and process.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.01)
-    assert process.poll() is None, f"the run ended (rc {process.returncode}) before the moment to signal it"
-    assert ready(), "the moment to signal the run never came"
 
 
 @pytest.mark.slow

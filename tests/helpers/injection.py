@@ -13,6 +13,7 @@ import os
 import time
 
 import lightning as L
+from hydra.core.hydra_config import HydraConfig
 
 
 class PoisonBatch(L.Callback):
@@ -41,13 +42,18 @@ class SignalAtStep(L.Callback):
 class WaitForFile(L.Callback):
     """Holds the run at the start of global step ``at_step`` until ``path`` exists (at most ``timeout`` s):
     a run that is certainly still working while a test starts a second process beside it, or signals it.
-    With ``announce``, the file created when it starts to wait (not when ``path`` is there already)."""
+    With ``announce``, the file created when it starts to wait (not when ``path`` is there already); with
+    ``job``, only the sweep's job of that number holds."""
 
-    def __init__(self, at_step: int, path: str, timeout: float = 300, announce: str | None = None) -> None:
-        self.at_step, self.path, self.timeout, self.announce = int(at_step), path, float(timeout), announce
+    def __init__(self, at_step: int, path: str, timeout: float = 300, announce: str | None = None,
+                 job: int | None = None) -> None:
+        self.at_step, self.path, self.timeout = int(at_step), path, float(timeout)
+        self.announce, self.job = announce, job
 
     def on_train_batch_start(self, trainer: L.Trainer, pl_module: L.LightningModule, batch, batch_idx: int) -> None:
         if trainer.global_step != self.at_step or os.path.exists(self.path):
+            return
+        if self.job is not None and HydraConfig.get().job.num != self.job:
             return
         if self.announce is not None:
             open(self.announce, "x").close()

@@ -1,33 +1,54 @@
-"""Checks of killed and resumed runs: a kill at a chosen step, the losses a run logged, states equal bit for bit."""
+"""Checks of killed and resumed runs: the moment to kill or signal a run, the losses it logged, states equal bit for
+bit."""
 from __future__ import annotations
 
 import csv
 import signal
 import subprocess
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import torch
 
 
-def kill_when(process: subprocess.Popen, checkpoint: Path, step: int, timeout: float = 600) -> int:
-    """SIGKILL ``process`` as soon as ``checkpoint`` holds global step ``step`` or later; returns the step the
-    checkpoint holds once the process is dead (the run may have replaced it between the look and the kill)."""
-    deadline, seen, held = time.monotonic() + timeout, None, -1
+def saved_step(checkpoint: Path) -> int:
+    """The global step a checkpoint holds."""
+    return torch.load(checkpoint, map_location="cpu", weights_only=True)["global_step"]
+
+
+def wait_until(ready: Callable[[], bool], process: subprocess.Popen, timeout: float = 600) -> None:
+    """Return as soon as ``ready()`` holds, ``process`` still running (the moment to signal it)."""
+    deadline = time.monotonic() + timeout
+    while not ready() and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert process.poll() is None, f"the run ended (rc {process.returncode}) before the moment to signal it"
+    assert ready(), "the moment to signal the run never came"
+
+
+def wait_for_step(process: subprocess.Popen, checkpoint: Path, step: int, timeout: float = 600) -> None:
+    """Return as soon as ``checkpoint`` holds global step ``step`` or later, written while ``process`` runs."""
+    deadline, seen = time.monotonic() + timeout, None
     while process.poll() is None and time.monotonic() < deadline:
         if checkpoint.is_file() and checkpoint.stat().st_mtime_ns != seen:
             seen = checkpoint.stat().st_mtime_ns
-            held = torch.load(checkpoint, map_location="cpu", weights_only=True)["global_step"]
-            if held >= step:
-                process.send_signal(signal.SIGKILL)
-                break
+            if saved_step(checkpoint) >= step:
+                return
         time.sleep(0.05)
+    raise AssertionError(f"the run ended (rc {process.poll()}) or timed out before {checkpoint} held step {step}")
+
+
+def kill_when(process: subprocess.Popen, checkpoint: Path, step: int, timeout: float = 600) -> int:
+    """SIGKILL ``process`` as soon as ``checkpoint`` holds global step ``step`` or later; returns the step the
+    checkpoint holds once the process is dead (the run may have replaced it between the look and the kill)."""
+    wait_for_step(process, checkpoint, step, timeout)
+    process.send_signal(signal.SIGKILL)
     process.wait(timeout=60)
     assert process.returncode == -signal.SIGKILL, (
         f"the run ended by itself (rc {process.returncode}) before step {step}"
     )
-    return torch.load(checkpoint, map_location="cpu", weights_only=True)["global_step"]
+    return saved_step(checkpoint)
 
 
 def logged_losses(run_dir: Path) -> dict[int, str]:

@@ -316,6 +316,7 @@ def _fit_and_test(cfg: DictConfig, resume: str | None) -> dict[str, float]:
         measured = measure(module.net, **bench_settings(cfg))
         with stop_handler.held():
             bench_path = write_bench_json(_output_dir(cfg), measured)
+            stop_handler.standing += f", its size and speed in {bench_path}"
         log.info("size and speed written to %s", bench_path)
     return module.test_results
 

@@ -78,17 +78,20 @@ def capture(path: Path) -> tuple[list, float]:
     return frames, time.perf_counter() - start
 
 
-def network_seconds(completers: dict[str, DepthCompleter], frames: list) -> tuple[list, dict[str, float]]:
+def network_seconds(completers: dict[str, DepthCompleter], frames: list) -> tuple[list, dict, dict]:
     """Seconds each backend takes over ``frames``, one backend after the other, each warmed up
-    first (so that neither runtime's idle threads compete with the other's); the completed
-    frames of the last."""
-    seconds = {}
+    first (so that neither runtime's idle threads compete with the other's), the seconds of each
+    warm-up (for ONNX Runtime: the graph's export and parity check at this size), both by
+    backend, and the completed frames of the last."""
+    seconds, warm_up = {}, {}
     for backend, completer in completers.items():
+        start = time.perf_counter()
         completer.warm_up(frames[0].depth.shape)
+        warm_up[backend] = time.perf_counter() - start
         start = time.perf_counter()
         done = [completer.complete_frame(frame) for frame in frames]
         seconds[backend] = time.perf_counter() - start
-    return done, seconds
+    return done, seconds, warm_up
 
 
 def output_seconds(done: list, folder: Path, name: str) -> float:
@@ -133,9 +136,10 @@ def main() -> None:
                 work = working_size((height, width), reference.image_size, reference.aspect)
                 print(f"\n{width}x{height} (the network at {work[1]}x{work[0]})")
                 print(f"  capture                        {per_second(len(frames), seconds)}")
-                done, network = network_seconds(completers, frames)
+                done, network, warm_up = network_seconds(completers, frames)
                 for backend, seconds in network.items():
-                    print(f"  network ({backend:11s})          {per_second(len(done), seconds)}")
+                    print(f"  network ({backend:11s})          {per_second(len(done), seconds)}; "
+                          f"warm-up {warm_up[backend]:.1f} s")
                 for name in STREAM_OUTPUTS:
                     spent = output_seconds(done, folder / f"output-{name}", name)
                     print(f"  output {name:6s}                  {1000 * spent / len(done):7.1f} ms a frame")

@@ -13,10 +13,12 @@ what it costs on real frames). Then, in this one process:
   ``video`` include drawing the panel);
 * **end to end**: :func:`htmnet.infer.stream.predict_stream` with the default stream outputs,
   concurrent (``queue_size=2``) and one stage after the other (``queue_size=0``), and with every
-  output, as a fraction of the network-only rate.
+  output, as a fraction of the network-only rate; ``--rounds`` times each, the network alone
+  timed again just before each run (a virtual machine's speed drifts by tens of percent within
+  minutes), the median of the rounds' fractions printed with their range.
 
     python -m scripts.bench_stream --ckpt CKPT [--frames 30] [--sizes 480x640 720x1280] \
-        [--backend torch onnxruntime] [--threads N]
+        [--backend torch onnxruntime] [--threads N] [--rounds 3]
 
 (from the repository root). ``CKPT`` is any ``train.py`` checkpoint; the figures of
 docs/camera-loop.md are of the default job's.
@@ -26,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -114,6 +117,7 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=30)
     parser.add_argument("--sizes", nargs="+", default=["480x640", "720x1280"], help="HxW of the recordings")
     parser.add_argument("--backend", nargs="+", default=["torch", "onnxruntime"], choices=["torch", "onnxruntime"])
+    parser.add_argument("--rounds", type=int, default=3, help="network-only + end-to-end pairs per setting")
     parser.add_argument(
         "--threads", type=int, default=None, help="CPU threads of torch and onnxruntime (default: torch's)"
     )
@@ -143,24 +147,26 @@ def main() -> None:
                 for name in STREAM_OUTPUTS:
                     spent = output_seconds(done, folder / f"output-{name}", name)
                     print(f"  output {name:6s}                  {1000 * spent / len(done):7.1f} ms a frame")
-                for backend in completers:
+                for backend, completer in completers.items():
                     runs = {
                         f"default outputs {list(DEFAULT_STREAM_OUTPUTS)}, concurrent": {"queue_size": 2},
                         "default outputs, one stage after the other": {"queue_size": 0},
                         "every output, concurrent": {"queue_size": 2, "outputs": list(STREAM_OUTPUTS)},
                     }
                     for label, settings in runs.items():
-                        result = end_to_end(
-                            args.ckpt,
-                            path,
-                            folder / f"e2e-{backend}-{len(label)}-{settings['queue_size']}",
-                            backend=backend,
-                            **settings,
-                        )
-                        rate = result["frames"] / network[backend]
+                        rates, shares = [], []
+                        for round_ in range(args.rounds):
+                            # the network alone just before each run: a drift of the machine's speed
+                            # between the two would otherwise show up as the loop's
+                            alone, _ = network_seconds({backend: completer}, frames)[1:]
+                            result = end_to_end(args.ckpt, path, folder / f"e2e-{backend}-{len(label)}-"
+                                                f"{settings['queue_size']}-{round_}", backend=backend, **settings)
+                            rates.append(result["fps"])
+                            shares.append(result["fps"] * alone[backend] / result["frames"])
                         print(
-                            f"  end to end ({backend}) {label}: {result['fps']:6.2f} frames/s = "
-                            f"{result['fps'] / rate:.0%} of the network-only rate"
+                            f"  end to end ({backend}) {label}: {statistics.median(rates):6.2f} frames/s = "
+                            f"{statistics.median(shares):.0%} of the network-only rate "
+                            f"(median of {args.rounds}; {min(shares):.0%}-{max(shares):.0%})"
                         )
     finally:
         DepthCompleter.from_checkpoint = real_from_checkpoint

@@ -81,8 +81,6 @@ class OnnxRuntimeNet(nn.Module):
         options = onnxruntime.SessionOptions()
         options.log_severity_level = 3  # errors only
         options.intra_op_num_threads = torch.get_num_threads()  # the threads PyTorch would use (train.py's threads=)
-        # idle threads sleep instead of spinning: the stream's capture and writing threads need the cores between runs
-        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
         got = session.run(None, _feeds(rgb, depth))
         expected = [output.float().numpy() for output in self.reference(rgb, depth)]

@@ -55,7 +55,8 @@ def score_point(run_dir: Path, frames: list, cached: dict[str, dict]) -> dict | 
     if checkpoint is None or not checkpoint.is_file():
         return None
     folder = checkpoint.parent.parent if checkpoint.parent.name == "checkpoints" else run_dir
-    key = f"{folder.name}/{checkpoint.name}@{checkpoint.stat().st_mtime:.0f}"  # no machine paths in the JSON
+    # no machine paths in the JSON; a point scored mid-run is scored again once its run has tested it
+    key = f"{folder.name}/{checkpoint.name}@{checkpoint.stat().st_mtime:.0f}{'+tested' if metrics else ''}"
     if key in cached:
         return cached[key]
     stored = read_checkpoint(checkpoint)

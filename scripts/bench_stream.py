@@ -60,6 +60,14 @@ class TexturedRecording(RecordingSpec):
         return steps
 
 
+END_TO_END_RUNS = {
+    f"default outputs {list(DEFAULT_STREAM_OUTPUTS)}, concurrent": {"queue_size": 2},
+    "default outputs, one stage after the other": {"queue_size": 0},
+    "every output, concurrent": {"queue_size": 2, "outputs": list(STREAM_OUTPUTS)},
+}
+"""The ``predict_stream`` settings timed end to end, by label."""
+
+
 def recording_spec(size_hw: tuple[int, int], frames: int) -> TexturedRecording:
     """Depth and colour at ``size_hw``, the same field of view (a D435's, about 69 x 42 degrees)."""
     height, width = size_hw
@@ -81,6 +89,13 @@ def capture(path: Path) -> tuple[list, float]:
     return frames, time.perf_counter() - start
 
 
+def completion_seconds(completer: DepthCompleter, frames: list) -> tuple[list, float]:
+    """The completed ``frames`` and the seconds :meth:`DepthCompleter.complete_frame` took over them."""
+    start = time.perf_counter()
+    done = [completer.complete_frame(frame) for frame in frames]
+    return done, time.perf_counter() - start
+
+
 def network_seconds(completers: dict[str, DepthCompleter], frames: list) -> tuple[list, dict, dict]:
     """Seconds each backend takes over ``frames``, one backend after the other, each warmed up
     first (so that neither runtime's idle threads compete with the other's), the seconds of each
@@ -91,9 +106,7 @@ def network_seconds(completers: dict[str, DepthCompleter], frames: list) -> tupl
         start = time.perf_counter()
         completer.warm_up(frames[0].depth.shape)
         warm_up[backend] = time.perf_counter() - start
-        start = time.perf_counter()
-        done = [completer.complete_frame(frame) for frame in frames]
-        seconds[backend] = time.perf_counter() - start
+        done, seconds[backend] = completion_seconds(completer, frames)
     return done, seconds, warm_up
 
 
@@ -148,21 +161,16 @@ def main() -> None:
                     spent = output_seconds(done, folder / f"output-{name}", name)
                     print(f"  output {name:6s}                  {1000 * spent / len(done):7.1f} ms a frame")
                 for backend, completer in completers.items():
-                    runs = {
-                        f"default outputs {list(DEFAULT_STREAM_OUTPUTS)}, concurrent": {"queue_size": 2},
-                        "default outputs, one stage after the other": {"queue_size": 0},
-                        "every output, concurrent": {"queue_size": 2, "outputs": list(STREAM_OUTPUTS)},
-                    }
-                    for label, settings in runs.items():
+                    for label, settings in END_TO_END_RUNS.items():
                         rates, shares = [], []
                         for round_ in range(args.rounds):
                             # the network alone just before each run: a drift of the machine's speed
                             # between the two would otherwise show up as the loop's
-                            alone, _ = network_seconds({backend: completer}, frames)[1:]
+                            alone = completion_seconds(completer, frames)[1]
                             result = end_to_end(args.ckpt, path, folder / f"e2e-{backend}-{len(label)}-"
                                                 f"{settings['queue_size']}-{round_}", backend=backend, **settings)
                             rates.append(result["fps"])
-                            shares.append(result["fps"] * alone[backend] / result["frames"])
+                            shares.append(result["fps"] * alone / result["frames"])
                         print(
                             f"  end to end ({backend}) {label}: {statistics.median(rates):6.2f} frames/s = "
                             f"{statistics.median(shares):.0%} of the network-only rate "

@@ -12,6 +12,7 @@ import csv
 import logging
 import re
 import sys
+import time
 from pathlib import Path
 
 import cv2
@@ -123,6 +124,50 @@ def test_camera_that_stops_sending_is_one_error():
     camera._pipeline = SilentPipeline()
     with pytest.raises(CameraStoppedError, match="sent no frame for 0.2 s: unplugged"):
         next(iter(camera))
+
+
+class _Watched:
+    """A recording's sensor or playback device, noting at each call of ``calls`` how many
+    librealsense frames the recording still held."""
+
+    def __init__(self, inner, source: RealSenseRecording, held: list, calls: tuple[str, ...]) -> None:
+        self._inner, self._source, self._held, self._calls = inner, source, held, calls
+
+    def __getattr__(self, name: str):
+        call = getattr(self._inner, name)
+        if name not in self._calls:
+            return call
+
+        def noted(*args):
+            self._held.append((name, self._source._queue.qsize(), self._source._pair_color is not None))
+            return call(*args)
+
+        return noted
+
+
+def test_recording_gives_back_every_frame_before_its_sensors_stop(recordings):
+    """A source closed mid-recording (the consumer took one frame: the sensors' callbacks have
+    queued the next ones, and the last pair's colour frame is held) gives all of them back to
+    librealsense before the first sensor stops, and no callback queues another while they stop;
+    the playback thread is waited for (``pause``) after the sensors stopped and closed, before the
+    device is dropped (dropping it while that thread ran aborted the process)."""
+    path, _ = recordings["d435"]
+    held: list = []
+    with RealSenseRecording(path) as source:
+        frames = iter(source)
+        assert next(frames).number == 0
+        deadline = time.monotonic() + 5
+        while source._queue.qsize() == 0 and time.monotonic() < deadline:  # the callbacks run ahead
+            time.sleep(0.01)
+        assert source._queue.qsize() > 0 and source._pair_color is not None  # something to give back
+        source._sensors = [_Watched(sensor, source, held, ("stop", "close")) for sensor in source._sensors]
+        source._playback = _Watched(source._playback, source, held, ("pause",))
+        frames.close()
+    assert [call for call, _, _ in held] == ["stop", "stop", "close", "close", "pause"]
+    assert all(queued == 0 and not pair_held for _, queued, pair_held in held), held
+    assert source._queue.qsize() == 0 and source._pair_color is None and source._composed is None
+    with RealSenseRecording(path) as again:  # the file plays again from its start
+        assert [f.number for f in again] == [0, 1, 2, 3]
 
 
 def test_python_api_streams_completed_frames_with_keep_valid(recordings, completer):

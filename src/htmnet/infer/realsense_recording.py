@@ -49,6 +49,7 @@ class RealSenseRecording(RealSenseSource):
         self._sensors: list = []
         self._queue: queue.Queue = queue.Queue(self.READ_AHEAD)
         self._closing = threading.Event()
+        self._putting = threading.Lock()
         self._listening = threading.Event()
         self._tolerance_ms = 0.0
         self._composer = self._composed = self._pair_color = None
@@ -98,17 +99,21 @@ class RealSenseRecording(RealSenseSource):
         Synchronous playback waits for it: a waiting callback holds the file back. It never waits
         while the main thread is inside librealsense (``playback.pause`` / ``resume`` would then
         deadlock, a callback needing the GIL that call holds), only on Python's own queue and event.
+        Once :meth:`close` has begun (under ``_putting``) no callback queues a frame any more.
         """
         frame.keep()  # held past the callback, out of librealsense's frame pool
         item = (frame.get_profile().stream_type(), frame)
         while not (self._listening.wait(self.POLL_S) or self._closing.is_set()):
             continue
-        while not self._closing.is_set():
-            try:
-                self._queue.put(item, timeout=self.POLL_S)
-                return
-            except queue.Full:
-                continue
+        while True:
+            with self._putting:
+                if self._closing.is_set():
+                    return
+                try:
+                    self._queue.put(item, timeout=self.POLL_S)
+                    return
+                except queue.Full:
+                    continue
 
     def _compose(self, depth_frame, source) -> None:
         """The processing block that makes a frameset of a pair, the input ``rs.align`` takes."""
@@ -162,16 +167,46 @@ class RealSenseRecording(RealSenseSource):
     def _is_open(self) -> bool:
         return self._playback is not None
 
+    def _release_frames(self) -> None:
+        """Give back every librealsense frame this source holds: the queued ones, the colour frame
+        of the last pair and the last composed frameset."""
+        self._pair_color = None
+        while True:
+            try:
+                self._queue.get_nowait()
+            except queue.Empty:
+                break
+        if self._composed is not None:
+            while self._composed.poll_for_frame():
+                continue
+
     def close(self) -> None:
+        """Stop and close the sensors, every frame given back first and the device dropped last.
+
+        Stopping a sensor hands work to the playback device's own thread, and dropping the device
+        while that thread still runs it aborted the process in librealsense 2.59 ("pure virtual
+        method called", or a segmentation fault: two closes in about 600 of a test loop, none in
+        600 with this order). So: no callback queues a frame once closing has begun, every frame
+        held (kept past its callback with ``frame.keep()``) goes back before the first sensor
+        stops, the sensors stop and close, ``playback.pause()`` waits for the playback thread (no
+        callback can need the GIL by then, so it cannot deadlock), and only then are the
+        processing block, the sensors and the device dropped.
+        """
         if self._playback is None:
             return
-        self._closing.set()  # a callback waiting for room in the queue gives up
-        for sensor in self._sensors:
-            for finish in (sensor.stop, sensor.close):
+        with self._putting:  # a callback waiting for room in the queue gives up, and none queues another
+            self._closing.set()
+        self._release_frames()
+        for finish in ("stop", "close"):
+            for sensor in self._sensors:
                 try:
-                    finish()
+                    getattr(sensor, finish)()
                 except RuntimeError:  # not started (open failed half-way): nothing to stop
                     pass
+        try:
+            self._playback.pause()  # waits until the playback thread has done what stopping the sensors gave it
+        except RuntimeError:  # nothing played (open failed half-way)
+            pass
+        self._composer = self._composed = None
         self._sensors = []
-        self._composer = self._composed = self._playback = None
-        self._queue = queue.Queue(self.READ_AHEAD)
+        self._playback = None

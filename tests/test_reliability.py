@@ -400,76 +400,67 @@ def test_resume_refuses_a_folder_that_ran_other_jobs(tmp_path: Path):
         check_same_sweep(config)
 
 
-@pytest.mark.slow
-def test_two_job_sweep_through_submitit_local_executor_and_its_resume(tmp_path: Path):
-    """hydra/launcher=submitit_local runs each job as its own submitit process, like the SLURM launcher."""
-    sweep = tmp_path / "submitit"
-    command = [
-        sys.executable,
-        str(REPO_ROOT / "train.py"),
-        "--multirun",
-        "sweep=bfm_depth",
-        "sweep/bfm_depth_variant=bf2,bf4",
-        "debug=smoke",
-        *CHEAP,
-        "hydra/launcher=submitit_local",
-        "hydra.launcher.timeout_min=20",
-    ]
-    result = subprocess.run([*command, f"hydra.sweep.dir={sweep}"], cwd=REPO_ROOT, env=ENV, capture_output=True,
-                            text=True, timeout=900)
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    for num in (0, 1):
-        status = json.loads((sweep / str(num) / "status.json").read_text())
-        assert status["status"] == "COMPLETED" and status["return_value"] > 0
-    # one submitit job (its own process, named by its pid) per sweep point, each with its result
-    jobs = sorted(path.parent.name for path in (sweep / ".submitit").glob("*/*_0_result.pkl"))
-    assert len(jobs) == 2 and all(job.isdigit() for job in jobs)
-    rows = table_rows(sweep)
-    assert [row["Num."] for row in rows] == ["2", "4"] and all(row["Status"] == "" for row in rows)
-    assert "jobs: 2 completed, 0 failed, 0 unfinished." in (sweep / "table.md").read_text()
-
-    result = subprocess.run([*command, f"sweep.resume={sweep}"], cwd=REPO_ROOT, env=ENV, capture_output=True,
-                            text=True, timeout=900)
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    assert table_rows(sweep) == rows
-    assert all("job already completed" in (sweep / str(num) / "train.log").read_text() for num in (0, 1))
+def submitit_controllers(sweep: Path) -> list[str]:
+    """The submitit job folders of a submitit_local sweep (``<sweep>/.submitit/<pid>``): one per job process, each
+    named by the pid of the controller that ran it."""
+    return sorted(path.name for path in (sweep / ".submitit").iterdir() if path.name.isdigit())
 
 
-def submitit_job_process(sweep: Path) -> int:
-    """The pid of the one running job of a submitit_local sweep: the child of submitit's controller process, which
-    names the job's folder in ``<sweep>/.submitit/`` (Linux: /proc/<pid>/task/<pid>/children)."""
-    controllers = [path.name for path in (sweep / ".submitit").iterdir() if path.name.isdigit()]
-    assert len(controllers) == 1, controllers
-    children = Path(f"/proc/{controllers[0]}/task/{controllers[0]}/children").read_text().split()
-    assert len(children) == 1, children
-    return int(children[0])
+def submitit_job_process(sweep: Path, job: int) -> int:
+    """The pid of the running sweep job ``job`` of a submitit_local sweep: the child of one of submitit's controller
+    processes (Linux: /proc/<pid>/task/<pid>/children), the one that holds the job's ``train.log`` open."""
+    log = str(sweep / str(job) / "train.log")
+    found = []
+    for controller in submitit_controllers(sweep):
+        for child in Path(f"/proc/{controller}/task/{controller}/children").read_text().split():
+            if any(os.readlink(fd) == log for fd in Path(f"/proc/{child}/fd").iterdir()):
+                found.append(int(child))
+    assert len(found) == 1, f"{len(found)} processes hold {log} open"
+    return found[0]
 
 
 @pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux's /proc")
-def test_a_job_of_submitit_local_executor_killed_mid_job_resumes_to_the_uninterrupted_job(
+def test_a_submitit_local_sweep_with_a_job_killed_mid_job_resumes_to_the_uninterrupted_sweep(
     uninterrupted_sweep: Path, tmp_path: Path
 ):
-    """hydra/launcher=submitit_local runs the job in its own process, as the SLURM launcher does on a node."""
+    """hydra/launcher=submitit_local runs each job as its own submitit process, as the SLURM launcher does on its
+    nodes: job 1 is SIGKILLed mid-job while job 0 completes; the resume skips job 0 and takes job 1 on from its last
+    checkpoint, in new job processes; both jobs end bit for bit as in the uninterrupted sweep. (The launcher waits for
+    job 0's result before job 1's: job 0 always completes before the sweep fails on job 1.)"""
     sweep = tmp_path / "submitit"
-    last = sweep / "0" / "checkpoints" / "last.ckpt"
-    launcher = ["hydra/launcher=submitit_local", "hydra.launcher.timeout_min=20"]
-    process = subprocess.Popen(sweep_command(f"hydra.sweep.dir={sweep}", *launcher, rows="bf2"), cwd=REPO_ROOT,
-                               env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    last = sweep / "1" / "checkpoints" / "last.ckpt"
+    command = ["hydra/launcher=submitit_local", "hydra.launcher.timeout_min=20"]
+    process = subprocess.Popen(sweep_command(f"hydra.sweep.dir={sweep}", *command, rows="bf2,bf4"), cwd=REPO_ROOT,
+                               env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     wait_for_step(process, last, step=2)
-    os.kill(submitit_job_process(sweep), signal.SIGKILL)
-    _, stderr = process.communicate(timeout=300)
+    os.kill(submitit_job_process(sweep, job=1), signal.SIGKILL)
+    process.wait(timeout=600)
     assert process.returncode != 0, "the sweep ended as a success with its job killed"
     held = saved_step(last)
-    assert held < 4 and job_states(sweep) == {0: "RUNNING"} and not (sweep / "0" / "metrics.json").exists()
+    assert held < 4 and job_states(sweep) == {0: "COMPLETED", 1: "RUNNING"}
+    assert not (sweep / "1" / "metrics.json").exists()
+    first = submitit_controllers(sweep)
+    assert len(first) == 2  # one submitit job process per sweep point
+    done = (sweep / "0" / "metrics.json").read_bytes()
 
-    result = subprocess.run(sweep_command(f"sweep.resume={sweep}", *launcher, rows="bf2"), cwd=REPO_ROOT, env=ENV,
+    result = subprocess.run(sweep_command(f"sweep.resume={sweep}", *command, rows="bf2,bf4"), cwd=REPO_ROOT, env=ENV,
                             capture_output=True, text=True, timeout=900)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    assert len([path for path in (sweep / ".submitit").iterdir() if path.name.isdigit()]) == 2  # a new job process
-    assert f"resuming the unfinished job from {last}" in (sweep / "0" / "train.log").read_text()
-    assert job_states(sweep) == {0: "COMPLETED"}
-    assert_job_resumed_like_the_uninterrupted_one(sweep / "0", uninterrupted_sweep / "0", from_step=held)
+    resumed = [job for job in submitit_controllers(sweep) if job not in first]
+    assert len(resumed) == 2  # new job processes, one per sweep point, each with its result
+    assert all((sweep / ".submitit" / job / f"{job}_0_result.pkl").is_file() for job in resumed)
+    assert "job already completed (status.json); skipped" in (sweep / "0" / "train.log").read_text()
+    assert (sweep / "0" / "metrics.json").read_bytes() == done
+    assert f"resuming the unfinished job from {last}" in (sweep / "1" / "train.log").read_text()
+    for num in (0, 1):
+        status = json.loads((sweep / str(num) / "status.json").read_text())
+        assert status["status"] == "COMPLETED" and status["return_value"] > 0
+    rows = table_rows(sweep)
+    assert [row["Num."] for row in rows] == ["2", "4"] and all(row["Status"] == "" for row in rows)
+    assert "jobs: 2 completed, 0 failed, 0 unfinished." in (sweep / "table.md").read_text()
+    assert_job_resumed_like_the_uninterrupted_one(sweep / "0", uninterrupted_sweep / "0", from_step=0)
+    assert_job_resumed_like_the_uninterrupted_one(sweep / "1", uninterrupted_sweep / "1", from_step=held)
 
 
 # ---------------------------------------------------------------- predict.py on folders: streaming, skip_bad

@@ -335,6 +335,26 @@ def _written(run_dir: Path, out_dir: Path) -> list[str]:
     return left
 
 
+def probe_the_run_mode_once_per_script(monkeypatch) -> dict[str, object]:
+    """Make Hydra's run-mode probe for real on each script's first input only; ``{config name: mode it found}``.
+
+    Before it runs a job, ``@hydra.main`` composes the whole config once only to read ``hydra.mode``
+    (Hydra's ``get_mode``) and then again to run. conf/ leaves ``hydra.mode`` unset, so the probe
+    answers None (a single run) whatever the input: skipped after each script's first input (whose
+    config composes), it halves the time the fuzz spends composing configs."""
+    from hydra._internal.hydra import Hydra
+
+    real_get_mode, probed = Hydra.get_mode, {}
+
+    def get_mode_once(hydra: Hydra, config_name: str, overrides: list[str]):
+        if config_name not in probed:
+            probed[config_name] = real_get_mode(hydra, config_name=config_name, overrides=overrides)
+        return probed[config_name]
+
+    monkeypatch.setattr(Hydra, "get_mode", get_mode_once)
+    return probed
+
+
 @pytest.mark.slow
 def test_at_least_200_malformed_inputs_each_exit_2_with_one_line_naming_it(fuzz_cases, smoke_checkpoint, tmp_path,
                                                                              monkeypatch, capsys):
@@ -349,6 +369,7 @@ def test_at_least_200_malformed_inputs_each_exit_2_with_one_line_naming_it(fuzz_
 
     for user in (htmnet.infer.completer, htmnet.train.module):  # the loader's callers: predict.py's and eval.py's
         monkeypatch.setattr(user, "load_network", load_network_once)
+    probed_modes = probe_the_run_mode_once_per_script(monkeypatch)
     monkeypatch.setenv("PYTHONWARNINGS", "ignore")
     failures = []
     for number, case in enumerate(cases):
@@ -369,6 +390,7 @@ def test_at_least_200_malformed_inputs_each_exit_2_with_one_line_naming_it(fuzz_
             )
         shutil.rmtree(run_dir, ignore_errors=True)
     assert not failures, f"{len(failures)} of {len(cases)} malformed inputs broke the contract:\n" + "\n".join(failures)
+    assert probed_modes == {"predict": None, "eval": None, "train": None}  # so every skipped probe would have said None
 
 
 @pytest.mark.parametrize("script,overrides,names", [

@@ -17,7 +17,7 @@ import torch
 from filelock import FileLock
 
 from htmnet.app.resolvers import register_resolvers
-from tests.helpers import REPO_ROOT, TINY_RUN, TORCH_THREADS, subprocess_env
+from tests.helpers import REPO_ROOT, TINY_RUN, TORCH_THREADS, session_shared_folder, subprocess_env
 
 torch.set_num_threads(TORCH_THREADS)
 register_resolvers()  # conf/'s ${htmnet.*}, for the tests that compose a config in-process (as htmnet.app.cli does)
@@ -80,8 +80,7 @@ def smoke_run(tmp_path_factory) -> Path:
 
     Under pytest-xdist the workers share it too: the first to need it trains it in the session's
     common temporary folder while the others wait on a file lock, then read the same files."""
-    base = tmp_path_factory.getbasetemp()
-    root = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base  # xdist: one base folder per worker
+    root = session_shared_folder(tmp_path_factory)
     run_dir = root / "smoke-train"
     with FileLock(str(root / "smoke-train.lock")):
         if not (run_dir / "metrics.json").is_file():

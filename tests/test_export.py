@@ -1,7 +1,7 @@
 """export.py: the trained smoke checkpoint as ONNX (Mamba scan included), checked through onnxruntime.
 
-One export per session, through export.py's real entry point in this process (dynamic batch,
-optimiser off to keep it quick); the parity is measured here again, independently of
+One export per session (shared by the pytest-xdist workers), through export.py's real entry point
+in a test process (dynamic batch, optimiser off to keep it quick); the parity is measured here again, independently of
 export.py's own check, on the real ClearGrasp frame.
 """
 from __future__ import annotations
@@ -20,13 +20,14 @@ import onnx
 import onnxruntime
 import pytest
 import torch
+from filelock import FileLock
 
 from htmnet.core.errors import UserInputError
 from htmnet.data.io import read_exr_depth, read_rgb
 from htmnet.infer.completer import load
 from htmnet.infer.onnx_export import _parity_inputs
 from htmnet.models.sensor_merge import output_depth
-from tests.helpers import REPO_ROOT
+from tests.helpers import REPO_ROOT, session_shared_folder
 
 
 def _run_export(*overrides: str) -> tuple[int, str, str]:
@@ -47,28 +48,38 @@ def _run_export(*overrides: str) -> tuple[int, str, str]:
     return status, stdout.getvalue(), stderr.getvalue()
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def lifted_checkpoint(smoke_checkpoint, tmp_path_factory) -> Path:
     """The smoke checkpoint with the network's last bias (the output conv before the final ReLU)
     raised by 10 m: the few-step model predicts 0 on most pixels, which would make parity trivial."""
-    checkpoint = torch.load(smoke_checkpoint, map_location="cpu", weights_only=False)
-    last_bias = [key for key in checkpoint["state_dict"] if key.endswith(".bias")][-1]
-    checkpoint["state_dict"][last_bias] += 10.0
-    path = tmp_path_factory.mktemp("lifted") / "lifted.ckpt"
-    torch.save(checkpoint, path)
+    root = session_shared_folder(tmp_path_factory)
+    path = root / "lifted" / "lifted.ckpt"
+    with FileLock(str(root / "lifted.lock")):  # pytest-xdist's workers share one
+        if not path.is_file():
+            checkpoint = torch.load(smoke_checkpoint, map_location="cpu", weights_only=False)
+            last_bias = [key for key in checkpoint["state_dict"] if key.endswith(".bias")][-1]
+            checkpoint["state_dict"][last_bias] += 10.0
+            path.parent.mkdir()
+            torch.save(checkpoint, path)
     return path
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def exported(lifted_checkpoint, frame80, tmp_path_factory) -> tuple[Path, str]:
-    """(the .onnx file, export.py's stdout) of one dynamic-batch export."""
-    output = tmp_path_factory.mktemp("onnx") / "smoke.onnx"
-    status, stdout, stderr = _run_export(
-        f"ckpt_path={lifted_checkpoint}", f"output={output}", "dynamic=true", "optimize=false",
-        f"check.rgb={frame80['rgb']}", f"check.depth={frame80['depth']}",
-    )
-    assert status == 0, stderr[-3000:]
-    return output, stdout
+    """(the .onnx file, export.py's stdout) of one dynamic-batch export, made once per test session:
+    the pytest-xdist workers share it (the first to need it exports while the other waits on a file lock)."""
+    root = session_shared_folder(tmp_path_factory)
+    output, stdout_file = root / "onnx" / "smoke.onnx", root / "smoke-onnx-stdout.txt"
+    with FileLock(str(root / "onnx.lock")):
+        if not stdout_file.is_file():  # written once the export succeeded
+            output.parent.mkdir(exist_ok=True)
+            status, stdout, stderr = _run_export(
+                f"ckpt_path={lifted_checkpoint}", f"output={output}", "dynamic=true", "optimize=false",
+                f"check.rgb={frame80['rgb']}", f"check.depth={frame80['depth']}",
+            )
+            assert status == 0, stderr[-3000:]
+            stdout_file.write_text(stdout)
+    return output, stdout_file.read_text()
 
 
 def _session(path: Path) -> onnxruntime.InferenceSession:

@@ -13,6 +13,14 @@ default) when one pytest process runs the suite, one in each of ``pytest -n 2``'
 that the workers do not oversubscribe the cores (two threads per worker then wait for each other)."""
 
 
+def session_shared_folder(tmp_path_factory) -> Path:
+    """The test session's temporary folder that every pytest-xdist worker sees (each worker's own
+    base folder is one level below it); without xdist, the session's base folder. Fixtures made once
+    per session write there under a file lock, so that the workers share them."""
+    base = tmp_path_factory.getbasetemp()
+    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+
+
 def subprocess_env(**variables: str) -> dict[str, str]:
     """The environment of a run a test starts: this one, :data:`TORCH_THREADS` threads, and ``variables``."""
     return {**os.environ, "OMP_NUM_THREADS": str(TORCH_THREADS), **variables}

@@ -5,6 +5,7 @@ middle of writing a checkpoint (single runs killed, preempted and resumed: tests
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -406,15 +407,33 @@ def submitit_controllers(sweep: Path) -> list[str]:
     return sorted(path.name for path in (sweep / ".submitit").iterdir() if path.name.isdigit())
 
 
+def process_children(pid: str) -> list[str]:
+    """The pids of a process's children (Linux: /proc/<pid>/task/<pid>/children); none once it has ended."""
+    try:
+        return Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    except FileNotFoundError:
+        return []
+
+
+def process_open_files(pid: str) -> list[str]:
+    """The paths a process holds open (Linux: /proc/<pid>/fd); none once it has ended."""
+    try:
+        descriptors = list(Path(f"/proc/{pid}/fd").iterdir())
+    except FileNotFoundError:
+        return []
+    paths = []
+    for descriptor in descriptors:
+        with contextlib.suppress(FileNotFoundError):  # closed since the listing
+            paths.append(os.readlink(descriptor))
+    return paths
+
+
 def submitit_job_process(sweep: Path, job: int) -> int:
     """The pid of the running sweep job ``job`` of a submitit_local sweep: the child of one of submitit's controller
-    processes (Linux: /proc/<pid>/task/<pid>/children), the one that holds the job's ``train.log`` open."""
+    processes that holds the job's ``train.log`` open."""
     log = str(sweep / str(job) / "train.log")
-    found = []
-    for controller in submitit_controllers(sweep):
-        for child in Path(f"/proc/{controller}/task/{controller}/children").read_text().split():
-            if any(os.readlink(fd) == log for fd in Path(f"/proc/{child}/fd").iterdir()):
-                found.append(int(child))
+    found = [int(child) for controller in submitit_controllers(sweep) for child in process_children(controller)
+             if log in process_open_files(child)]
     assert len(found) == 1, f"{len(found)} processes hold {log} open"
     return found[0]
 

@@ -5,7 +5,19 @@ one frame (files) or many (folders / globs, paired by frame number);
 ``python predict.py ckpt_path=CKPT camera=realsense`` or ``recording=FILE.db3``: a RealSense
 stream. Without ``ckpt_path`` the pretrained model that ships with htmnet completes them
 (:mod:`htmnet.pretrained`; one log line says so). See conf/predict.yaml and the README ("Using a trained model").
+
+Torch's idle OpenMP threads sleep here instead of spinning (``OMP_WAIT_POLICY=PASSIVE``, unless
+the environment sets it): a spinning thread takes a core from a stream's capture and writing
+threads and from every other process, which made the network alone several times slower on a
+shared 2-core machine (docs/camera-loop.md). ``GOMP_SPINCOUNT=300000`` restores OpenMP's
+default spinning.
 """
+import os
+import sys
+
+if "torch" not in sys.modules:  # read once, when torch loads its OpenMP runtime (docs/camera-loop.md)
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 from pathlib import Path
 
 import hydra

@@ -21,16 +21,24 @@ what it costs on real frames). Then, in this one process:
         [--backend torch onnxruntime] [--threads N] [--rounds 3]
 
 (from the repository root). ``CKPT`` is any ``train.py`` checkpoint; the figures of
-docs/camera-loop.md are of the default job's.
+docs/camera-loop.md are of the default job's. Torch's idle OpenMP threads sleep, as in
+``predict.py`` (``OMP_WAIT_POLICY=PASSIVE`` unless the environment sets it);
+``GOMP_SPINCOUNT=300000 python -m scripts.bench_stream ...`` times OpenMP's default spinning.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import statistics
+import sys
 import tempfile
 import time
+
+if "torch" not in sys.modules:  # as predict.py does: torch's idle OpenMP threads sleep (docs/camera-loop.md)
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 from pathlib import Path
 
 import numpy as np
@@ -137,7 +145,9 @@ def main() -> None:
     args = parser.parse_args()
     if args.threads is not None:
         torch.set_num_threads(args.threads)
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; checkpoint {args.ckpt}; {args.frames} frames")
+    waiting = ", ".join(f"{name}={os.environ.get(name, '(unset)')}" for name in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT"))
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads ({waiting}); checkpoint {args.ckpt}; "
+          f"{args.frames} frames")
     completers = {backend: DepthCompleter.from_checkpoint(args.ckpt, backend=backend) for backend in args.backend}
     real_from_checkpoint = DepthCompleter.from_checkpoint
     # predict_stream loads its network: here the one built above (an ONNX graph is exported once per size)

@@ -9,6 +9,8 @@ from __future__ import annotations
 import csv
 import itertools
 import logging
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -24,6 +26,7 @@ from htmnet.infer.frame_files import FRAME_OUTPUTS, predict_files
 from htmnet.infer.realsense_recording import RealSenseRecording
 from htmnet.infer.stages import WriteBehind, read_ahead
 from htmnet.infer.stream import DEFAULT_STREAM_OUTPUTS, predict_stream, stream_outputs
+from tests.helpers import REPO_ROOT, subprocess_env
 from tests.helpers.recordings import RecordingSpec, write_recording
 from tests.test_predict import completer  # noqa: F401 (a shared fixture)
 
@@ -184,6 +187,31 @@ def test_stream_default_outputs_are_depth_and_trust_of_the_completer(smoke_check
         np.testing.assert_array_equal(stored, trust_to_u8(done.trust))
         depth_mm = cv2.imread(str(tmp_path / "out" / f"{index:06d}_depth.png"), cv2.IMREAD_UNCHANGED)
         np.testing.assert_array_equal(depth_mm, np.round(done.completed * 1000).astype(np.uint16))
+
+
+TORCH_IMPORT_PROBE = """
+import builtins, os, runpy
+seen = []
+real_import = builtins.__import__
+def noting_import(name, *args, **kwargs):
+    if not seen and name.split(".")[0] == "torch":
+        seen.append(os.environ.get("OMP_WAIT_POLICY"))
+    return real_import(name, *args, **kwargs)
+builtins.__import__ = noting_import
+runpy.run_path("predict.py")
+print(seen[0], os.environ.get("OMP_WAIT_POLICY"))
+"""
+
+
+@pytest.mark.slow
+def test_predict_lets_idle_openmp_threads_sleep_before_torch_loads():
+    # catches the setting dropped, or placed after an import that loads torch (too late: OpenMP
+    # reads it once, when torch loads it)
+    env = {key: value for key, value in subprocess_env().items() if key != "OMP_WAIT_POLICY"}
+    probe = subprocess.run([sys.executable, "-c", TORCH_IMPORT_PROBE], cwd=REPO_ROOT, env=env, capture_output=True,
+                           text=True, timeout=300)
+    assert probe.returncode == 0, probe.stderr
+    assert probe.stdout.split() == ["PASSIVE", "PASSIVE"]
 
 
 def test_trust_to_png_by_hand():

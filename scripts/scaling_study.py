@@ -11,7 +11,9 @@ checkpoint — mean object-mask RMSE and MAE and the kept-reading RMSE over the 
 native resolution, as ``scripts/real_frames.py`` prints them (:mod:`htmnet.app.real_eval`). A run
 still training gives its ``last.ckpt`` as a point marked "mid-run" (real frames only; its
 learning-rate schedule has not finished). The figures go to ``--json`` (a checkpoint already scored
-there, same file and modification time, is not scored again) and the plot against steps to ``--png``.
+there, same file and modification time, is not scored again; the points there of runs not given
+this time are kept, so the study grows over sessions whose run folders are gone) with each run's
+command-line overrides, and the plot against steps to ``--png``.
 """
 from __future__ import annotations
 
@@ -22,6 +24,7 @@ import sys
 from pathlib import Path
 
 import torch
+import yaml
 
 from htmnet.app.real_eval import evaluate_frames, mean_figures, shared_frames
 from htmnet.infer.completer import DepthCompleter
@@ -62,9 +65,11 @@ def score_point(run_dir: Path, frames: list, cached: dict[str, dict]) -> dict | 
     stored = read_checkpoint(checkpoint)
     config = stored["hyper_parameters"]["config"]
     started = folder / ".hydra" / "config.yaml"
+    overrides = folder / ".hydra" / "overrides.yaml"
     point = {
         "key": key,
         "run": run_dir.name if run_dir.is_dir() else f"{folder.name}/{checkpoint.stem}",
+        "overrides": yaml.safe_load(overrides.read_text()) if overrides.is_file() else None,
         "checkpoint": checkpoint.name,
         "finished": metrics is not None,
         "steps": int(stored["global_step"]),
@@ -79,8 +84,18 @@ def score_point(run_dir: Path, frames: list, cached: dict[str, dict]) -> dict | 
     return point
 
 
+SCALE_OVERRIDES = ("data.num_train=", "experiment=", "hydra.run.dir=")
+"""The overrides that only scale the default job (more scenes, so more steps) or place its run."""
+
+
+def recipe_changes(point: dict) -> list[str]:
+    """The point's overrides that change the default job's recipe, beyond scaling it."""
+    return [o for o in point.get("overrides") or [] if not o.startswith(SCALE_OVERRIDES)]
+
+
 def plot(points: list[dict], png: Path) -> None:
-    """Real-frame figures and the synthetic test RMSE (mm) against steps, log-scaled steps."""
+    """Real-frame figures and the synthetic test RMSE (mm) against steps, log-scaled steps: the
+    default job's recipe joined by lines, runs that change it as separate labelled markers."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -88,12 +103,22 @@ def plot(points: list[dict], png: Path) -> None:
 
     figure, axis = plt.subplots(figsize=(7, 4.2), dpi=110)
     points = sorted(points, key=lambda p: p["steps"])
+    scaled = [p for p in points if not recipe_changes(p)]
+    changed = [p for p in points if recipe_changes(p)]
+    finished = [p for p in scaled if p["synthetic_test_rmse"] is not None]
     for figure_name, label in REAL_FIGURES.items():
-        steps = [p["steps"] for p in points]
-        axis.plot(steps, [1000 * p["real"]["model"][figure_name] for p in points], "o-", label=label)
-    finished = [p for p in points if p["synthetic_test_rmse"] is not None]
-    axis.plot([p["steps"] for p in finished], [1000 * p["synthetic_test_rmse"] for p in finished], "s--",
-              label="synthetic test RMSE")
+        line, = axis.plot([p["steps"] for p in scaled], [1000 * p["real"]["model"][figure_name] for p in scaled],
+                          "o-", label=label)
+        axis.plot([p["steps"] for p in changed], [1000 * p["real"]["model"][figure_name] for p in changed], "x",
+                  color=line.get_color(), markersize=8)
+    test_line, = axis.plot([p["steps"] for p in finished], [1000 * p["synthetic_test_rmse"] for p in finished],
+                           "s--", label="synthetic test RMSE")
+    changed_tested = [p for p in changed if p["synthetic_test_rmse"] is not None]
+    axis.plot([p["steps"] for p in changed_tested], [1000 * p["synthetic_test_rmse"] for p in changed_tested], "x",
+              color=test_line.get_color(), markersize=8)
+    for p in changed:
+        axis.annotate(" ".join(recipe_changes(p)), (p["steps"], 1000 * p["real"]["model"]["kept_rmse"]),
+                      textcoords="offset points", xytext=(6, -10), fontsize=7)
     if points:
         inpaint = points[0]["real"]["inpaint"]["rmse"]
         axis.axhline(1000 * inpaint, color="grey", linestyle=":", label="real frames: inpaint baseline RMSE")
@@ -117,17 +142,19 @@ def plot(points: list[dict], png: Path) -> None:
 def format_points(points: list[dict]) -> str:
     """Markdown table of the points, figures in millimetres."""
     lines = [
-        "| run | steps | size | scenes | hours | real RMSE | real MAE | kept RMSE | synthetic test RMSE |",
-        "|---|---:|---|---:|---:|---:|---:|---:|---:|",
+        "| run | recipe changes | steps | size | scenes | hours | real RMSE | real MAE | kept RMSE | "
+        "kept within 1 cm | synthetic test RMSE |",
+        "|---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for p in sorted(points, key=lambda p: p["steps"]):
         real = p["real"]["model"]
         test = "pending" if p["synthetic_test_rmse"] is None else f"{1000 * p['synthetic_test_rmse']:.1f}"
         hours = "-" if p["hours"] is None else f"{p['hours']:.2f}"
         lines.append(
-            f"| {p['run']}{'' if p['finished'] else ' (mid-run)'} | {p['steps']} | "
-            f"{p['image_size'][0]}x{p['image_size'][1]} | {p['num_train']} | {hours} | {1000 * real['rmse']:.1f} | "
-            f"{1000 * real['mae']:.1f} | {1000 * real['kept_rmse']:.1f} | {test} |"
+            f"| {p['run']}{'' if p['finished'] else ' (mid-run)'} | {' '.join(recipe_changes(p)) or '-'} | "
+            f"{p['steps']} | {p['image_size'][0]}x{p['image_size'][1]} | {p['num_train']} | {hours} | "
+            f"{1000 * real['rmse']:.1f} | {1000 * real['mae']:.1f} | {1000 * real['kept_rmse']:.1f} | "
+            f"{100 * real['kept_1cm']:.1f}% | {test} |"
         )
     return "\n".join(lines)
 
@@ -148,7 +175,10 @@ def main(argv: list[str] | None = None) -> int:
     cached = {p["key"]: p for p in json.loads(args.json.read_text())["points"]} if args.json.is_file() else {}
     torch.set_grad_enabled(False)
     scored = {run: score_point(run, frames, cached) for run in args.runs}
-    points = [point for point in scored.values() if point is not None]
+    given = {point["run"] for point in scored.values() if point is not None}
+    # run folders need not outlive a session: the points of runs not given this time are kept
+    points = [point for point in cached.values() if point["run"] not in given]
+    points += [point for point in scored.values() if point is not None]
     pending = [run.name for run, point in scored.items() if point is None]
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps({"points": points, "pending": pending}, indent=1) + "\n")

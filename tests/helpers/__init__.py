@@ -45,5 +45,11 @@ TINY_RUN = [
     "trainer.limit_test_batches=1",
     "callbacks.validation_images=null",
     "callbacks.last_checkpoint.every_n_train_steps=1",
+    "channels_last=false",
 ]
-"""``debug=smoke``'s 2 epochs x 3 steps with :data:`TINY_NETWORK`, last.ckpt after every step, the CSV log."""
+"""``debug=smoke``'s 2 epochs x 3 steps with :data:`TINY_NETWORK`, last.ckpt after every step, the CSV log.
+
+In NCHW: with ``channels_last`` (the default) the 2-channel convolutions of this tiny network
+corrupt the heap inside oneDNN's backward pass on an AVX2 CPU (torch 2.14.1, oneDNN 3.12: "corrupted
+size vs. prev_size" / a segmentation fault in 6 runs of 6 on a 2-core AMD EPYC, 2026-12-22; none
+in 4 runs in NCHW, none in 3 with ``encoder.channels=[8,16,32,64]`` in channels_last)."""

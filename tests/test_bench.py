@@ -352,7 +352,9 @@ def test_report_names_device_precision_and_matmul():
     record = _run(TinyDepthNet(), repeats=1)
     report = format_bench_report(record)
     assert record["device_name"] in report and "precision fp32" in report
-    assert f"{record['matmul']['gflops_per_s']:.1f} GFLOP/s dense 2048x2048 float32 matmul" in report
+    size = record["matmul"]["size"]  # 2048 on a free machine; the doubling may stop at 1024 under load
+    assert size in (1024, 2048)
+    assert f"{record['matmul']['gflops_per_s']:.1f} GFLOP/s dense {size}x{size} float32 matmul" in report
     assert "0.000 M parameters (305 trainable)" in report
 
 
@@ -370,7 +372,8 @@ def test_bench_py_measures_the_configured_network(tmp_path, capsys):
     assert record["params"] == sum(p.numel() for p in instantiate(cfg.model).parameters())
     assert record["gflops_per_image"] > 0 and set(record["gflops_by_module"]) == {"encoder", "fusion", "decoder"}
     printed = capsys.readouterr().out
-    assert "GFLOP/s dense 2048x2048 float32 matmul" in printed and record["device_name"] in printed
+    size = record["matmul"]["size"]
+    assert f"GFLOP/s dense {size}x{size} float32 matmul" in printed and record["device_name"] in printed
 
 
 @pytest.mark.slow

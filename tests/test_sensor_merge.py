@@ -6,10 +6,17 @@ import pytest
 import torch
 from torch import nn
 
-from htmnet.core.errors import ArgumentError
+from htmnet.core.errors import ArgumentError, UserInputError
 from htmnet.data.preprocess import working_size
 from htmnet.infer.completer import DepthCompleter
-from htmnet.models.sensor_merge import MergedDepth, SensorMergeNet, fill_holes, median_valid_depth, output_depth
+from htmnet.models.sensor_merge import (
+    MergedDepth,
+    SensorMergeNet,
+    fill_holes,
+    gated_trust_logit,
+    median_valid_depth,
+    output_depth,
+)
 from htmnet.train.losses import DepthCompletionLoss
 from htmnet.train.module import DepthCompletionModule
 
@@ -33,8 +40,21 @@ class Constant(nn.Module):
         return torch.full_like(depth, self.value)
 
 
-def merge_net(value: float = 1.0) -> SensorMergeNet:
-    return SensorMergeNet(Constant(value), feature_layer="head", feature_channels=2)
+def merge_net(value: float = 1.0, object_gate: bool = False) -> SensorMergeNet:
+    return SensorMergeNet(Constant(value), feature_layer="head", feature_channels=2, object_gate=object_gate)
+
+
+def gated_net(reading_logit: float, object_weights: tuple[float, float], object_bias: float) -> SensorMergeNet:
+    """``merge_net(0.9, object_gate=True)`` whose reading head says ``sigmoid(reading_logit)`` everywhere and
+    whose object head's logit is ``w0 * has_reading + w1 * cue + object_bias`` (centre taps only)."""
+    net = merge_net(0.9, object_gate=True)
+    with torch.no_grad():
+        net.confidence.weight.zero_()
+        net.confidence.bias.fill_(reading_logit)
+        net.object_head.weight.zero_()
+        net.object_head.weight[0, :, 1, 1] = torch.tensor(object_weights)
+        net.object_head.bias.fill_(object_bias)
+    return net
 
 
 def test_a_feature_layer_the_network_lacks_is_named_by_its_argument():
@@ -257,3 +277,60 @@ def test_real_frames_script_reports_the_trust_on_wrong_and_right_object_readings
                     "off the objects 0.881 (2862 px)")
     plain = DepthCompleter(Constant(1.0), (48, 64), 0.1, 6.0, aspect="keep")
     assert trust_line(plain, 0.01, "frame", np.zeros((48, 64, 3), np.uint8), raw, gt, mask) is None
+
+
+def test_gated_trust_logit_is_the_logit_of_one_less_the_object_share_of_doubt():
+    reading, objects = torch.meshgrid(torch.linspace(-30, 30, 61, dtype=torch.float64),
+                                      torch.linspace(-30, 30, 61, dtype=torch.float64), indexing="ij")
+    gated = gated_trust_logit(reading, objects)
+    expected = 1 - torch.sigmoid(objects) * (1 - torch.sigmoid(reading))
+    assert torch.isfinite(gated).all()
+    assert torch.allclose(torch.sigmoid(gated), expected.clamp(min=1e-6), rtol=1e-5, atol=1e-9)
+    # hand values: an object pixel (p = 0.5) whose reading head says 0.5 -> 1 - 0.25 = 0.75
+    assert torch.sigmoid(gated_trust_logit(torch.tensor(0.0), torch.tensor(0.0))).item() == pytest.approx(0.75)
+    assert gated_trust_logit(torch.tensor(-30.0), torch.tensor(30.0)).item() == pytest.approx(-13.8155, abs=1e-3)
+
+
+def test_the_object_gate_keeps_readings_off_the_objects_whatever_the_reading_head_says():
+    # the reading head distrusts every reading (t_o = 0.018); the object head says object where the
+    # cue is set (logit +12) and background elsewhere (-12): off the object the output is the
+    # reading to within 1e-5 of it, on the object it is t_o * reading + (1 - t_o) * completion
+    net = gated_net(-4.0, (0.0, 24.0), -12.0)
+    cue = torch.zeros(1, 1, 8, 8)
+    cue[..., 2:5, 2:5] = 1.0
+    net.net.cue = cue
+    depth = torch.full((1, 1, 8, 8), 2.0)
+    out = net(torch.rand(1, 3, 8, 8), depth)
+    on = cue.bool()
+    t_o = torch.sigmoid(torch.tensor(-4.0))
+    assert (out.depth[~on] - 2.0).abs().max() < 1e-5
+    assert torch.allclose(out.depth[on], t_o * 2.0 + (1 - t_o) * 1.8, atol=1e-5)
+    assert torch.allclose(out.object_logit[on], torch.tensor(12.0)) and torch.allclose(out.object_logit[~on],
+                                                                                        torch.tensor(-12.0))
+    trust = net.completion_and_trust(torch.rand(1, 3, 8, 8), depth)[1]
+    assert torch.allclose(trust[on], t_o, atol=1e-5) and (trust[~on] > 1 - 1e-5).all()
+    assert merge_net(0.9).object_head is None and net(torch.rand(1, 3, 8, 8), depth).object_logit is not None
+
+
+def test_training_step_adds_the_object_term_against_the_object_mask():
+    net = gated_net(0.0, (0.0, 0.0), 1.0)  # object logit 1 everywhere
+    module = DepthCompletionModule(net, DepthCompletionLoss(alpha=0.0, outside_weight=0.0, trust_weight=0.0,
+                                                            object_weight=0.5))
+    mask = torch.zeros(1, 1, 8, 8, dtype=torch.bool)
+    mask[..., :2, :] = True  # a quarter of the pixels are object
+    batch = {"rgb": torch.rand(1, 3, 8, 8), "depth": torch.ones(1, 1, 8, 8), "depth_gt": torch.ones(1, 1, 8, 8),
+             "mask": mask, "loss_mask": mask, "intrinsics": torch.eye(3)[None]}
+    parts = module._loss(module._predict(batch), batch)
+    # by hand: -log sigmoid(1) on the object quarter, -log(1 - sigmoid(1)) on the rest
+    expected = 0.25 * np.log1p(np.exp(-1.0)) + 0.75 * np.log1p(np.exp(1.0))
+    assert float(parts["object"]) == pytest.approx(expected, rel=1e-6)
+    # alpha, outside, trust and completion weights are 0: the total is the mask's depth mse + 0.5 x the object term
+    assert float(parts["loss"].detach()) == pytest.approx(float(parts["mse"]) + 0.5 * expected, rel=1e-6)
+    assert float(parts["mse"]) > 0.001  # the blend of readings 1 and the completion 0.9 at trust ~0.8 is off gt 1
+
+
+def test_the_object_term_needs_the_object_mask():
+    loss = DepthCompletionLoss(object_weight=1.0)
+    x = torch.ones(1, 1, 4, 4)
+    with pytest.raises(UserInputError, match="object_logit .* and object_mask None must both be given"):
+        loss(x, x, x.bool(), torch.eye(3)[None], trust_logit=x, reading=x, object_logit=x)

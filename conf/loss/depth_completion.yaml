@@ -11,3 +11,5 @@ trust_tolerance: 0.01 # metres at 1 m, grows with depth squared (about 2 sigma o
 # ... and its completion before the blend is scored on the object pixels with a reading, where the
 # blend shows it only in proportion to 1 - t (so it learns to correct glass read behind its surface)
 completion_weight: 1.0
+# ... and its object gate (model=sensor_merge's object_gate) a binary cross-entropy against the object mask
+object_weight: 0.05

@@ -9,3 +9,6 @@ net:
   decoder: ${decoder}
 feature_layer: decoder.head.3             # the trust head reads the input of HTMNet's last convolution
 feature_channels: ${decoder.up_channels.3}
+# a second head predicts where the transparent / reflective objects are and gates the trust by it:
+# off the objects the reading is kept as it is (SensorMergeNet's point 4; loss.object_weight trains it)
+object_gate: true

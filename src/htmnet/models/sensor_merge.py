@@ -29,6 +29,18 @@ the default of ``train.py``) and changes three things around it:
    ``htmnet.infer.completer`` resizes the completion and ``t`` back to the frame's native
    resolution and blends there, so the sensor's good pixels come back sharp; it returns ``t``
    as the frame's trust map.
+4. **Object gate** (``object_gate=True``, the default job's). A second head on the same features
+   predicts the probability ``p`` that a pixel belongs to a transparent or reflective object,
+   trained on the scenes' object masks (``loss.object_weight``), and the trust becomes
+   ``t = 1 - p * (1 - t_o)``: off the objects (``p`` near 0) the reading is kept as it is,
+   whatever the reading head ``t_o`` says; on them the reading is kept by ``t_o``. A reading is
+   right where it is off an object or where it is an object reading ``t_o`` trusts, so ``t`` is
+   still the probability that the reading is right (the trust term is the cross-entropy of this
+   ``t``). Why: on real frames the reading head, trained on the built-in scenes only, lowers
+   its trust on real backgrounds it has not seen as training goes on (a 640-step run returned
+   only 46-81% of a real frame's valid readings off the objects within 1 cm), while where the
+   objects are is a question of the colour image the scenes' masks answer directly (the mask
+   gate of ``shared/spec/sim-to-real.md``).
 """
 from __future__ import annotations
 
@@ -47,17 +59,32 @@ class MergedDepth(NamedTuple):
     Attributes:
         depth: the output, metres: the reading blended with the completion by the trust.
         completion: the completion before the blend, metres (the loss's completion term).
-        trust_logit: the trust in the reading before its sigmoid (the loss's trust term).
+        trust_logit: the trust in the reading before its sigmoid (the loss's trust term); with an
+            object gate, the logit of the gated trust (:func:`gated_trust_logit`).
+        object_logit: the object probability before its sigmoid (the loss's object term), or
+            ``None`` for a network without an object gate.
     """
 
     depth: torch.Tensor
     completion: torch.Tensor
     trust_logit: torch.Tensor
+    object_logit: torch.Tensor | None = None
 
 
 def output_depth(output: torch.Tensor | MergedDepth) -> torch.Tensor:
     """The depth (B, 1, H, W) of a network's output: a tensor itself, or a :class:`MergedDepth`'s ``depth``."""
     return output.depth if isinstance(output, MergedDepth) else output
+
+
+def gated_trust_logit(reading_logit: torch.Tensor, object_logit: torch.Tensor) -> torch.Tensor:
+    """The logit of ``t = 1 - p * (1 - t_o)``, ``p = sigmoid(object_logit)``, ``t_o = sigmoid(reading_logit)``.
+
+    Computed in log space: ``log(1 - t) = logsigmoid(object_logit) + logsigmoid(-reading_logit)``
+    and ``logit(t) = log(-expm1(log(1 - t))) - log(1 - t)``, with ``1 - t`` kept at most
+    ``1 - 1e-6`` so that the logit stays finite (at least about -13.8) where both heads are sure.
+    """
+    log_doubt = (F.logsigmoid(object_logit) + F.logsigmoid(-reading_logit)).clamp(max=-1e-6)
+    return torch.log(-torch.expm1(log_doubt)) - log_doubt
 
 
 def sensor_readings(depth: torch.Tensor) -> torch.Tensor:
@@ -112,13 +139,18 @@ class SensorMergeNet(nn.Module):
             confidence head; HTMNet: ``decoder.head.3``, the last convolution (64 channels at
             full resolution, cropped to the input size).
         feature_channels: channels of that input.
+        object_gate: add the object head and gate the trust by it (point 4 above); ``False``
+            (the networks trained before it) keeps the reading head's trust alone.
 
     Forward: rgb (B, 3, H, W) in [0, 1], depth (B, 1, H, W) metres (0 = no reading), ``mask``
     ignored (passed on to ``net``). Returns a :class:`MergedDepth` (the output depth, (B, 1, H, W)
     metres, with the completion and the trust logits the loss needs).
     """
 
-    def __init__(self, net: nn.Module, feature_layer: str = "decoder.head.3", feature_channels: int = 64) -> None:
+    def __init__(
+        self, net: nn.Module, feature_layer: str = "decoder.head.3", feature_channels: int = 64,
+        object_gate: bool = False,
+    ) -> None:
         super().__init__()
         self.net = net
         try:
@@ -128,14 +160,16 @@ class SensorMergeNet(nn.Module):
                                 f"{type(net).__name__} ({error})", "feature_layer") from error
         self.feature_layer = feature_layer
         self.confidence = nn.Conv2d(int(feature_channels), 1, kernel_size=3, padding=1)
+        self.object_head = nn.Conv2d(int(feature_channels), 1, kernel_size=3, padding=1) if object_gate else None
         self._features: torch.Tensor | None = None
         layer.register_forward_pre_hook(self._keep_features)
 
     def _keep_features(self, module: nn.Module, inputs: tuple[torch.Tensor, ...]) -> None:
         self._features = inputs[0]
 
-    def completion_and_trust_logit(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None):
-        """The completion (B, 1, H, W) metres and the logit of the trust in the reading (B, 1, H, W)."""
+    def heads(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None) -> MergedDepth:
+        """The completion, the trust logit and the object logit, as a :class:`MergedDepth` whose
+        ``depth`` is the completion (before the blend: :meth:`forward` blends)."""
         if depth.dim() != 4 or depth.shape[1] != 1:
             raise UserInputError(f"SensorMergeNet expects depth (B, 1, H, W), got {tuple(depth.shape)}")
         depth = sensor_readings(depth)
@@ -143,14 +177,19 @@ class SensorMergeNet(nn.Module):
         normalised = depth / scale
         factor = self.net(rgb, normalised, mask)
         height, width = depth.shape[-2:]
-        logit = self.confidence(self._features)[..., :height, :width]
-        self._features = None
-        return fill_holes(normalised) * factor * scale, logit
+        features, self._features = self._features, None
+        trust_logit = self.confidence(features)[..., :height, :width]
+        object_logit = None
+        if self.object_head is not None:
+            object_logit = self.object_head(features)[..., :height, :width]
+            trust_logit = gated_trust_logit(trust_logit, object_logit)
+        completed = fill_holes(normalised) * factor * scale
+        return MergedDepth(completed, completed, trust_logit, object_logit)
 
     def completion_and_trust(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None):
         """The completion (B, 1, H, W) metres and the trust in the reading (B, 1, H, W) in [0, 1]."""
-        completed, logit = self.completion_and_trust_logit(rgb, depth, mask)
-        return completed, torch.sigmoid(logit)
+        output = self.heads(rgb, depth, mask)
+        return output.completion, torch.sigmoid(output.trust_logit)
 
     @staticmethod
     def merge_reading(completed: torch.Tensor, trust: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
@@ -158,6 +197,6 @@ class SensorMergeNet(nn.Module):
         return torch.where(depth > 0, trust * depth + (1 - trust) * completed, completed)
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None) -> MergedDepth:
-        completed, logit = self.completion_and_trust_logit(rgb, depth, mask)
-        merged = self.merge_reading(completed, torch.sigmoid(logit), sensor_readings(depth))
-        return MergedDepth(merged, completed, logit)
+        output = self.heads(rgb, depth, mask)
+        merged = self.merge_reading(output.completion, torch.sigmoid(output.trust_logit), sensor_readings(depth))
+        return output._replace(depth=merged)

@@ -20,7 +20,9 @@ lies within the sensor's noise of the ground truth, 0 where it is wrong (glass r
 flying pixels). Its completion before the blend adds ``completion_weight`` x its squared error
 over the object pixels that have a reading: there the blend shows the completion only in
 proportion to ``1 - t``, and a completion never taught to correct the glass readings gives the
-trust no reason to leave them.
+trust no reason to leave them. A network whose trust is gated by where the objects are
+(``SensorMergeNet(object_gate=True)``) adds its object logits; ``object_weight`` x a binary
+cross-entropy against the sample's object mask (``mask``, over every pixel) trains that gate.
 """
 from __future__ import annotations
 
@@ -86,6 +88,9 @@ class DepthCompletionLoss(nn.Module):
             noisiest D4xx (5 mm at 1 m).
         completion_weight: weight of the completion's own squared error over the object
             pixels with a reading (a network that blends readings back; 0 leaves it out).
+        object_weight: weight of the object gate's term (binary cross-entropy of the network's
+            object probability against the object mask, over all pixels); 0, or a network
+            without an object gate, leaves it out.
 
     Valid ground truth is finite and ``>= 0.01`` m; NaN, Inf and holes are left out of every
     term, and the smoothness terms also leave out the pixels within one pixel of a hole
@@ -113,20 +118,22 @@ class DepthCompletionLoss(nn.Module):
         trust_weight: float = 0.0,
         trust_tolerance: float = 0.01,
         completion_weight: float = 0.0,
+        object_weight: float = 0.0,
     ) -> None:
         super().__init__()
-        if min(alpha, outside_weight, trust_weight, trust_tolerance, completion_weight) < 0:
+        if min(alpha, outside_weight, trust_weight, trust_tolerance, completion_weight, object_weight) < 0:
             raise ArgumentError(
-                f"DepthCompletionLoss: {{alpha}}, {{outside_weight}}, {{trust_weight}}, {{trust_tolerance}} and "
-                f"{{completion_weight}} must be >= 0, got {alpha}, {outside_weight}, {trust_weight}, "
-                f"{trust_tolerance} and {completion_weight}",
-                "alpha", "outside_weight", "trust_weight", "trust_tolerance", "completion_weight",
+                f"DepthCompletionLoss: {{alpha}}, {{outside_weight}}, {{trust_weight}}, {{trust_tolerance}}, "
+                f"{{completion_weight}} and {{object_weight}} must be >= 0, got {alpha}, {outside_weight}, "
+                f"{trust_weight}, {trust_tolerance}, {completion_weight} and {object_weight}",
+                "alpha", "outside_weight", "trust_weight", "trust_tolerance", "completion_weight", "object_weight",
             )
         self.alpha = float(alpha)
         self.outside_weight = float(outside_weight)
         self.trust_weight = float(trust_weight)
         self.trust_tolerance = float(trust_tolerance)
         self.completion_weight = float(completion_weight)
+        self.object_weight = float(object_weight)
 
     def forward(
         self,
@@ -137,6 +144,8 @@ class DepthCompletionLoss(nn.Module):
         trust_logit: torch.Tensor | None = None,
         reading: torch.Tensor | None = None,
         completion: torch.Tensor | None = None,
+        object_logit: torch.Tensor | None = None,
+        object_mask: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
         """Loss of predicted depth ``pred`` against ``gt`` (both ``(B, 1, H, W)``, metres).
 
@@ -149,11 +158,15 @@ class DepthCompletionLoss(nn.Module):
                 the trust term is added.
             completion: the network's completion before the blend ``(B, 1, H, W)``, with
                 ``trust_logit`` and ``reading``; with it the completion term is added.
+            object_logit, object_mask: the network's object probability before its sigmoid and
+                the sample's object mask (bool), both ``(B, 1, H, W)``; with them the object
+                term is added.
 
         Returns:
             ``loss`` (the differentiable total) and the detached parts ``mse``, ``smooth`` (on
             the loss mask) and ``mse_all``, ``smooth_all`` (on all valid pixels), ``trust``
-            when a trust was given and ``completion`` when a completion was.
+            when a trust was given, ``completion`` when a completion was and ``object`` when
+            an object logit was.
         """
         if pred.ndim != 4 or pred.shape[1] != 1:
             raise UserInputError(
@@ -168,12 +181,21 @@ class DepthCompletionLoss(nn.Module):
             raise UserInputError(
                 f"DepthCompletionLoss: loss_mask must be a bool tensor, got {loss_mask.dtype}"
             )
+        if object_logit is not None and (object_mask is None or object_logit.shape != pred.shape
+                                         or object_mask.shape != pred.shape):
+            raise UserInputError(
+                f"DepthCompletionLoss: object_logit {tuple(object_logit.shape)} and object_mask "
+                f"{None if object_mask is None else tuple(object_mask.shape)} must both be given, of the shape of "
+                f"pred {tuple(pred.shape)}"
+            )
         with autocast_off(pred.device):
             return self._terms(*(None if t is None else t.to(torch.promote_types(t.dtype, torch.float32))
-                                 for t in (pred, gt, intrinsics, trust_logit, reading, completion)),
-                               loss_mask=loss_mask)
+                                 for t in (pred, gt, intrinsics, trust_logit, reading, completion, object_logit)),
+                               loss_mask=loss_mask, object_mask=object_mask)
 
-    def _terms(self, pred, gt, intrinsics, trust_logit, reading, completion, loss_mask) -> dict[str, torch.Tensor]:
+    def _terms(
+        self, pred, gt, intrinsics, trust_logit, reading, completion, object_logit, loss_mask, object_mask
+    ) -> dict[str, torch.Tensor]:
         """:meth:`forward`'s terms, every input already in fp32 (or fp64) and autocast off."""
         valid = torch.isfinite(gt) & (gt >= GT_MIN_VALID)
         gt = torch.where(valid, gt, 0.0)
@@ -219,6 +241,10 @@ class DepthCompletionLoss(nn.Module):
                 completion_mse = _masked_mean((completion - gt).square(), hidden)
                 loss = loss + self.completion_weight * completion_mse
                 parts["completion"] = completion_mse.detach()
+        if object_logit is not None:
+            objects = F.binary_cross_entropy_with_logits(object_logit, object_mask.to(object_logit.dtype))
+            loss = loss + self.object_weight * objects
+            parts["object"] = objects.detach()
         return {"loss": loss, **parts}
 
 

@@ -116,6 +116,8 @@ class DepthCompletionModule(L.LightningModule):
                 "trust_logit": output.trust_logit,
                 "reading": batch["depth"],
                 "completion": output.completion,
+                **({} if output.object_logit is None else {"object_logit": output.object_logit,
+                                                           "object_mask": batch["mask"]}),
             }
         )
         return self.loss_fn(output_depth(output), batch["depth_gt"], batch["loss_mask"], batch["intrinsics"], **trust)

@@ -23,12 +23,12 @@ import re
 from collections.abc import Sequence
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from htmnet.core.camera import parse_intrinsics
 from htmnet.core.errors import USER_ERRORS, ArgumentError, UserInputError
 from htmnet.core.files import atomic_write_bytes
+from htmnet.core.png import png_bytes
 from htmnet.core.pointcloud import depth_to_points, write_ply
 from htmnet.core.visualize import depth_panel, trust_to_u8
 from htmnet.data.io import read_depth_any, read_mask, read_rgb
@@ -185,13 +185,6 @@ def read_frame(completer: DepthCompleter, files: FrameFiles, depth_scale: float)
     return FrameData(files, rgb, depth, mask, gt)
 
 
-def _png_bytes(image: np.ndarray) -> bytes:
-    ok, encoded = cv2.imencode(".png", image)
-    if not ok:
-        raise RuntimeError(f"OpenCV could not encode a {image.dtype} {image.shape} image as PNG")
-    return encoded.tobytes()
-
-
 def depth_to_png_mm(depth: np.ndarray) -> np.ndarray:
     """Metres -> uint16 millimetres (rounded; clipped to 0..65535, i.e. at most 65.5 m)."""
     return np.clip(np.round(depth * PNG_DEPTH_SCALE), 0, np.iinfo(np.uint16).max).astype(np.uint16)
@@ -234,16 +227,16 @@ def write_frame_outputs(
     (coloured by ``rgb``) with ``intrinsics``; ``panel``, the RGB picture, is needed with ``panel``."""
     written = []
     if "depth" in outputs:
-        written.append(atomic_write_bytes(out_dir / f"{stem}_depth.png", _png_bytes(depth_to_png_mm(pred))))
+        written.append(atomic_write_bytes(out_dir / f"{stem}_depth.png", png_bytes(depth_to_png_mm(pred))))
     if "npy" in outputs:
         written.append(atomic_write_bytes(out_dir / f"{stem}_depth.npy", _npy_bytes(pred)))
         if trust is not None:
             written.append(atomic_write_bytes(out_dir / f"{stem}_trust.npy", _npy_bytes(trust)))
     if "trust" in outputs and trust is not None:
-        written.append(atomic_write_bytes(out_dir / f"{stem}_trust.png", _png_bytes(trust_to_u8(trust))))
+        written.append(atomic_write_bytes(out_dir / f"{stem}_trust.png", png_bytes(trust_to_u8(trust))))
     if "panel" in outputs:
         written.append(
-            atomic_write_bytes(out_dir / f"{stem}_panel.png", _png_bytes(cv2.cvtColor(panel, cv2.COLOR_RGB2BGR)))
+            atomic_write_bytes(out_dir / f"{stem}_panel.png", png_bytes(panel))
         )
     if "ply" in outputs and intrinsics is not None:
         points, colors = depth_to_points(pred, intrinsics, rgb)

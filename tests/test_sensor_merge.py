@@ -7,8 +7,8 @@ import torch
 from torch import nn
 
 from htmnet.core.errors import ArgumentError
-from htmnet.data.preprocess import working_size
-from htmnet.infer.completer import DepthCompleter
+from htmnet.data.preprocess import valid_depth, working_size
+from htmnet.infer.completer import DepthCompleter, blend_reading
 from htmnet.models.sensor_merge import MergedDepth, SensorMergeNet, fill_holes, median_valid_depth, output_depth
 from htmnet.train.losses import DepthCompletionLoss
 from htmnet.train.module import DepthCompletionModule
@@ -212,6 +212,36 @@ def test_a_factor_pulls_glass_read_through_forward():
     completed, trust = net.completion_and_trust(torch.rand(1, 3, 8, 8), depth)
     assert torch.allclose(completed, torch.full_like(completed, 0.9))
     assert torch.allclose(net(torch.rand(1, 3, 8, 8), depth).depth, trust * 1.0 + (1 - trust) * 0.9)
+
+
+def test_numpy_blend_is_the_networks_merge_bit_for_bit():
+    # the completer blends at native resolution in numpy, in place; catches another order of the
+    # float32 operations (e.g. completed + trust * (depth - completed), a few ulp apart) or a blend
+    # where the trust was zeroed for want of a reading
+    rng = np.random.default_rng(5)
+    completed = rng.uniform(0.2, 3.0, (64, 96)).astype(np.float32)
+    depth = rng.uniform(0.2, 3.0, (64, 96)).astype(np.float32)
+    depth[rng.random(depth.shape) < 0.3] = 0
+    trust = np.where(depth > 0, rng.random(depth.shape, dtype=np.float32), np.float32(0))
+    expected = SensorMergeNet.merge_reading(torch.from_numpy(completed), torch.from_numpy(trust),
+                                            torch.from_numpy(depth)).numpy()
+    blended = blend_reading(completed.copy(), trust, depth)
+    assert blended.dtype == np.float32 and blended.tobytes() == expected.tobytes()
+    assert not np.array_equal(blended, completed)  # the readings were blended in
+
+
+@pytest.mark.parametrize("as_tensor", [False, True])
+@pytest.mark.parametrize("depth_range", [(0.1, 2.0), (0.0, 2.0), (0.1, float("inf"))])
+def test_valid_depth_is_the_same_with_a_positive_finite_range(as_tensor, depth_range):
+    # the two-comparison path (min > 0, max finite) against the four comparisons; catches > for >=
+    # (the range's ends are valid) or a NaN / Inf / 0 / negative reading let through
+    values = np.array([np.nan, np.inf, -np.inf, 0.0, -0.0, -1.0, 0.05, 0.1, 1.0, 2.0, 2.5, 1e30], np.float32)
+    depth = torch.from_numpy(values) if as_tensor else values
+    low, high = depth_range
+    general = (depth > 0) & (depth < float("inf")) & (depth >= low) & (depth <= high)
+    found = valid_depth(depth, low, high)
+    assert np.asarray(found).tolist() == np.asarray(general).tolist()
+    assert np.asarray(found).tolist()[6:11] == [low == 0.0, True, True, True, high == float("inf")]
 
 
 @pytest.mark.parametrize(

@@ -53,8 +53,12 @@ def valid_depth(depth: np.ndarray, depth_min: float, depth_max: float) -> np.nda
     """Pixels whose depth is positive, finite and inside ``[depth_min, depth_max]``.
 
     NaN fails every comparison and +Inf the finiteness test, so neither is ever valid (also for
-    ``depth_max = inf``). Works on numpy arrays and torch tensors alike.
+    ``depth_max = inf``). Works on numpy arrays and torch tensors alike. With ``depth_min > 0`` and a
+    finite ``depth_max`` (every trained model's range) the two range comparisons say it all, half
+    the passes over a full-resolution frame.
     """
+    if depth_min > 0 and depth_max < math.inf:
+        return (depth >= depth_min) & (depth <= depth_max)
     return (depth > 0) & (depth < math.inf) & (depth >= depth_min) & (depth <= depth_max)
 
 

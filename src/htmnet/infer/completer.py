@@ -53,10 +53,8 @@ from htmnet.core.errors import ArgumentError, UserInputError
 from htmnet.data.preprocess import (
     ASPECTS,
     network_batch,
-    out_of_range_readings,
     prepare_frame,
     valid_depth,
-    zero_outside_range,
 )
 from htmnet.infer.domain import DomainWatch, TrainingDomain
 from htmnet.infer.frames import CameraFrame, CompletedFrame
@@ -224,7 +222,7 @@ class DepthCompleter:
         finite = np.isfinite(depth)
         if not finite.any():
             raise UserInputError(f"{depth_name}: depth has no finite value (all NaN / Inf)")
-        depth = np.where(finite, depth, 0).astype(np.float32)  # a new contiguous array, as OpenCV needs
+        depth = finite_float32(depth, finite)  # a new contiguous array, as OpenCV needs
         if not (depth > 0).any():
             raise UserInputError(f"{depth_name}: depth is all zero (no sensor reading); nothing to complete")
         if not valid_depth(depth, self.depth_min, self.depth_max).any():
@@ -306,23 +304,23 @@ class DepthCompleter:
             completed = self._to_native(self.net(rgb_t, depth_t, mask_t), checked)
             trusts = [None] * len(checked)
         else:
-            # the completion and the trust in the reading are resized back, then blended with the
-            # frame's own readings at its native resolution
             completion, trust = split(rgb_t, depth_t, mask_t)
-            readings = [zero_outside_range(c[1], self.depth_min, self.depth_max) for c in checked]
-            trusts = [np.where(r > 0, t, np.float32(0)) for t, r in zip(self._to_native(trust, checked), readings)]
-            completed = [
-                self.net.merge_reading(torch.from_numpy(d), torch.from_numpy(t), torch.from_numpy(r)).numpy()
-                for d, t, r in zip(self._to_native(completion, checked), trusts, readings)
-            ]
+            completed, trusts = self._to_native(completion, checked), self._to_native(trust, checked)
         results = []
         for (_, depth, mask), pred, trust in zip(checked, completed, trusts):
-            passed = out_of_range_readings(depth, self.depth_min, self.depth_max)  # never seen, never changed
-            pred = np.where(passed, depth, pred)
+            # each map is a new array at the native size (or the network's own output): changed in place,
+            # the frame's readings compared with the range once
+            valid = valid_depth(depth, self.depth_min, self.depth_max)
+            passed = (depth > 0) & ~valid  # out_of_range_readings of a finite depth: never seen, never changed
+            if trust is not None:
+                # the completion and the trust in the reading, resized back, blended with the frame's
+                # own readings at its native resolution
+                np.multiply(trust, valid, out=trust)  # no trust where there is no reading in the range
+                pred = blend_reading(pred, trust, depth)
+                np.copyto(trust, np.float32(1), where=passed)
+            np.copyto(pred, depth, where=passed)
             if keep_valid:
                 pred = keep_valid_readings(depth, pred, mask)
-            if trust is not None:
-                trust = np.where(passed, np.float32(1), trust)
             results.append(Completion(pred, trust) if return_trust else pred)
         return results
 
@@ -352,7 +350,7 @@ class DepthCompleter:
         completion = self.complete(frame.rgb, frame.depth, mask, keep_valid, return_trust=True)
         return CompletedFrame(
             rgb=frame.rgb,
-            raw=np.where(np.isfinite(frame.depth), frame.depth, 0).astype(np.float32),
+            raw=finite_float32(frame.depth, np.isfinite(frame.depth)),
             completed=completion.depth,
             intrinsics=frame.intrinsics,
             timestamp_ms=frame.timestamp_ms,
@@ -377,6 +375,23 @@ class DepthCompleter:
         for frame in frames:
             watch.check(frame.depth, f"frame {frame.number}")
             yield self.complete_frame(frame, mask, keep_valid)
+
+
+def finite_float32(depth: np.ndarray, finite: np.ndarray) -> np.ndarray:
+    """``depth`` as a new float32 array, 0 where ``finite`` (``np.isfinite(depth)``) is False; a
+    plain copy when every value is finite, as a camera's are (one full-size pass instead of two)."""
+    return depth.astype(np.float32) if finite.all() else np.where(finite, depth, 0).astype(np.float32)
+
+
+def blend_reading(completed: np.ndarray, trust: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    """:meth:`htmnet.models.SensorMergeNet.merge_reading` on float32 numpy maps, ``completed``
+    overwritten: ``trust * depth + (1 - trust) * completed``, the same float32 operations in the same
+    order (the same bits). ``trust`` must be 0 where ``depth`` holds no reading, which gives
+    ``completed`` there, as the network's ``where`` does."""
+    weighted = trust * depth
+    kept = np.subtract(np.float32(1), trust)
+    np.multiply(kept, completed, out=completed)
+    return np.add(weighted, completed, out=completed)
 
 
 def keep_valid_readings(raw: np.ndarray, completed: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:

@@ -51,15 +51,15 @@ class TrainingDomain:
         found = {}
         readings = np.isfinite(depth) & (depth > 0)
         usable = valid_depth(depth, self.depth_min, self.depth_max)
-        count = int(readings.sum())
-        outside = count - int(usable.sum())
+        count = np.count_nonzero(readings)
+        outside = count - np.count_nonzero(usable)
         if count and outside / count > self.max_out_of_range:
             found["range"] = (
                 f"{outside / count:.0%} of the depth readings lie outside the trained range "
                 f"[{self.depth_min:g}, {self.depth_max:g}] m (median {np.median(depth[readings]):.3g} m) "
                 "and reach the network as holes (the output returns them as they are)"
             )
-        missing = 1.0 - usable.mean()
+        missing = 1.0 - (count - outside) / usable.size
         if missing > self.max_missing:
             found["missing"] = f"{missing:.0%} of the pixels have no usable depth reading"
         height, width = depth.shape

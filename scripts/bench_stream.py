@@ -3,7 +3,10 @@
 For each frame size a RealSense recording of ``--frames`` frames is written on the fly
 (``tests/helpers/recordings.py``: a ``pyrealsense2.software_device`` and its recorder; the
 frames are textured, a tilted depth plane with bumps, noise and holes, so that PNG encoding costs
-what it costs on real frames). Then, in this one process:
+what it costs on real frames), compressed as librealsense's recorder does by default;
+``--uncompressed`` stores the frames as they are: librealsense's playback threads then do not
+decode each frame (10 ms of CPU a frame at 640x480, 25 ms at 1280x720 on a 2-core EPYC), closer
+to what a live camera costs. Then, in this one process:
 
 * **capture**: the recording played back (read, depth aligned to colour, copied out);
 * **network**: :meth:`DepthCompleter.complete_frame` on the captured frames in memory, per
@@ -18,7 +21,7 @@ what it costs on real frames). Then, in this one process:
   minutes), the median of the rounds' fractions printed with their range.
 
     python -m scripts.bench_stream --ckpt CKPT [--frames 30] [--sizes 480x640 720x1280] \
-        [--backend torch onnxruntime] [--threads N] [--rounds 3]
+        [--backend torch onnxruntime] [--threads N] [--rounds 3] [--uncompressed]
 
 (from the repository root). ``CKPT`` is any ``train.py`` checkpoint; the figures of
 docs/camera-loop.md are of the default job's. Torch's idle OpenMP threads sleep, as in
@@ -76,13 +79,14 @@ END_TO_END_RUNS = {
 """The ``predict_stream`` settings timed end to end, by label."""
 
 
-def recording_spec(size_hw: tuple[int, int], frames: int) -> TexturedRecording:
+def recording_spec(size_hw: tuple[int, int], frames: int, compressed: bool = True) -> TexturedRecording:
     """Depth and colour at ``size_hw``, the same field of view (a D435's, about 69 x 42 degrees)."""
     height, width = size_hw
     focal = 0.72 * width
     intrinsics = (focal, focal, width / 2, height / 2)
     return TexturedRecording(
-        frames=frames, depth_size=size_hw, color_size=size_hw, depth_intrinsics=intrinsics, color_intrinsics=intrinsics
+        frames=frames, depth_size=size_hw, color_size=size_hw, depth_intrinsics=intrinsics, color_intrinsics=intrinsics,
+        compressed=compressed,
     )
 
 
@@ -142,12 +146,14 @@ def main() -> None:
     parser.add_argument(
         "--threads", type=int, default=None, help="CPU threads of torch and onnxruntime (default: torch's)"
     )
+    parser.add_argument("--uncompressed", action="store_true",
+                        help="write the recording without librealsense's compression (no decoding at playback)")
     args = parser.parse_args()
     if args.threads is not None:
         torch.set_num_threads(args.threads)
     waiting = ", ".join(f"{name}={os.environ.get(name, '(unset)')}" for name in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT"))
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads ({waiting}); checkpoint {args.ckpt}; "
-          f"{args.frames} frames")
+          f"{args.frames} frames, {'uncompressed' if args.uncompressed else 'compressed'} recordings")
     completers = {backend: DepthCompleter.from_checkpoint(args.ckpt, backend=backend) for backend in args.backend}
     real_from_checkpoint = DepthCompleter.from_checkpoint
     # predict_stream loads its network: here the one built above (an ONNX graph is exported once per size)
@@ -157,7 +163,8 @@ def main() -> None:
             for size in args.sizes:
                 height, width = (int(side) for side in size.split("x"))
                 folder = Path(tmp) / size
-                path = write_recording(folder.with_suffix(".db3"), recording_spec((height, width), args.frames))
+                spec = recording_spec((height, width), args.frames, compressed=not args.uncompressed)
+                path = write_recording(folder.with_suffix(".db3"), spec)
                 frames, seconds = capture(path)
                 reference = completers[args.backend[0]]
                 work = working_size((height, width), reference.image_size, reference.aspect)

@@ -56,13 +56,14 @@ def recordings(tmp_path_factory) -> dict[str, tuple[Path, RecordingSpec]]:
     folder = tmp_path_factory.mktemp("recordings")
     specs = {name: RecordingSpec(depth_units=units) for name, units in UNITS.items()}
     specs["depth_first"] = RecordingSpec(depth_first=True)
+    specs["uncompressed"] = RecordingSpec(compressed=False)
     specs["depth_only"] = RecordingSpec(streams=("depth",), frames=2)
     specs["color_only"] = RecordingSpec(streams=("color",), frames=2)
     return {name: (write_recording(folder / f"{name}.db3", spec), spec) for name, spec in specs.items()}
 
 
 # ----------------------------------------------------------------------------- playback
-@pytest.mark.parametrize("name", [*UNITS, "depth_first"])
+@pytest.mark.parametrize("name", [*UNITS, "depth_first", "uncompressed"])
 def test_recording_plays_back_metres_aligned_to_colour(recordings, name):
     """Every frame, its depth from the depth frame of its own time; "depth_first" stores all four
     depth frames before the first colour frame (librealsense's pipeline paired each colour frame
@@ -81,6 +82,19 @@ def test_recording_plays_back_metres_aligned_to_colour(recordings, name):
         hole[:HOLE_ROWS, :HOLE_COLS] = True
         assert (frame.depth[hole] == 0).all()
         np.testing.assert_allclose(frame.depth[~hole], spec.plane_m(n), rtol=1e-6)  # steps x units, in metres
+
+
+def test_an_uncompressed_recording_is_larger_and_plays_back_the_same_frames(recordings):
+    # catches RecordingSpec.compressed not reaching librealsense's recorder (the same file size)
+    (compressed, _), (uncompressed, _) = recordings["d435"], recordings["uncompressed"]
+    assert uncompressed.stat().st_size > 1.2 * compressed.stat().st_size
+    with RealSenseRecording(compressed) as source:
+        expected = list(source)
+    with RealSenseRecording(uncompressed) as source:
+        frames = list(source)
+    assert len(frames) == len(expected) == 4
+    for frame, reference in zip(frames, expected):
+        assert frame.depth.tobytes() == reference.depth.tobytes() and frame.rgb.tobytes() == reference.rgb.tobytes()
 
 
 def test_nearest_timestamp_pairing_by_hand():

@@ -33,6 +33,9 @@ class RecordingSpec:
     streams: tuple[str, ...] = ("depth", "color")
     depth_first: bool = False
     """Record every depth frame before the first colour frame, as a recorder on a busy computer can."""
+    compressed: bool = True
+    """Frames stored compressed, librealsense's default (``rs-record``, the Viewer); playing them back
+    decodes each frame in librealsense's threads. ``False``: stored as they are, as a camera sends them."""
 
     def plane_m(self, n: int) -> float:
         """Frame ``n``'s depth, metres: 0.5 m + 0.125 m per frame (whole 0.25 mm steps)."""
@@ -98,7 +101,7 @@ def write_recording(path: Path, spec: RecordingSpec = RecordingSpec()) -> Path:
         extrinsics.rotation = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]  # the default is all zeros
         extrinsics.translation = [0.0, 0.0, 0.0]
         sensors["depth"][1].register_extrinsics_to(sensors["color"][1], extrinsics)
-    recorder = rs.recorder(str(path), device)
+    recorder = rs.recorder(str(path), device, spec.compressed)
     queue = rs.frame_queue(2 * spec.frames * len(sensors))
     for sensor, profile, _, _ in sensors.values():
         sensor.open(profile)

@@ -22,7 +22,7 @@ import pytest
 from htmnet.core.errors import UserInputError
 from htmnet.core.visualize import trust_to_u8
 from htmnet.infer.completer import DepthCompleter
-from htmnet.infer.frame_files import FRAME_OUTPUTS, predict_files
+from htmnet.infer.frame_files import FRAME_OUTPUTS, depth_to_png_mm, predict_files
 from htmnet.infer.realsense_recording import RealSenseRecording
 from htmnet.infer.stages import WriteBehind, read_ahead
 from htmnet.infer.stream import DEFAULT_STREAM_OUTPUTS, predict_stream, stream_outputs
@@ -218,6 +218,14 @@ def test_trust_to_png_by_hand():
     np.testing.assert_array_equal(
         trust_to_u8(np.array([[0.0, 0.5, 1.0, 1.2, -0.1, 0.002]])), [[0, 128, 255, 255, 0, 1]]
     )
+
+
+def test_depth_to_png_millimetres_by_hand():
+    # rounded to the millimetre, clipped to uint16 at both ends (a negative or 70 m value must not wrap)
+    depth = np.array([[0.0, 0.0004, 0.0006, 1.234, -1.0, 70.0]], np.float32)
+    millimetres = depth_to_png_mm(depth)
+    assert millimetres.dtype == np.uint16
+    np.testing.assert_array_equal(millimetres, [[0, 0, 1, 1234, 0, 65535]])
 
 
 def test_stream_output_choice():

@@ -54,8 +54,12 @@ def trust_map(trust: np.ndarray, raw: np.ndarray) -> np.ndarray:
 
 
 def trust_to_u8(trust: np.ndarray) -> np.ndarray:
-    """A trust map in [0, 1] as 8 bits: ``round(255 * trust)`` (``predict.py``'s ``<stem>_trust.png``)."""
-    return np.round(np.clip(trust, 0.0, 1.0) * 255.0).astype(np.uint8)
+    """A trust map in [0, 1] as 8 bits: ``round(255 * trust)`` (``predict.py``'s ``<stem>_trust.png``);
+    one temporary, scaled and rounded in place."""
+    scaled = np.clip(trust, 0.0, 1.0)
+    scaled *= 255.0
+    np.round(scaled, out=scaled)
+    return scaled.astype(np.uint8)
 
 
 def depth_range(*maps: np.ndarray) -> tuple[float, float]:

@@ -186,8 +186,12 @@ def read_frame(completer: DepthCompleter, files: FrameFiles, depth_scale: float)
 
 
 def depth_to_png_mm(depth: np.ndarray) -> np.ndarray:
-    """Metres -> uint16 millimetres (rounded; clipped to 0..65535, i.e. at most 65.5 m)."""
-    return np.clip(np.round(depth * PNG_DEPTH_SCALE), 0, np.iinfo(np.uint16).max).astype(np.uint16)
+    """Metres -> uint16 millimetres (rounded; clipped to 0..65535, i.e. at most 65.5 m); one
+    temporary, rounded and clipped in place."""
+    millimetres = depth * PNG_DEPTH_SCALE
+    np.round(millimetres, out=millimetres)
+    np.clip(millimetres, 0, np.iinfo(np.uint16).max, out=millimetres)
+    return millimetres.astype(np.uint16)
 
 
 def _npy_bytes(array: np.ndarray) -> bytes:

@@ -230,6 +230,37 @@ def test_numpy_blend_is_the_networks_merge_bit_for_bit():
     assert not np.array_equal(blended, completed)  # the readings were blended in
 
 
+@pytest.mark.parametrize("size_hw", [(90, 160), (48, 64)])  # resized back, and the network's own size
+def test_completer_output_is_the_networks_merge_at_native_resolution_bit_for_bit(size_hw):
+    # the reference is the network's torch merge on the resized maps, as the completer did before it
+    # blended in place; catches a trust not zeroed where the reading is a hole or outside the range,
+    # an out-of-range reading not passed through (or its trust not 1), or the in-place steps writing
+    # into the frame's own depth
+    completer = constant_trust_completer(1.5)
+    rng = np.random.default_rng(2)
+    depth = rng.uniform(0.3, 3.0, size_hw).astype(np.float32)
+    depth[rng.random(size_hw) < 0.2] = 0  # holes
+    depth[: size_hw[0] // 6] = 8.0  # beyond the trained 6 m
+    depth[-3:, :5] = 0.05  # nearer than the trained 0.1 m
+    rgb = rng.integers(0, 255, size_hw + (3,), dtype=np.uint8)
+    given = depth.copy()
+    done = completer.complete(rgb, depth, return_trust=True)
+    np.testing.assert_array_equal(depth, given)
+    with torch.inference_mode():
+        rgb_t, depth_t, _ = completer.network_inputs([rgb], [depth])
+        completion, trust = completer.net.completion_and_trust(rgb_t, depth_t)
+    native = [(rgb, depth, None)]
+    completion, trust = completer._to_native(completion, native)[0], completer._to_native(trust, native)[0]
+    reading = np.where(valid_depth(depth, 0.1, 6.0), depth, np.float32(0))
+    trust = np.where(reading > 0, trust, np.float32(0))
+    expected = SensorMergeNet.merge_reading(torch.from_numpy(completion.copy()), torch.from_numpy(trust),
+                                            torch.from_numpy(reading)).numpy()
+    passed = (depth > 0) & ~valid_depth(depth, 0.1, 6.0)
+    expected, trust = np.where(passed, depth, expected), np.where(passed, np.float32(1), trust)
+    assert done.depth.tobytes() == expected.tobytes() and done.trust.tobytes() == trust.tobytes()
+    assert (done.depth[: size_hw[0] // 6] == 8.0).all() and (done.trust[: size_hw[0] // 6] == 1.0).all()
+
+
 @pytest.mark.parametrize("as_tensor", [False, True])
 @pytest.mark.parametrize("depth_range", [(0.1, 2.0), (0.0, 2.0), (0.1, float("inf"))])
 def test_valid_depth_is_the_same_with_a_positive_finite_range(as_tensor, depth_range):

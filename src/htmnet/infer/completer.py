@@ -315,7 +315,7 @@ class DepthCompleter:
             if trust is not None:
                 # the completion and the trust in the reading, resized back, blended with the frame's
                 # own readings at its native resolution
-                np.multiply(trust, valid, out=trust)  # no trust where there is no reading in the range
+                np.copyto(trust, np.float32(0), where=~valid)  # no trust where there is no reading in the range
                 pred = blend_reading(pred, trust, depth)
                 np.copyto(trust, np.float32(1), where=passed)
             np.copyto(pred, depth, where=passed)

@@ -5,7 +5,7 @@ on a 1280x720 one on a 2-core AVX2 EPYC: on a camera stream that CPU time is tak
 network (docs/camera-loop.md). :func:`png_bytes` writes the same pixels with Intel's ISA-L
 deflate (``isal``, in the ``camera`` extra) where it is installed: every row SUB-filtered (each
 byte minus the one a pixel to its left, as OpenCV's default does), one IDAT chunk compressed at
-ISA-L's level 1, 3-4 times less CPU for files of about the same size. Without ``isal`` it falls
+ISA-L's level 1, 3-5 times less CPU for files of about the same size. Without ``isal`` it falls
 back to OpenCV. Either file decodes to exactly the same pixels; the bytes of the two differ.
 """
 from __future__ import annotations

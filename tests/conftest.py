@@ -6,10 +6,12 @@ tests that need the data skip with the reason where it is absent.
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -17,23 +19,40 @@ import torch
 from filelock import FileLock
 
 from htmnet.app.resolvers import register_resolvers
-from tests.helpers import REPO_ROOT, TINY_RUN, TORCH_THREADS, session_shared_folder, subprocess_env
+from tests.helpers import (
+    REPO_ROOT,
+    SMALL_SMOKE_NETWORK,
+    TINY_RUN,
+    TORCH_THREADS,
+    session_shared_folder,
+    subprocess_env,
+)
 
 torch.set_num_threads(TORCH_THREADS)
 register_resolvers()  # conf/'s ${htmnet.*}, for the tests that compose a config in-process (as htmnet.app.cli does)
 
 
-@pytest.fixture(autouse=True)
-def _restore_logging_handlers():
-    """Hydra's job logging, run in-process by a test, hangs handlers on the root logger that write
-    to that test's captured stream; removed afterwards, a later test's log lines cannot hit a closed file."""
+@contextlib.contextmanager
+def root_logging_restored() -> Iterator[None]:
+    """The root logger's handlers and level as they were before the block: Hydra's job logging and
+    Lightning, run in-process, hang handlers on it that write to the current test's captured stream;
+    removed afterwards, a later test's log lines cannot hit a closed file."""
     root = logging.getLogger()
     handlers, level = list(root.handlers), root.level
-    yield
-    for handler in root.handlers:
-        if handler not in handlers:
-            root.removeHandler(handler)
-    root.setLevel(level)
+    try:
+        yield
+    finally:
+        for handler in root.handlers:
+            if handler not in handlers:
+                root.removeHandler(handler)
+        root.setLevel(level)
+
+
+@pytest.fixture(autouse=True)
+def _restore_logging_handlers():
+    """Each test's in-process runs leave the root logger as they found it (:func:`root_logging_restored`)."""
+    with root_logging_restored():
+        yield
 
 
 def shared_data_dir() -> Path:
@@ -98,12 +117,35 @@ def smoke_run(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def tiny_run(tmp_path_factory) -> Path:
     """The run folder of one uninterrupted ``train.py`` of :data:`tests.helpers.TINY_RUN` (6 steps),
-    trained once per test session: the reference of the resume tests."""
-    run_dir = tmp_path_factory.getbasetemp() / "tiny-train"
-    result = subprocess.run([sys.executable, "train.py", *TINY_RUN, f"hydra.run.dir={run_dir}"], cwd=REPO_ROOT,
-                            env=subprocess_env(PYTHONWARNINGS="ignore"), capture_output=True, text=True)
-    assert result.returncode == 0, f"the tiny run failed:\n{result.stderr[-3000:]}"
+    trained once per test session and shared by the pytest-xdist workers (as :func:`smoke_run`): the
+    reference of the resume tests."""
+    root = session_shared_folder(tmp_path_factory)
+    run_dir = root / "tiny-train"
+    with FileLock(str(root / "tiny-train.lock")):
+        if not (run_dir / "metrics.json").is_file():
+            result = subprocess.run([sys.executable, "train.py", *TINY_RUN, f"hydra.run.dir={run_dir}"], cwd=REPO_ROOT,
+                                    env=subprocess_env(PYTHONWARNINGS="ignore"), capture_output=True, text=True)
+            assert result.returncode == 0, f"the tiny run failed:\n{result.stderr[-3000:]}"
     return run_dir
+
+
+@pytest.fixture(scope="session")
+def small_smoke_checkpoint(tmp_path_factory) -> Path:
+    """``last.ckpt`` of one ``debug=smoke`` run of :data:`tests.helpers.SMALL_SMOKE_NETWORK`, trained
+    once per test session in this process (no interpreter start-up) and shared by the pytest-xdist
+    workers under a file lock: the network the ONNX export tests export."""
+    from htmnet.app.pipeline import train
+    from tests.helpers.pipeline import compose_config
+
+    root = session_shared_folder(tmp_path_factory)
+    run_dir = root / "small-smoke-train"
+    with FileLock(str(root / "small-smoke-train.lock")):
+        if not (run_dir / "metrics.json").is_file():
+            with root_logging_restored():
+                train(compose_config("train", ["debug=smoke", *SMALL_SMOKE_NETWORK], run_dir))
+    checkpoint = run_dir / "checkpoints" / "last.ckpt"
+    assert checkpoint.is_file(), f"the small smoke run wrote no {checkpoint}"
+    return checkpoint
 
 
 @pytest.fixture(scope="session")

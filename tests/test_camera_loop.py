@@ -300,10 +300,13 @@ def test_ctrl_c_in_the_network_stage_ends_with_whole_files_and_the_summary(
 
 # ----------------------------------------------------------------------------- ONNX Runtime
 @pytest.mark.slow
-def test_onnxruntime_backend_matches_pytorch(smoke_checkpoint, recording, completer, caplog):
+def test_onnxruntime_backend_matches_pytorch(small_smoke_checkpoint, recording, caplog):
+    """The backend's graph (completion and trust) of the small smoke network (tests.helpers.SMALL_SMOKE_NETWORK:
+    every kind of layer, half the export time) against the same checkpoint in PyTorch."""
     from htmnet.infer.onnx_runtime import OnnxRuntimeTrustNet
 
-    ort = DepthCompleter.from_checkpoint(smoke_checkpoint, backend="onnxruntime")
+    completer = DepthCompleter.from_checkpoint(small_smoke_checkpoint)
+    ort = DepthCompleter.from_checkpoint(small_smoke_checkpoint, backend="onnxruntime")
     assert isinstance(ort.net, OnnxRuntimeTrustNet) and ort.has_trust
     with RealSenseRecording(recording) as source:
         frames = list(itertools.islice(source, 2))

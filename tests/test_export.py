@@ -1,8 +1,10 @@
-"""export.py: the trained smoke checkpoint as ONNX (Mamba scan included), checked through onnxruntime.
+"""export.py: a trained smoke checkpoint as ONNX (Mamba scan included), checked through onnxruntime.
 
 One export per session (shared by the pytest-xdist workers), through export.py's real entry point
-in a test process (dynamic batch, optimiser off to keep it quick); the parity is measured here again, independently of
-export.py's own check, on the real ClearGrasp frame.
+in a test process (dynamic batch, optimiser off to keep it quick), of the smaller smoke network
+(tests.helpers.SMALL_SMOKE_NETWORK: every kind of layer, a quarter of the graph, half the export
+time); the parity is measured here again, independently of export.py's own check, on the real
+ClearGrasp frame.
 """
 from __future__ import annotations
 
@@ -49,14 +51,14 @@ def _run_export(*overrides: str) -> tuple[int, str, str]:
 
 
 @pytest.fixture(scope="session")
-def lifted_checkpoint(smoke_checkpoint, tmp_path_factory) -> Path:
-    """The smoke checkpoint with the network's last bias (the output conv before the final ReLU)
+def lifted_checkpoint(small_smoke_checkpoint, tmp_path_factory) -> Path:
+    """The small smoke checkpoint with the network's last bias (the output conv before the final ReLU)
     raised by 10 m: the few-step model predicts 0 on most pixels, which would make parity trivial."""
     root = session_shared_folder(tmp_path_factory)
     path = root / "lifted" / "lifted.ckpt"
     with FileLock(str(root / "lifted.lock")):  # pytest-xdist's workers share one
         if not path.is_file():
-            checkpoint = torch.load(smoke_checkpoint, map_location="cpu", weights_only=False)
+            checkpoint = torch.load(small_smoke_checkpoint, map_location="cpu", weights_only=False)
             last_bias = [key for key in checkpoint["state_dict"] if key.endswith(".bias")][-1]
             checkpoint["state_dict"][last_bias] += 10.0
             path.parent.mkdir()
@@ -88,7 +90,7 @@ def _session(path: Path) -> onnxruntime.InferenceSession:
     return onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
 
 
-@pytest.mark.slow  # the export itself: about a minute on a 2-core CPU
+@pytest.mark.slow  # the export itself: about half a minute on a 2-core CPU
 def test_export_reports_parity_in_metres(exported, frame80):
     path, stdout = exported
     assert sorted(p.name for p in path.parent.iterdir()) == ["smoke.onnx"]  # no temporary or external-data file
@@ -98,7 +100,7 @@ def test_export_reports_parity_in_metres(exported, frame80):
     assert float(match.group(2)) < 1e-3
 
 
-@pytest.mark.slow  # the export itself: about a minute on a 2-core CPU
+@pytest.mark.slow  # the export itself: about half a minute on a 2-core CPU
 def test_onnx_graph_matches_pytorch_on_real_frame(exported, lifted_checkpoint, frame80):
     path, _ = exported
     model = onnx.load(str(path))

@@ -53,3 +53,9 @@ In NCHW: with ``channels_last`` (the default) the 2-channel convolutions of this
 corrupt the heap inside oneDNN's backward pass on an AVX2 CPU (torch 2.14.1, oneDNN 3.12: "corrupted
 size vs. prev_size" / a segmentation fault in 6 runs of 6 on a 2-core AMD EPYC, 2026-12-22; none
 in 4 runs in NCHW, none in 3 with ``encoder.channels=[8,16,32,64]`` in channels_last)."""
+
+SMALL_SMOKE_NETWORK = ["encoder.swin_depths=[1,1,1,1]", "bfm.depth=1"]
+"""``debug=smoke``'s network with one Swin block per stage and one Transformer-Mamba block at the
+bottleneck (the default's 12 and 4): every kind of layer of the default HTMNet, at ``debug=smoke``'s
+64x80 pixels, in a quarter of its ONNX graph. What the ONNX export tests export (the exporter's time
+follows the graph's node count: on a 2-core AMD EPYC about half the default network's)."""

@@ -1,7 +1,11 @@
-"""End-to-end runs of train.py and eval.py on the synthetic data, as a user runs them."""
+"""End-to-end runs of train.py and eval.py on the synthetic data, as a user runs them: in their own
+process where the process is what is checked (its exit status, stderr, DDP's second process, the
+loggers), through the script's entry point in this process where only the run's results are
+(:func:`run_in_process`: no interpreter start-up, no second import of torch and Lightning)."""
 from __future__ import annotations
 
 import json
+import runpy
 import subprocess
 import sys
 from pathlib import Path
@@ -27,6 +31,23 @@ def run(script: str, *overrides: str, check: bool = True, timeout: int = 300) ->
             f"{script} {' '.join(overrides)} failed:\n{result.stdout[-3000:]}\n{result.stderr[-3000:]}"
         )
     return result
+
+
+def run_in_process(monkeypatch, capsys, script: str, *overrides: str) -> str:
+    """``python SCRIPT overrides...`` through the script's entry point in this process; its stdout.
+    A failure (a non-zero exit status) raises with the run's stdout and stderr."""
+    monkeypatch.setattr(sys, "argv", [script, *overrides])
+    monkeypatch.chdir(REPO_ROOT)
+    status = 0
+    try:
+        runpy.run_path(str(REPO_ROOT / script), run_name="__main__")
+    except SystemExit as exit_info:
+        status = 0 if exit_info.code is None else exit_info.code
+    captured = capsys.readouterr()
+    if status != 0:
+        raise AssertionError(f"{script} {' '.join(overrides)} failed ({status}):\n{captured.out[-3000:]}\n"
+                             f"{captured.err[-3000:]}")
+    return captured.out
 
 
 def metrics_of(run_dir: Path) -> dict:
@@ -95,10 +116,11 @@ def test_channels_last_default_keeps_nhwc_weights_and_nchw_gives_close_metrics(t
 
 
 @pytest.mark.slow
-def test_eval_of_checkpoint_reproduces_test_metrics(smoke_run: Path, tmp_path: Path):
+def test_eval_of_checkpoint_reproduces_test_metrics(smoke_run: Path, tmp_path: Path, monkeypatch, capsys):
     record = metrics_of(smoke_run)
-    result = run("eval.py", "debug=smoke", f"ckpt_path={record['checkpoint']}", f"hydra.run.dir={tmp_path}")
-    assert "| RMSE | REL | MAE |" in result.stdout
+    stdout = run_in_process(monkeypatch, capsys, "eval.py", "debug=smoke", f"ckpt_path={record['checkpoint']}",
+                            f"hydra.run.dir={tmp_path}")
+    assert "| RMSE | REL | MAE |" in stdout
     evaluated = metrics_of(tmp_path)["metrics"]
     for name, value in record["metrics"].items():
         assert evaluated[name] == pytest.approx(value, rel=1e-5, abs=1e-6)
@@ -141,11 +163,16 @@ def test_ddp_two_cpu_processes(tmp_path: Path):
 
 
 @pytest.mark.slow
-def test_eval_on_real_cleargrasp_frames(smoke_checkpoint: Path, cleargrasp_sample: Path, tmp_path: Path):
+def test_eval_on_real_cleargrasp_frames(smoke_checkpoint: Path, cleargrasp_sample: Path, tmp_path: Path, monkeypatch,
+                                       capsys):
     data = ["data=cleargrasp", f"data.root={cleargrasp_sample}", "data.split=real-val", "data.num_workers=0",
             "data.image_size=[96,128]"]
-    result = run("eval.py", *data, f"ckpt_path={smoke_checkpoint}", f"hydra.run.dir={tmp_path / 'htmnet'}")
-    assert "| RMSE | REL | MAE |" in result.stdout
+
+    def run(script, *overrides):
+        return run_in_process(monkeypatch, capsys, script, *overrides)
+
+    stdout = run("eval.py", *data, f"ckpt_path={smoke_checkpoint}", f"hydra.run.dir={tmp_path / 'htmnet'}")
+    assert "| RMSE | REL | MAE |" in stdout
     record = metrics_of(tmp_path / "htmnet")
     assert record["extra"]["num_images"] == 3 and record["extra"]["skipped"] == 0
     assert record["checkpoint"] == str(smoke_checkpoint)
@@ -175,7 +202,8 @@ def test_wandb_logger_runs_offline(tmp_path: Path):
 
 
 @pytest.mark.slow
-def test_cross_dataset_eval_uses_the_evaluated_datasets_range_and_mask(smoke_checkpoint: Path, tmp_path: Path):
+def test_cross_dataset_eval_uses_the_evaluated_datasets_range_and_mask(smoke_checkpoint: Path, tmp_path: Path,
+                                                                       monkeypatch, capsys):
     # The smoke checkpoint was trained on the synthetic scenes (depth range 0.3 - 1.5 m). Evaluated
     # on ClearPose's new-background split it must use ClearPose's range (0 - 10 m) and its
     # transparent-object mask (here: label ids other than the opaque id 2).
@@ -188,7 +216,9 @@ def test_cross_dataset_eval_uses_the_evaluated_datasets_range_and_mask(smoke_che
 
     root = tmp_path / "clearpose"
     write_clearpose(root, {(1, 5): ["000000"], **{(n, 6): ["000000"] for n in (4, 5, 6, 7)}})
-    run(
+    run_in_process(
+        monkeypatch,
+        capsys,
         "eval.py",
         "data=clearpose",
         f"data.root={root}",

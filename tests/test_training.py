@@ -1,6 +1,6 @@
 """End-to-end runs of train.py and eval.py on the synthetic data, as a user runs them: in their own
-process where the process is what is checked (its exit status, stderr, DDP's second process, the
-loggers), through the script's entry point in this process where only the run's results are
+process where the process is what is checked (its exit status, stderr, DDP's second process,
+wandb's service process), through the script's entry point in this process where only the run's results are
 (:func:`run_in_process`: no interpreter start-up, no second import of torch and Lightning)."""
 from __future__ import annotations
 
@@ -68,9 +68,10 @@ def test_smoke_run_writes_checkpoints_metrics_and_images(smoke_run: Path):
 
 
 @pytest.mark.slow
-def test_resume_from_checkpoint_continues_training(smoke_run: Path, tmp_path: Path):
+def test_resume_from_checkpoint_continues_training(smoke_run: Path, tmp_path: Path, monkeypatch, capsys):
     last = smoke_run / "checkpoints" / "last.ckpt"
-    run("train.py", "debug=smoke", "trainer.max_epochs=3", f"ckpt_path={last}", f"hydra.run.dir={tmp_path}")
+    run_in_process(monkeypatch, capsys, "train.py", "debug=smoke", "trainer.max_epochs=3", f"ckpt_path={last}",
+                   f"hydra.run.dir={tmp_path}")
     import torch
 
     resumed = torch.load(tmp_path / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
@@ -128,10 +129,11 @@ def test_eval_of_checkpoint_reproduces_test_metrics(smoke_run: Path, tmp_path: P
 
 @pytest.mark.parametrize("overrides", [(), ("fusion=layerwise", "bfm.depth=6")], ids=["default", "layerwise"])
 @pytest.mark.slow
-def test_fast_dev_run(overrides, tmp_path: Path):
-    result = run("train.py", *overrides, "trainer.fast_dev_run=true", "data.image_size=[64,80]", "data.batch_size=2",
-                 "data.num_workers=0", f"hydra.run.dir={tmp_path}")
-    assert "test/rmse" in result.stdout
+def test_fast_dev_run(overrides, tmp_path: Path, monkeypatch, capsys):
+    stdout = run_in_process(monkeypatch, capsys, "train.py", *overrides, "trainer.fast_dev_run=true",
+                            "data.image_size=[64,80]", "data.batch_size=2", "data.num_workers=0",
+                            f"hydra.run.dir={tmp_path}")
+    assert "test/rmse" in stdout
 
 
 @pytest.mark.parametrize("model", ["raw_depth", "inpaint"])
@@ -185,8 +187,8 @@ def test_eval_on_real_cleargrasp_frames(smoke_checkpoint: Path, cleargrasp_sampl
 
 
 @pytest.mark.slow
-def test_tensorboard_logger_records_scalars_and_pictures(tmp_path: Path):
-    run("train.py", "debug=smoke", "logger=tensorboard", f"hydra.run.dir={tmp_path}")
+def test_tensorboard_logger_records_scalars_and_pictures(tmp_path: Path, monkeypatch, capsys):
+    run_in_process(monkeypatch, capsys, "train.py", "debug=smoke", "logger=tensorboard", f"hydra.run.dir={tmp_path}")
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     events = EventAccumulator(str(tmp_path / "tensorboard"), size_guidance={"images": 0}).Reload()

@@ -10,7 +10,9 @@ against the ground truth, RMSE against the reading, share within 1 cm of it). Fo
 that blends the reading back by a trust (the default
 ``model=sensor_merge``) it prints the mean trust ``t`` at native resolution on each frame's object
 readings that are wrong and right (beyond / within the default ``loss.trust_tolerance`` of the ground truth,
-:func:`htmnet.train.losses.trust_target`) and on its readings off the objects. For the camera
+:func:`htmnet.train.losses.trust_target`) and on its readings off the objects; for one with an object gate
+(``model.object_gate``) the mean object probability ``p`` on and off each frame's object mask and the share
+of those pixels where ``p > 0.5``. For the camera
 frames without ground truth it prints how much the completion changes the valid readings.
 """
 from __future__ import annotations
@@ -19,11 +21,14 @@ import argparse
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
+import torch
 
 from htmnet.app.real_eval import KEPT_TOLERANCE_M, evaluate_frames, format_table, shared_frames
 from htmnet.app.trust_calibration import frame_trust
 from htmnet.data.io import read_depth_png, read_rgb
+from htmnet.data.preprocess import working_size
 from htmnet.infer.completer import DepthCompleter
 from htmnet.train.losses import DepthCompletionLoss
 
@@ -44,6 +49,27 @@ def trust_line(completer: DepthCompleter, tolerance: float, name: str, rgb, raw,
         for label, pixels in groups.items())
 
 
+def object_line(completer: DepthCompleter, name: str, rgb, raw, mask) -> str | None:
+    """The object head's mean probability ``p`` on and off the frame's object mask (resized to the
+    native size, as the trust is) and the share above 0.5; None for a network without an object gate."""
+    head = getattr(completer.net, "object_head", None)
+    if head is None:
+        return None
+    seen = []
+    hook = head.register_forward_hook(lambda module, inputs, logit: seen.append(torch.sigmoid(logit[0, 0])))
+    try:
+        completer.complete(rgb, raw)
+    finally:
+        hook.remove()
+    height, width = raw.shape
+    # cropped to the network's input, as SensorMergeNet.heads crops the head's map
+    rows, columns = working_size(raw.shape, completer.image_size, completer.aspect)
+    p = cv2.resize(seen[0][:rows, :columns].float().numpy(), (width, height), interpolation=cv2.INTER_LINEAR)
+    return f"{name}: object probability p " + ", ".join(
+        f"{label} {p[pixels].mean():.3f} ({np.mean(p[pixels] > 0.5):.1%} > 0.5)"
+        for label, pixels in {"on the objects": mask, "off": ~mask}.items())
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("ckpt", help="a .ckpt, a packed model's .safetensors, or pretrained")
@@ -54,9 +80,10 @@ def main(argv=None) -> int:
     print(format_table(evaluate_frames(completer, frames)))
     tolerance = DepthCompletionLoss().trust_tolerance
     for name, rgb, raw, gt, mask in frames:
-        line = trust_line(completer, tolerance, name, rgb, raw, gt, mask.astype(bool))
-        if line is not None:
-            print(line)
+        for line in (trust_line(completer, tolerance, name, rgb, raw, gt, mask.astype(bool)),
+                     object_line(completer, name, rgb, raw, mask.astype(bool))):
+            if line is not None:
+                print(line)
     camera = args.shared / "camera-frames"
     for folder in sorted(p for p in camera.iterdir() if (p / "raw_depth.png").is_file()) if camera.is_dir() else []:
         raw = read_depth_png(folder / "raw_depth.png", 1000.0)

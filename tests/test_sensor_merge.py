@@ -340,6 +340,21 @@ def test_real_frames_script_reports_the_trust_on_wrong_and_right_object_readings
     assert trust_line(plain, 0.01, "frame", np.zeros((48, 64, 3), np.uint8), raw, gt, mask) is None
 
 
+def test_real_frames_script_reports_the_object_probability_on_and_off_the_objects():
+    from scripts.real_frames import object_line
+
+    # object logit +2 where the frame has a reading, -2 in its holes (biases cancel): p = 0.881 / 0.119
+    net = gated_net(0.0, (4.0, 0.0), -2.0)
+    completer = DepthCompleter(net, (48, 64), 0.1, 6.0, aspect="keep")
+    raw = np.full((48, 64), 1.0, dtype=np.float32)
+    raw[:, 32:] = 0  # the right half has no reading
+    mask = np.zeros((48, 64), dtype=bool)
+    mask[:, :32] = True  # the object mask is the read half
+    line = object_line(completer, "frame", np.zeros((48, 64, 3), np.uint8), raw, mask)
+    assert line == "frame: object probability p on the objects 0.881 (100.0% > 0.5), off 0.119 (0.0% > 0.5)"
+    assert object_line(constant_trust_completer(2.0), "frame", np.zeros((48, 64, 3), np.uint8), raw, mask) is None
+
+
 def test_gated_trust_logit_is_the_logit_of_one_less_the_object_share_of_doubt():
     reading, objects = torch.meshgrid(torch.linspace(-30, 30, 61, dtype=torch.float64),
                                       torch.linspace(-30, 30, 61, dtype=torch.float64), indexing="ij")

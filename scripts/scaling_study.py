@@ -75,6 +75,7 @@ def score_point(run_dir: Path, frames: list, cached: dict[str, dict]) -> dict | 
         "steps": int(stored["global_step"]),
         "image_size": list(config["data"]["image_size"]),
         "num_train": config["data"].get("num_train"),
+        "object_gate": bool(config["model"].get("object_gate", False)),
         "hours": (checkpoint.stat().st_mtime - started.stat().st_mtime) / 3600 if started.is_file() else None,
         "synthetic_test_rmse": metrics["metrics"]["rmse"] if metrics else None,
         "real": mean_figures(evaluate_frames(DepthCompleter.from_checkpoint(checkpoint), frames)),
@@ -95,7 +96,8 @@ def recipe_changes(point: dict) -> list[str]:
 
 def plot(points: list[dict], png: Path) -> None:
     """Real-frame figures and the synthetic test RMSE (mm) against steps, log-scaled steps: the
-    default job's recipe joined by lines, runs that change it as separate labelled markers."""
+    default job's recipe joined by lines (solid: with the object gate, the default since
+    2026-12-23; dotted, hollow: the runs before it), runs that change it as separate labelled markers."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -103,16 +105,23 @@ def plot(points: list[dict], png: Path) -> None:
 
     figure, axis = plt.subplots(figsize=(7, 4.2), dpi=110)
     points = sorted(points, key=lambda p: p["steps"])
-    scaled = [p for p in points if not recipe_changes(p)]
+    scaled = [p for p in points if not recipe_changes(p) and p.get("object_gate", False)]
+    before_gate = [p for p in points if not recipe_changes(p) and not p.get("object_gate", False)]
     changed = [p for p in points if recipe_changes(p)]
     finished = [p for p in scaled if p["synthetic_test_rmse"] is not None]
+    finished_before_gate = [p for p in before_gate if p["synthetic_test_rmse"] is not None]
     for figure_name, label in REAL_FIGURES.items():
         line, = axis.plot([p["steps"] for p in scaled], [1000 * p["real"]["model"][figure_name] for p in scaled],
                           "o-", label=label)
+        axis.plot([p["steps"] for p in before_gate], [1000 * p["real"]["model"][figure_name] for p in before_gate],
+                  "o:", color=line.get_color(), markerfacecolor="none")
         axis.plot([p["steps"] for p in changed], [1000 * p["real"]["model"][figure_name] for p in changed], "x",
                   color=line.get_color(), markersize=8)
     test_line, = axis.plot([p["steps"] for p in finished], [1000 * p["synthetic_test_rmse"] for p in finished],
                            "s--", label="synthetic test RMSE")
+    axis.plot([p["steps"] for p in finished_before_gate],
+              [1000 * p["synthetic_test_rmse"] for p in finished_before_gate], "s:",
+              color=test_line.get_color(), markerfacecolor="none", label="dotted, hollow: before the object gate")
     changed_tested = [p for p in changed if p["synthetic_test_rmse"] is not None]
     axis.plot([p["steps"] for p in changed_tested], [1000 * p["synthetic_test_rmse"] for p in changed_tested], "x",
               color=test_line.get_color(), markersize=8)
@@ -142,16 +151,17 @@ def plot(points: list[dict], png: Path) -> None:
 def format_points(points: list[dict]) -> str:
     """Markdown table of the points, figures in millimetres."""
     lines = [
-        "| run | recipe changes | steps | size | scenes | hours | real RMSE | real MAE | kept RMSE | "
+        "| run | object gate | recipe changes | steps | size | scenes | hours | real RMSE | real MAE | kept RMSE | "
         "kept within 1 cm | synthetic test RMSE |",
-        "|---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|",
+        "|---|---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for p in sorted(points, key=lambda p: p["steps"]):
         real = p["real"]["model"]
         test = "pending" if p["synthetic_test_rmse"] is None else f"{1000 * p['synthetic_test_rmse']:.1f}"
         hours = "-" if p["hours"] is None else f"{p['hours']:.2f}"
         lines.append(
-            f"| {p['run']}{'' if p['finished'] else ' (mid-run)'} | {' '.join(recipe_changes(p)) or '-'} | "
+            f"| {p['run']}{'' if p['finished'] else ' (mid-run)'} | {'yes' if p.get('object_gate') else 'no'} | "
+            f"{' '.join(recipe_changes(p)) or '-'} | "
             f"{p['steps']} | {p['image_size'][0]}x{p['image_size'][1]} | {p['num_train']} | {hours} | "
             f"{1000 * real['rmse']:.1f} | {1000 * real['mae']:.1f} | {1000 * real['kept_rmse']:.1f} | "
             f"{100 * real['kept_1cm']:.1f}% | {test} |"

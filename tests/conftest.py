@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import signal
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -29,6 +30,10 @@ from tests.helpers import (
 )
 
 torch.set_num_threads(TORCH_THREADS)
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    # a suite started in the background (``make test &``) ignores SIGINT, and so would the runs the
+    # Ctrl-C tests start and interrupt: they start with its default instead (a handler is not inherited)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 register_resolvers()  # conf/'s ${htmnet.*}, for the tests that compose a config in-process (as htmnet.app.cli does)
 
 

@@ -28,6 +28,7 @@ from htmnet.sweeps.jobs import detect_sweep, expand_overrides, expected_override
 from htmnet.sweeps.layout import check_job_network, layout_from_config, load_layout, sweep_layouts
 from htmnet.sweeps.tables import build_table, latex_escape, write_tables
 from tests.helpers import REPO_ROOT, subprocess_env
+from tests.helpers.pipeline import run_script
 
 CONF = REPO_ROOT / "conf"
 ENV = subprocess_env(PYTHONUNBUFFERED="1", WANDB_MODE="offline")
@@ -475,16 +476,17 @@ def test_callback_is_silent_outside_multirun(tmp_path):
 
 # ---------------------------------------------------------------- sweeps end to end (train.py --multirun)
 
-def run_sweep(name: str, sweep_dir: Path, *overrides: str) -> subprocess.CompletedProcess:
-    command = [sys.executable, str(REPO_ROOT / "train.py"), "--multirun", f"sweep={name}", "debug=smoke",
-               f"hydra.sweep.dir={sweep_dir}", *CHEAP, *overrides]
-    return subprocess.run(command, cwd=REPO_ROOT, env=ENV, capture_output=True, text=True, timeout=600)
+def run_sweep(monkeypatch, capsys, name: str, sweep_dir: Path, *overrides: str) -> subprocess.CompletedProcess:
+    """``train.py --multirun`` of the :data:`CHEAP` smoke sweep ``name`` in ``sweep_dir``, in this process
+    (:func:`tests.helpers.pipeline.run_script`)."""
+    return run_script(monkeypatch, capsys, "train.py", "--multirun", f"sweep={name}", "debug=smoke",
+                      f"hydra.sweep.dir={sweep_dir}", *CHEAP, *overrides)
 
 
 @pytest.mark.slow
-def test_fusion_sweep_end_to_end(tmp_path):
+def test_fusion_sweep_end_to_end(tmp_path, monkeypatch, capsys):
     sweep = tmp_path / "fusion"
-    result = run_sweep("fusion", sweep)
+    result = run_sweep(monkeypatch, capsys, "fusion", sweep)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     rows = read_markdown_table(sweep / "table.md")
     assert [row["Model"] for row in rows] == ["LWF", "BF", "no fusion"]
@@ -510,10 +512,10 @@ def test_fusion_sweep_end_to_end(tmp_path):
 
 
 @pytest.mark.slow
-def test_main_sweep_end_to_end_with_failed_jobs(tmp_path):
+def test_main_sweep_end_to_end_with_failed_jobs(tmp_path, monkeypatch, capsys):
     sweep = tmp_path / "main"
     # seed "oops" makes every second job raise (a seed must be an integer) before it builds anything
-    result = run_sweep("main", sweep, "seed=1,oops")
+    result = run_sweep(monkeypatch, capsys, "main", sweep, "seed=1,oops")
     assert result.returncode == 1  # Hydra re-raises the first failure after the batch
     rows = read_markdown_table(sweep / "table.md")
     names = ["Raw depth", "OpenCV inpainting", "TDCNet-like (no fusion)", "HTMNet (ours)"]
@@ -543,9 +545,9 @@ def test_main_sweep_end_to_end_with_failed_jobs(tmp_path):
         ("modules", [], {"MSFM": ["", "✓", "✓"], "BFM": ["", "", "✓"]}),
     ],
 )
-def test_ablation_sweep_end_to_end(name, overrides, labels, tmp_path):
+def test_ablation_sweep_end_to_end(name, overrides, labels, tmp_path, monkeypatch, capsys):
     sweep = tmp_path / name
-    result = run_sweep(name, sweep, *overrides)
+    result = run_sweep(monkeypatch, capsys, name, sweep, *overrides)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     rows = read_markdown_table(sweep / "table.md")
     for header, expected in labels.items():

@@ -11,8 +11,6 @@ trainer.limit_val_batches=1 trainer.limit_test_batches=1 logger=none callbacks.v
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +20,8 @@ import torch
 from htmnet.core.errors import UserInputError
 from htmnet.models.checkpoint import CHECKPOINT_FORMAT, FORMAT_KEY, load_network, read_checkpoint
 from htmnet.train.checkpointing import AtomicCheckpointIO, set_rng_states
-from tests.helpers import REPO_ROOT, subprocess_env
+from tests.helpers import REPO_ROOT
+from tests.helpers.pipeline import run_script
 
 FORMAT_0 = REPO_ROOT / "tests" / "fixtures" / "checkpoint-format0.ckpt"
 RECORDED_OUTPUT_SUM = 1016.7869243621826  # the network's output on golden_input(), summed in float64, by the old loader
@@ -52,7 +51,8 @@ def malicious_checkpoint(path: Path, marker: Path) -> Path:
 
 
 @pytest.mark.slow
-def test_a_checkpoint_carrying_code_is_refused_by_predict_and_the_code_does_not_run(tmp_path: Path):
+def test_a_checkpoint_carrying_code_is_refused_by_predict_and_the_code_does_not_run(tmp_path: Path, monkeypatch,
+                                                                                   capsys):
     import cv2
 
     marker = tmp_path / "the-code-ran"
@@ -60,10 +60,8 @@ def test_a_checkpoint_carrying_code_is_refused_by_predict_and_the_code_does_not_
     assert not marker.exists()
     cv2.imwrite(str(tmp_path / "rgb.png"), np.full((32, 32, 3), 90, np.uint8))
     cv2.imwrite(str(tmp_path / "depth.png"), np.full((32, 32), 800, np.uint16))
-    result = subprocess.run(
-        [sys.executable, str(REPO_ROOT / "predict.py"), f"ckpt_path={evil}", f"rgb={tmp_path / 'rgb.png'}",
-         f"depth={tmp_path / 'depth.png'}", f"out_dir={tmp_path / 'out'}"],
-        cwd=REPO_ROOT, env=subprocess_env(PYTHONWARNINGS="ignore"), capture_output=True, text=True, timeout=300)
+    result = run_script(monkeypatch, capsys, "predict.py", f"ckpt_path={evil}", f"rgb={tmp_path / 'rgb.png'}",
+                        f"depth={tmp_path / 'depth.png'}", f"out_dir={tmp_path / 'out'}")
     assert result.returncode == 2, result.stderr[-3000:]
     assert "Traceback" not in result.stderr
     assert result.stderr.strip().splitlines()[-1] == (

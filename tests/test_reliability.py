@@ -27,6 +27,7 @@ from htmnet.models.checkpoint import load_network, read_checkpoint
 from htmnet.sweeps.callback import SweepTables
 from htmnet.sweeps.resume import check_same_sweep, job_resume_point
 from tests.helpers import REPO_ROOT, subprocess_env
+from tests.helpers.pipeline import run_script
 from tests.helpers.resume import assert_same_state, kill_when, logged_losses, saved_step, wait_for_step, wait_until
 from tests.test_sweeps import BASIC_SWEEPER, CHEAP, METRICS, fake_job, fake_sweep, job_config, read_markdown_table
 
@@ -35,11 +36,6 @@ ENV = subprocess_env(PYTHONWARNINGS="ignore", PYTHONUNBUFFERED="1")
 # a smaller run where no comparison with the shared smoke run is needed
 TINY = ["debug=smoke", "data.image_size=[16,16]", "trainer.limit_val_batches=1", "trainer.limit_test_batches=1",
         "logger=none", "callbacks.validation_images=null"]
-
-
-def train(*overrides: str, env: dict | None = None, timeout: int = 600) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(REPO_ROOT / "train.py"), *overrides], cwd=REPO_ROOT,
-                          env=env or ENV, capture_output=True, text=True, timeout=timeout)
 
 
 # ---------------------------------------------------------------- atomic files
@@ -231,8 +227,9 @@ def test_a_data_position_that_ddp_cannot_restore_is_said():
 
 
 @pytest.mark.slow
-def test_resume_refuses_a_checkpoint_of_another_network(smoke_checkpoint: Path, tmp_path: Path):
-    result = train(*TINY, "bfm.depth=2", f"ckpt_path={smoke_checkpoint}", f"hydra.run.dir={tmp_path}")
+def test_resume_refuses_a_checkpoint_of_another_network(smoke_checkpoint: Path, tmp_path: Path, monkeypatch, capsys):
+    result = run_script(monkeypatch, capsys, "train.py", *TINY, "bfm.depth=2", f"ckpt_path={smoke_checkpoint}",
+                        f"hydra.run.dir={tmp_path}")
     assert result.returncode == 2
     assert result.stderr.strip().splitlines()[-1] == (
         f"error: {smoke_checkpoint} was trained with another network (its stored model config differs from this "
@@ -243,15 +240,16 @@ def test_resume_refuses_a_checkpoint_of_another_network(smoke_checkpoint: Path, 
 # ---------------------------------------------------------------- non-finite loss
 
 @pytest.mark.slow
-def test_non_finite_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path: Path):
-    env = {**ENV, "PYTHONPATH": os.pathsep.join([str(REPO_ROOT), ENV.get("PYTHONPATH", "")])}
-    result = train(
+def test_non_finite_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path: Path, monkeypatch, capsys):
+    result = run_script(
+        monkeypatch,
+        capsys,
+        "train.py",
         *TINY,
         "callbacks.last_checkpoint.every_n_train_steps=1",
         "+callbacks.poison._target_=tests.helpers.injection.PoisonBatch",
         "+callbacks.poison.at_step=4",
         f"hydra.run.dir={tmp_path}",
-        env=env,
     )
     assert result.returncode == 2, result.stderr[-3000:]
     assert "Traceback" not in result.stderr
@@ -514,19 +512,18 @@ def test_predict_streams_a_folder_batch_by_batch(smoke_checkpoint: Path, tmp_pat
 
 
 @pytest.mark.slow
-def test_predict_bad_frame_stops_before_writing_or_is_skipped(smoke_checkpoint: Path, tmp_path: Path):
+def test_predict_bad_frame_stops_before_writing_or_is_skipped(smoke_checkpoint: Path, tmp_path: Path, monkeypatch,
+                                                             capsys):
     frames = write_frames(tmp_path / "frames", 4, bad={2})
-    command = [sys.executable, str(REPO_ROOT / "predict.py"), f"ckpt_path={smoke_checkpoint}",
-               f"rgb={frames / '*-rgb.png'}", f"depth={frames / '*-depth.png'}"]
-    result = subprocess.run([*command, f"out_dir={tmp_path / 'strict'}"], cwd=REPO_ROOT, env=ENV, capture_output=True,
-                            text=True, timeout=300)
+    command = ["predict.py", f"ckpt_path={smoke_checkpoint}", f"rgb={frames / '*-rgb.png'}",
+               f"depth={frames / '*-depth.png'}"]
+    result = run_script(monkeypatch, capsys, *command, f"out_dir={tmp_path / 'strict'}")
     assert result.returncode == 2
     assert result.stderr.strip().splitlines() == [
         f"error: {frames / '0002-depth.png'}: depth is all zero (no sensor reading); nothing to complete"]
     assert not (tmp_path / "strict").exists()
 
-    result = subprocess.run([*command, f"out_dir={tmp_path / 'lenient'}", "skip_bad=true"], cwd=REPO_ROOT, env=ENV,
-                            capture_output=True, text=True, timeout=300)
+    result = run_script(monkeypatch, capsys, *command, f"out_dir={tmp_path / 'lenient'}", "skip_bad=true")
     assert result.returncode == 0, result.stderr[-2000:]
     assert f"skipped frame 0002-rgb: {frames / '0002-depth.png'}: depth is all zero" in result.stdout
     assert "completed 3 frame(s) at 80x64, skipped 1 bad one(s)" in result.stdout

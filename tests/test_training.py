@@ -1,11 +1,10 @@
 """End-to-end runs of train.py and eval.py on the synthetic data, as a user runs them: in their own
-process where the process is what is checked (its exit status, stderr, DDP's second process,
-wandb's service process), through the script's entry point in this process where only the run's results are
-(:func:`run_in_process`: no interpreter start-up, no second import of torch and Lightning)."""
+process where the process is what is checked (DDP's second process, wandb's service process), through the
+script's entry point in this process where the run's results, exit status and output are
+(:func:`tests.helpers.pipeline.run_script`: no interpreter start-up, no second import of torch and Lightning)."""
 from __future__ import annotations
 
 import json
-import runpy
 import subprocess
 import sys
 from pathlib import Path
@@ -16,17 +15,17 @@ import torch
 from htmnet.app.pipeline import build_module, evaluate, train
 from htmnet.models.sensor_merge import output_depth
 from tests.helpers import REPO_ROOT, subprocess_env
-from tests.helpers.pipeline import compose_config
+from tests.helpers.pipeline import compose_config, run_script
 
 ENV = subprocess_env(PYTHONUNBUFFERED="1", WANDB_MODE="offline")
 
 
-def run(script: str, *overrides: str, check: bool = True, timeout: int = 300) -> subprocess.CompletedProcess:
+def run(script: str, *overrides: str, timeout: int = 300) -> subprocess.CompletedProcess:
     result = subprocess.run(
         [sys.executable, str(REPO_ROOT / script), *overrides],
         cwd=REPO_ROOT, env=ENV, capture_output=True, text=True, timeout=timeout,
     )
-    if check and result.returncode != 0:
+    if result.returncode != 0:
         raise AssertionError(
             f"{script} {' '.join(overrides)} failed:\n{result.stdout[-3000:]}\n{result.stderr[-3000:]}"
         )
@@ -34,20 +33,14 @@ def run(script: str, *overrides: str, check: bool = True, timeout: int = 300) ->
 
 
 def run_in_process(monkeypatch, capsys, script: str, *overrides: str) -> str:
-    """``python SCRIPT overrides...`` through the script's entry point in this process; its stdout.
-    A failure (a non-zero exit status) raises with the run's stdout and stderr."""
-    monkeypatch.setattr(sys, "argv", [script, *overrides])
-    monkeypatch.chdir(REPO_ROOT)
-    status = 0
-    try:
-        runpy.run_path(str(REPO_ROOT / script), run_name="__main__")
-    except SystemExit as exit_info:
-        status = 0 if exit_info.code is None else exit_info.code
-    captured = capsys.readouterr()
-    if status != 0:
-        raise AssertionError(f"{script} {' '.join(overrides)} failed ({status}):\n{captured.out[-3000:]}\n"
-                             f"{captured.err[-3000:]}")
-    return captured.out
+    """``python SCRIPT overrides...`` through the script's entry point in this process
+    (:func:`tests.helpers.pipeline.run_script`); its stdout. A failure (a non-zero exit status) raises with the run's
+    stdout and stderr."""
+    result = run_script(monkeypatch, capsys, script, *overrides)
+    if result.returncode != 0:
+        raise AssertionError(f"{script} {' '.join(overrides)} failed ({result.returncode}):\n{result.stdout[-3000:]}\n"
+                             f"{result.stderr[-3000:]}")
+    return result.stdout
 
 
 def metrics_of(run_dir: Path) -> dict:
@@ -144,14 +137,14 @@ def test_baselines_evaluate_without_checkpoint(model: str, tmp_path: Path, capsy
 
 
 @pytest.mark.slow
-def test_user_errors_are_one_line(tmp_path: Path):
-    result = run(
-        "eval.py", "ckpt_path=/nonexistent/model.ckpt", "debug=smoke", f"hydra.run.dir={tmp_path}", check=False
+def test_user_errors_are_one_line(tmp_path: Path, monkeypatch, capsys):
+    result = run_script(
+        monkeypatch, capsys, "eval.py", "ckpt_path=/nonexistent/model.ckpt", "debug=smoke", f"hydra.run.dir={tmp_path}"
     )
     assert result.returncode == 2
     assert result.stderr.strip().splitlines()[-1].startswith("error: checkpoint not found: /nonexistent/model.ckpt")
     assert "Traceback" not in result.stderr
-    result = run("eval.py", "debug=smoke", f"hydra.run.dir={tmp_path}", check=False)
+    result = run_script(monkeypatch, capsys, "eval.py", "debug=smoke", f"hydra.run.dir={tmp_path}")
     assert result.returncode == 2 and "pass ckpt_path=" in result.stderr
 
 

@@ -9,6 +9,7 @@ import contextlib
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -18,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from filelock import FileLock
 from omegaconf import OmegaConf
 
 from htmnet.core.errors import UserInputError
@@ -26,7 +28,7 @@ from htmnet.data.resumable import EpochShuffleSampler, ResumableDataLoader
 from htmnet.models.checkpoint import load_network, read_checkpoint
 from htmnet.sweeps.callback import SweepTables
 from htmnet.sweeps.resume import check_same_sweep, job_resume_point
-from tests.helpers import REPO_ROOT, subprocess_env
+from tests.helpers import REPO_ROOT, session_shared_folder, subprocess_env
 from tests.helpers.pipeline import run_script
 from tests.helpers.resume import assert_same_state, kill_when, logged_losses, saved_step, wait_for_step, wait_until
 from tests.test_sweeps import BASIC_SWEEPER, CHEAP, METRICS, fake_job, fake_sweep, job_config, read_markdown_table
@@ -265,27 +267,37 @@ def test_non_finite_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_pa
 
 # ---------------------------------------------------------------- sweeps: resume, and submitit's local executor
 
-def sweep_command(sweep_dir_override: str, *extra: str, rows: str = "bf2,bf4,bf6") -> list[str]:
-    """A bfm_depth smoke sweep of the BF ``rows`` (three jobs) of two 2-step epochs per job, last.ckpt after every
-    step."""
+def sweep_arguments(sweep_dir_override: str, *extra: str, rows: str = "bf2,bf4,bf6") -> list[str]:
+    """``train.py``'s arguments for a bfm_depth smoke sweep of the BF ``rows`` (three jobs) of two 2-step epochs per
+    job, last.ckpt after every step."""
     steps = [override for override in CHEAP if not override.startswith(("trainer.max_epochs", "trainer.limit_train"))]
-    return [sys.executable, str(REPO_ROOT / "train.py"), "--multirun", "sweep=bfm_depth",
-            f"sweep/bfm_depth_variant={rows}", "debug=smoke", *steps,
+    return ["--multirun", "sweep=bfm_depth", f"sweep/bfm_depth_variant={rows}", "debug=smoke", *steps,
             "trainer.max_epochs=2", "trainer.limit_train_batches=2", "callbacks.last_checkpoint.every_n_train_steps=1",
             sweep_dir_override, *extra]
+
+
+def sweep_command(sweep_dir_override: str, *extra: str, rows: str = "bf2,bf4,bf6") -> list[str]:
+    """:func:`sweep_arguments`'s sweep as its own ``train.py`` process."""
+    return [sys.executable, str(REPO_ROOT / "train.py"), *sweep_arguments(sweep_dir_override, *extra, rows=rows)]
 
 
 def table_rows(sweep_dir: Path) -> list[dict[str, str]]:
     return read_markdown_table(sweep_dir / "table.md")
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def uninterrupted_sweep(tmp_path_factory) -> Path:
-    """The folder of one uninterrupted :func:`sweep_command` sweep: what the killed and resumed sweeps must end as."""
-    full = tmp_path_factory.mktemp("uninterrupted-sweep")
-    result = subprocess.run(sweep_command(f"hydra.sweep.dir={full}"), cwd=REPO_ROOT, env=ENV, capture_output=True,
-                            text=True, timeout=900)
-    assert result.returncode == 0, result.stderr[-3000:]
+    """The folder of one uninterrupted :func:`sweep_command` sweep: what the killed and resumed sweeps must end as.
+    Run once per test session and shared by the pytest-xdist workers under a file lock (as ``smoke_run``)."""
+    root = session_shared_folder(tmp_path_factory)
+    full, done = root / "uninterrupted-sweep", root / "uninterrupted-sweep.done"
+    with FileLock(str(root / "uninterrupted-sweep.lock")):
+        if not done.is_file():
+            shutil.rmtree(full, ignore_errors=True)  # a sweep that failed in another worker
+            result = subprocess.run(sweep_command(f"hydra.sweep.dir={full}"), cwd=REPO_ROOT, env=ENV,
+                                    capture_output=True, text=True, timeout=900)
+            assert result.returncode == 0, result.stderr[-3000:]
+            done.touch()
     return full
 
 
@@ -312,7 +324,8 @@ def job_states(sweep: Path) -> dict[int, str]:
 
 
 @pytest.mark.slow
-def test_sweep_killed_during_job_2_resumes_to_the_uninterrupted_table(uninterrupted_sweep: Path, tmp_path: Path):
+def test_sweep_killed_during_job_2_resumes_to_the_uninterrupted_table(uninterrupted_sweep: Path, tmp_path: Path,
+                                                                      monkeypatch, capsys):
     full, killed = uninterrupted_sweep, tmp_path / "killed"
     process = subprocess.Popen(sweep_command(f"hydra.sweep.dir={killed}"), cwd=REPO_ROOT, env=ENV,
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -320,8 +333,7 @@ def test_sweep_killed_during_job_2_resumes_to_the_uninterrupted_table(uninterrup
     assert job_states(killed) == {0: "COMPLETED", 1: "RUNNING"} and not (killed / "2").exists()
     done = (killed / "0" / "metrics.json").read_bytes()
 
-    result = subprocess.run(sweep_command(f"sweep.resume={killed}"), cwd=REPO_ROOT, env=ENV, capture_output=True,
-                            text=True, timeout=900)
+    result = run_script(monkeypatch, capsys, "train.py", *sweep_arguments(f"sweep.resume={killed}"))
     assert result.returncode == 0, result.stderr[-3000:]
     log = (killed / "0" / "train.log").read_text() + (killed / "1" / "train.log").read_text()
     assert "job already completed (status.json); skipped" in log
@@ -336,7 +348,7 @@ def test_sweep_killed_during_job_2_resumes_to_the_uninterrupted_table(uninterrup
 
 @pytest.mark.slow
 def test_sigterm_to_a_running_sweep_saves_its_job_s_step_and_the_resume_ends_like_the_uninterrupted_sweep(
-    uninterrupted_sweep: Path, tmp_path: Path
+    uninterrupted_sweep: Path, tmp_path: Path, monkeypatch, capsys
 ):
     stopped, go_on, waiting = tmp_path / "stopped", tmp_path / "go-on", tmp_path / "waiting"
     hold = ["+callbacks.hold._target_=tests.helpers.injection.WaitForFile", "+callbacks.hold.at_step=2",
@@ -357,8 +369,7 @@ def test_sigterm_to_a_running_sweep_saves_its_job_s_step_and_the_resume_ends_lik
     assert saved_step(last) == 3
     assert job_states(stopped) == {0: "COMPLETED", 1: "RUNNING"} and not (stopped / "2").exists()  # not FAILED
 
-    result = subprocess.run(sweep_command(f"sweep.resume={stopped}", *hold), cwd=REPO_ROOT, env=ENV,
-                            capture_output=True, text=True, timeout=900)
+    result = run_script(monkeypatch, capsys, "train.py", *sweep_arguments(f"sweep.resume={stopped}", *hold))
     assert result.returncode == 0, result.stderr[-3000:]
     assert f"resuming the unfinished job from {last}" in (stopped / "1" / "train.log").read_text()
     assert job_states(stopped) == {0: "COMPLETED", 1: "COMPLETED", 2: "COMPLETED"}

@@ -21,6 +21,7 @@ import pytest
 import torch
 
 from tests.helpers import REPO_ROOT, TINY_RUN, subprocess_env
+from tests.helpers.pipeline import run_script
 from tests.helpers.resume import assert_same_state, kill_when, logged_losses
 
 pytestmark = pytest.mark.slow
@@ -36,6 +37,12 @@ def train(*overrides: str, env: dict[str, str] = ENV, **popen: Any) -> subproces
     )
 
 
+def train_in_process(monkeypatch, capsys, *overrides: str) -> subprocess.CompletedProcess:
+    """:func:`train`'s run through train.py's entry point in this process (:func:`tests.helpers.pipeline.run_script`):
+    the resumes, and the runs that stop by themselves; the runs a signal stops are their own processes."""
+    return run_script(monkeypatch, capsys, "train.py", *TINY_RUN, *overrides)
+
+
 def assert_resumed_like_the_uninterrupted_run(resumed: Path, reference: Path, from_step: int) -> None:
     final = torch.load(resumed / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
     expected = torch.load(reference / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
@@ -47,15 +54,15 @@ def assert_resumed_like_the_uninterrupted_run(resumed: Path, reference: Path, fr
     assert logged_losses(resumed) == {step: loss for step, loss in full_log.items() if step >= from_step}
 
 
-def test_sigkill_at_a_seeded_step_then_resume_ends_bitwise_like_the_uninterrupted_run(tiny_run: Path, tmp_path: Path):
+def test_sigkill_at_a_seeded_step_then_resume_ends_bitwise_like_the_uninterrupted_run(tiny_run: Path, tmp_path: Path,
+                                                                                     monkeypatch, capsys):
     step = random.Random(25).randint(1, STEPS - 1)  # seeded: a failure names a step that reproduces
     killed, resumed = tmp_path / "killed", tmp_path / "resumed"
     last = killed / "checkpoints" / "last.ckpt"
     held = kill_when(train(f"hydra.run.dir={killed}", stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL), last, step)
     assert held < STEPS and not (killed / "metrics.json").exists()
-    result = train(f"ckpt_path={last}", f"hydra.run.dir={resumed}", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    _, stderr = result.communicate(timeout=600)
-    assert result.returncode == 0, stderr[-3000:]
+    result = train_in_process(monkeypatch, capsys, f"ckpt_path={last}", f"hydra.run.dir={resumed}")
+    assert result.returncode == 0, result.stderr[-3000:]
     assert_resumed_like_the_uninterrupted_run(resumed, tiny_run, from_step=held)
 
 
@@ -88,7 +95,7 @@ def fake_slurm_job(tmp_path: Path) -> dict[str, str]:
     ],
 )
 def test_preempting_signal_saves_the_current_step_exits_non_zero_and_resumes_bitwise(
-    tiny_run: Path, tmp_path: Path, signum: int, at_step: int, saved_step: int, slurm: bool
+    tiny_run: Path, tmp_path: Path, signum: int, at_step: int, saved_step: int, slurm: bool, monkeypatch, capsys
 ):
     preempted, resumed = tmp_path / "preempted", tmp_path / "resumed"
     last = preempted / "checkpoints" / "last.ckpt"
@@ -116,34 +123,35 @@ def test_preempting_signal_saves_the_current_step_exits_non_zero_and_resumes_bit
 
     if slurm:  # requeued by Lightning; SLURM restarts the same command in the same folder
         assert (tmp_path / "scontrol.log").read_text() == "requeue 4242\n"
-        result = train(
+        process = train(
             f"hydra.run.dir={preempted}",
             env={**ENV, **job, "SLURM_RESTART_COUNT": "1"},
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
         )
+        _, stderr = process.communicate(timeout=600)
+        status = process.returncode
         resumed = preempted
     else:
-        result = train(f"ckpt_path={last}", f"hydra.run.dir={resumed}", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    _, stderr = result.communicate(timeout=600)
-    assert result.returncode == 0, stderr[-3000:]
+        result = train_in_process(monkeypatch, capsys, f"ckpt_path={last}", f"hydra.run.dir={resumed}")
+        status, stderr = result.returncode, result.stderr
+    assert status == 0, stderr[-3000:]
     assert_resumed_like_the_uninterrupted_run(resumed, tiny_run, from_step=saved_step)
 
 
-def test_a_non_finite_gradient_stops_the_run_before_the_optimiser_step(tmp_path: Path):
-    process = train(
+def test_a_non_finite_gradient_stops_the_run_before_the_optimiser_step(tmp_path: Path, monkeypatch, capsys):
+    result = train_in_process(
+        monkeypatch,
+        capsys,
         f"hydra.run.dir={tmp_path}",
         "logger=none",
         "+callbacks.poison._target_=tests.helpers.injection.PoisonGradient",
         "+callbacks.poison.at_step=4",
         "+callbacks.poison.name=net.decoder.head.3.weight",
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
     )
-    _, stderr = process.communicate(timeout=600)
-    assert process.returncode == 2, stderr[-3000:]
-    assert "Traceback" not in stderr
-    assert stderr.strip().splitlines()[-1] == (
+    assert result.returncode == 2, result.stderr[-3000:]
+    assert "Traceback" not in result.stderr
+    assert result.stderr.strip().splitlines()[-1] == (
         "error: the gradient of net.decoder.head.3.weight is not finite at step 4 (epoch 1); the run stops before the "
         "optimiser step and the last checkpoint before it is kept: lower optimizer.lr or set trainer.gradient_clip_val"
     )

@@ -5,7 +5,6 @@ import importlib.util
 import json
 import statistics
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -27,11 +26,10 @@ from htmnet.sweeps.callback import SweepTables, error_summary, write_job_status
 from htmnet.sweeps.jobs import detect_sweep, expand_overrides, expected_overrides
 from htmnet.sweeps.layout import check_job_network, layout_from_config, load_layout, sweep_layouts
 from htmnet.sweeps.tables import build_table, latex_escape, write_tables
-from tests.helpers import REPO_ROOT, subprocess_env
+from tests.helpers import REPO_ROOT
 from tests.helpers.pipeline import run_script
 
 CONF = REPO_ROOT / "conf"
-ENV = subprocess_env(PYTHONUNBUFFERED="1", WANDB_MODE="offline")
 # on top of debug=smoke: one batch per stage at 16x16 (the smallest the stride-16 encoder takes), a one-call benchmark
 CHEAP = ["trainer.max_epochs=1", "trainer.limit_train_batches=1", "trainer.limit_val_batches=1",
          "trainer.limit_test_batches=1", "data.image_size=[16,16]", "bench.image_size=[16,16]",
@@ -396,11 +394,9 @@ def test_sweep_name_is_detected_or_asked_for(tmp_path):
         build_table(tmp_path / "missing", sweep="main")
 
 
-@pytest.mark.slow
-def test_tables_cli(tmp_path, capsys):
+def test_tables_cli(tmp_path, monkeypatch, capsys):
     sweep = fusion_sweep_with_two_seeds(tmp_path / "sweep")
-    result = subprocess.run([sys.executable, str(REPO_ROOT / "tables.py"), str(sweep)], capture_output=True, text=True,
-                            env=ENV, timeout=120)
+    result = run_script(monkeypatch, capsys, "tables.py", str(sweep))
     assert result.returncode == 0, result.stderr
     assert "| LWF | 0.012 ± 0.001" in result.stdout.replace("**", "")
     assert (sweep / "table.tex").is_file()

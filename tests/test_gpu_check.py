@@ -34,7 +34,10 @@ def test_plan_runs_the_correctness_checks_before_the_timings(tmp_path):
         and "trainer.deterministic=true" in commands["fp16_deterministic"]
     )
     assert "trainer=ddp" in commands["ddp"] and "trainer.devices=1" in commands["ddp"]
-    assert "device=cuda" in commands["predict"] and str(tmp_path / "smoke_default") in commands["predict"]
+    if _load().shared_frame() is None:  # no shared camera frame: the row says so instead of running predict.py
+        assert "no shared camera frame: set HTMNET_SHARED_DATA" in commands["predict"]
+    else:
+        assert "device=cuda" in commands["predict"] and str(tmp_path / "smoke_default") in commands["predict"]
 
 
 def test_rows_are_written_one_at_a_time_and_a_failing_row_does_not_stop_the_next(tmp_path):

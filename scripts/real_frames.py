@@ -28,7 +28,6 @@ import torch
 from htmnet.app.real_eval import KEPT_TOLERANCE_M, evaluate_frames, format_table, shared_frames
 from htmnet.app.trust_calibration import frame_trust
 from htmnet.data.io import read_depth_png, read_rgb
-from htmnet.data.preprocess import working_size
 from htmnet.infer.completer import DepthCompleter
 from htmnet.train.losses import DepthCompletionLoss
 
@@ -52,19 +51,14 @@ def trust_line(completer: DepthCompleter, tolerance: float, name: str, rgb, raw,
 def object_line(completer: DepthCompleter, name: str, rgb, raw, mask) -> str | None:
     """The object head's mean probability ``p`` on and off the frame's object mask (resized to the
     native size, as the trust is) and the share above 0.5; None for a network without an object gate."""
-    head = getattr(completer.net, "object_head", None)
-    if head is None:
+    if getattr(completer.net, "object_head", None) is None:
         return None
-    seen = []
-    hook = head.register_forward_hook(lambda module, inputs, logit: seen.append(torch.sigmoid(logit[0, 0])))
-    try:
-        completer.complete(rgb, raw)
-    finally:
-        hook.remove()
+    checked_rgb, checked_depth, _ = completer.check_frame(rgb, raw)
+    rgb_t, depth_t, _ = completer.network_inputs([checked_rgb], [checked_depth])
+    with torch.inference_mode():
+        probability = torch.sigmoid(completer.net.heads(rgb_t, depth_t).object_logit)[0, 0].float().cpu().numpy()
     height, width = raw.shape
-    # cropped to the network's input, as SensorMergeNet.heads crops the head's map
-    rows, columns = working_size(raw.shape, completer.image_size, completer.aspect)
-    p = cv2.resize(seen[0][:rows, :columns].float().numpy(), (width, height), interpolation=cv2.INTER_LINEAR)
+    p = cv2.resize(probability, (width, height), interpolation=cv2.INTER_LINEAR)
     return f"{name}: object probability p " + ", ".join(
         f"{label} {p[pixels].mean():.3f} ({np.mean(p[pixels] > 0.5):.1%} > 0.5)"
         for label, pixels in {"on the objects": mask, "off": ~mask}.items())

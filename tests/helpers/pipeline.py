@@ -32,9 +32,10 @@ def compose_config(config_name: str, overrides: Sequence[str], output_dir: Path)
 def run_script(monkeypatch, capsys, script: str, *arguments: str) -> subprocess.CompletedProcess:
     """``python SCRIPT arguments...`` from the checkout's root through the script's entry point in this process (no
     interpreter start-up, no second import of torch and Lightning): its exit status, stdout and stderr as a
-    subprocess gives them. ``sys.exit(n)`` is status ``n``; an exception that leaves the script is status 1 with its
-    traceback on stderr, as the interpreter ends. ``HYDRA_FULL_ERROR`` (which the entry point sets) and the SIGTERM
-    handler (which it installs) are as they were afterwards."""
+    subprocess gives them. ``sys.exit(n)`` is status ``n``, ``sys.exit("message")`` status 1 with the message on
+    stderr; an exception that leaves the script is status 1 with its traceback on stderr, as the interpreter ends.
+    ``HYDRA_FULL_ERROR`` (which the entry point sets) and the SIGTERM handler (which it installs) are as they were
+    afterwards."""
     monkeypatch.setattr(sys, "argv", [script, *arguments])
     monkeypatch.chdir(REPO_ROOT)
     monkeypatch.delenv("HYDRA_FULL_ERROR", raising=False)
@@ -43,7 +44,10 @@ def run_script(monkeypatch, capsys, script: str, *arguments: str) -> subprocess.
     try:
         runpy.run_path(str(REPO_ROOT / script), run_name="__main__")
     except SystemExit as exit_info:
-        status = 0 if exit_info.code is None else exit_info.code
+        # as the interpreter ends: None is 0, an int its status, anything else printed to stderr and status 1
+        code = exit_info.code
+        status = 0 if code is None else code if isinstance(code, int) else 1
+        uncaught = "" if code is None or isinstance(code, int) else f"{code}\n"
     except Exception:
         status, uncaught = 1, traceback.format_exc()
     finally:

@@ -157,8 +157,10 @@ def test_bfm_overrides_that_change_nothing_are_refused():
     (["loss.alpha=-1"], "loss", "error: DepthCompletionLoss: loss.alpha, loss.outside_weight, loss.trust_weight, "
      "loss.trust_tolerance, loss.completion_weight and loss.object_weight must be >= 0, got -1, 0.2, 0.05, 0.01, 1.0 "
      "and 0.05"),
-    (["data.min_objects=7"], "data", "error: SceneOptions: need 0 <= data.min_objects <= data.max_objects, "
-     "got 7 and 6"),
+    (["data.min_objects=11"], "data", "error: SceneOptions: need 0 <= data.min_objects <= data.max_objects, "
+     "got 11 and 10"),
+    (["data.lathe_kinds=[vase]"], "data", "error: SceneOptions: data.lathe_kinds must be a non-empty subset of "
+     "('bottle', 'wine_glass', 'tumbler', 'flask', 'bowl', 'jar', 'dish', 'tube'), got ('vase',)"),
     (["data=clearpose", "data.root=/data/not-read", "data.split=nope"], "data", "error: data.split: ClearPose splits "
      "are ('train', 'heavy-occlusion', 'new-background', 'opaque-objects', 'translucent-cover', 'non-planar', "
      "'filled-liquid', 'test'), got 'nope'"),

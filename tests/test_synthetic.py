@@ -429,6 +429,85 @@ def test_primitive_intersection_matches_ray_marching(shape):
     assert ((normal[:, both] * directions[:, both]).sum(axis=0) < 0).all()
 
 
+def test_tubes_lie_on_their_widest_part_and_dishes_are_flat():
+    dataset = SyntheticTabletopDataset(12, SIZE, split="train", shapes=["lathe"], lathe_kinds=["tube", "dish"],
+                                       lying_prob=1.0, min_objects=3, max_objects=6)
+    tubes = dishes = 0
+    for i in range(12):
+        scene = dataset.scene(i)
+        up = scene.table_up
+        for obj in scene.objects:
+            profile = obj.profile
+            if profile.bottom:  # a tube: every one lies (lying_prob=1), along the table
+                tubes += 1
+                assert obj.lying
+                assert abs(float(obj.axes[:, 2] @ up)) < 1e-5
+                centre, _ = obj.bounding_sphere
+                # its axis runs at its largest radius above the table: the widest part touches it
+                height = float(up @ (centre - scene.table_origin))
+                assert height == pytest.approx(max(profile.r), abs=1e-5)
+                assert obj.footprint_radius == pytest.approx(np.hypot(max(profile.r), profile.height / 2))
+            else:
+                dishes += 1
+                assert not obj.lying and 0.01 <= profile.height <= 0.02 and 0.03 <= max(profile.r) <= 0.055
+        # the footprints of the placed objects do not overlap
+        spots = [(float(scene.table_right @ (o.bounding_sphere[0] - scene.table_origin)),
+                  float(scene.table_forward @ (o.bounding_sphere[0] - scene.table_origin)), o.footprint_radius)
+                 for o in scene.objects]
+        for k, (a, b, r) in enumerate(spots):
+            assert all(np.hypot(a - a2, b - b2) > r + r2 for a2, b2, r2 in spots[:k])
+    assert tubes >= 5 and dishes >= 5
+    # the default (lying_prob 0) keeps every tube upright
+    upright = SyntheticTabletopDataset(6, SIZE, split="train", shapes=["lathe"], lathe_kinds=["tube"])
+    assert not any(o.lying for i in range(6) for o in upright.scene(i).objects)
+
+
+def test_lidar_glass_backscatter_is_drawn_from_its_range():
+    dataset = SyntheticTabletopDataset(10, SIZE, split="train", lidar_prob=1.0, transparent_prob=1.0, specular_prob=0,
+                                       lidar_backscatter=[0.0001, 0.01])
+    values = np.array([o.backscatter for i in range(10) for o in dataset.scene(i).objects])
+    assert len(values) >= 10 and values.min() >= 0.0001 and values.max() <= 0.01
+    # log-uniform: about half of them below the geometric mean of the range, 0.001
+    assert 0.2 < np.mean(values < 0.001) < 0.8
+
+
+@pytest.mark.slow
+def test_a_lying_tube_ray_casts_exactly_against_a_brute_force_march():
+    profile = LatheProfile((0.0, 0.01, 0.15), (0.012, 0.014, 0.014), open=True, wall=0.002, base=0.01, bottom=True)
+    tilt = 0.6
+    up = np.array([0.0, -np.sin(tilt), -np.cos(tilt)], np.float32)
+    along = np.array([1.0, 0.0, 0.0], np.float32)
+    axes = np.stack([up, np.cross(along, up), along], axis=1).astype(np.float32)
+    # the bottom to the camera's right, so the camera sees the closed bottom disc at an angle
+    origin = np.array([0.25, 0.0, 0.5], np.float32) + up * 0.014
+    obj = TabletopObject("lathe", (0.014, 0.15), origin, axes, "transparent", np.ones(3, np.float32), 10.0, 0.0,
+                         0.0, 1.0, profile, lying=True)
+    centre, radius = obj.bounding_sphere
+    v, u = np.mgrid[-1:1:12j, -1:1:12j]
+
+    def rays_around(point, half_width):
+        scale = half_width / point[2]
+        return np.stack([point[0] / point[2] + u * scale, point[1] / point[2] + v * scale,
+                         np.ones_like(u)]).reshape(3, -1).astype(np.float32)
+
+    # rays over the whole tube, and dense ones around its bottom disc
+    directions = np.concatenate([rays_around(centre, radius), rays_around(origin, 0.016)], axis=1)
+    t, normal = obj.intersect(np.zeros((3, 1), np.float32), directions)
+    steps = np.arange(0.4, 0.75, 2e-5)
+    local = (steps[None, :, None] * directions.T[:, None, :] - origin) @ axes
+    inside = profile.solid(local[..., 0], local[..., 1], local[..., 2])
+    marched = np.where(inside.any(axis=1), steps[inside.argmax(axis=1)], np.inf)
+    both = np.isfinite(marched) & np.isfinite(t)
+    assert (np.isfinite(marched) != np.isfinite(t)).sum() <= 2
+    assert both.sum() >= 40
+    assert np.abs(marched[both] - t[both]).max() < 4e-5
+    # some rays meet the closed bottom disc (local z = 0), its normal along the tube's axis
+    hit_local = (t[both][:, None] * directions.T[both] - origin) @ axes
+    at_bottom = np.abs(hit_local[:, 2]) < 1e-4
+    assert at_bottom.sum() >= 10
+    assert np.allclose(np.abs(normal[:, both][:, at_bottom].T @ along), 1, atol=1e-4)
+
+
 @pytest.mark.slow
 def test_lathe_shapes_ray_cast_exactly_against_a_brute_force_march():
     rng = np.random.default_rng(3)
@@ -523,6 +602,9 @@ def test_worker_processes_produce_the_same_samples():
         (dict(shapes=["torus"]), "shapes must be a non-empty subset"),
         (dict(shapes=["box", "lathe"], shape_weights=[1]), "shape_weights must give one weight"),
         (dict(lidar_prob=1.5), "lidar_prob must lie in"),
+        (dict(lying_prob=-0.1), "lying_prob must lie in"),
+        (dict(lathe_kinds=["vase"]), "lathe_kinds must be a non-empty subset"),
+        (dict(lidar_backscatter=[0.0, 0.01]), "lidar_backscatter must be a range"),
         (dict(max_object=3), "unknown scene options"),
         (dict(depth_min=2.0, depth_max=1.0), "depth_min < depth_max"),
     ],

@@ -5,11 +5,13 @@ cannot be downloaded. Every sample is generated on the fly, deterministically fr
 ``(seed, split, index)``:
 
 * **Geometry.** A pinhole camera looks down at a table plane of random tilt, roll and distance;
-  beyond the table's far edge stand a wall and, lower down, the floor. One to six objects rest
-  on the table, close together or touching: primitives (boxes, cylinders, spheres, cones) and,
-  most often, surfaces of revolution from random profiles (:class:`LatheProfile`: bottles, wine
-  glasses, tumblers, flasks, bowls, jars; containers open at the top with thin walls, a rim, an
-  inner wall and bottom), each glass, metal or an opaque distractor. Ground-truth depth is
+  beyond the table's far edge stand a wall and, lower down, the floor. Objects rest on the
+  table (the default job: one to ten), close together or touching: primitives (boxes, cylinders,
+  spheres, cones) and, most often, surfaces of revolution from random profiles
+  (:class:`LatheProfile`: bottles, wine glasses, tumblers, flasks, bowls, jars, and small labware:
+  Petri dishes and tubes, pipettes or syringe barrels, which may lie on their side; containers
+  open at the top with thin walls, a rim, an inner wall and bottom), each glass, metal or an
+  opaque distractor. Ground-truth depth is
   exact: analytic ray casting against every primitive and every cone-frustum piece of a
   profile, vectorised over the pixels of the object's screen box.
 * **Sensor.** A scene is seen by a stereo pair (D4xx) or, with ``lidar_prob``, a lidar (L515).

@@ -69,7 +69,8 @@ class SyntheticTabletopDataset(Dataset):
                 f"SyntheticTabletopDataset: unknown scene options {sorted(unknown)}; "
                 f"valid ones are {sorted(SceneOptions.__dataclass_fields__)}"
             )
-        for key in ("shapes", "shape_weights", "camera_distance", "camera_tilt_deg", "depth_noise_mm"):
+        for key in ("shapes", "shape_weights", "camera_distance", "camera_tilt_deg", "depth_noise_mm",
+                    "lidar_backscatter", "lathe_kinds"):
             if scene_options.get(key) is not None:
                 scene_options[key] = tuple(scene_options[key])
         self.options = SceneOptions(**scene_options)

@@ -1,8 +1,10 @@
 """Exact ray casting against the shapes of the synthetic scenes, in an object's local frame.
 
-Every shape stands on the table plane ``z = 0`` of its local frame (z = table up): boxes,
+Every shape stands on the plane ``z = 0`` of its local frame (the table, z = table up): boxes,
 upright cylinders, spheres and cones, and surfaces of revolution (:class:`LatheProfile`:
-glassware, bottles, bowls) whose profile is a chain of cone frusta, each cast analytically.
+glassware, bottles, bowls, labware) whose profile is a chain of cone frusta, each cast
+analytically. A tube lying on its side is the same shape turned in the scene, its z axis along
+the table (``TabletopObject.lying``).
 A cast takes ray origins ``o`` ((3, 1) or (3, N)) and directions ``d`` ((3, N)) and returns the
 ray parameter of the nearest hit (inf on a miss) and the unit normal there.
 """
@@ -163,6 +165,8 @@ class LatheProfile:
             otherwise a closed top (a cap).
         wall: wall thickness, metres.
         base: height of the inner bottom (the solid foot / stem / base lies below it).
+        bottom: the outer bottom disc at ``z = 0`` is a surface too: a profile that may lie on
+            its side (a tube), whose bottom is then seen; an upright one stands on it.
     """
 
     z: tuple[float, ...]
@@ -170,6 +174,7 @@ class LatheProfile:
     open: bool = False
     wall: float = 0.0
     base: float = 0.0
+    bottom: bool = False
 
     @property
     def height(self) -> float:
@@ -208,6 +213,8 @@ def _intersect_lathe(o: np.ndarray, d: np.ndarray, profile: LatheProfile):
                 _disc_hit(o, d, profile.base, 0.0, float(inner_r[0]))]
     else:
         caps = [_disc_hit(o, d, profile.height, 0.0, float(r[-1]))]
+    if profile.bottom:
+        caps.append(_disc_hit(o, d, 0.0, 0.0, float(r[0])))
     walls = np.concatenate(pieces)  # (J, N): every frustum segment, outer then inner
     slope = np.concatenate(slopes)[:, 0]
     candidates = np.concatenate([walls, np.stack(caps)])
@@ -226,12 +233,14 @@ def _intersect_lathe(o: np.ndarray, d: np.ndarray, profile: LatheProfile):
     return t.astype(F32), normal.astype(F32)
 
 
-LATHE_KINDS = ("bottle", "wine_glass", "tumbler", "flask", "bowl", "jar")
+LATHE_KINDS = ("bottle", "wine_glass", "tumbler", "flask", "bowl", "jar", "dish", "tube")
+"""Profiles :func:`lathe_profile` draws; ``dish`` (a Petri dish, open or with its lid) and ``tube`` (a test
+tube, pipette or syringe barrel: a closed bottom, so it can lie on its side) are the small labware."""
 
 
-def lathe_profile(rng: np.random.Generator) -> LatheProfile:
-    """A random glass / bottle / bowl profile (metres)."""
-    kind = LATHE_KINDS[rng.integers(len(LATHE_KINDS))]
+def lathe_profile(rng: np.random.Generator, kinds: Sequence[str] = LATHE_KINDS) -> LatheProfile:
+    """A random glass / bottle / bowl / labware profile (metres), of one of ``kinds``."""
+    kind = kinds[rng.integers(len(kinds))]
     radius = rng.uniform(0.025, 0.055)
     wall = rng.uniform(0.0015, 0.004)
     if kind == "bottle":
@@ -267,6 +276,16 @@ def lathe_profile(rng: np.random.Generator) -> LatheProfile:
         z = (0.0, 0.3 * height, height)
         r = (rng.uniform(0.35, 0.5) * radius, rng.uniform(0.75, 0.85) * radius, radius)
         return LatheProfile(z, r, open=True, wall=wall, base=rng.uniform(0.004, 0.01))
+    if kind == "dish":
+        radius, height = rng.uniform(0.03, 0.055), rng.uniform(0.01, 0.02)
+        return LatheProfile((0.0, height), (radius, radius), open=bool(rng.random() < 0.5),
+                            wall=rng.uniform(0.001, 0.0015), base=rng.uniform(0.001, 0.002))
+    if kind == "tube":
+        radius, height = rng.uniform(0.005, 0.016), rng.uniform(0.08, 0.2)
+        tip = rng.uniform(0.05, 0.3) * height  # rounded test-tube bottom to a pipette's or syringe's taper
+        z = (0.0, tip, height)
+        r = (rng.uniform(0.15, 0.6) * radius, radius, radius)
+        return LatheProfile(z, r, open=bool(rng.random() < 0.6), wall=min(wall, 0.3 * radius), base=tip, bottom=True)
     height = rng.uniform(0.08, 0.18)
     z = (0.0, 0.85 * height, 0.9 * height, height)
     r = (radius, radius, 0.82 * radius, 0.82 * radius)

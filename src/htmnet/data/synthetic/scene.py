@@ -19,7 +19,15 @@ import numpy as np
 
 from htmnet.core.camera import camera_matrix
 from htmnet.core.errors import ArgumentError
-from htmnet.data.synthetic.geometry import F32, LatheProfile, cross, intersect_shape, lathe_profile, unit
+from htmnet.data.synthetic.geometry import (
+    F32,
+    LATHE_KINDS,
+    LatheProfile,
+    cross,
+    intersect_shape,
+    lathe_profile,
+    unit,
+)
 
 SHAPES = ("box", "cylinder", "sphere", "cone", "lathe")
 MATERIALS = ("diffuse", "transparent", "specular")
@@ -63,6 +71,9 @@ class TabletopObject:
         read_behind_m: when > 0 (a mildly transparent object seen by a stereo pair: thick glass,
             plastic containers), the reading lies this many metres behind the surface instead of
             ``read_through`` of the way (at most on the surface behind), varied across the object.
+        lying: a lathe lying on its side (a tube, pipette or syringe): its local z axis runs along
+            the table and ``origin`` is the centre of its bottom disc, raised by its largest
+            radius, so it rests on its widest part; its footprint is centred on the table spot.
     """
 
     shape: str
@@ -81,10 +92,13 @@ class TabletopObject:
     absorption: float = 0.0
     haze: float = 0.0
     read_behind_m: float = 0.0
+    lying: bool = False
 
     @property
     def footprint_radius(self) -> float:
-        """Radius of the smallest disc on the table around the origin that covers the object."""
+        """Radius of the smallest disc on the table around its table spot that covers the object."""
+        if self.lying:
+            return math.hypot(self.size[0], self.size[1] / 2)
         return math.hypot(self.size[0], self.size[1]) if self.shape == "box" else self.size[0]
 
     @property
@@ -94,7 +108,8 @@ class TabletopObject:
             radius = self.size[0]
             return self.origin + self.axes[:, 2] * radius, radius
         half_height = self.size[-1] / 2
-        return self.origin + self.axes[:, 2] * half_height, math.hypot(self.footprint_radius, half_height)
+        radius = self.size[0] if self.lying else self.footprint_radius
+        return self.origin + self.axes[:, 2] * half_height, math.hypot(radius, half_height)
 
     def intersect(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Cast rays ``origins + t * directions`` (camera frame; (3, 1) or (3, N) and (3, N)).
@@ -124,6 +139,9 @@ class SceneOptions:
     lidar_prob: float = 0.0
     gt_from_readings: bool = False
     mild_transparent_prob: float = 0.0
+    lidar_backscatter: tuple[float, float] = (0.003, 0.3)
+    lathe_kinds: tuple[str, ...] = LATHE_KINDS
+    lying_prob: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0 <= self.min_objects <= self.max_objects:
@@ -147,13 +165,24 @@ class SceneOptions:
                 f"SceneOptions: {{shape_weights}} must give one weight >= 0 per entry of {{shapes}} {self.shapes} "
                 f"(not all 0), got {weights}", "shape_weights", "shapes"
             )
-        for key in ("lidar_prob", "mild_transparent_prob"):
+        unknown_kinds = [k for k in self.lathe_kinds if k not in LATHE_KINDS]
+        if unknown_kinds or not self.lathe_kinds:
+            raise ArgumentError(
+                f"SceneOptions: {{lathe_kinds}} must be a non-empty subset of {LATHE_KINDS}, got {self.lathe_kinds}",
+                "lathe_kinds")
+        for key in ("lidar_prob", "mild_transparent_prob", "lying_prob"):
             if not 0 <= getattr(self, key) <= 1:
                 raise ArgumentError(f"SceneOptions: {{{key}}} must lie in [0, 1], got {getattr(self, key)}", key)
         for key in ("camera_distance", "camera_tilt_deg", "depth_noise_mm"):
             lo, hi = getattr(self, key)
             if not 0 <= lo <= hi:
                 raise ArgumentError(f"SceneOptions: {{{key}}} must be a range [low, high] with 0 <= low <= high", key)
+        low, high = self.lidar_backscatter
+        if not 0 < low <= high <= 1:
+            raise ArgumentError(
+                f"SceneOptions: {{lidar_backscatter}} must be a range [low, high] with 0 < low <= high <= 1 (the "
+                f"glass's diffuse back-scatter, drawn log-uniform), got {self.lidar_backscatter}", "lidar_backscatter"
+            )
         if self.hole_blobs < 0:
             raise ArgumentError(f"SceneOptions: {{hole_blobs}} must be >= 0, got {self.hole_blobs}", "hole_blobs")
 
@@ -217,9 +246,15 @@ def _sample_object(rng, options: SceneOptions, origin, axes, material: str, sens
     weights = None if options.shape_weights is None else np.asarray(options.shape_weights, float)
     shape = options.shapes[rng.choice(len(options.shapes), p=None if weights is None else weights / weights.sum())]
     profile = None
+    lying = False
     if shape == "lathe":
-        profile = lathe_profile(rng)
+        profile = lathe_profile(rng, options.lathe_kinds)
         size = (max(profile.r), profile.height)
+        if profile.bottom and options.lying_prob > 0 and rng.random() < options.lying_prob:
+            lying = True  # along the table (axes[:, 0], the object's yawed x), on its widest part
+            along, up = axes[:, 0], axes[:, 2]
+            axes = np.stack([up, cross(along, up), along], axis=1)
+            origin = origin + up * size[0] - along * size[1] / 2
     elif shape == "box":
         size = (rng.uniform(0.02, 0.07), rng.uniform(0.02, 0.07), rng.uniform(0.04, 0.15))
     elif shape == "cylinder":
@@ -248,7 +283,8 @@ def _sample_object(rng, options: SceneOptions, origin, axes, material: str, sens
             missing, read_behind = rng.uniform(0.12, 0.6), rng.uniform(0.005, 0.03)
         if lidar:  # glass 1.45-1.55, acrylic 1.49, PET / polycarbonate 1.57-1.59; back-scatter
             # log-uniform from polished glass to frosted or dusty plastic; clear to tinted glass
-            optics = (rng.uniform(1.45, 1.6), np.exp(rng.uniform(np.log(0.003), np.log(0.3))), rng.uniform(0.5, 20))
+            low, high = options.lidar_backscatter
+            optics = (rng.uniform(1.45, 1.6), np.exp(rng.uniform(np.log(low), np.log(high))), rng.uniform(0.5, 20))
         haze = rng.uniform(0.0, 0.6) * rng.uniform()  # mostly clear; frosted and plastic in the tail
     else:
         metals = np.array([[0.92, 0.92, 0.95], [1.0, 0.8, 0.45], [0.95, 0.62, 0.48]], F32)
@@ -258,7 +294,7 @@ def _sample_object(rng, options: SceneOptions, origin, axes, material: str, sens
     return TabletopObject(shape, tuple(float(s) for s in size), origin.astype(F32), axes.astype(F32),
                           material, colour.astype(F32), float(shininess), float(distortion), float(missing),
                           float(read_through), profile, *(float(value) for value in optics), float(haze),
-                          read_behind_m=float(read_behind))
+                          read_behind_m=float(read_behind), lying=lying)
 
 
 def _place_objects(rng, options: SceneOptions, image_size, intrinsics, origin, up, forward, right, extent, sensor):

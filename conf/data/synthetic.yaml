@@ -18,7 +18,7 @@ num_workers: ${htmnet.generator_workers:}  # 2 with a CUDA GPU, 0 on a CPU (htmn
 pin_memory: false
 # Scene options (htmnet.data.synthetic.SceneOptions)
 min_objects: 1            # objects resting on the table per scene
-max_objects: 6
+max_objects: 10
 transparent_prob: 0.5     # per-object material shares; the rest is diffuse. A scene with
 specular_prob: 0.2        #   objects always holds at least one transparent or specular one.
 shapes: [box, cylinder, sphere, cone, lathe]
@@ -30,3 +30,10 @@ hole_blobs: 2.0                # mean number of random hole blobs per raw depth 
 lidar_prob: 0.3                # share of scenes seen by a lidar (L515: reads through glass) instead of a stereo pair (D4xx)
 gt_from_readings: true         # ground truth = the reading off the glass objects, as real datasets build it (ClearPose)
 mild_transparent_prob: 0.0     # share of a stereo pair's transparent objects that are mildly transparent (plastic, thick glass): read on 40-88% of the pixels, 0.5-3 cm behind
+# a lidar's glass: its diffuse back-scatter at the lidar's wavelength, log-uniform per object (multipath.py);
+# [0.0001, 0.01] reads the table through the glass as the shared L515 frame does (docs/real-frames-round3.md, 7)
+lidar_backscatter: [0.003, 0.3]
+# profiles of shape lathe (htmnet.data.synthetic.LATHE_KINDS): glassware and bottles, and small labware
+# (dish: Petri dishes 1-2 cm tall; tube: test tubes, pipettes, syringe barrels), as on ClearPose's tables
+lathe_kinds: [bottle, wine_glass, tumbler, flask, bowl, jar, dish, tube]
+lying_prob: 0.7                # share of the tubes lying on their side on the table (the rest stand)

@@ -471,6 +471,24 @@ def test_lidar_glass_backscatter_is_drawn_from_its_range():
     assert 0.2 < np.mean(values < 0.001) < 0.8
 
 
+def rays_around(point: np.ndarray, half_width: float) -> np.ndarray:
+    """A small image, 12 x 12 camera rays (3, 144), over a square of ``half_width`` metres around ``point``."""
+    v, u = np.mgrid[-1:1:12j, -1:1:12j]
+    scale = half_width / point[2]
+    return np.stack([point[0] / point[2] + u * scale, point[1] / point[2] + v * scale,
+                     np.ones_like(u)]).reshape(3, -1).astype(np.float32)
+
+
+def cast_and_march(obj: TabletopObject, directions: np.ndarray, steps: np.ndarray):
+    """The object's analytic cast from the camera centre and a brute-force march of the same rays
+    through its solid: ``t``, normals, the marched depth and where both found a hit."""
+    t, normal = obj.intersect(np.zeros((3, 1), np.float32), directions)
+    local = (steps[None, :, None] * directions.T[:, None, :] - obj.origin) @ obj.axes
+    inside = obj.profile.solid(local[..., 0], local[..., 1], local[..., 2])
+    marched = np.where(inside.any(axis=1), steps[inside.argmax(axis=1)], np.inf)
+    return t, normal, marched, np.isfinite(marched) & np.isfinite(t)
+
+
 @pytest.mark.slow
 def test_a_lying_tube_ray_casts_exactly_against_a_brute_force_march():
     profile = LatheProfile((0.0, 0.01, 0.15), (0.012, 0.014, 0.014), open=True, wall=0.002, base=0.01, bottom=True)
@@ -483,21 +501,9 @@ def test_a_lying_tube_ray_casts_exactly_against_a_brute_force_march():
     obj = TabletopObject("lathe", (0.014, 0.15), origin, axes, "transparent", np.ones(3, np.float32), 10.0, 0.0,
                          0.0, 1.0, profile, lying=True)
     centre, radius = obj.bounding_sphere
-    v, u = np.mgrid[-1:1:12j, -1:1:12j]
-
-    def rays_around(point, half_width):
-        scale = half_width / point[2]
-        return np.stack([point[0] / point[2] + u * scale, point[1] / point[2] + v * scale,
-                         np.ones_like(u)]).reshape(3, -1).astype(np.float32)
-
     # rays over the whole tube, and dense ones around its bottom disc
     directions = np.concatenate([rays_around(centre, radius), rays_around(origin, 0.016)], axis=1)
-    t, normal = obj.intersect(np.zeros((3, 1), np.float32), directions)
-    steps = np.arange(0.4, 0.75, 2e-5)
-    local = (steps[None, :, None] * directions.T[:, None, :] - origin) @ axes
-    inside = profile.solid(local[..., 0], local[..., 1], local[..., 2])
-    marched = np.where(inside.any(axis=1), steps[inside.argmax(axis=1)], np.inf)
-    both = np.isfinite(marched) & np.isfinite(t)
+    t, normal, marched, both = cast_and_march(obj, directions, np.arange(0.4, 0.75, 2e-5))
     assert (np.isfinite(marched) != np.isfinite(t)).sum() <= 2
     assert both.sum() >= 40
     assert np.abs(marched[both] - t[both]).max() < 4e-5
@@ -519,21 +525,11 @@ def test_lathe_shapes_ray_cast_exactly_against_a_brute_force_march():
     x_axis = np.array([1.0, 0.0, 0.0], np.float32)
     axes = np.stack([x_axis, np.cross(up, x_axis), up], axis=1).astype(np.float32)
     origin = np.array([0.0, 0.0, 0.5], np.float32)
-    steps = np.arange(0.25, 0.8, 2e-5)
     for profile in profiles:
         obj = TabletopObject("lathe", (max(profile.r), profile.height), origin, axes, "transparent",
                              np.ones(3, np.float32), 10.0, 0.0, 0.0, 1.0, profile)
-        centre, radius = obj.bounding_sphere
-        # a small image (12 x 12 rays) over the object's screen box
-        v, u = np.mgrid[-1:1:12j, -1:1:12j]
-        directions = np.stack([centre[0] / centre[2] + u * radius / centre[2],
-                               centre[1] / centre[2] + v * radius / centre[2], np.ones_like(u)]).reshape(3, -1)
-        directions = directions.astype(np.float32)
-        t, normal = obj.intersect(np.zeros((3, 1), np.float32), directions)
-        local = (steps[None, :, None] * directions.T[:, None, :] - origin) @ axes
-        inside = profile.solid(local[..., 0], local[..., 1], local[..., 2])
-        marched = np.where(inside.any(axis=1), steps[inside.argmax(axis=1)], np.inf)
-        both = np.isfinite(marched) & np.isfinite(t)
+        directions = rays_around(*obj.bounding_sphere)
+        t, normal, marched, both = cast_and_march(obj, directions, np.arange(0.25, 0.8, 2e-5))
         assert (np.isfinite(marched) != np.isfinite(t)).sum() <= 1
         assert both.sum() >= 15
         assert np.abs(marched[both] - t[both]).max() < 4e-5

@@ -5,9 +5,10 @@
 # schedule keeps its shape. About 2.3 hours of fp32 on a 2-core AVX2 CPU at 3.3 s a step (the
 # scaling study, docs/scaling.md, measures what the steps buy on the shared real frames).
 #   python train.py experiment=synthetic_long
-# The generator keeps up: one process makes 93 scenes per CPU-second at 96x128 (scripts/bench_synthetic.py),
-# a CPU step needs 8 scenes per 3.3 s, so generating them in the training process (num_workers=0 on a CPU)
-# costs about 3% of the step.
+# The generator keeps up: one process makes 93 scenes per CPU-second at 96x128 (scripts/bench_synthetic.py;
+# the default job's scenes with small labware, up to 10 objects, are 7% slower than the earlier ones, measured
+# side by side), a CPU step needs 8 scenes per 3.3 s, so generating them in the training process
+# (num_workers=0 on a CPU) costs about 3% of the step.
 # On a GPU the same recipe (accelerator=auto picks it; bf16 autocast where the GPU computes it, see
 # trainer.precision in experiment=synthetic) would use
 #   data.num_workers=8 data.batch_size=32 data.num_train=20480

@@ -155,21 +155,17 @@ class SceneOptions:
                 f"SceneOptions: {{transparent_prob}} ({self.transparent_prob}) and {{specular_prob}} "
                 f"({self.specular_prob}) must lie in [0, 1] and sum to at most 1", "transparent_prob", "specular_prob"
             )
-        unknown = [s for s in self.shapes if s not in SHAPES]
-        if unknown or not self.shapes:
-            raise ArgumentError(f"SceneOptions: {{shapes}} must be a non-empty subset of {SHAPES}, got {self.shapes}",
-                                "shapes")
+        for key, allowed in (("shapes", SHAPES), ("lathe_kinds", LATHE_KINDS)):
+            chosen = getattr(self, key)
+            if not chosen or any(value not in allowed for value in chosen):
+                raise ArgumentError(f"SceneOptions: {{{key}}} must be a non-empty subset of {allowed}, got {chosen}",
+                                    key)
         weights = self.shape_weights
         if weights is not None and (len(weights) != len(self.shapes) or min(weights) < 0 or sum(weights) <= 0):
             raise ArgumentError(
                 f"SceneOptions: {{shape_weights}} must give one weight >= 0 per entry of {{shapes}} {self.shapes} "
                 f"(not all 0), got {weights}", "shape_weights", "shapes"
             )
-        unknown_kinds = [k for k in self.lathe_kinds if k not in LATHE_KINDS]
-        if unknown_kinds or not self.lathe_kinds:
-            raise ArgumentError(
-                f"SceneOptions: {{lathe_kinds}} must be a non-empty subset of {LATHE_KINDS}, got {self.lathe_kinds}",
-                "lathe_kinds")
         for key in ("lidar_prob", "mild_transparent_prob", "lying_prob"):
             if not 0 <= getattr(self, key) <= 1:
                 raise ArgumentError(f"SceneOptions: {{{key}}} must lie in [0, 1], got {getattr(self, key)}", key)

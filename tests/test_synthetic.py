@@ -20,6 +20,8 @@ from htmnet.data.synthetic import (
 from htmnet.data.synthetic.casting import camera_rays, cast_back_walls, cast_scene
 from htmnet.data.synthetic.geometry import lathe_profile
 from htmnet.data.synthetic.multipath import fresnel_reflectance, lidar_glass_depth
+from htmnet.data.synthetic.scene import WALL
+from htmnet.data.synthetic.sensor import sensor_depth
 
 SIZE = (60, 80)
 
@@ -369,6 +371,76 @@ def test_table_points_lie_on_the_scene_plane():
         assert np.sqrt(np.mean(((raw - centre) @ normal) ** 2)) < 0.006
 
 
+def test_a_side_wall_stands_beside_the_table_and_hides_what_lies_beyond():
+    dataset = SyntheticTabletopDataset(6, SIZE, split="test", min_objects=0, max_objects=0, side_wall_prob=1.0)
+    walls_seen = 0
+    for index in range(len(dataset)):
+        sample, scene = dataset[index], dataset.scene(index)
+        side = np.sign(scene.side_wall_a)
+        assert 0.1 * scene.table_origin[2] <= abs(scene.side_wall_a) <= 0.5 * scene.table_origin[2]
+        a_lo, a_hi = scene.table_extent[:2]
+        assert a_lo >= scene.side_wall_a if side < 0 else a_hi <= scene.side_wall_a  # the table stops at the wall
+        gt = sample["depth_gt"][0].numpy()
+        points = _back_project(gt, sample["intrinsics"].numpy())[gt > 0]
+        a = (points - scene.table_origin) @ scene.table_right
+        assert (side * (a - scene.side_wall_a) < 1e-4).all()  # nothing is seen beyond the wall
+        up = (points - scene.table_origin) @ scene.table_up
+        on_plane = np.abs(a - scene.side_wall_a) < 1e-4
+        assert up[on_plane].min(initial=0) > -scene.floor_drop - 1e-4  # from the floor up
+        geometry = cast_scene(scene, camera_rays(scene.intrinsics, *SIZE))
+        on_wall = on_plane & (geometry.ids_opaque[gt > 0] == WALL)
+        if on_wall.sum() > 20:
+            walls_seen += 1
+            normals = geometry.normals_opaque[:, gt > 0][:, on_wall]
+            np.testing.assert_allclose(normals.T @ scene.table_right, -side, atol=1e-5)  # facing the table
+    assert walls_seen >= 4
+
+
+def test_no_reading_beyond_the_range_limit_and_the_truth_is_kept():
+    limit = 0.9
+    dataset = SyntheticTabletopDataset(6, SIZE, split="test", depth_min=0.1, depth_max=6.0, range_limit_prob=1.0,
+                                       range_limit_m=[limit, limit], camera_distance=[1.0, 1.2], gt_from_readings=True)
+    far_pixels = 0
+    for index in range(len(dataset)):
+        sample = dataset[index]
+        assert dataset.scene(index).range_limit_m == limit
+        raw, gt = sample["depth"][0].numpy(), sample["depth_gt"][0].numpy()
+        assert raw.max() < limit + 0.02  # the reading's noise at 0.9 m, at most a few millimetres
+        far = gt > limit + 0.05
+        assert (raw[far] == 0).all()
+        far_pixels += far.sum()
+    assert far_pixels > 0.3 * len(dataset) * SIZE[0] * SIZE[1]  # the truth beyond the limit is kept
+
+
+def test_stereo_loses_readings_on_surfaces_seen_edge_on_at_the_configured_share():
+    dataset = SyntheticTabletopDataset(4, (120, 160), split="test", min_objects=0, max_objects=0, lidar_prob=0.0,
+                                       oblique_dropout=[0.5, 0.5], camera_tilt_deg=[10.0, 15.0], side_wall_prob=1.0,
+                                       hole_blobs=0.0)
+    lost, expected, variance, face_on_lost = 0, 0.0, 0.0, 0
+    for index in range(len(dataset)):
+        scene = dataset.scene(index)
+        assert scene.oblique_dropout == 0.5
+        rays = camera_rays(scene.intrinsics, 120, 160)
+        geometry = cast_scene(scene, rays)
+
+        def raw_depth(dropout):
+            _, raw, _ = sensor_depth(dataclasses.replace(scene, oblique_dropout=dropout), rays, geometry, 0.1, 6.0,
+                                     np.random.default_rng(index))
+            return raw
+
+        before, after = raw_depth(0.0), raw_depth(0.5)
+        assert ((after == before) | (after == 0)).all()  # only holes are added
+        cosine = np.abs((geometry.normals_opaque * rays).sum(axis=0)) / np.linalg.norm(rays, axis=0)
+        chance = 0.5 * np.clip((0.7 - cosine[before > 0]) / 0.5, 0, 1)  # by hand: 0.5 edge-on, none from 45 degrees
+        lost += (after[before > 0] == 0).sum()
+        expected += chance.sum()
+        variance += (chance * (1 - chance)).sum()
+        face_on_lost += (after[(cosine > 0.7) & (before > 0)] == 0).sum()
+    assert expected > 300
+    assert abs(lost - expected) < 4 * np.sqrt(variance)
+    assert face_on_lost == 0
+
+
 def test_sphere_depth_matches_the_closed_form_ray_intersection():
     dataset = SyntheticTabletopDataset(5, SIZE, split="train", min_objects=1, max_objects=1, shapes=["sphere"])
     for index in range(5):
@@ -601,6 +673,9 @@ def test_worker_processes_produce_the_same_samples():
         (dict(lying_prob=-0.1), "lying_prob must lie in"),
         (dict(lathe_kinds=["vase"]), "lathe_kinds must be a non-empty subset"),
         (dict(lidar_backscatter=[0.0, 0.01]), "lidar_backscatter must be a range"),
+        (dict(side_wall_prob=2.0), "side_wall_prob must lie in"),
+        (dict(range_limit_m=[2.0, 1.0]), "range_limit_m must be a range"),
+        (dict(oblique_dropout=[0.6, 0.2]), "oblique_dropout must be a range"),
         (dict(max_object=3), "unknown scene options"),
         (dict(depth_min=2.0, depth_max=1.0), "depth_min < depth_max"),
     ],

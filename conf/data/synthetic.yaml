@@ -37,3 +37,9 @@ lidar_backscatter: [0.003, 0.3]
 # (dish: Petri dishes 1-2 cm tall; tube: test tubes, pipettes, syringe barrels), as on ClearPose's tables
 lathe_kinds: [bottle, wine_glass, tumbler, flask, bowl, jar, dish, tube]
 lying_prob: 0.7                # share of the tubes lying on their side on the table (the rest stand)
+# the room around the table, and what a stereo pair does not read there (off in the default job;
+# docs/real-frames-round3.md, section 8, measures 0.5 / 0.3 / [0.0, 0.5])
+side_wall_prob: 0.0            # share of scenes with a wall beside the table (the table against it or short of it)
+range_limit_prob: 0.0          # share of scenes whose camera reads nothing beyond a far limit (the shared ClearGrasp D435 frames: 0.95-1.05 m)
+range_limit_m: [0.8, 2.5]      #   that limit, metres, uniform
+oblique_dropout: [0.0, 0.0]    # a stereo pair's speckled holes on surfaces seen edge-on: share lost there, uniform per scene

@@ -5,7 +5,8 @@ cannot be downloaded. Every sample is generated on the fly, deterministically fr
 ``(seed, split, index)``:
 
 * **Geometry.** A pinhole camera looks down at a table plane of random tilt, roll and distance;
-  beyond the table's far edge stand a wall and, lower down, the floor. Objects rest on the
+  beyond the table's far edge stand a wall and, lower down, the floor, and in some scenes
+  (``side_wall_prob``) a wall beside the table, which may stand against it. Objects rest on the
   table (the default job: one to ten), close together or touching: primitives (boxes, cylinders,
   spheres, cones) and, most often, surfaces of revolution from random profiles
   (:class:`LatheProfile`: bottles, wine glasses, tumblers, flasks, bowls, jars, and small labware:
@@ -17,9 +18,12 @@ cannot be downloaded. Every sample is generated on the fly, deterministically fr
 * **Sensor.** A scene is seen by a stereo pair (D4xx) or, with ``lidar_prob``, a lidar (L515).
   Raw depth is the ground truth with depth-dependent noise (sigma ~ k z^2), 1 mm quantisation,
   stereo-occlusion shadows beside foreground edges (stereo only), dropped pixels on depth
-  discontinuities and a few hole blobs. On transparent and specular objects the reading fails
-  in the two ways of the paper's Fig. 1, at per-object rates: it is missing (0; most of the
-  glass for stereo, little for a lidar) or it reads behind the surface: a stereo pair a
+  discontinuities and a few hole blobs; a stereo pair loses readings pixel by pixel on surfaces
+  seen edge-on (``oblique_dropout``: the speckled holes of a plain wall), and some cameras read
+  nothing beyond a far limit (``range_limit_prob``, ``range_limit_m``). On transparent and
+  specular objects the reading fails in the two ways of the paper's Fig. 1, at per-object
+  rates: it is missing (0; most of the glass for stereo, little for a lidar) or it reads
+  behind the surface: a stereo pair a
   per-object fraction of the way to the surface behind it along the same ray (table, wall or
   an opaque object), varied smoothly across the object; a lidar on glass the amplitude-weighted
   mix of its returns from the front and back walls and the surface behind (Fresnel

@@ -34,32 +34,43 @@ def camera_rays(intrinsics: np.ndarray, height: int, width: int) -> np.ndarray:
 
 
 def _cast_background(scene: TabletopScene, rays: np.ndarray):
-    """Nearest of table rectangle, wall and floor: depth (H, W), surface id, table coords a, b."""
+    """Nearest of table rectangle, back wall, side wall and floor: depth (H, W), surface id, the
+    surface's coordinates a, b (H, W) and unit normals (3, H, W)."""
     up, fwd, right, origin = scene.table_up, scene.table_forward, scene.table_right, scene.table_origin
     up_dot = np.tensordot(up, rays, 1)
     fwd_dot = np.tensordot(fwd, rays, 1)
     right_dot = np.tensordot(right, rays, 1)
     up_o, fwd_o, right_o = float(up @ origin), float(fwd @ origin), float(right @ origin)
+    side_a = scene.side_wall_a
     with np.errstate(divide="ignore", invalid="ignore"):
         t_table = np.where(up_dot < 0, up_o / up_dot, np.inf)
         t_floor = np.where(up_dot < 0, (up_o - scene.floor_drop) / up_dot, np.inf)
         t_wall = np.where(fwd_dot > 0, (fwd_o + scene.wall_b) / fwd_dot, np.inf)
+        t_side = np.full(up_dot.shape, np.inf)
+        if math.isfinite(side_a):
+            t_side = np.where(right_dot * math.copysign(1.0, side_a) > 0, (right_o + side_a) / right_dot, np.inf)
+            t_side = np.where(t_side * up_dot - up_o > -scene.floor_drop, t_side, np.inf)
     a_lo, a_hi, b_lo, b_hi = scene.table_extent
     a_table, b_table = t_table * right_dot - right_o, t_table * fwd_dot - fwd_o
     on_table = (a_table > a_lo) & (a_table < a_hi) & (b_table > b_lo) & (b_table < b_hi)
     t_table = np.where(on_table, t_table, np.inf)
     t_wall = np.where(t_wall * up_dot - up_o > -scene.floor_drop, t_wall, np.inf)
     t_floor = np.where(t_floor * fwd_dot - fwd_o < scene.wall_b, t_floor, np.inf)
-    depth = np.minimum(np.minimum(t_table, t_wall), t_floor)
+    depth = np.minimum(np.minimum(t_table, t_wall), np.minimum(t_floor, t_side))
     surface = np.full(depth.shape, EMPTY, np.int32)
     surface[t_floor == depth] = FLOOR
-    surface[t_wall == depth] = WALL
+    surface[(t_wall == depth) | (t_side == depth)] = WALL
     surface[t_table == depth] = TABLE
     surface[~np.isfinite(depth)] = EMPTY
+    side = np.isfinite(depth) & (t_side == depth)
     finite = np.where(np.isfinite(depth), depth, 0)
-    a = finite * right_dot - right_o
-    b = np.where(surface == WALL, finite * up_dot - up_o, finite * fwd_dot - fwd_o)
-    return depth.astype(F32), surface, a.astype(F32), b.astype(F32)
+    along_up = finite * up_dot - up_o
+    a = np.where(side, finite * fwd_dot - fwd_o, finite * right_dot - right_o)
+    b = np.where(surface == WALL, along_up, finite * fwd_dot - fwd_o)
+    palette = np.stack([up, -fwd, up, up], axis=1)  # by id: TABLE, WALL, FLOOR, EMPTY
+    normals = np.ascontiguousarray(palette[:, surface])
+    normals[:, side] = -math.copysign(1.0, side_a) * right[:, None]
+    return depth.astype(F32), surface, a.astype(F32), b.astype(F32), normals
 
 
 def _screen_box(centre: np.ndarray, radius: float, intrinsics: np.ndarray, height: int, width: int):
@@ -100,7 +111,8 @@ class SceneGeometry(NamedTuple):
         depth_front, ids_front, normals_front: the full scene's front-most surface (transparent
             and specular objects included).
         table_a, table_b: the opaque background's surface coordinates in metres (along the
-            table's right and forward axes; on the wall, right and up), for its textures.
+            table's right and forward axes; on the back wall, right and up; on a side wall,
+            forward and up), for its textures.
     """
 
     depth_opaque: np.ndarray
@@ -115,10 +127,7 @@ class SceneGeometry(NamedTuple):
 
 def cast_scene(scene: TabletopScene, rays: np.ndarray) -> SceneGeometry:
     """The :class:`SceneGeometry` of ``scene`` seen along ``rays`` (3, H, W)."""
-    depth, ids, a, b = _cast_background(scene, rays)
-    up, fwd = scene.table_up, scene.table_forward
-    palette = np.stack([up, -fwd, up, up], axis=1)
-    normals = np.ascontiguousarray(palette[:, ids])
+    depth, ids, a, b, normals = _cast_background(scene, rays)
     for k, obj in enumerate(scene.objects):
         if obj.material == "diffuse":
             _composite(obj, FIRST_OBJECT_ID + k, rays, depth, ids, normals, scene.intrinsics)

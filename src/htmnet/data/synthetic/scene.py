@@ -142,6 +142,10 @@ class SceneOptions:
     lidar_backscatter: tuple[float, float] = (0.003, 0.3)
     lathe_kinds: tuple[str, ...] = LATHE_KINDS
     lying_prob: float = 0.0
+    side_wall_prob: float = 0.0
+    range_limit_prob: float = 0.0
+    range_limit_m: tuple[float, float] = (0.8, 2.5)
+    oblique_dropout: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         if not 0 <= self.min_objects <= self.max_objects:
@@ -166,13 +170,20 @@ class SceneOptions:
                 f"SceneOptions: {{shape_weights}} must give one weight >= 0 per entry of {{shapes}} {self.shapes} "
                 f"(not all 0), got {weights}", "shape_weights", "shapes"
             )
-        for key in ("lidar_prob", "mild_transparent_prob", "lying_prob"):
+        for key in ("lidar_prob", "mild_transparent_prob", "lying_prob", "side_wall_prob", "range_limit_prob"):
             if not 0 <= getattr(self, key) <= 1:
                 raise ArgumentError(f"SceneOptions: {{{key}}} must lie in [0, 1], got {getattr(self, key)}", key)
-        for key in ("camera_distance", "camera_tilt_deg", "depth_noise_mm"):
+        for key in ("camera_distance", "camera_tilt_deg", "depth_noise_mm", "range_limit_m"):
             lo, hi = getattr(self, key)
             if not 0 <= lo <= hi:
                 raise ArgumentError(f"SceneOptions: {{{key}}} must be a range [low, high] with 0 <= low <= high", key)
+        low, high = self.oblique_dropout
+        if not 0 <= low <= high <= 1:
+            raise ArgumentError(
+                f"SceneOptions: {{oblique_dropout}} must be a range [low, high] with 0 <= low <= high <= 1 (the "
+                f"share of a stereo pair's readings lost on a surface seen edge-on), got {self.oblique_dropout}",
+                "oblique_dropout"
+            )
         low, high = self.lidar_backscatter
         if not 0 < low <= high <= 1:
             raise ArgumentError(
@@ -226,6 +237,17 @@ class TabletopScene:
     lamp_radiance: float = 1.0
     """Radiance of the room's lamps and windows in the environment that glass and metal mirror,
     relative to a white surface under the scene's light (:mod:`~htmnet.data.synthetic.shading`)."""
+    side_wall_a: float = math.inf
+    """Table coordinate ``a`` of a wall beside the table, in the room's paint (its plane runs along
+    ``table_forward`` and ``table_up``, from the floor up, on the right where > 0, the left where
+    < 0); ``inf``: none."""
+    range_limit_m: float = math.inf
+    """The depth camera reads nothing beyond this depth (a driver's threshold filter, or a
+    dataset's range: ClearGrasp's real D435 frames read nothing beyond about 1 m)."""
+    oblique_dropout: float = 0.0
+    """Share of a stereo pair's readings lost, pixel by pixel, on an opaque surface seen edge-on
+    (the projector's pattern spreads and the matcher fails: the speckled holes of a plain wall
+    beside the table), falling to none at incidence angles below 45 degrees."""
 
     @property
     def camera_height(self) -> float:
@@ -344,6 +366,10 @@ def sample_scene(rng: np.random.Generator, image_size: tuple[int, int], options:
     right = unit(roll_matrix @ [1.0, 0.0, 0.0])
     origin = np.array([0.0, 0.0, rng.uniform(*options.camera_distance)], F32)
     extent = (-rng.uniform(0.35, 1.0), rng.uniform(0.35, 1.0), -2.0, rng.uniform(0.2, 0.9))
+    side_wall_a = _side_wall(rng, options.side_wall_prob, float(origin[2]))
+    if math.isfinite(side_wall_a):  # the table stands against the wall, or short of it
+        extent = (max(extent[0], side_wall_a), extent[1], *extent[2:]) if side_wall_a < 0 else \
+            (extent[0], min(extent[1], side_wall_a), *extent[2:])
 
     texture = TABLE_TEXTURES[rng.integers(len(TABLE_TEXTURES))]
     if texture == "wood":
@@ -394,7 +420,22 @@ def sample_scene(rng: np.random.Generator, image_size: tuple[int, int], options:
         infrared_albedo=float(rng.uniform(0.15, 0.9)) if sensor == "lidar" else 0.5,
         # lamps and windows are brighter than anything they light: 4% of them off glass shows
         lamp_radiance=float(np.exp(rng.uniform(np.log(2.0), np.log(12.0)))),
+        side_wall_a=side_wall_a,
+        # drawn last, and only when asked for, so scenes without them are drawn as before
+        range_limit_m=(float(rng.uniform(*options.range_limit_m))
+                       if options.range_limit_prob > 0 and rng.random() < options.range_limit_prob else math.inf),
+        oblique_dropout=(float(rng.uniform(*options.oblique_dropout))
+                         if sensor == "stereo" and options.oblique_dropout[1] > 0 else 0.0),
     )
+
+
+def _side_wall(rng: np.random.Generator, prob: float, camera_distance: float) -> float:
+    """Table coordinate ``a`` of a wall beside the table, with chance ``prob`` (no draw when 0):
+    left or right of the optical axis by 10-50% of the camera's distance, so that the image sees
+    it; ``inf``: none."""
+    if prob <= 0 or rng.random() >= prob:
+        return math.inf
+    return float(rng.choice([-1.0, 1.0]) * rng.uniform(0.1, 0.5) * camera_distance)
 
 
 class ObjectTable(NamedTuple):

@@ -2,9 +2,10 @@
 
 Raw depth is the ground truth with depth-dependent noise (sigma ~ k z^2), 1 mm quantisation,
 stereo-occlusion shadows beside foreground edges (stereo only), dropped pixels on depth
-discontinuities, a few hole blobs and far-range speckle. On transparent and specular objects
-the reading fails in the two ways of the paper's Fig. 1, at per-object rates: it is missing,
-or it reads behind the surface. A stereo pair (and a lidar on metal) reads a per-object
+discontinuities, a few hole blobs and far-range speckle; optionally, a stereo pair's speckled
+holes on surfaces seen edge-on and a far limit beyond which nothing is read. On transparent and
+specular objects the reading fails in the two ways of the paper's Fig. 1, at per-object rates:
+it is missing, or it reads behind the surface. A stereo pair (and a lidar on metal) reads a per-object
 fraction of the way to the surface behind along the same ray; a lidar on glass reads the mix of
 its returns from the glass's front and back walls and the surface behind
 (:mod:`htmnet.data.synthetic.multipath`). With ``gt_from_readings`` the ground truth is built as
@@ -91,11 +92,22 @@ def sensor_depth(scene: TabletopScene, rays: np.ndarray, geometry: SceneGeometry
     speckle = cv2.resize(rng.random((max(2, height // 4), max(2, width // 4)), dtype=F32),
                          (width, height), interpolation=cv2.INTER_LINEAR)
     holes |= blobs.astype(bool) | (speckle < 0.35 * np.clip((sensed - 1.0) / 0.6, 0, 1))
+    if scene.oblique_dropout > 0:
+        holes |= ~mask & (rng.random((height, width), dtype=F32) < _edge_on_dropout(scene, rays, normals_opaque))
+    holes |= sensed > scene.range_limit_m
 
     raw = zero_outside_range(np.where(holes, 0, raw), depth_min, depth_max).astype(F32, copy=False)
     if scene.gt_from_readings:  # as ClearPose's depth_true: the objects rendered over the reading
         gt = np.where(~mask & (raw > 0), raw, gt)
     return gt, raw, mask
+
+
+def _edge_on_dropout(scene: TabletopScene, rays: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """(H, W) chance that a stereo pair loses the reading of an opaque surface: ``oblique_dropout``
+    where it is seen edge-on, falling linearly with the cosine of the incidence angle to none
+    at 45 degrees (cosine 0.7) and beyond."""
+    cosine = np.abs((normals * rays).sum(axis=0)) / np.linalg.norm(rays, axis=0)
+    return (scene.oblique_dropout * np.clip((0.7 - cosine) / 0.5, 0, 1)).astype(F32)
 
 
 def _lidar_glass(scene: TabletopScene, rays, glass, depth_opaque, normals_opaque, depth_front, ids_front,

@@ -19,3 +19,5 @@ callbacks:
 native: false
 # where native=true runs the checkpoint: cpu | cuda | auto
 device: cpu
+# native=true: blend | select, how reading and completion merge (null: the checkpoint's model.merge)
+merge: null

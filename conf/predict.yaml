@@ -29,6 +29,7 @@ keep_valid: false      # true: the sensor's reading where it has one (outside th
 # each costs a frame: docs/camera-loop.md). E.g. outputs=[depth,npy,video].
 outputs: null
 backend: torch         # torch | onnxruntime (CPU: the same network through export.py's graph, checked against PyTorch at load)
+merge: null            # blend | select: how reading and completion merge (null: the checkpoint's model.merge; SensorMergeNet point 5)
 
 # A bad frame (unreadable, corrupt, wrong size, no valid depth) stops the run before anything is
 # written (false), or is reported on one warning line and left out (true).

@@ -8,7 +8,7 @@ from torch import nn
 
 from htmnet.core.errors import ArgumentError, UserInputError
 from htmnet.data.preprocess import valid_depth, working_size
-from htmnet.infer.completer import DepthCompleter, blend_reading
+from htmnet.infer.completer import DepthCompleter, blend_reading, select_reading
 from htmnet.models.sensor_merge import (
     MergedDepth,
     SensorMergeNet,
@@ -119,6 +119,24 @@ def test_merge_blends_the_reading_by_its_trust_and_fills_holes_with_the_completi
     trust = torch.tensor([0.75, 0.0, 0.9]).view(1, 1, 1, 3)
     reading = torch.tensor([1.0, 1.0, 0.0]).view(1, 1, 1, 3)
     assert SensorMergeNet.merge_reading(completed, trust, reading).flatten().tolist() == pytest.approx([1.25, 2.0, 2.0])
+
+
+def test_select_returns_the_reading_where_it_is_more_likely_right_and_training_always_blends():
+    completed = torch.tensor([2.0, 2.0, 2.0, 2.0]).view(1, 1, 1, 4)
+    trust = torch.tensor([0.75, 0.5, 0.9, 0.2]).view(1, 1, 1, 4)
+    reading = torch.tensor([1.0, 1.0, 0.0, 1.0]).view(1, 1, 1, 4)
+    assert SensorMergeNet.select_reading(completed, trust, reading).flatten().tolist() == [1.0, 2.0, 2.0, 2.0]
+    net = merge_net(1.0)
+    net.merge = "select"
+    assert net.eval().merged(completed, trust, reading).flatten().tolist() == [1.0, 2.0, 2.0, 2.0]
+    assert net.train().merged(completed, trust, reading).flatten().tolist() == pytest.approx([1.25, 1.5, 2.0, 1.8])
+
+
+def test_an_unknown_merge_rule_is_refused_by_name():
+    with pytest.raises(ArgumentError, match="merge must be one of blend, select, got 'mean'"):
+        SensorMergeNet(Constant(1.0), feature_layer="head", feature_channels=2, merge="mean")
+    with pytest.raises(ArgumentError, match="merge must be one of blend, select"):
+        DepthCompleter(merge_net(1.0), (48, 64), 0.1, 6.0, merge="median")
 
 
 def test_depth_loss_alone_teaches_trust_in_good_readings_and_distrust_in_glass():
@@ -248,6 +266,37 @@ def test_numpy_blend_is_the_networks_merge_bit_for_bit():
     blended = blend_reading(completed.copy(), trust, depth)
     assert blended.dtype == np.float32 and blended.tobytes() == expected.tobytes()
     assert not np.array_equal(blended, completed)  # the readings were blended in
+
+
+def test_numpy_select_is_the_networks_select_bit_for_bit():
+    rng = np.random.default_rng(6)
+    completed = rng.uniform(0.2, 3.0, (64, 96)).astype(np.float32)
+    depth = rng.uniform(0.2, 3.0, (64, 96)).astype(np.float32)
+    depth[rng.random(depth.shape) < 0.3] = 0
+    trust = np.where(depth > 0, rng.random(depth.shape, dtype=np.float32), np.float32(0))
+    expected = SensorMergeNet.select_reading(torch.from_numpy(completed), torch.from_numpy(trust),
+                                             torch.from_numpy(depth)).numpy()
+    selected = select_reading(completed.copy(), trust, depth)
+    assert selected.tobytes() == expected.tobytes()
+    assert 0.2 < np.mean(selected == depth) < 0.5  # about half of the 70% read pixels are kept
+
+
+@pytest.mark.parametrize("logit, kept", [(1.5, True), (-1.5, False)])
+def test_completer_select_keeps_trusted_readings_exactly_and_overrides_the_networks_rule(logit, kept):
+    blend = constant_trust_completer(logit)
+    assert blend.merge == "blend"  # the network's own rule
+    select = DepthCompleter(blend.net, (48, 64), 0.1, 6.0, aspect="keep", merge="select")
+    rng = np.random.default_rng(3)
+    depth = rng.uniform(0.5, 2.0, (90, 160)).astype(np.float32)
+    depth[rng.random(depth.shape) < 0.2] = 0
+    rgb = rng.integers(0, 255, (90, 160, 3), dtype=np.uint8)
+    blended, selected = blend.complete(rgb, depth, return_trust=True), select.complete(rgb, depth, return_trust=True)
+    completion = constant_trust_completer(-40.0).complete(rgb, depth)  # trust 4e-18: the blend is the completion
+    read = depth > 0
+    assert selected.trust.tobytes() == blended.trust.tobytes()  # the trust is the same map
+    expected = np.where(read, depth, completion) if kept else completion
+    assert selected.depth.tobytes() == expected.tobytes()
+    assert not np.array_equal(blended.depth, expected)  # the blend is neither
 
 
 @pytest.mark.parametrize("size_hw", [(90, 160), (48, 64)])  # resized back, and the network's own size

@@ -12,3 +12,7 @@ feature_channels: ${decoder.up_channels.3}
 # a second head predicts where the transparent / reflective objects are and gates the trust by it:
 # off the objects the reading is kept as it is (SensorMergeNet's point 4; loss.object_weight trains it)
 object_gate: true
+# how the output merges reading and completion outside training (SensorMergeNet's point 5): blend,
+# the expected depth (t * reading + (1 - t) * completion), or select, the reading where t > 0.5 and
+# the completion elsewhere (predict.py / eval.py native=true merge= override it for any checkpoint)
+merge: blend

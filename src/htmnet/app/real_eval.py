@@ -172,7 +172,8 @@ def evaluate_native(cfg: DictConfig) -> dict[str, float]:
         raise UserInputError("data: the test split has no frame; check data.root and data.split")
     completer = None
     if cfg.ckpt_path is not None:
-        completer = DepthCompleter.from_checkpoint(cfg.ckpt_path, device=cfg.get("device", "cpu"))
+        completer = DepthCompleter.from_checkpoint(cfg.ckpt_path, device=cfg.get("device", "cpu"),
+                                                   merge=cfg.get("merge"))
     records = evaluate_frames(completer, dataset_frames(dataset))
     print(format_table(records))
     means = mean_figures(records)

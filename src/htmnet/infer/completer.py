@@ -59,6 +59,7 @@ from htmnet.data.preprocess import (
 from htmnet.infer.domain import DomainWatch, TrainingDomain
 from htmnet.infer.frames import CameraFrame, CompletedFrame
 from htmnet.models.checkpoint import load_network
+from htmnet.models.sensor_merge import MERGE_RULES
 from htmnet.pretrained import PRETRAINED
 
 
@@ -94,6 +95,9 @@ class DepthCompleter:
             :func:`htmnet.data.preprocess.working_size`).
         trained_data: the ``data`` config the network was trained on (kept as
             :attr:`trained_data`; :meth:`from_checkpoint` gives the checkpoint's), or ``None``.
+        merge: ``"blend"`` or ``"select"``, how a network with a trust merges the frame's
+            readings with its completion (:class:`htmnet.models.SensorMergeNet`, point 5);
+            ``None``: the network's own rule.
     """
 
     def __init__(
@@ -105,7 +109,12 @@ class DepthCompleter:
         device: str | torch.device = "cpu",
         aspect: str = "stretch",
         trained_data: dict | None = None,
+        merge: str | None = None,
     ) -> None:
+        merge = getattr(net, "merge", MERGE_RULES[0]) if merge is None else merge
+        if merge not in MERGE_RULES:
+            raise ArgumentError(f"{{merge}} must be one of {', '.join(MERGE_RULES)}, got {merge!r}", "merge")
+        self.merge = merge
         if aspect not in ASPECTS:
             raise UserInputError(f"aspect must be one of {ASPECTS}, got {aspect!r}")
         if len(image_size) != 2 or min(int(s) for s in image_size) < 1:
@@ -128,6 +137,7 @@ class DepthCompleter:
         device: str | torch.device = "cpu",
         image_size: Sequence[int] | None = None,
         backend: str = "torch",
+        merge: str | None = None,
     ) -> DepthCompleter:
         """The network of a ``train.py`` checkpoint (:func:`htmnet.models.checkpoint.load_network`);
         working size, depth range and aspect rule from its stored data settings.
@@ -138,6 +148,7 @@ class DepthCompleter:
             image_size: ``(h, w)`` to run at instead of the trained ``data.image_size``.
             backend: ``"torch"``, or ``"onnxruntime"`` (CPU only): the same network exported to
                 ONNX and run by ONNX Runtime (:class:`htmnet.infer.onnx_runtime.OnnxRuntimeNet`).
+            merge: ``"blend"`` or ``"select"`` instead of the checkpoint's ``model.merge``.
         """
         if backend not in BACKENDS:
             raise ArgumentError(f"{{backend}} must be one of {', '.join(BACKENDS)}, got {backend!r}", "backend")
@@ -166,6 +177,7 @@ class DepthCompleter:
             device=device,
             aspect=data.get("aspect", "stretch"),
             trained_data=dict(data),
+            merge=merge,
         )
 
     @property
@@ -316,7 +328,7 @@ class DepthCompleter:
                 # the completion and the trust in the reading, resized back, blended with the frame's
                 # own readings at its native resolution
                 np.copyto(trust, np.float32(0), where=~valid)  # no trust where there is no reading in the range
-                pred = blend_reading(pred, trust, depth)
+                pred = (select_reading if self.merge == "select" else blend_reading)(pred, trust, depth)
                 np.copyto(trust, np.float32(1), where=passed)
             np.copyto(pred, depth, where=passed)
             if keep_valid:
@@ -394,6 +406,14 @@ def blend_reading(completed: np.ndarray, trust: np.ndarray, depth: np.ndarray) -
     return np.add(weighted, completed, out=completed)
 
 
+def select_reading(completed: np.ndarray, trust: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    """:meth:`htmnet.models.SensorMergeNet.select_reading` on float32 numpy maps, ``completed``
+    overwritten: ``depth`` where ``trust > 0.5``, ``completed`` elsewhere (``trust`` is 0 where
+    ``depth`` holds no reading, as for :func:`blend_reading`)."""
+    np.copyto(completed, depth, where=trust > 0.5)
+    return completed
+
+
 def keep_valid_readings(raw: np.ndarray, completed: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
     """The sensor's ``raw`` depth where it has a reading (> 0) and lies outside the object ``mask``
     (when given), ``completed`` elsewhere: completion only fills holes and the objects."""
@@ -404,11 +424,12 @@ def keep_valid_readings(raw: np.ndarray, completed: np.ndarray, mask: np.ndarray
 
 
 def load(ckpt_path: str | Path = PRETRAINED, device: str | torch.device = "cpu",
-         image_size: Sequence[int] | None = None, backend: str = "torch") -> DepthCompleter:
+         image_size: Sequence[int] | None = None, backend: str = "torch", merge: str | None = None) -> DepthCompleter:
     """The :class:`DepthCompleter` of a ``train.py`` checkpoint (``htmnet.load("best.ckpt").complete(rgb, depth)``),
     of a packed model's ``.safetensors``, or, without a path, of the pretrained model that ships
-    with htmnet (:mod:`htmnet.pretrained`); ``backend``: :meth:`DepthCompleter.from_checkpoint`."""
-    return DepthCompleter.from_checkpoint(ckpt_path, device=device, image_size=image_size, backend=backend)
+    with htmnet (:mod:`htmnet.pretrained`); ``backend``, ``merge``: :meth:`DepthCompleter.from_checkpoint`."""
+    return DepthCompleter.from_checkpoint(ckpt_path, device=device, image_size=image_size, backend=backend,
+                                          merge=merge)
 
 
 BACKENDS = ("torch", "onnxruntime")

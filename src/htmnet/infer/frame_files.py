@@ -265,6 +265,7 @@ def predict_files(
     skip_bad: bool = False,
     outputs: Sequence[str] | None = None,
     backend: str = "torch",
+    merge: str | None = None,
 ) -> dict[str, int]:
     """``predict.py``: complete every frame named by ``rgb``/``depth`` and write its outputs to ``out_dir``.
 
@@ -276,7 +277,7 @@ def predict_files(
     written ``batch_size`` at a time, so memory does not grow with their number. See
     :func:`pair_frame_files` for folders / globs, :meth:`DepthCompleter.complete_batch` for
     ``keep_valid`` and :func:`write_frame_outputs` for the files (``outputs``: which of
-    :data:`FRAME_OUTPUTS`, ``None`` = all; ``backend``: see :meth:`DepthCompleter.from_checkpoint`).
+    :data:`FRAME_OUTPUTS`, ``None`` = all; ``backend``, ``merge``: see :meth:`DepthCompleter.from_checkpoint`).
     Returns ``{"frames": written, "skipped": bad frames left out}``.
     """
     for key, value in (("ckpt_path", ckpt_path), ("rgb", rgb), ("depth", depth)):
@@ -294,7 +295,8 @@ def predict_files(
     if len(set(stems)) != len(stems):
         duplicate = next(stem for stem in stems if stems.count(stem) > 1)
         raise UserInputError(f"rgb={rgb}: two frames are named {duplicate!r}; their outputs would overwrite each other")
-    completer = DepthCompleter.from_checkpoint(ckpt_path, device=device, image_size=image_size, backend=backend)
+    completer = DepthCompleter.from_checkpoint(ckpt_path, device=device, image_size=image_size, backend=backend,
+                                                 merge=merge)
     watch = DomainWatch(completer.domain)
     good = []
     for files in frames:

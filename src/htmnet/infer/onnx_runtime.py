@@ -112,12 +112,14 @@ class OnnxRuntimeTrustNet(OnnxRuntimeNet):
     def completion_and_trust(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None):
         return self.run(rgb, depth)
 
-    def merge_reading(self, completed: torch.Tensor, trust: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
-        return self.net.merge_reading(completed, trust, depth)
+    @property
+    def merge(self) -> str:
+        """The network's merge rule (:data:`htmnet.models.sensor_merge.MERGE_RULES`)."""
+        return self.net.merge
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
         completion, trust = self.run(rgb, depth)
-        return self.merge_reading(completion, trust, sensor_readings(depth))
+        return self.net.merged(completion, trust, sensor_readings(depth))
 
 
 def onnxruntime_network(net: nn.Module) -> OnnxRuntimeNet:

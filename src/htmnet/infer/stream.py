@@ -206,6 +206,7 @@ def predict_stream(
     outputs: Sequence[str] | None = None,
     queue_size: int = 2,
     backend: str = "torch",
+    merge: str | None = None,
     **file_settings,
 ) -> dict[str, float]:
     """Complete the frames of a live RealSense camera (``camera``: :class:`RealSenseCamera`'s
@@ -221,6 +222,7 @@ def predict_stream(
         queue_size: frames waiting between capture, network and writing at most; 0: the stages
             one after the other in this thread.
         backend: ``torch`` or ``onnxruntime`` (:meth:`DepthCompleter.from_checkpoint`).
+        merge: ``blend``, ``select`` or ``None`` (the checkpoint's; :meth:`DepthCompleter.from_checkpoint`).
         file_settings: predict.py's file settings, refused when not at their defaults.
 
     Returns ``{"frames", "skipped", "fps", "capture_s", "network_s", "writing_s"}`` (the seconds
@@ -240,7 +242,8 @@ def predict_stream(
         skip_frames = 0 if recording is not None else CAMERA_WARMUP_FRAMES
     object_mask = None if mask is None else read_mask(mask)
     with source:  # the device or file is checked first: quicker than the checkpoint
-        completer = DepthCompleter.from_checkpoint(ckpt_path, device=device, image_size=image_size, backend=backend)
+        completer = DepthCompleter.from_checkpoint(ckpt_path, device=device, image_size=image_size, backend=backend,
+                                                     merge=merge)
         writer = StreamWriter(
             Path(out_dir), fps=max(source.fps, 1) / int(every), outputs=stream_outputs(outputs, completer.has_trust)
         )

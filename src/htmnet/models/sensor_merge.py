@@ -41,6 +41,14 @@ the default of ``train.py``) and changes three things around it:
    only 46-81% of a real frame's valid readings off the objects within 1 cm), while where the
    objects are is a question of the colour image the scenes' masks answer directly (the mask
    gate of ``shared/spec/sim-to-real.md``).
+5. **Merge rule** (``merge``). With ``t`` the probability that the reading is right, the blend
+   is the expected depth, the estimate of least expected squared error; ``"select"`` returns
+   the more probable of the two instead (the reading where ``t > 0.5``, else the completion),
+   the estimate of least expected absolute error, which never moves a reading it trusts by a
+   fraction of the completion's error. Training always blends (the depth loss trains ``t``
+   through it); the rule applies to validation, testing and inference, and
+   :class:`htmnet.infer.completer.DepthCompleter` can override it for any checkpoint
+   (docs/real-frames-round3.md, section 8, measures both).
 """
 from __future__ import annotations
 
@@ -51,6 +59,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from htmnet.core.errors import ArgumentError, UserInputError
+
+MERGE_RULES = ("blend", "select")
+"""How :class:`SensorMergeNet` merges the reading and the completion outside training (point 5)."""
 
 
 class MergedDepth(NamedTuple):
@@ -141,6 +152,8 @@ class SensorMergeNet(nn.Module):
         feature_channels: channels of that input.
         object_gate: add the object head and gate the trust by it (point 4 above); ``False``
             (the networks trained before it) keeps the reading head's trust alone.
+        merge: ``"blend"`` or ``"select"``, how the output merges reading and completion outside
+            training (point 5 above).
 
     Forward: rgb (B, 3, H, W) in [0, 1], depth (B, 1, H, W) metres (0 = no reading), ``mask``
     ignored (passed on to ``net``). Returns a :class:`MergedDepth` (the output depth, (B, 1, H, W)
@@ -149,9 +162,13 @@ class SensorMergeNet(nn.Module):
 
     def __init__(
         self, net: nn.Module, feature_layer: str = "decoder.head.3", feature_channels: int = 64,
-        object_gate: bool = False,
+        object_gate: bool = False, merge: str = "blend",
     ) -> None:
         super().__init__()
+        if merge not in MERGE_RULES:
+            raise ArgumentError(f"SensorMergeNet: {{merge}} must be one of {', '.join(MERGE_RULES)}, got {merge!r}",
+                                "merge")
+        self.merge = merge
         self.net = net
         try:
             layer = net.get_submodule(feature_layer)
@@ -196,7 +213,18 @@ class SensorMergeNet(nn.Module):
         """``trust * depth + (1 - trust) * completed`` where there is a reading, else ``completed``."""
         return torch.where(depth > 0, trust * depth + (1 - trust) * completed, completed)
 
+    @staticmethod
+    def select_reading(completed: torch.Tensor, trust: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        """The reading where it is more likely right than not (``trust > 0.5``), else ``completed``."""
+        return torch.where((depth > 0) & (trust > 0.5), depth, completed)
+
+    def merged(self, completed: torch.Tensor, trust: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        """The output depth by the ``merge`` rule (point 5 above); in training always the blend."""
+        if self.merge == "select" and not self.training:
+            return self.select_reading(completed, trust, depth)
+        return self.merge_reading(completed, trust, depth)
+
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None) -> MergedDepth:
         output = self.heads(rgb, depth, mask)
-        merged = self.merge_reading(output.completion, torch.sigmoid(output.trust_logit), sensor_readings(depth))
+        merged = self.merged(output.completion, torch.sigmoid(output.trust_logit), sensor_readings(depth))
         return output._replace(depth=merged)

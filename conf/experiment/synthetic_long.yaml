@@ -16,8 +16,14 @@
 # every 0.05 s), a batch of 32 and 4x the scenes for the same 2,560 steps; then data.image_size=[192,256]
 # where the budget allows (the scenes are rendered at that size; a worker makes about a quarter as many).
 # These GPU settings are not yet measured on a GPU (no GPU step time or learning-rate retune here).
+# Its scenes add the room around the table (a side wall, a far range limit, stereo speckle on surfaces
+# seen edge-on; docs/real-frames-round3.md, section 8): without them a longer run's object head learns to
+# fire on real backgrounds (plain walls, the unread room), which the 15-minute job's does not yet.
 defaults:
   - synthetic
 task_name: train
 data:
   num_train: 5120
+  side_wall_prob: 0.5
+  range_limit_prob: 0.3
+  oblique_dropout: [0.0, 0.5]

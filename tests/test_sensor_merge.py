@@ -252,33 +252,22 @@ def test_a_factor_pulls_glass_read_through_forward():
     assert torch.allclose(net(torch.rand(1, 3, 8, 8), depth).depth, trust * 1.0 + (1 - trust) * 0.9)
 
 
-def test_numpy_blend_is_the_networks_merge_bit_for_bit():
-    # the completer blends at native resolution in numpy, in place; catches another order of the
-    # float32 operations (e.g. completed + trust * (depth - completed), a few ulp apart) or a blend
-    # where the trust was zeroed for want of a reading
+@pytest.mark.parametrize("numpy_merge, network_merge", [(blend_reading, SensorMergeNet.merge_reading),
+                                                        (select_reading, SensorMergeNet.select_reading)])
+def test_numpy_merges_are_the_networks_bit_for_bit(numpy_merge, network_merge):
+    # the completer merges at native resolution in numpy, in place; catches another order of the
+    # float32 operations (e.g. completed + trust * (depth - completed), a few ulp apart), a merge
+    # where the trust was zeroed for want of a reading, or >= 0.5 for > 0.5
     rng = np.random.default_rng(5)
     completed = rng.uniform(0.2, 3.0, (64, 96)).astype(np.float32)
     depth = rng.uniform(0.2, 3.0, (64, 96)).astype(np.float32)
     depth[rng.random(depth.shape) < 0.3] = 0
     trust = np.where(depth > 0, rng.random(depth.shape, dtype=np.float32), np.float32(0))
-    expected = SensorMergeNet.merge_reading(torch.from_numpy(completed), torch.from_numpy(trust),
-                                            torch.from_numpy(depth)).numpy()
-    blended = blend_reading(completed.copy(), trust, depth)
-    assert blended.dtype == np.float32 and blended.tobytes() == expected.tobytes()
-    assert not np.array_equal(blended, completed)  # the readings were blended in
-
-
-def test_numpy_select_is_the_networks_select_bit_for_bit():
-    rng = np.random.default_rng(6)
-    completed = rng.uniform(0.2, 3.0, (64, 96)).astype(np.float32)
-    depth = rng.uniform(0.2, 3.0, (64, 96)).astype(np.float32)
-    depth[rng.random(depth.shape) < 0.3] = 0
-    trust = np.where(depth > 0, rng.random(depth.shape, dtype=np.float32), np.float32(0))
-    expected = SensorMergeNet.select_reading(torch.from_numpy(completed), torch.from_numpy(trust),
-                                             torch.from_numpy(depth)).numpy()
-    selected = select_reading(completed.copy(), trust, depth)
-    assert selected.tobytes() == expected.tobytes()
-    assert 0.2 < np.mean(selected == depth) < 0.5  # about half of the 70% read pixels are kept
+    trust[:2] = np.where(depth[:2] > 0, np.float32(0.5), np.float32(0))
+    expected = network_merge(torch.from_numpy(completed), torch.from_numpy(trust), torch.from_numpy(depth)).numpy()
+    merged = numpy_merge(completed.copy(), trust, depth)
+    assert merged.dtype == np.float32 and merged.tobytes() == expected.tobytes()
+    assert not np.array_equal(merged, completed)  # the readings were merged in
 
 
 @pytest.mark.parametrize("logit, kept", [(1.5, True), (-1.5, False)])

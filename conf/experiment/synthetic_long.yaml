@@ -19,6 +19,8 @@
 # Its scenes add the room around the table (a side wall, a far range limit, stereo speckle on surfaces
 # seen edge-on; docs/real-frames-round3.md, section 8): without them a longer run's object head learns to
 # fire on real backgrounds (plain walls, the unread room), which the 15-minute job's does not yet.
+# Its checkpoints keep a robot's good readings with merge=select (predict.py merge=select; measured at
+# 640 steps: 98.8-99.9% of the shared real frames' readings off the objects within 1 cm, 74.5-94.3% blended).
 defaults:
   - synthetic
 task_name: train

@@ -59,7 +59,7 @@ from htmnet.data.preprocess import (
 from htmnet.infer.domain import DomainWatch, TrainingDomain
 from htmnet.infer.frames import CameraFrame, CompletedFrame
 from htmnet.models.checkpoint import load_network
-from htmnet.models.sensor_merge import MERGE_RULES
+from htmnet.models.sensor_merge import MERGE_RULES, check_merge_rule
 from htmnet.pretrained import PRETRAINED
 
 
@@ -111,10 +111,7 @@ class DepthCompleter:
         trained_data: dict | None = None,
         merge: str | None = None,
     ) -> None:
-        merge = getattr(net, "merge", MERGE_RULES[0]) if merge is None else merge
-        if merge not in MERGE_RULES:
-            raise ArgumentError(f"{{merge}} must be one of {', '.join(MERGE_RULES)}, got {merge!r}", "merge")
-        self.merge = merge
+        self.merge = check_merge_rule(getattr(net, "merge", MERGE_RULES[0]) if merge is None else merge)
         if aspect not in ASPECTS:
             raise UserInputError(f"aspect must be one of {ASPECTS}, got {aspect!r}")
         if len(image_size) != 2 or min(int(s) for s in image_size) < 1:

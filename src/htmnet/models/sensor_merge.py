@@ -64,6 +64,13 @@ MERGE_RULES = ("blend", "select")
 """How :class:`SensorMergeNet` merges the reading and the completion outside training (point 5)."""
 
 
+def check_merge_rule(merge: str) -> str:
+    """``merge`` if it is one of :data:`MERGE_RULES`, else an error naming the ``merge`` key."""
+    if merge not in MERGE_RULES:
+        raise ArgumentError(f"{{merge}} must be one of {', '.join(MERGE_RULES)}, got {merge!r}", "merge")
+    return merge
+
+
 class MergedDepth(NamedTuple):
     """What :meth:`SensorMergeNet.forward` returns, each (B, 1, H, W).
 
@@ -165,10 +172,7 @@ class SensorMergeNet(nn.Module):
         object_gate: bool = False, merge: str = "blend",
     ) -> None:
         super().__init__()
-        if merge not in MERGE_RULES:
-            raise ArgumentError(f"SensorMergeNet: {{merge}} must be one of {', '.join(MERGE_RULES)}, got {merge!r}",
-                                "merge")
-        self.merge = merge
+        self.merge = check_merge_rule(merge)
         self.net = net
         try:
             layer = net.get_submodule(feature_layer)

@@ -64,9 +64,8 @@ def _cast_background(scene: TabletopScene, rays: np.ndarray):
     surface[~np.isfinite(depth)] = EMPTY
     side = np.isfinite(depth) & (t_side == depth)
     finite = np.where(np.isfinite(depth), depth, 0)
-    along_up = finite * up_dot - up_o
     a = np.where(side, finite * fwd_dot - fwd_o, finite * right_dot - right_o)
-    b = np.where(surface == WALL, along_up, finite * fwd_dot - fwd_o)
+    b = np.where(surface == WALL, finite * up_dot - up_o, finite * fwd_dot - fwd_o)
     palette = np.stack([up, -fwd, up, up], axis=1)  # by id: TABLE, WALL, FLOOR, EMPTY
     normals = np.ascontiguousarray(palette[:, surface])
     normals[:, side] = -math.copysign(1.0, side_a) * right[:, None]

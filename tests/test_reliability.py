@@ -239,6 +239,23 @@ def test_resume_refuses_a_checkpoint_of_another_network(smoke_checkpoint: Path, 
     assert not (tmp_path / "checkpoints").exists()
 
 
+def test_resume_takes_either_merge_rule_and_a_checkpoint_written_before_the_key(smoke_checkpoint: Path,
+                                                                                 tmp_path: Path):
+    from htmnet.app.pipeline import check_resumable
+
+    checkpoint = torch.load(smoke_checkpoint, map_location="cpu", weights_only=False)
+    cfg = OmegaConf.create(checkpoint["hyper_parameters"]["config"])
+    assert cfg.model.merge == "blend"
+    del checkpoint["hyper_parameters"]["config"]["model"]["merge"]  # as a run of before model.merge wrote it
+    torch.save(checkpoint, tmp_path / "before-merge.ckpt")
+    check_resumable(cfg, tmp_path / "before-merge.ckpt")
+    cfg.model.merge = "select"  # training always blends: the rule changes nothing a resume restores
+    check_resumable(cfg, smoke_checkpoint)
+    cfg.model.object_gate = not cfg.model.object_gate  # a setting of the network itself is still refused
+    with pytest.raises(UserInputError, match="was trained with another network"):
+        check_resumable(cfg, tmp_path / "before-merge.ckpt")
+
+
 # ---------------------------------------------------------------- non-finite loss
 
 @pytest.mark.slow

@@ -37,6 +37,10 @@ from htmnet.train.preemption import stopped_by_signal
 
 log = logging.getLogger("htmnet")
 
+INFERENCE_ONLY_MODEL_KEYS = ("merge",)
+"""Model config keys that choose how a trained network's output is used, never its training
+(SensorMergeNet's merge rule: training always blends)."""
+
 
 def print_config_tree(cfg: DictConfig) -> None:
     """Print the resolved config as a tree, one branch per top-level group."""
@@ -187,12 +191,20 @@ def _seed(cfg: DictConfig) -> None:
         L.seed_everything(seed, workers=True, verbose=False)
 
 
+def _trained_settings(model: dict[str, Any]) -> dict[str, Any]:
+    """A model config without :data:`INFERENCE_ONLY_MODEL_KEYS`: the settings that shape the training."""
+    return {key: value for key, value in model.items() if key not in INFERENCE_ONLY_MODEL_KEYS}
+
+
 def check_resumable(cfg: DictConfig, ckpt_path: str | Path) -> None:
-    """Raise a one-line error unless ``ckpt_path`` is a whole checkpoint of the configured network."""
+    """Raise a one-line error unless ``ckpt_path`` is a whole checkpoint of the configured network.
+
+    The model configs are compared without the keys that only choose how a trained network is used
+    (``model.merge``), so a run resumes under either merge rule, and so does one written before the key."""
     if not Path(ckpt_path).is_file():
         raise FileNotFoundError(f"ckpt_path={ckpt_path}: no such checkpoint to resume from")
     stored = upgrade_fusion_config(read_checkpoint(ckpt_path, resumable=True)["hyper_parameters"]["config"])["model"]
-    if stored != OmegaConf.to_container(cfg.model, resolve=True):
+    if _trained_settings(stored) != _trained_settings(OmegaConf.to_container(cfg.model, resolve=True)):
         raise UserInputError(
             f"{ckpt_path} was trained with another network (its stored model config differs from this run's): "
             "resume with the same model / encoder / fusion / decoder / bfm settings as the run that wrote it"

@@ -534,6 +534,45 @@ def test_tubes_lie_on_their_widest_part_and_dishes_are_flat():
     assert not any(o.lying for i in range(6) for o in upright.scene(i).objects)
 
 
+def test_the_resting_line_of_a_tube_and_a_funnel_by_hand():
+    tube = LatheProfile((0.0, 0.01, 0.15), (0.012, 0.014, 0.014), open=True, wall=0.002, base=0.01, bottom=True)
+    funnel = LatheProfile((0.0, 0.05, 0.1), (0.005, 0.005, 0.04), open=True, wall=0.002, base=0.05, bottom=True)
+    assert tube.resting_line() == pytest.approx((0.15, 0.014, 0.0))  # along its barrel
+    # rim to the stem's end: (0.04 - 0.005) / 0.1; the stem's top (slope 0.7) would cut through the stem
+    assert funnel.resting_line() == pytest.approx((0.1, 0.04, 0.35))
+
+
+def test_a_lying_funnel_rests_on_its_rim_and_its_stem_s_end():
+    dataset = SyntheticTabletopDataset(6, SIZE, split="train", shapes=["lathe"], lathe_kinds=["funnel"],
+                                       lying_prob=1.0, min_objects=2, max_objects=4)
+    angles = np.linspace(0, 2 * np.pi, 721)
+    funnels = 0
+    for i in range(6):
+        scene = dataset.scene(i)
+        for obj in scene.objects:
+            funnels += 1
+            profile = obj.profile
+            z, r = np.asarray(profile.z), np.asarray(profile.r)
+            mouth, stem = r[-1], r[0]
+            assert obj.lying and 0.03 <= mouth <= 0.06 and 0.003 <= stem <= 0.007 and r[1] == stem
+            # the axis rises towards the mouth by the cone of rim and stem end: atan((mouth - stem) / height)
+            assert float(obj.axes[:, 2] @ scene.table_up) == pytest.approx(np.sin(np.arctan((mouth - stem) / z[-1])),
+                                                                          abs=1e-5)
+            # every knot's circle, lifted above the table: the rim and the stem's end touch it, nothing is below
+            circles = (obj.origin[:, None, None] + obj.axes[:, 0, None, None] * r[None, :, None] * np.cos(angles)
+                       + obj.axes[:, 1, None, None] * r[None, :, None] * np.sin(angles)
+                       + obj.axes[:, 2, None, None] * z[None, :, None])
+            lowest = np.tensordot(scene.table_up, circles - scene.table_origin[:, None, None], axes=1).min(axis=1)
+            assert lowest[0] == pytest.approx(0, abs=2e-5) and lowest[-1] == pytest.approx(0, abs=2e-5)
+            assert lowest[1] > 0.1 * (mouth - stem) * z[1] / z[-1]  # the stem's top is held up by the slope
+            # seen from above, it lies within footprint_radius of its centre (what placement keeps apart)
+            centre = obj.origin + obj.axes[:, 2] * profile.height / 2
+            offsets = circles - centre[:, None, None]
+            flat = offsets - scene.table_up[:, None, None] * np.tensordot(scene.table_up, offsets, axes=1)[None]
+            assert np.linalg.norm(flat, axis=0).max() <= obj.footprint_radius + 1e-6
+    assert funnels >= 6
+
+
 def test_lidar_glass_backscatter_is_drawn_from_its_range():
     dataset = SyntheticTabletopDataset(10, SIZE, split="train", lidar_prob=1.0, transparent_prob=1.0, specular_prob=0,
                                        lidar_backscatter=[0.0001, 0.01])
@@ -589,7 +628,7 @@ def test_a_lying_tube_ray_casts_exactly_against_a_brute_force_march():
 @pytest.mark.slow
 def test_lathe_shapes_ray_cast_exactly_against_a_brute_force_march():
     rng = np.random.default_rng(3)
-    profiles = [lathe_profile(rng) for _ in range(8)]
+    profiles = [lathe_profile(rng) for _ in range(8)] + [lathe_profile(rng, ["funnel"])]
     # An open container (rim, inner wall and inner bottom) and a closed one are both covered.
     assert {p.open for p in profiles} == {True, False}
     tilt = 0.6

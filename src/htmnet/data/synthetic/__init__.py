@@ -10,7 +10,7 @@ cannot be downloaded. Every sample is generated on the fly, deterministically fr
   table (the default job: one to ten), close together or touching: primitives (boxes, cylinders,
   spheres, cones) and, most often, surfaces of revolution from random profiles
   (:class:`LatheProfile`: bottles, wine glasses, tumblers, flasks, bowls, jars, and small labware:
-  Petri dishes and tubes, pipettes or syringe barrels, which may lie on their side; containers
+  Petri dishes, tubes, pipettes or syringe barrels and funnels, which may lie on their side; containers
   open at the top with thin walls, a rim, an inner wall and bottom), each glass, metal or an
   opaque distractor. Ground-truth depth is
   exact: analytic ray casting against every primitive and every cone-frustum piece of a

@@ -3,8 +3,8 @@
 Every shape stands on the plane ``z = 0`` of its local frame (the table, z = table up): boxes,
 upright cylinders, spheres and cones, and surfaces of revolution (:class:`LatheProfile`:
 glassware, bottles, bowls, labware) whose profile is a chain of cone frusta, each cast
-analytically. A tube lying on its side is the same shape turned in the scene, its z axis along
-the table (``TabletopObject.lying``).
+analytically. A tube or funnel lying on its side is the same shape turned in the scene, its z axis
+along the table, tilted up by its resting line (``TabletopObject.lying``).
 A cast takes ray origins ``o`` ((3, 1) or (3, N)) and directions ``d`` ((3, N)) and returns the
 ray parameter of the nearest hit (inf on a miss) and the unit normal there.
 """
@@ -180,11 +180,24 @@ class LatheProfile:
     def height(self) -> float:
         return self.z[-1]
 
+    def resting_line(self) -> tuple[float, float, float]:
+        """How the profile lies on its side: on the line along its outside through its widest knot
+        (the last of the widest) and the knot below it that keeps every knot inside, the edge of the
+        profile's convex hull a lying object rests on. Returns the widest knot's ``z`` and ``r`` and
+        the line's slope ``dr / dz`` (0 for a tube, which lies along its barrel; a funnel rests on
+        its rim and its stem's end, its axis tilted by ``atan(slope)``)."""
+        z, r = np.asarray(self.z, float), np.asarray(self.r, float)
+        widest = len(r) - 1 - int(np.argmax(r[::-1]))
+        below = slice(0, widest)
+        slope = float(np.min((r[widest] - r[below]) / (z[widest] - z[below]))) if widest else 0.0
+        return float(z[widest]), float(r[widest]), slope
+
     def inner(self) -> tuple[np.ndarray, np.ndarray]:
         """Knots of the inner wall, from ``base`` to the rim."""
         z, r = np.asarray(self.z, F32), np.asarray(self.r, F32)
-        above = z > self.base
-        inner_z = np.concatenate([[self.base], z[above]]).astype(F32)
+        base = F32(self.base)
+        above = z > base  # in float32: a knot at the base (a funnel's stem top) makes no empty piece
+        inner_z = np.concatenate([[base], z[above]]).astype(F32)
         inner_r = np.concatenate([[np.interp(self.base, z, r)], r[above]]) - self.wall
         return inner_z, np.maximum(inner_r, 1e-3).astype(F32)
 
@@ -233,9 +246,10 @@ def _intersect_lathe(o: np.ndarray, d: np.ndarray, profile: LatheProfile):
     return t.astype(F32), normal.astype(F32)
 
 
-LATHE_KINDS = ("bottle", "wine_glass", "tumbler", "flask", "bowl", "jar", "dish", "tube")
-"""Profiles :func:`lathe_profile` draws; ``dish`` (a Petri dish, open or with its lid) and ``tube`` (a test
-tube, pipette or syringe barrel: a closed bottom, so it can lie on its side) are the small labware."""
+LATHE_KINDS = ("bottle", "wine_glass", "tumbler", "flask", "bowl", "jar", "dish", "tube", "funnel")
+"""Profiles :func:`lathe_profile` draws; ``dish`` (a Petri dish, open or with its lid), ``tube`` (a test
+tube, pipette or syringe barrel) and ``funnel`` (a lab funnel: a cone on a narrow stem) are the labware;
+tubes and funnels have a closed bottom, so they can lie on their side."""
 
 
 def lathe_profile(rng: np.random.Generator, kinds: Sequence[str] = LATHE_KINDS) -> LatheProfile:
@@ -286,6 +300,13 @@ def lathe_profile(rng: np.random.Generator, kinds: Sequence[str] = LATHE_KINDS) 
         z = (0.0, tip, height)
         r = (rng.uniform(0.15, 0.6) * radius, radius, radius)
         return LatheProfile(z, r, open=bool(rng.random() < 0.6), wall=min(wall, 0.3 * radius), base=tip, bottom=True)
+    if kind == "funnel":  # a 50-75 degree cone (lab funnels: 60) on a stem 0.4-1.2 times its height
+        mouth, stem = rng.uniform(0.03, 0.06), rng.uniform(0.003, 0.007)
+        cone = (mouth - stem) / np.tan(np.radians(rng.uniform(25.0, 37.5)))
+        stem_length = rng.uniform(0.4, 1.2) * cone
+        z = (0.0, stem_length, stem_length + cone)
+        return LatheProfile(z, (stem, stem, mouth), open=True, wall=min(wall, 0.5 * stem), base=stem_length,
+                            bottom=True)
     height = rng.uniform(0.08, 0.18)
     z = (0.0, 0.85 * height, 0.9 * height, height)
     r = (radius, radius, 0.82 * radius, 0.82 * radius)

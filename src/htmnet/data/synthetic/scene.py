@@ -71,9 +71,11 @@ class TabletopObject:
         read_behind_m: when > 0 (a mildly transparent object seen by a stereo pair: thick glass,
             plastic containers), the reading lies this many metres behind the surface instead of
             ``read_through`` of the way (at most on the surface behind), varied across the object.
-        lying: a lathe lying on its side (a tube, pipette or syringe): its local z axis runs along
-            the table and ``origin`` is the centre of its bottom disc, raised by its largest
-            radius, so it rests on its widest part; its footprint is centred on the table spot.
+        lying: a lathe lying on its side (a tube, pipette, syringe or funnel): its local z axis
+            runs along the table, tilted up by the slope of its resting line
+            (:meth:`LatheProfile.resting_line`: 0 for a tube, which rests on its barrel; a funnel
+            rests on its rim and its stem's end), ``origin`` is the centre of its bottom disc, raised
+            so that the resting line lies on the table; its footprint is centred on the table spot.
     """
 
     shape: str
@@ -269,10 +271,12 @@ def _sample_object(rng, options: SceneOptions, origin, axes, material: str, sens
         profile = lathe_profile(rng, options.lathe_kinds)
         size = (max(profile.r), profile.height)
         if profile.bottom and options.lying_prob > 0 and rng.random() < options.lying_prob:
-            lying = True  # along the table (axes[:, 0], the object's yawed x), on its widest part
+            lying = True  # along the table (axes[:, 0], the object's yawed x), on its resting line
             along, up = axes[:, 0], axes[:, 2]
-            axes = np.stack([up, cross(along, up), along], axis=1)
-            origin = origin + up * size[0] - along * size[1] / 2
+            widest_z, widest_r, slope = profile.resting_line()
+            cos, sin = 1.0 / math.hypot(1.0, slope), slope / math.hypot(1.0, slope)
+            axes = np.stack([cos * up - sin * along, cross(along, up), cos * along + sin * up], axis=1)
+            origin = origin + up * (widest_r * cos - widest_z * sin) - along * (size[1] / 2 * cos)
     elif shape == "box":
         size = (rng.uniform(0.02, 0.07), rng.uniform(0.02, 0.07), rng.uniform(0.04, 0.15))
     elif shape == "cylinder":

@@ -534,6 +534,12 @@ def test_tubes_lie_on_their_widest_part_and_dishes_are_flat():
     assert not any(o.lying for i in range(6) for o in upright.scene(i).objects)
 
 
+def test_material_shares_that_sum_to_one_leave_no_diffuse_object():
+    dataset = SyntheticTabletopDataset(4, SIZE, split="train", transparent_prob=0.8, specular_prob=0.2, min_objects=3)
+    materials = {o.material for i in range(4) for o in dataset.scene(i).objects}
+    assert materials == {"transparent", "specular"}
+
+
 def test_the_resting_line_of_a_tube_and_a_funnel_by_hand():
     tube = LatheProfile((0.0, 0.01, 0.15), (0.012, 0.014, 0.014), open=True, wall=0.002, base=0.01, bottom=True)
     funnel = LatheProfile((0.0, 0.05, 0.1), (0.005, 0.005, 0.04), open=True, wall=0.002, base=0.05, bottom=True)

@@ -322,7 +322,7 @@ def _sample_object(rng, options: SceneOptions, origin, axes, material: str, sens
 def _place_objects(rng, options: SceneOptions, image_size, intrinsics, origin, up, forward, right, extent, sensor):
     """Objects on visible table spots, without overlaps; at least one non-diffuse when any."""
     count = int(rng.integers(options.min_objects, options.max_objects + 1))
-    diffuse_prob = 1.0 - options.transparent_prob - options.specular_prob
+    diffuse_prob = max(0.0, 1.0 - options.transparent_prob - options.specular_prob)  # 1 - 0.8 - 0.2 < 0 in floats
     materials = list(rng.choice(MATERIALS, size=count,
                                 p=[diffuse_prob, options.transparent_prob, options.specular_prob]))
     if count and all(m == "diffuse" for m in materials) and diffuse_prob < 1:

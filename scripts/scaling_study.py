@@ -65,18 +65,25 @@ def score_point(run_dir: Path, frames: list, cached: dict[str, dict]) -> dict | 
     stored = read_checkpoint(checkpoint)
     config = stored["hyper_parameters"]["config"]
     started = folder / ".hydra" / "config.yaml"
-    overrides = folder / ".hydra" / "overrides.yaml"
+    overrides_file = folder / ".hydra" / "overrides.yaml"
+    overrides = yaml.safe_load(overrides_file.read_text()) if overrides_file.is_file() else None
+    # a resumed run's .hydra/ is written again when it resumes: its wall clock is not known from the files;
+    # its ckpt_path (a machine path) is kept out of the JSON
+    resumed = any(str(o).startswith("ckpt_path=") for o in overrides or [])
+    overrides = None if overrides is None else [o for o in overrides if not str(o).startswith("ckpt_path=")]
     point = {
         "key": key,
         "run": run_dir.name if run_dir.is_dir() else f"{folder.name}/{checkpoint.stem}",
-        "overrides": yaml.safe_load(overrides.read_text()) if overrides.is_file() else None,
+        "overrides": overrides,
+        "resumed": resumed,
         "checkpoint": checkpoint.name,
         "finished": metrics is not None,
         "steps": int(stored["global_step"]),
         "image_size": list(config["data"]["image_size"]),
         "num_train": config["data"].get("num_train"),
         "object_gate": bool(config["model"].get("object_gate", False)),
-        "hours": (checkpoint.stat().st_mtime - started.stat().st_mtime) / 3600 if started.is_file() else None,
+        "hours": (checkpoint.stat().st_mtime - started.stat().st_mtime) / 3600
+        if started.is_file() and not resumed else None,
         "synthetic_test_rmse": metrics["metrics"]["rmse"] if metrics else None,
         "real": mean_figures(evaluate_frames(DepthCompleter.from_checkpoint(checkpoint), frames)),
         "frames": len(frames),
@@ -103,7 +110,7 @@ def plot(points: list[dict], png: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    figure, axis = plt.subplots(figsize=(7, 4.2), dpi=110)
+    figure, axis = plt.subplots(figsize=(9, 4.4), dpi=110)
     points = sorted(points, key=lambda p: p["steps"])
     scaled = [p for p in points if not recipe_changes(p) and p.get("object_gate", False)]
     before_gate = [p for p in points if not recipe_changes(p) and not p.get("object_gate", False)]
@@ -125,9 +132,9 @@ def plot(points: list[dict], png: Path) -> None:
     changed_tested = [p for p in changed if p["synthetic_test_rmse"] is not None]
     axis.plot([p["steps"] for p in changed_tested], [1000 * p["synthetic_test_rmse"] for p in changed_tested], "x",
               color=test_line.get_color(), markersize=8)
-    for p in changed:
-        axis.annotate(" ".join(recipe_changes(p)), (p["steps"], 1000 * p["real"]["model"]["kept_rmse"]),
-                      textcoords="offset points", xytext=(6, -10), fontsize=7)
+    for p in scaled + changed:  # each run by its name (its recipe changes: the table) at its object RMSE
+        axis.annotate(p["run"], (p["steps"], 1000 * p["real"]["model"]["rmse"]), textcoords="offset points",
+                      xytext=(4, -9), fontsize=6, color="dimgrey")
     if points:
         inpaint = points[0]["real"]["inpaint"]["rmse"]
         axis.axhline(1000 * inpaint, color="grey", linestyle=":", label="real frames: inpaint baseline RMSE")
@@ -143,7 +150,7 @@ def plot(points: list[dict], png: Path) -> None:
         fontsize=9,
     )
     axis.grid(True, which="both", alpha=0.3)
-    axis.legend(fontsize=7)
+    axis.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     figure.tight_layout()
     figure.savefig(png)
 

@@ -20,7 +20,10 @@ the pixels off it:
 * ``rgb``: mean and standard deviation of the grey level (0-255) and mean HSV saturation;
   ``obj-ring grey`` / ``obj-ring sat``: how much lighter and more saturated M is than the ring
   around it (the mean grey level and saturation on M minus those on the ring): how glass looks
-  against what stands behind and around it.
+  against what stands behind and around it; ``obj/ring edges``: the mean grey-level gradient
+  magnitude (Sobel) on M over that on the ring, with the frame first resized to the generated
+  scenes' width (``--size``), so that real and generated frames are compared at one scale: how
+  much rim, crease and refraction detail the glass shows against its surroundings.
 """
 from __future__ import annotations
 
@@ -67,8 +70,19 @@ def _synthetic_options() -> dict:
     return options
 
 
-def frame_statistics(rgb, raw, gt, mask) -> dict[str, float] | None:
-    """The columns of the table for one frame (None when it has ground truth but no object pixel)."""
+def edge_contrast(grey: np.ndarray, obj: np.ndarray, ring: np.ndarray, width: int) -> float:
+    """Mean Sobel gradient magnitude of ``grey`` on ``obj`` over that on ``ring``, at ``width`` pixels wide."""
+    size = (width, max(1, round(width * grey.shape[0] / grey.shape[1])))
+    grey = cv2.resize(grey, size, interpolation=cv2.INTER_AREA)
+    obj, ring = (cv2.resize(m.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
+                 for m in (obj, ring))
+    gradient = np.hypot(cv2.Sobel(grey, cv2.CV_64F, 1, 0), cv2.Sobel(grey, cv2.CV_64F, 0, 1))
+    return float(gradient[obj].mean() / gradient[ring].mean()) if obj.any() and ring.any() else np.nan
+
+
+def frame_statistics(rgb, raw, gt, mask, edge_width: int = 128) -> dict[str, float] | None:
+    """The columns of the table for one frame (None when it has ground truth but no object pixel);
+    ``edge_width``: the width the edge contrast is measured at."""
     grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float64)
     saturation = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)[..., 1].astype(np.float64)
     stats = {"grey": grey.mean(), "grey_std": grey.std(), "sat": saturation.mean()}
@@ -99,6 +113,7 @@ def frame_statistics(rgb, raw, gt, mask) -> dict[str, float] | None:
         depth=float(np.median(gt[obj])),
         obj_grey=grey[obj].mean() - grey[ring].mean() if ring.any() else np.nan,
         obj_sat=saturation[obj].mean() - saturation[ring].mean() if ring.any() else np.nan,
+        obj_edges=edge_contrast(grey, obj, ring, edge_width),
     )
     return stats
 
@@ -108,7 +123,8 @@ COLUMNS = [("obj_miss", "obj miss", "{:.2f}"), ("obj_diff_mm", "obj raw-gt mm", 
            ("off_miss", "off miss", "{:.3f}"), ("noise_mm", "noise@1m mm", "{:.1f}"),
            ("ring_miss", "ring miss", "{:.2f}"), ("ring_fly", "ring fly", "{:.3f}"),
            ("depth", "depth m", "{:.2f}"), ("grey", "grey", "{:.0f}"), ("grey_std", "grey std", "{:.0f}"),
-           ("sat", "sat", "{:.0f}"), ("obj_grey", "obj-ring grey", "{:+.0f}"), ("obj_sat", "obj-ring sat", "{:+.0f}")]
+           ("sat", "sat", "{:.0f}"), ("obj_grey", "obj-ring grey", "{:+.0f}"), ("obj_sat", "obj-ring sat", "{:+.0f}"),
+           ("obj_edges", "obj/ring edges", "{:.2f}")]
 
 
 def table(rows: list[tuple[str, dict]]) -> str:
@@ -133,9 +149,10 @@ def main(argv=None) -> int:
     rows = []
     for folder, (prefix, reader) in readers.items():
         if (args.shared / folder).is_dir():
-            rows += [(f"{prefix}/{name}", frame_statistics(rgb, raw, gt, mask))
+            rows += [(f"{prefix}/{name}", frame_statistics(rgb, raw, gt, mask, args.size[1]))
                      for name, rgb, raw, gt, mask in reader(args.shared / folder)]
-    synthetic = [(frame[0], frame_statistics(*frame[1:])) for frame in synthetic_frames(args.scenes, tuple(args.size))]
+    synthetic = [(frame[0], frame_statistics(*frame[1:], args.size[1]))
+                 for frame in synthetic_frames(args.scenes, tuple(args.size))]
     synthetic = [(sensor, stats) for sensor, stats in synthetic if stats is not None]
     size = f"{args.size[0]}x{args.size[1]}"
     for label, sensors in (("synthetic", ("stereo", "lidar")), ("synthetic, stereo", ("stereo",)),

@@ -282,6 +282,19 @@ def test_glass_reads_lighter_and_greyer_than_its_surroundings():
     assert np.mean(lighter) > 0 and np.mean(np.array(lighter) > 0) > 0.5 and np.mean(greyer) > 5
 
 
+def test_edge_contrast_is_the_ratio_of_gradients_at_any_width():
+    from scripts.sensor_statistics import edge_contrast
+
+    x = np.arange(160, dtype=np.float64)
+    grey = np.where(np.arange(100)[:, None] < 50, 0.5 * x, 0.2 * x)  # two ramps, 0.5 and 0.2 grey levels a pixel
+    obj = np.zeros((100, 160), bool)
+    ring = obj.copy()
+    obj[10:40] = True
+    ring[60:90] = True
+    assert edge_contrast(grey, obj, ring, 160) == pytest.approx(2.5, rel=1e-9)
+    assert edge_contrast(grey, obj, ring, 80) == pytest.approx(2.5, rel=1e-6)  # both gradients double
+
+
 def test_haze_and_lamps_lighten_the_glass():
     dataset = SyntheticTabletopDataset(8, SIZE, split="val", transparent_prob=1.0, specular_prob=0.0)
     scene = next(scene for scene in map(dataset.scene, range(8)) if len(scene.objects) >= 2)

@@ -29,6 +29,7 @@ from htmnet.models.checkpoint import load_network, read_checkpoint
 from htmnet.models.config_upgrade import upgrade_fusion_config
 from htmnet.models.fusion import FUSIONS_WITH_BLOCKS
 from htmnet.models.parameters import count_parameters
+from htmnet.models.sensor_merge import INFERENCE_ONLY_MODEL_KEYS
 from htmnet.perf.allocator import reuse_freed_memory
 from htmnet.sweeps.resume import job_resume_point
 from htmnet.train.checkpointing import AtomicCheckpointIO
@@ -36,10 +37,6 @@ from htmnet.train.module import METRIC_NAMES, DepthCompletionModule
 from htmnet.train.preemption import stopped_by_signal
 
 log = logging.getLogger("htmnet")
-
-INFERENCE_ONLY_MODEL_KEYS = ("merge",)
-"""Model config keys that choose how a trained network's output is used, never its training
-(SensorMergeNet's merge rule: training always blends)."""
 
 
 def print_config_tree(cfg: DictConfig) -> None:

@@ -63,6 +63,10 @@ from htmnet.core.errors import ArgumentError, UserInputError
 MERGE_RULES = ("blend", "select")
 """How :class:`SensorMergeNet` merges the reading and the completion outside training (point 5)."""
 
+INFERENCE_ONLY_MODEL_KEYS = ("merge",)
+""":class:`SensorMergeNet` arguments (``model.*`` config keys) that choose how a trained network's
+output is used, never its training (training always blends): a resumed run may change them."""
+
 
 def check_merge_rule(merge: str) -> str:
     """``merge`` if it is one of :data:`MERGE_RULES`, else an error naming the ``merge`` key."""

@@ -188,8 +188,7 @@ class LatheProfile:
         its rim and its stem's end, its axis tilted by ``atan(slope)``)."""
         z, r = np.asarray(self.z, float), np.asarray(self.r, float)
         widest = len(r) - 1 - int(np.argmax(r[::-1]))
-        below = slice(0, widest)
-        slope = float(np.min((r[widest] - r[below]) / (z[widest] - z[below]))) if widest else 0.0
+        slope = float(np.min((r[widest] - r[:widest]) / (z[widest] - z[:widest]))) if widest else 0.0
         return float(z[widest]), float(r[widest]), slope
 
     def inner(self) -> tuple[np.ndarray, np.ndarray]:

@@ -274,7 +274,7 @@ def _sample_object(rng, options: SceneOptions, origin, axes, material: str, sens
             lying = True  # along the table (axes[:, 0], the object's yawed x), on its resting line
             along, up = axes[:, 0], axes[:, 2]
             widest_z, widest_r, slope = profile.resting_line()
-            cos, sin = 1.0 / math.hypot(1.0, slope), slope / math.hypot(1.0, slope)
+            cos, sin = math.cos(math.atan(slope)), math.sin(math.atan(slope))
             axes = np.stack([cos * up - sin * along, cross(along, up), cos * along + sin * up], axis=1)
             origin = origin + up * (widest_r * cos - widest_z * sin) - along * (size[1] / 2 * cos)
     elif shape == "box":

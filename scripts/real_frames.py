@@ -1,6 +1,7 @@
 """A checkpoint on every shared real frame, at native resolution: the README's real-frame table.
 
     PYTHONPATH=src python scripts/real_frames.py CKPT [--shared ../shared/data] [--merge blend|select]
+                                                 [--image-size H W]
 
 Scores the ClearGrasp real-val D435 frames (through the ClearGrasp loader, as
 ``eval.py data=cleargrasp ... native=true`` does) and the ClearPose L515 frame (read without the
@@ -69,8 +70,10 @@ def main(argv=None) -> int:
     parser.add_argument("ckpt", help="a .ckpt, a packed model's .safetensors, or pretrained")
     parser.add_argument("--shared", type=Path, default=REPO.parent / "shared" / "data")
     parser.add_argument("--merge", choices=["blend", "select"], help="instead of the checkpoint's model.merge")
+    parser.add_argument("--image-size", type=int, nargs=2, metavar=("H", "W"),
+                        help="the working size to run at instead of the checkpoint's")
     args = parser.parse_args(argv)
-    completer = DepthCompleter.from_checkpoint(args.ckpt, merge=args.merge)
+    completer = DepthCompleter.from_checkpoint(args.ckpt, merge=args.merge, image_size=args.image_size)
     frames = shared_frames(args.shared)
     print(format_table(evaluate_frames(completer, frames)))
     tolerance = DepthCompletionLoss().trust_tolerance

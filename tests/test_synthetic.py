@@ -20,8 +20,9 @@ from htmnet.data.synthetic import (
 from htmnet.data.synthetic.casting import camera_rays, cast_back_walls, cast_scene
 from htmnet.data.synthetic.geometry import lathe_profile
 from htmnet.data.synthetic.multipath import fresnel_reflectance, lidar_glass_depth
-from htmnet.data.synthetic.scene import WALL
+from htmnet.data.synthetic.scene import FIRST_OBJECT_ID, WALL, Glare
 from htmnet.data.synthetic.sensor import sensor_depth
+from htmnet.data.synthetic.shading import glare_falloff, shade
 
 SIZE = (60, 80)
 
@@ -425,6 +426,47 @@ def test_no_reading_beyond_the_range_limit_and_the_truth_is_kept():
     assert far_pixels > 0.3 * len(dataset) * SIZE[0] * SIZE[1]  # the truth beyond the limit is kept
 
 
+def test_glare_falloff_by_hand():
+    # 100 px wide, 50 high: pixel centres at ((i + 0.5) / 100, (j + 0.5) / 100) image widths
+    strip = Glare(u=0.505, v=0.51, angle=0.0, half_length=0.2, half_width=0.05, peak=3.0)
+    falloff = glare_falloff(strip, 50, 100)
+    assert falloff[25, 50] == pytest.approx(3.0)  # the centre
+    assert falloff[25, 30] == pytest.approx(3.0) and falloff[25, 70] == pytest.approx(3.0)  # along the core
+    assert falloff[30, 50] == pytest.approx(3.0 * np.exp(-0.5), rel=1e-5)  # 0.05 across: one sigma
+    assert falloff[25, 80] == pytest.approx(3.0 * np.exp(-0.5 * (0.1 / 0.05) ** 2), rel=1e-5)  # 0.1 beyond its end
+    turned = glare_falloff(strip._replace(angle=np.pi / 2), 50, 100)
+    assert turned[30, 50] == pytest.approx(3.0) and turned[25, 55] == pytest.approx(3.0 * np.exp(-0.5), rel=1e-5)
+
+
+def test_glare_lights_the_background_in_colour_only():
+    dataset = SyntheticTabletopDataset(6, SIZE, split="test", glare_prob=1.0, transparent_prob=0.0,
+                                       specular_prob=0.0)
+    blazes = 0
+    for index in range(len(dataset)):
+        scene = dataset.scene(index)
+        assert scene.glare is not None and 0.5 <= scene.glare.peak <= 6.0
+        rays = camera_rays(scene.intrinsics, *SIZE)
+        geometry = cast_scene(scene, rays)
+        lit = dataclasses.replace(scene, glare=scene.glare._replace(peak=6.0))
+        plain, glared = (shade(s, rays, geometry, np.random.default_rng(index))
+                         for s in (dataclasses.replace(scene, glare=None), lit))
+        falloff = glare_falloff(lit.glare, *SIZE)
+        background = geometry.ids_opaque < FIRST_OBJECT_ID
+        core = background & (falloff > 5.9)
+        if core.sum() > 20:  # a blaze: the camera saturates there
+            blazes += 1
+            assert np.median(glared[:, core]) > 0.97 and glared[:, core].mean() > plain[:, core].mean() + 0.1
+        near = cv2.dilate(falloff, np.ones((17, 17), np.uint8)) > 1e-3  # the lens blur and JPEG's blocks reach
+        away = np.abs(glared[:, ~near] - plain[:, ~near])
+        assert away.max(initial=0) < 0.05 and away.mean() < 0.002  # away from it as before, but for JPEG's rounding
+        inner_objects = cv2.erode((~background).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+        assert np.abs(glared[:, inner_objects] - plain[:, inner_objects]).mean() < 0.02  # no light on them
+        readings = [sensor_depth(s, rays, geometry, 0.1, 6.0, np.random.default_rng(index)) for s in (scene, lit)]
+        for before, after in zip(*readings):
+            np.testing.assert_array_equal(before, after)  # colour only
+    assert blazes >= 2
+
+
 def test_stereo_loses_readings_on_surfaces_seen_edge_on_at_the_configured_share():
     dataset = SyntheticTabletopDataset(4, (120, 160), split="test", min_objects=0, max_objects=0, lidar_prob=0.0,
                                        oblique_dropout=[0.5, 0.5], camera_tilt_deg=[10.0, 15.0], side_wall_prob=1.0,
@@ -734,6 +776,7 @@ def test_worker_processes_produce_the_same_samples():
         (dict(side_wall_prob=2.0), "side_wall_prob must lie in"),
         (dict(range_limit_m=[2.0, 1.0]), "range_limit_m must be a range"),
         (dict(oblique_dropout=[0.6, 0.2]), "oblique_dropout must be a range"),
+        (dict(glare_prob=1.1), "glare_prob must lie in"),
         (dict(max_object=3), "unknown scene options"),
         (dict(depth_min=2.0, depth_max=1.0), "depth_min < depth_max"),
     ],

@@ -40,6 +40,29 @@ FIRST_OBJECT_ID = 4
 NOISE_GRID = 64
 
 
+class Glare(NamedTuple):
+    """A bright patch of light on the surfaces behind the objects, in the colour image only: a
+    lamp's pool of light on the table, an under-cabinet strip washing a wall, a window's sheen.
+    A strip with a Gaussian cross-section and round ends (:func:`~htmnet.data.synthetic.shading.glare_falloff`);
+    lengths in image widths.
+
+    Attributes:
+        u, v: centre, as fractions of the image width and height.
+        angle: direction of the strip, radians from the image's x axis.
+        half_length: half the length of the strip's core (0: a round spot).
+        half_width: the Gaussian's standard deviation across the strip.
+        peak: added radiance at the core, relative to a white surface under the scene's light
+            (above about 1 the camera saturates there: a white, unread-looking blaze).
+    """
+
+    u: float
+    v: float
+    angle: float
+    half_length: float
+    half_width: float
+    peak: float
+
+
 @dataclass(frozen=True)
 class TabletopObject:
     """One primitive resting on the table, with its material.
@@ -148,6 +171,7 @@ class SceneOptions:
     range_limit_prob: float = 0.0
     range_limit_m: tuple[float, float] = (0.8, 2.5)
     oblique_dropout: tuple[float, float] = (0.0, 0.0)
+    glare_prob: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0 <= self.min_objects <= self.max_objects:
@@ -172,7 +196,8 @@ class SceneOptions:
                 f"SceneOptions: {{shape_weights}} must give one weight >= 0 per entry of {{shapes}} {self.shapes} "
                 f"(not all 0), got {weights}", "shape_weights", "shapes"
             )
-        for key in ("lidar_prob", "mild_transparent_prob", "lying_prob", "side_wall_prob", "range_limit_prob"):
+        for key in ("lidar_prob", "mild_transparent_prob", "lying_prob", "side_wall_prob", "range_limit_prob",
+                    "glare_prob"):
             if not 0 <= getattr(self, key) <= 1:
                 raise ArgumentError(f"SceneOptions: {{{key}}} must lie in [0, 1], got {getattr(self, key)}", key)
         for key in ("camera_distance", "camera_tilt_deg", "depth_noise_mm", "range_limit_m"):
@@ -250,6 +275,10 @@ class TabletopScene:
     """Share of a stereo pair's readings lost, pixel by pixel, on an opaque surface seen edge-on
     (the projector's pattern spreads and the matcher fails: the speckled holes of a plain wall
     beside the table), falling to none at incidence angles below 45 degrees."""
+    glare: Glare | None = None
+    """A bright patch of light on the table, wall or floor (colour only: the readings there are
+    as without it); ``None``: none. Real frames have them (a lamp's pool, a lit wall, a window)
+    and glass is the only other thing of the built-in scenes that is both light and grey."""
 
     @property
     def camera_height(self) -> float:
@@ -430,7 +459,18 @@ def sample_scene(rng: np.random.Generator, image_size: tuple[int, int], options:
                        if options.range_limit_prob > 0 and rng.random() < options.range_limit_prob else math.inf),
         oblique_dropout=(float(rng.uniform(*options.oblique_dropout))
                          if sensor == "stereo" and options.oblique_dropout[1] > 0 else 0.0),
+        glare=_glare(rng, options.glare_prob),
     )
+
+
+def _glare(rng: np.random.Generator, prob: float) -> Glare | None:
+    """A :class:`Glare` anywhere in the image with chance ``prob`` (no draw when 0): a spot or a
+    strip up to the image's width, 1-8% of it thick, from a soft sheen to a saturated blaze."""
+    if prob <= 0 or rng.random() >= prob:
+        return None
+    return Glare(u=float(rng.uniform(0, 1)), v=float(rng.uniform(0, 1)), angle=float(rng.uniform(0, math.pi)),
+                 half_length=float(rng.uniform(0, 0.5)), half_width=float(rng.uniform(0.01, 0.08)),
+                 peak=float(np.exp(rng.uniform(np.log(0.5), np.log(6.0)))))
 
 
 def _side_wall(rng: np.random.Generator, prob: float, camera_distance: float) -> float:

@@ -106,6 +106,29 @@ def test_pack_refuses_to_replace_and_damaged_files_are_one_line(packed_dir, smok
         load_network(truncated)
 
 
+def test_pack_stores_the_merge_rule_and_working_size_the_card_was_measured_with(smoke_checkpoint, tmp_path, frame80):
+    out = tmp_path / "htmnet.safetensors"
+    assert pack_main(["pack", str(smoke_checkpoint), "--out", str(out), "--merge", "select",
+                      "--image-size", "128", "171"]) == 0
+    description = yaml.safe_load(out.with_suffix(".yaml").read_text())
+    assert description["inference"] == {"image_size": [128, 171]}
+    assert description["config"]["model"]["merge"] == "select"
+    assert description["config"]["data"]["image_size"] == load_network(smoke_checkpoint).data["image_size"]
+    packed = htmnet.load(out)
+    assert packed.merge == "select" and packed.image_size == (128, 171)
+    asked = htmnet.load(out, image_size=(96, 128), merge="blend")  # what a user asks for wins
+    assert asked.merge == "blend" and asked.image_size == (96, 128)
+    original = htmnet.load(smoke_checkpoint)
+    assert original.merge == "blend" and original.image_size == tuple(load_network(smoke_checkpoint).data["image_size"])
+    same = DepthCompleter.from_checkpoint(smoke_checkpoint, image_size=(128, 171), merge="select")
+    np.testing.assert_allclose(_frame80_completion(packed, frame80), _frame80_completion(same, frame80), atol=2e-3)
+    assert np.abs(_frame80_completion(packed, frame80) - _frame80_completion(original, frame80)).max() > 1e-3
+    description["inference"]["image_size"] = [128]
+    out.with_suffix(".yaml").write_text(yaml.safe_dump(description))
+    with pytest.raises(UserInputError, match=r"htmnet.yaml: inference.image_size must be \[H, W\]"):
+        htmnet.load(out)
+
+
 def test_no_shipped_weights_is_one_line_saying_how_to_pack(tmp_path, monkeypatch):
     monkeypatch.setenv(DIR_VARIABLE, str(tmp_path))
     with pytest.raises(UserInputError, match="ships no pretrained weights.*python -m htmnet.pretrained pack CKPT"):

@@ -137,12 +137,14 @@ class DepthCompleter:
         merge: str | None = None,
     ) -> DepthCompleter:
         """The network of a ``train.py`` checkpoint (:func:`htmnet.models.checkpoint.load_network`);
-        working size, depth range and aspect rule from its stored data settings.
+        working size, depth range and aspect rule from its stored data settings (the working size
+        from a packed model's ``inference.image_size`` where it has one).
 
         Args:
             ckpt_path: the ``.ckpt`` file.
             device: where the network runs.
-            image_size: ``(h, w)`` to run at instead of the trained ``data.image_size``.
+            image_size: ``(h, w)`` to run at instead of the packed model's ``inference.image_size``
+                or the trained ``data.image_size``.
             backend: ``"torch"``, or ``"onnxruntime"`` (CPU only): the same network exported to
                 ONNX and run by ONNX Runtime (:class:`htmnet.infer.onnx_runtime.OnnxRuntimeNet`).
             merge: ``"blend"`` or ``"select"`` instead of the checkpoint's ``model.merge``.
@@ -154,6 +156,8 @@ class DepthCompleter:
             raise ArgumentError(f"{{backend}}=onnxruntime runs on the CPU; use device=cpu, not {device}", "backend")
         stored = load_network(ckpt_path, map_location=device)
         data = stored.data
+        if image_size is None:
+            image_size = stored.inference.get("image_size")
         needed = ("depth_min", "depth_max") + (("image_size",) if image_size is None else ())
         missing = [key for key in needed if key not in data]
         if missing:

@@ -122,11 +122,15 @@ class StoredNetwork:
         config: the resolved config of the run that trained it.
         hyper_parameters: the module's other saved arguments (``metrics_protocol``,
             ``depth_min``, ``depth_max``).
+        inference: how the network is run on frames when nothing else is asked, where that
+            differs from its training: ``image_size``, the working size ``(h, w)``. A packed model
+            may carry it (the size its model card's figures were measured at); a ``.ckpt`` never does.
     """
 
     net: nn.Module
     config: dict[str, Any]
     hyper_parameters: dict[str, Any]
+    inference: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     @property
     def data(self) -> dict[str, Any]:

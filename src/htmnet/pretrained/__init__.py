@@ -2,7 +2,8 @@
 
 A packed model is two files side by side, ``<name>.safetensors`` (the network's ``state_dict``,
 floating-point tensors in fp16 or fp32) and ``<name>.yaml`` (the run config that builds it, the
-metric settings and where the weights came from). Reading them unpickles nothing: the tensors
+metric settings, where the weights came from and, optionally, the working size it runs at on
+frames: ``inference.image_size``). Reading them unpickles nothing: the tensors
 come from ``safetensors`` and the config from ``yaml.safe_load``, so a packed model is data, not
 code. :func:`htmnet.models.checkpoint.load_network` reads one when given its ``.safetensors`` path
 (or its folder), and the name ``pretrained`` (:data:`PRETRAINED`) stands for the model that ships
@@ -110,6 +111,7 @@ def save_packed(
     weights_path: str | Path,
     dtype: torch.dtype = torch.float16,
     source: dict[str, Any] | None = None,
+    inference: dict[str, Any] | None = None,
 ) -> tuple[Path, Path]:
     """Write ``net``'s weights as ``weights_path`` (``.safetensors``) and its config as the ``.yaml`` beside it.
 
@@ -119,6 +121,8 @@ def save_packed(
         hyper_parameters: the module's metric settings (``metrics_protocol``, ``depth_min``, ``depth_max``).
         dtype: ``torch.float16`` or ``torch.float32``.
         source: what the weights came from (checkpoint name, step), recorded in the YAML.
+        inference: how frames are run when nothing else is asked
+            (:attr:`htmnet.models.checkpoint.StoredNetwork.inference`: ``image_size``), or None.
 
     Returns the two files written.
     """
@@ -135,6 +139,7 @@ def save_packed(
         "source": source or {},
         "hyper_parameters": hyper_parameters,
         "config": packed_config(config),
+        **({"inference": dict(inference)} if inference else {}),
     }
     config_path = weights_path.with_suffix(".yaml")
     weights_path.parent.mkdir(parents=True, exist_ok=True)
@@ -194,6 +199,11 @@ def load_packed(weights_path: str | Path):
     tensors, description = read_packed(weights_path)
     state_dict = {NET_PREFIX + key: value for key, value in tensors.items()}
     net = build_network(weights_path, description["config"]["model"], state_dict)  # copies into the fp32 parameters
-    return StoredNetwork(
-        net=net.float(), config=description["config"], hyper_parameters=description.get("hyper_parameters") or {}
-    )
+    inference = description.get("inference") or {}
+    size = inference.get("image_size")
+    if size is not None and not (isinstance(size, list) and len(size) == 2
+                                 and all(isinstance(side, int) and side > 0 for side in size)):
+        raise UserInputError(f"{Path(weights_path).with_suffix('.yaml')}: inference.image_size must be [H, W] "
+                             f"in pixels, got {size!r}")
+    return StoredNetwork(net=net.float(), config=description["config"],
+                         hyper_parameters=description.get("hyper_parameters") or {}, inference=inference)

@@ -148,13 +148,18 @@ def main() -> None:
     )
     parser.add_argument("--uncompressed", action="store_true",
                         help="write the recording without librealsense's compression (no decoding at playback)")
+    parser.add_argument("--device", default="cpu", help="where the network runs: cpu, cuda, cuda:1 ...")
     args = parser.parse_args()
+    if args.device != "cpu" and "onnxruntime" in args.backend:
+        parser.error("--backend onnxruntime runs on the CPU; with --device cuda pass --backend torch")
     if args.threads is not None:
         torch.set_num_threads(args.threads)
     waiting = ", ".join(f"{name}={os.environ.get(name, '(unset)')}" for name in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT"))
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads ({waiting}); checkpoint {args.ckpt}; "
+    print(f"torch {torch.__version__} on {args.device}, {torch.get_num_threads()} threads ({waiting}); "
+          f"checkpoint {args.ckpt}; "
           f"{args.frames} frames, {'uncompressed' if args.uncompressed else 'compressed'} recordings")
-    completers = {backend: DepthCompleter.from_checkpoint(args.ckpt, backend=backend) for backend in args.backend}
+    completers = {backend: DepthCompleter.from_checkpoint(args.ckpt, backend=backend, device=args.device)
+                  for backend in args.backend}
     real_from_checkpoint = DepthCompleter.from_checkpoint
     # predict_stream loads its network: here the one built above (an ONNX graph is exported once per size)
     DepthCompleter.from_checkpoint = classmethod(lambda cls, ckpt, backend="torch", **_: completers[backend])

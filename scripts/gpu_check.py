@@ -13,7 +13,11 @@ correctness
     ``predict`` (``predict.py device=cuda`` on a shared camera frame with smoke_default's checkpoint)
 timings
     the paper's network as ``bench.py`` builds it (BF-4, 320x240, batch 8): ``fp32 eager``,
-    ``bf16 eager``, ``bf16 compile`` (with its parity against eager bf16).
+    ``bf16 eager``, ``bf16 compile`` (with its parity against eager bf16); then ``stream``, the
+    camera loop with the network on the GPU (``scripts/bench_stream.py --device cuda`` with
+    smoke_default's checkpoint: per-stage rates and the end-to-end share of the network-alone rate
+    at 640x480 and 1280x720, issue 23; it needs the pyrealsense2 and isal wheels of
+    ``scripts/gpu_wheels.sh``).
 
 At the end the rows are printed as a Markdown table (docs/gpu.md's). ``--dry-run`` runs the same
 loop with every row's command replaced by a quick stand-in (the tests check the loop on the CPU);
@@ -116,6 +120,9 @@ def plan(out: Path) -> list[Row]:
         Row("predict", "check", predict, 60),
     ]
     rows += [Row(lever, "timing", [python, str(Path(__file__).resolve()), "--time", lever], 120) for lever in TIMINGS]
+    stream = [python, "-m", "scripts.bench_stream", "--ckpt", str(checkpoint), "--device", "cuda", "--backend", "torch",
+              "--rounds", "3", "--uncompressed"]
+    rows.append(Row("stream", "check", stream, 240))  # its figures are the printed table, kept in the record's tail
     return rows
 
 

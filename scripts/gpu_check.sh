@@ -2,7 +2,8 @@
 # The GPU session's one script (docs/gpu.md): on a CUDA machine, install the carried wheels
 # (scripts/gpu_wheels.sh made them), then scripts/gpu_check.py: the correctness rows first (CUDA
 # tests, smoke trainings of model=htmnet and the default model, 16-mixed + deterministic, DDP,
-# predict.py device=cuda), then the timings of the paper's network (fp32 / bf16 / bf16 + compile).
+# predict.py device=cuda), then the timings of the paper's network (fp32 / bf16 / bf16 + compile) and
+# of the camera loop with the network on the GPU (scripts/bench_stream.py --device cuda).
 # Each row lands in $OUT/gpu_check.jsonl (the device tool's folder; else outputs/gpu_check) as it
 # finishes; a failing row is recorded and the next one runs. Within 8 minutes (--budget-s 450).
 set -uo pipefail

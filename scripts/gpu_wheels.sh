@@ -14,7 +14,8 @@ for tag in manylinux_2_28_x86_64 manylinux_2_27_x86_64 manylinux_2_17_x86_64 man
 done
 # binary wheels (openexr has a compiled extension)
 "$PY" -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
-  "${platforms[@]}" -d .whl "hydra-core==1.3.*" "omegaconf==2.3.*" "openexr==3.*" "mambapy==1.2.*"
+  "${platforms[@]}" -d .whl "hydra-core==1.3.*" "omegaconf==2.3.*" "openexr==3.*" "mambapy==1.2.*" \
+  "pyrealsense2==2.*" "isal==1.*"
 # pure-Python packages published as source only: build their wheels here
 "$PY" -m pip wheel -q --no-deps -w .whl "antlr4-python3-runtime==4.9.3"
 ls -1 .whl

@@ -25,8 +25,8 @@ def test_plan_runs_the_correctness_checks_before_the_timings(tmp_path):
     rows = _load().plan(tmp_path)
     names = [row.name for row in rows]
     assert names == ["gpu", "cuda_tests", "smoke_htmnet", "smoke_default", "fp16_deterministic", "ddp", "predict",
-                     "fp32 eager", "bf16 eager", "bf16 compile"]
-    assert [row.kind for row in rows] == ["check"] * 7 + ["timing"] * 3
+                     "fp32 eager", "bf16 eager", "bf16 compile", "stream"]
+    assert [row.kind for row in rows] == ["check"] * 7 + ["timing"] * 3 + ["check"]
     commands = {row.name: " ".join(row.command) for row in rows}
     assert "model=htmnet" in commands["smoke_htmnet"] and "trainer=gpu" in commands["smoke_htmnet"]
     assert (
@@ -34,6 +34,8 @@ def test_plan_runs_the_correctness_checks_before_the_timings(tmp_path):
         and "trainer.deterministic=true" in commands["fp16_deterministic"]
     )
     assert "trainer=ddp" in commands["ddp"] and "trainer.devices=1" in commands["ddp"]
+    assert "scripts.bench_stream" in commands["stream"] and "--device cuda" in commands["stream"]
+    assert str(tmp_path / "smoke_default" / "checkpoints" / "last.ckpt") in commands["stream"]
     if _load().shared_frame() is None:  # no shared camera frame: the row says so instead of running predict.py
         assert "no shared camera frame: set HTMNET_SHARED_DATA" in commands["predict"]
     else:
@@ -50,12 +52,12 @@ def test_rows_are_written_one_at_a_time_and_a_failing_row_does_not_stop_the_next
     rows[1] = failing
     records = gpu_check.run_rows(rows, results, budget_s=300)
     written = [json.loads(line) for line in results.read_text().splitlines()]
-    assert written == records and len(written) == 10
+    assert written == records and len(written) == 11
     assert written[1]["status"] == "exit 1" and written[1]["error"] == "3 failed"
     seen = [json.loads(record["tail"])["rows_written"] for i, record in enumerate(written) if i != 1]
-    assert seen == [0, 2, 3, 4, 5, 6, 7, 8, 9]  # each row ran after the ones before it were written
+    assert seen == [0, 2, 3, 4, 5, 6, 7, 8, 9, 10]  # each row ran after the ones before it were written
     table = gpu_check.markdown_table(records)
-    assert "| cuda_tests | exit 1 |" in table and table.count("\n") == 11
+    assert "| cuda_tests | exit 1 |" in table and table.count("\n") == 12
 
 
 def test_a_timed_out_row_is_recorded_and_rows_past_the_budget_are_skipped(tmp_path):
@@ -82,7 +84,7 @@ def test_dry_run_of_the_script_writes_every_row_and_keeps_an_earlier_record(tmp_
         timeout=120,
     )
     assert done.returncode == 0, done.stderr[-2000:]
-    assert len((tmp_path / "gpu_check.jsonl").read_text().splitlines()) == 10
+    assert len((tmp_path / "gpu_check.jsonl").read_text().splitlines()) == 11
     assert [p.read_text() for p in tmp_path.glob("gpu_check.*.jsonl")] == ['{"name": "earlier"}\n']
     assert "| bf16 compile | ok |" in done.stdout
 

@@ -76,6 +76,7 @@ def test_safetensors_round_trip_fp32_exact_fp16_rounded(smoke_checkpoint, tmp_pa
     # the YAML is plain data: the run folder's machine paths are left out, the network config kept
     description = yaml.safe_load(path.with_suffix(".yaml").read_text())
     assert "paths" not in description["config"] and "default_root_dir" not in description["config"]["trainer"]
+    assert "ckpt_path" not in description["config"] and "init_from" not in description["config"]
     assert description["config"]["model"] == stored.config["model"]
     assert description["hyper_parameters"]["depth_max"] == stored.hyper_parameters["depth_max"]
 

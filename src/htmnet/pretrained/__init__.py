@@ -37,8 +37,9 @@ MODEL_NAME = "htmnet"
 WEIGHTS_SUFFIX = ".safetensors"
 DIR_VARIABLE = "HTMNET_PRETRAINED_DIR"
 """The environment variable that points :data:`PRETRAINED` at another folder."""
-RUN_FOLDER_KEYS = ("paths", "logger", "callbacks")
-"""Config nodes of a run that only say where its files went (machine paths): left out of a packed config."""
+RUN_FOLDER_KEYS = ("paths", "logger", "callbacks", "ckpt_path", "init_from")
+"""Config nodes of a run that only say where its files went or came from (machine paths: its run
+folder, the checkpoint it resumed from, the weights it started from): left out of a packed config."""
 FORMAT_VERSION = 1
 """The ``format`` of a packed model's YAML; a loader refuses a newer one."""
 

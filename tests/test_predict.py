@@ -28,6 +28,7 @@ from htmnet.core.pointcloud import depth_to_points, write_ply
 from htmnet.data.io import read_depth_png, read_exr_depth, read_mask, read_rgb
 from htmnet.infer.completer import DepthCompleter
 from htmnet.infer.frame_files import frame_number, pair_frame_files
+from htmnet.pretrained import DIR_VARIABLE
 from tests.helpers import subprocess_env
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -413,6 +414,7 @@ def test_predict_bad_input_one_line_exit_2_nothing_written(case, bad_input_table
     settings = {"ckpt_path": str(smoke_checkpoint), "rgb": str(frame80["rgb"]), "depth": str(frame80["depth"]),
                 "intrinsics": str(frame80["intrinsics"]), **changes}
     out_dir = tmp_path / "out"
+    monkeypatch.setenv(DIR_VARIABLE, str(tmp_path))  # an install without shipped weights: ckpt_path=null is an error
     status, stderr = _run_predict(monkeypatch, capsys, *(f"{k}={v}" for k, v in settings.items()), f"out_dir={out_dir}")
     assert status == 2
     lines = stderr.strip().splitlines()

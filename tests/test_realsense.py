@@ -30,6 +30,7 @@ from htmnet.infer.frames import CameraFrame, select_frames
 from htmnet.infer.realsense import CameraStoppedError, RealSenseCamera
 from htmnet.infer.realsense_recording import RealSenseRecording
 from htmnet.infer.video import PanelVideo
+from htmnet.pretrained import DIR_VARIABLE
 from tests.helpers.recordings import RecordingSpec, write_recording
 from tests.test_predict import _read_ply, _run_predict, completer  # noqa: F401 (completer: a shared fixture)
 
@@ -362,6 +363,7 @@ def test_predict_stream_bad_input_one_line_exit_2(case, stream_bad_inputs, smoke
     changes, expected = stream_bad_inputs[case]
     settings = {"ckpt_path": str(smoke_checkpoint), **changes}
     out_dir = tmp_path / "out"
+    monkeypatch.setenv(DIR_VARIABLE, str(tmp_path))  # an install without shipped weights: ckpt_path=null is an error
     status, stderr = _run_predict(monkeypatch, capsys, *(f"{k}={v}" for k, v in settings.items()), f"out_dir={out_dir}")
     _assert_one_line_exit_2(status, stderr, expected, out_dir)
 

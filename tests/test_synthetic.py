@@ -22,7 +22,7 @@ from htmnet.data.synthetic.geometry import lathe_profile
 from htmnet.data.synthetic.multipath import fresnel_reflectance, lidar_glass_depth
 from htmnet.data.synthetic.scene import FIRST_OBJECT_ID, WALL, Glare
 from htmnet.data.synthetic.sensor import sensor_depth
-from htmnet.data.synthetic.shading import glare_falloff, shade
+from htmnet.data.synthetic.shading import shade
 
 SIZE = (60, 80)
 
@@ -426,15 +426,15 @@ def test_no_reading_beyond_the_range_limit_and_the_truth_is_kept():
     assert far_pixels > 0.3 * len(dataset) * SIZE[0] * SIZE[1]  # the truth beyond the limit is kept
 
 
-def test_glare_falloff_by_hand():
+def test_glare_radiance_by_hand():
     # 100 px wide, 50 high: pixel centres at ((i + 0.5) / 100, (j + 0.5) / 100) image widths
     strip = Glare(u=0.505, v=0.51, angle=0.0, half_length=0.2, half_width=0.05, peak=3.0)
-    falloff = glare_falloff(strip, 50, 100)
+    falloff = strip.radiance(50, 100)
     assert falloff[25, 50] == pytest.approx(3.0)  # the centre
     assert falloff[25, 30] == pytest.approx(3.0) and falloff[25, 70] == pytest.approx(3.0)  # along the core
     assert falloff[30, 50] == pytest.approx(3.0 * np.exp(-0.5), rel=1e-5)  # 0.05 across: one sigma
     assert falloff[25, 80] == pytest.approx(3.0 * np.exp(-0.5 * (0.1 / 0.05) ** 2), rel=1e-5)  # 0.1 beyond its end
-    turned = glare_falloff(strip._replace(angle=np.pi / 2), 50, 100)
+    turned = strip._replace(angle=np.pi / 2).radiance(50, 100)
     assert turned[30, 50] == pytest.approx(3.0) and turned[25, 55] == pytest.approx(3.0 * np.exp(-0.5), rel=1e-5)
 
 
@@ -450,7 +450,7 @@ def test_glare_lights_the_background_in_colour_only():
         lit = dataclasses.replace(scene, glare=scene.glare._replace(peak=6.0))
         plain, glared = (shade(s, rays, geometry, np.random.default_rng(index))
                          for s in (dataclasses.replace(scene, glare=None), lit))
-        falloff = glare_falloff(lit.glare, *SIZE)
+        falloff = lit.glare.radiance(*SIZE)
         background = geometry.ids_opaque < FIRST_OBJECT_ID
         core = background & (falloff > 5.9)
         if core.sum() > 20:  # a blaze: the camera saturates there
@@ -465,6 +465,35 @@ def test_glare_lights_the_background_in_colour_only():
         for before, after in zip(*readings):
             np.testing.assert_array_equal(before, after)  # colour only
     assert blazes >= 2
+
+
+def test_a_stereo_pair_loses_its_readings_where_a_glare_outshines_its_pattern():
+    dataset = SyntheticTabletopDataset(8, (120, 160), split="test", glare_prob=1.0, glare_washout=[0.2, 0.8])
+    checked = 0
+    for index in range(len(dataset)):
+        scene = dataset.scene(index)
+        assert 0.2 <= scene.glare.washout <= 0.8
+        rays = camera_rays(scene.intrinsics, 120, 160)
+        geometry = cast_scene(scene, rays)
+        blaze = dataclasses.replace(scene, glare=scene.glare._replace(peak=6.0))
+
+        def raw_depth(washout, sensor="stereo"):
+            lit = dataclasses.replace(blaze, glare=blaze.glare._replace(washout=washout), sensor=sensor)
+            _, raw, mask = sensor_depth(lit, rays, geometry, 0.1, 6.0, np.random.default_rng(index))
+            return raw, mask
+
+        (before, mask), (after, _) = raw_depth(0.0), raw_depth(1.0)
+        assert ((after == before) | (after == 0)).all()  # only holes are added
+        radiance = blaze.glare.radiance(120, 160)
+        outshone = ~mask & (before > 0) & (radiance >= 3)
+        if outshone.sum() > 50:
+            checked += 1
+            assert (after[outshone] == 0).mean() > 0.98  # all of them at washout 1
+        np.testing.assert_array_equal(after[radiance <= 1], before[radiance <= 1])  # none where it is not bright
+        assert (after[mask] == before[mask]).all()  # the objects' readings are the glass model's
+        lidar = [raw_depth(washout, "lidar")[0] for washout in (0.0, 1.0)]
+        np.testing.assert_array_equal(*lidar)  # a lidar does not match a pattern
+    assert checked >= 2
 
 
 def test_stereo_loses_readings_on_surfaces_seen_edge_on_at_the_configured_share():
@@ -777,6 +806,7 @@ def test_worker_processes_produce_the_same_samples():
         (dict(range_limit_m=[2.0, 1.0]), "range_limit_m must be a range"),
         (dict(oblique_dropout=[0.6, 0.2]), "oblique_dropout must be a range"),
         (dict(glare_prob=1.1), "glare_prob must lie in"),
+        (dict(glare_washout=[0.5, 1.5]), "glare_washout must be a range"),
         (dict(max_object=3), "unknown scene options"),
         (dict(depth_min=2.0, depth_max=1.0), "depth_min < depth_max"),
     ],

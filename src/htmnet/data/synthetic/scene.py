@@ -41,10 +41,10 @@ NOISE_GRID = 64
 
 
 class Glare(NamedTuple):
-    """A bright patch of light on the surfaces behind the objects, in the colour image only: a
-    lamp's pool of light on the table, an under-cabinet strip washing a wall, a window's sheen.
-    A strip with a Gaussian cross-section and round ends (:func:`~htmnet.data.synthetic.shading.glare_falloff`);
-    lengths in image widths.
+    """A bright patch of light on the surfaces behind the objects: a lamp's pool of light on the
+    table, an under-cabinet strip washing a wall, a window's sheen. A strip with a Gaussian
+    cross-section and round ends (:meth:`radiance`); lengths in image widths. It lights the colour
+    image; where it outshines a stereo pair's projected pattern, ``washout`` of the readings are lost.
 
     Attributes:
         u, v: centre, as fractions of the image width and height.
@@ -53,6 +53,8 @@ class Glare(NamedTuple):
         half_width: the Gaussian's standard deviation across the strip.
         peak: added radiance at the core, relative to a white surface under the scene's light
             (above about 1 the camera saturates there: a white, unread-looking blaze).
+        washout: share of a stereo pair's readings lost, in patches, where the added radiance is 3
+            or more, falling linearly to none at 1 (:func:`~htmnet.data.synthetic.sensor.sensor_depth`).
     """
 
     u: float
@@ -61,6 +63,19 @@ class Glare(NamedTuple):
     half_length: float
     half_width: float
     peak: float
+    washout: float = 0.0
+
+    def radiance(self, height: int, width: int) -> np.ndarray:
+        """(H, W) radiance the glare adds: ``peak * exp(-d^2 / (2 half_width^2))`` with ``d`` the
+        distance, in image widths, from the pixel to the strip's core (a segment of half-length
+        ``half_length`` through the centre along ``angle``)."""
+        v, u = np.mgrid[0:height, 0:width].astype(F32)
+        du = (u + F32(0.5)) / F32(width) - F32(self.u)
+        dv = (v + F32(0.5)) / F32(width) - F32(self.v * height / width)
+        along = du * F32(math.cos(self.angle)) + dv * F32(math.sin(self.angle))
+        across = dv * F32(math.cos(self.angle)) - du * F32(math.sin(self.angle))
+        beyond = np.maximum(np.abs(along) - F32(self.half_length), F32(0))
+        return F32(self.peak) * np.exp((beyond * beyond + across * across) * F32(-0.5 / self.half_width ** 2))
 
 
 @dataclass(frozen=True)
@@ -172,6 +187,7 @@ class SceneOptions:
     range_limit_m: tuple[float, float] = (0.8, 2.5)
     oblique_dropout: tuple[float, float] = (0.0, 0.0)
     glare_prob: float = 0.0
+    glare_washout: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         if not 0 <= self.min_objects <= self.max_objects:
@@ -204,13 +220,13 @@ class SceneOptions:
             lo, hi = getattr(self, key)
             if not 0 <= lo <= hi:
                 raise ArgumentError(f"SceneOptions: {{{key}}} must be a range [low, high] with 0 <= low <= high", key)
-        low, high = self.oblique_dropout
-        if not 0 <= low <= high <= 1:
-            raise ArgumentError(
-                f"SceneOptions: {{oblique_dropout}} must be a range [low, high] with 0 <= low <= high <= 1 (the "
-                f"share of a stereo pair's readings lost on a surface seen edge-on), got {self.oblique_dropout}",
-                "oblique_dropout"
-            )
+        for key, what in (("oblique_dropout", "on a surface seen edge-on"), ("glare_washout", "under a glare")):
+            low, high = getattr(self, key)
+            if not 0 <= low <= high <= 1:
+                raise ArgumentError(
+                    f"SceneOptions: {{{key}}} must be a range [low, high] with 0 <= low <= high <= 1 (the share of a "
+                    f"stereo pair's readings lost {what}), got {getattr(self, key)}", key
+                )
         low, high = self.lidar_backscatter
         if not 0 < low <= high <= 1:
             raise ArgumentError(
@@ -459,18 +475,20 @@ def sample_scene(rng: np.random.Generator, image_size: tuple[int, int], options:
                        if options.range_limit_prob > 0 and rng.random() < options.range_limit_prob else math.inf),
         oblique_dropout=(float(rng.uniform(*options.oblique_dropout))
                          if sensor == "stereo" and options.oblique_dropout[1] > 0 else 0.0),
-        glare=_glare(rng, options.glare_prob),
+        glare=_glare(rng, options.glare_prob, options.glare_washout),
     )
 
 
-def _glare(rng: np.random.Generator, prob: float) -> Glare | None:
+def _glare(rng: np.random.Generator, prob: float, washout: tuple[float, float]) -> Glare | None:
     """A :class:`Glare` anywhere in the image with chance ``prob`` (no draw when 0): a spot or a
-    strip up to the image's width, 1-8% of it thick, from a soft sheen to a saturated blaze."""
+    strip up to the image's width, 1-8% of it thick, from a soft sheen to a saturated blaze, with
+    a washout share uniform in ``washout`` (no draw when its top is 0)."""
     if prob <= 0 or rng.random() >= prob:
         return None
-    return Glare(u=float(rng.uniform(0, 1)), v=float(rng.uniform(0, 1)), angle=float(rng.uniform(0, math.pi)),
-                 half_length=float(rng.uniform(0, 0.5)), half_width=float(rng.uniform(0.01, 0.08)),
-                 peak=float(np.exp(rng.uniform(np.log(0.5), np.log(6.0)))))
+    glare = Glare(u=float(rng.uniform(0, 1)), v=float(rng.uniform(0, 1)), angle=float(rng.uniform(0, math.pi)),
+                  half_length=float(rng.uniform(0, 0.5)), half_width=float(rng.uniform(0.01, 0.08)),
+                  peak=float(np.exp(rng.uniform(np.log(0.5), np.log(6.0)))))
+    return glare._replace(washout=float(rng.uniform(*washout))) if washout[1] > 0 else glare
 
 
 def _side_wall(rng: np.random.Generator, prob: float, camera_distance: float) -> float:

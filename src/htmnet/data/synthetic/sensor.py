@@ -3,7 +3,8 @@
 Raw depth is the ground truth with depth-dependent noise (sigma ~ k z^2), 1 mm quantisation,
 stereo-occlusion shadows beside foreground edges (stereo only), dropped pixels on depth
 discontinuities, a few hole blobs and far-range speckle; optionally, a stereo pair's speckled
-holes on surfaces seen edge-on and a far limit beyond which nothing is read. On transparent and
+holes on surfaces seen edge-on, patches lost under a bright glare and a far limit beyond which
+nothing is read. On transparent and
 specular objects the reading fails in the two ways of the paper's Fig. 1, at per-object rates:
 it is missing, or it reads behind the surface. A stereo pair (and a lidar on metal) reads a per-object
 fraction of the way to the surface behind along the same ray; a lidar on glass reads the mix of
@@ -94,12 +95,25 @@ def sensor_depth(scene: TabletopScene, rays: np.ndarray, geometry: SceneGeometry
     holes |= blobs.astype(bool) | (speckle < 0.35 * np.clip((sensed - 1.0) / 0.6, 0, 1))
     if scene.oblique_dropout > 0:
         holes |= ~mask & (rng.random((height, width), dtype=F32) < _edge_on_dropout(scene, rays, normals_opaque))
+    if scene.glare is not None and scene.glare.washout > 0 and scene.sensor == "stereo":
+        holes |= ~mask & _glare_washout(scene, rng)
     holes |= sensed > scene.range_limit_m
 
     raw = zero_outside_range(np.where(holes, 0, raw), depth_min, depth_max).astype(F32, copy=False)
     if scene.gt_from_readings:  # as ClearPose's depth_true: the objects rendered over the reading
         gt = np.where(~mask & (raw > 0), raw, gt)
     return gt, raw, mask
+
+
+def _glare_washout(scene: TabletopScene, rng: np.random.Generator) -> np.ndarray:
+    """(H, W) bool: the readings a stereo pair loses where a glare outshines its projected pattern:
+    patches of a smooth random field below the local share, ``washout`` where the glare adds a
+    radiance of 3 or more (the camera long saturated), falling linearly to none at 1."""
+    height, width = scene.image_size
+    share = scene.glare.washout * np.clip((scene.glare.radiance(height, width) - 1) / 2, 0, 1)
+    field = cv2.resize(rng.random((max(2, height // 8), max(2, width // 8)), dtype=F32), (width, height),
+                       interpolation=cv2.INTER_LINEAR)  # stays in [0, 1): a share of 1 loses every reading
+    return field < share
 
 
 def _edge_on_dropout(scene: TabletopScene, rays: np.ndarray, normals: np.ndarray) -> np.ndarray:

@@ -24,7 +24,6 @@ from htmnet.data.synthetic.scene import (
     NOISE_GRID,
     TABLE,
     WALL,
-    Glare,
     TabletopScene,
     object_table,
 )
@@ -164,25 +163,12 @@ def shade(scene: TabletopScene, rays, geometry: SceneGeometry, rng: np.random.Ge
     image *= scene.light_colour[:, None, None]
     if scene.glare is not None:
         behind_objects = ids_opaque < FIRST_OBJECT_ID
-        image += (glare_falloff(scene.glare, height, width) * behind_objects)[None] * scene.light_colour[:, None, None]
+        image += (scene.glare.radiance(height, width) * behind_objects)[None] * scene.light_colour[:, None, None]
 
     front = depth_front < depth_opaque
     if front.any():
         _shade_see_through(scene, image, front, ids_front, normals_front, view)
     return _camera_response(image, scene.image_noise, rng)
-
-
-def glare_falloff(glare: Glare, height: int, width: int) -> np.ndarray:
-    """(H, W) radiance a :class:`Glare` adds: ``peak * exp(-d^2 / (2 half_width^2))`` with ``d``
-    the distance, in image widths, from the pixel to the strip's core (a segment of half-length
-    ``half_length`` through the centre along ``angle``)."""
-    u, v = pixel_grid(height, width)
-    du = (u + F32(0.5)) / F32(width) - F32(glare.u)
-    dv = (v + F32(0.5)) / F32(width) - F32(glare.v * height / width)
-    along = du * F32(math.cos(glare.angle)) + dv * F32(math.sin(glare.angle))
-    across = dv * F32(math.cos(glare.angle)) - du * F32(math.sin(glare.angle))
-    beyond = np.maximum(np.abs(along) - F32(glare.half_length), F32(0))
-    return F32(glare.peak) * np.exp((beyond * beyond + across * across) * F32(-0.5 / glare.half_width ** 2))
 
 
 def _camera_response(image: np.ndarray, image_noise: float, rng: np.random.Generator) -> np.ndarray:

@@ -40,7 +40,8 @@ cannot be downloaded. Every sample is generated on the fly, deterministically fr
   frames, glass reads lighter and greyer than what surrounds it. Specular objects mirror the
   same room. Some scenes (``glare_prob``) add a patch of light on the table, wall or floor
   behind the objects, from a soft sheen to a saturated blaze (a lamp's pool of light, a lit
-  wall): on real frames that is the other thing that is light and grey. A camera
+  wall): on real frames that is the other thing that is light and grey; with ``glare_washout``
+  a stereo pair loses readings in patches where the glare outshines its pattern. A camera
   response follows (lens blur, exposure, white balance, noise, gamma, JPEG for half of the
   frames). The colour image therefore carries a real cue of where the objects are and of their
   shape.

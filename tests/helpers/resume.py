@@ -41,14 +41,24 @@ def wait_for_step(process: subprocess.Popen, checkpoint: Path, step: int, timeou
 
 def kill_when(process: subprocess.Popen, checkpoint: Path, step: int, timeout: float = 600) -> int:
     """SIGKILL ``process`` as soon as ``checkpoint`` holds global step ``step`` or later; returns the step the
-    checkpoint holds once the process is dead (the run may have replaced it between the look and the kill)."""
-    wait_for_step(process, checkpoint, step, timeout)
-    process.send_signal(signal.SIGKILL)
-    process.wait(timeout=60)
-    assert process.returncode == -signal.SIGKILL, (
-        f"the run ended by itself (rc {process.returncode}) before step {step}"
-    )
-    return saved_step(checkpoint)
+    checkpoint holds once the process is dead.
+
+    The process is stopped (SIGSTOP) the moment a new checkpoint appears and only continued once it
+    is read: a tiny run writes a checkpoint a step, and on a loaded machine it would otherwise write
+    the next ones, to its last, between the look and the kill.
+    """
+    deadline, seen = time.monotonic() + timeout, None
+    while process.poll() is None and time.monotonic() < deadline:
+        if checkpoint.is_file() and checkpoint.stat().st_mtime_ns != seen:
+            process.send_signal(signal.SIGSTOP)
+            seen = checkpoint.stat().st_mtime_ns
+            if saved_step(checkpoint) >= step:
+                process.send_signal(signal.SIGKILL)
+                process.wait(timeout=60)
+                return saved_step(checkpoint)
+            process.send_signal(signal.SIGCONT)
+        time.sleep(0.05)
+    raise AssertionError(f"the run ended (rc {process.poll()}) or timed out before {checkpoint} held step {step}")
 
 
 def logged_losses(run_dir: Path) -> dict[int, str]:

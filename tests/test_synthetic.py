@@ -467,6 +467,30 @@ def test_glare_lights_the_background_in_colour_only():
     assert blazes >= 2
 
 
+def test_glass_distortion_changes_only_how_far_glass_displaces_the_view_behind_it():
+    options = dict(transparent_prob=1.0, specular_prob=0.0)
+    lens_like = SyntheticTabletopDataset(6, SIZE, split="test", **options)
+    thin = SyntheticTabletopDataset(6, SIZE, split="test", glass_distortion=[0.0, 0.0], **options)
+    moved = 0
+    for index in range(len(lens_like)):
+        scene, flat = lens_like.scene(index), thin.scene(index)
+        assert all(0.03 <= o.distortion <= 0.08 for o in scene.objects)
+        assert all(o.distortion == 0.0 for o in flat.objects)
+        # the same scene otherwise: the option draws the same random number from another range
+        for obj, flat_obj in zip(scene.objects, flat.objects, strict=True):
+            for field in dataclasses.fields(obj):
+                if field.name != "distortion":
+                    assert np.array_equal(getattr(obj, field.name), getattr(flat_obj, field.name)), field.name
+        rays = camera_rays(scene.intrinsics, *SIZE)
+        geometry = cast_scene(scene, rays)
+        bent, straight = (shade(s, rays, geometry, np.random.default_rng(index)) for s in (scene, flat))
+        glass = geometry.ids_front >= FIRST_OBJECT_ID
+        near = cv2.dilate(glass.astype(np.uint8), np.ones((17, 17), np.uint8)) > 0  # the lens blur and JPEG reach
+        assert np.abs(bent[:, ~near] - straight[:, ~near]).max(initial=0) < 0.05  # the rest as it was
+        moved += np.abs(bent[:, glass] - straight[:, glass]).mean() > 0.003  # 0.4-1.4% of the range here
+    assert moved == len(lens_like)
+
+
 def test_a_stereo_pair_loses_its_readings_where_a_glare_outshines_its_pattern():
     dataset = SyntheticTabletopDataset(8, (120, 160), split="test", glare_prob=1.0, glare_washout=[0.2, 0.8])
     checked = 0
@@ -807,6 +831,7 @@ def test_worker_processes_produce_the_same_samples():
         (dict(oblique_dropout=[0.6, 0.2]), "oblique_dropout must be a range"),
         (dict(glare_prob=1.1), "glare_prob must lie in"),
         (dict(glare_washout=[0.5, 1.5]), "glare_washout must be a range"),
+        (dict(glass_distortion=[0.05, 0.3]), "glass_distortion must be a range"),
         (dict(max_object=3), "unknown scene options"),
         (dict(depth_min=2.0, depth_max=1.0), "depth_min < depth_max"),
     ],

@@ -46,3 +46,6 @@ range_limit_m: [0.8, 2.5]      #   that limit, metres, uniform
 oblique_dropout: [0.0, 0.0]    # a stereo pair's speckled holes on surfaces seen edge-on: share lost there, uniform per scene
 glare_prob: 0.0                # share of scenes with a bright patch of light on the table, wall or floor: a lamp's pool, a lit wall
 glare_washout: [0.0, 0.0]      #   share of a stereo pair's readings lost in patches where it outshines the projector, uniform per scene
+# how far a transparent object displaces the view behind it (refraction), a fraction of the image width,
+# uniform per object: about 0 for thin-walled labware (beakers, dishes), 0.08 for a thick lens-like body
+glass_distortion: [0.03, 0.08]

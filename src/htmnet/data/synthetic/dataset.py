@@ -70,7 +70,8 @@ class SyntheticTabletopDataset(Dataset):
                 f"valid ones are {sorted(SceneOptions.__dataclass_fields__)}"
             )
         for key in ("shapes", "shape_weights", "camera_distance", "camera_tilt_deg", "depth_noise_mm",
-                    "lidar_backscatter", "lathe_kinds", "range_limit_m", "oblique_dropout", "glare_washout"):
+                    "lidar_backscatter", "lathe_kinds", "range_limit_m", "oblique_dropout", "glare_washout",
+                    "glass_distortion"):
             if scene_options.get(key) is not None:
                 scene_options[key] = tuple(scene_options[key])
         self.options = SceneOptions(**scene_options)

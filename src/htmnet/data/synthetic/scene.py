@@ -188,6 +188,7 @@ class SceneOptions:
     oblique_dropout: tuple[float, float] = (0.0, 0.0)
     glare_prob: float = 0.0
     glare_washout: tuple[float, float] = (0.0, 0.0)
+    glass_distortion: tuple[float, float] = (0.03, 0.08)
 
     def __post_init__(self) -> None:
         if not 0 <= self.min_objects <= self.max_objects:
@@ -227,6 +228,13 @@ class SceneOptions:
                     f"SceneOptions: {{{key}}} must be a range [low, high] with 0 <= low <= high <= 1 (the share of a "
                     f"stereo pair's readings lost {what}), got {getattr(self, key)}", key
                 )
+        low, high = self.glass_distortion
+        if not 0 <= low <= high <= 0.2:
+            raise ArgumentError(
+                f"SceneOptions: {{glass_distortion}} must be a range [low, high] with 0 <= low <= high <= 0.2 (how "
+                f"far glass displaces the view behind it, a fraction of the image width), got {self.glass_distortion}",
+                "glass_distortion"
+            )
         low, high = self.lidar_backscatter
         if not 0 < low <= high <= 1:
             raise ArgumentError(
@@ -343,7 +351,8 @@ def _sample_object(rng, options: SceneOptions, origin, axes, material: str, sens
         shininess, distortion, missing = rng.uniform(5, 40), 0.0, 0.0
     elif material == "transparent":
         colour = (1.0 - rng.uniform(0.0, 0.25, 3) * rng.uniform()).astype(F32)
-        shininess, distortion = rng.uniform(400, 2000), rng.uniform(0.03, 0.08)
+        # thin-walled labware barely displaces the view behind it; a thick lens-like body does
+        shininess, distortion = rng.uniform(400, 2000), rng.uniform(*options.glass_distortion)
         missing = rng.uniform(0.0, 0.15) if lidar else rng.uniform(0.1, 0.9)
         if not lidar and options.mild_transparent_prob > 0 and rng.random() < options.mild_transparent_prob:
             # mildly transparent (plastic, thick glass): a D435 reads 41-88% of it, 0.5-3 cm behind

@@ -491,6 +491,30 @@ def test_glass_distortion_changes_only_how_far_glass_displaces_the_view_behind_i
     assert moved == len(lens_like)
 
 
+def test_light_rims_lighten_the_glass_outlines_only():
+    options = dict(transparent_prob=1.0, specular_prob=0.0)
+    lit = SyntheticTabletopDataset(6, SIZE, split="test", glass_light_rims_prob=1.0, **options)
+    assert all(o.rim_light == 0 for i in range(6) for o in SyntheticTabletopDataset(6, SIZE, split="test", **options)
+               .scene(i).objects)
+    for index in range(len(lit)):
+        scene = lit.scene(index)
+        assert all(0.3 <= o.rim_light <= 0.8 for o in scene.objects)
+        dark = dataclasses.replace(scene, objects=tuple(dataclasses.replace(o, rim_light=0.0) for o in scene.objects))
+        rays = camera_rays(scene.intrinsics, *SIZE)
+        geometry = cast_scene(scene, rays)
+        light, shaded = (shade(s, rays, geometry, np.random.default_rng(index)) for s in (scene, dark))
+        ids = geometry.ids_front
+        outline = np.zeros(SIZE, bool)  # object pixels next to another id
+        outline[:-1] |= ids[:-1] != ids[1:]
+        outline[1:] |= ids[:-1] != ids[1:]
+        outline[:, :-1] |= ids[:, :-1] != ids[:, 1:]
+        outline[:, 1:] |= ids[:, :-1] != ids[:, 1:]
+        outline &= ids >= FIRST_OBJECT_ID
+        assert (light[:, outline] - shaded[:, outline]).mean() > 0.1  # lighter outlines (0.17-0.26 here)
+        near = cv2.dilate(outline.astype(np.uint8), np.ones((17, 17), np.uint8)) > 0  # the lens blur and JPEG reach
+        assert np.abs(light[:, ~near] - shaded[:, ~near]).max(initial=0) < 0.05  # the rest as it was
+
+
 def test_a_stereo_pair_loses_its_readings_where_a_glare_outshines_its_pattern():
     dataset = SyntheticTabletopDataset(8, (120, 160), split="test", glare_prob=1.0, glare_washout=[0.2, 0.8])
     checked = 0
@@ -832,6 +856,7 @@ def test_worker_processes_produce_the_same_samples():
         (dict(glare_prob=1.1), "glare_prob must lie in"),
         (dict(glare_washout=[0.5, 1.5]), "glare_washout must be a range"),
         (dict(glass_distortion=[0.05, 0.3]), "glass_distortion must be a range"),
+        (dict(glass_light_rims_prob=-0.5), "glass_light_rims_prob must lie in"),
         (dict(max_object=3), "unknown scene options"),
         (dict(depth_min=2.0, depth_max=1.0), "depth_min < depth_max"),
     ],

@@ -109,6 +109,10 @@ class TabletopObject:
         read_behind_m: when > 0 (a mildly transparent object seen by a stereo pair: thick glass,
             plastic containers), the reading lies this many metres behind the surface instead of
             ``read_through`` of the way (at most on the surface behind), varied across the object.
+        rim_light: how far a transparent object's outline, creases and edge-on rims are lightened
+            towards the lamp's colour (0-1): thin walls seen edge-on guide the room's light along
+            them, so clear labware under a bright ceiling shows light outlines; 0 (the default) darkens
+            them instead, as glass against a bright backdrop refracts the light away.
         lying: a lathe lying on its side (a tube, pipette, syringe or funnel): its local z axis
             runs along the table, tilted up by the slope of its resting line
             (:meth:`LatheProfile.resting_line`: 0 for a tube, which rests on its barrel; a funnel
@@ -133,6 +137,7 @@ class TabletopObject:
     haze: float = 0.0
     read_behind_m: float = 0.0
     lying: bool = False
+    rim_light: float = 0.0
 
     @property
     def footprint_radius(self) -> float:
@@ -189,6 +194,7 @@ class SceneOptions:
     glare_prob: float = 0.0
     glare_washout: tuple[float, float] = (0.0, 0.0)
     glass_distortion: tuple[float, float] = (0.03, 0.08)
+    glass_light_rims_prob: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0 <= self.min_objects <= self.max_objects:
@@ -214,7 +220,7 @@ class SceneOptions:
                 f"(not all 0), got {weights}", "shape_weights", "shapes"
             )
         for key in ("lidar_prob", "mild_transparent_prob", "lying_prob", "side_wall_prob", "range_limit_prob",
-                    "glare_prob"):
+                    "glare_prob", "glass_light_rims_prob"):
             if not 0 <= getattr(self, key) <= 1:
                 raise ArgumentError(f"SceneOptions: {{{key}}} must lie in [0, 1], got {getattr(self, key)}", key)
         for key in ("camera_distance", "camera_tilt_deg", "depth_noise_mm", "range_limit_m"):
@@ -345,7 +351,7 @@ def _sample_object(rng, options: SceneOptions, origin, axes, material: str, sens
     read_through = rng.uniform(0.1, 0.9)
     read_behind = 0.0
     optics = (1.5, 0.0, 0.0)  # refractive index, back-scatter, absorption: transparent objects only
-    haze = 0.0
+    haze = rim_light = 0.0
     if material == "diffuse":
         colour = _random_colour(rng, (0.3, 0.9), (0.3, 0.95))
         shininess, distortion, missing = rng.uniform(5, 40), 0.0, 0.0
@@ -362,6 +368,8 @@ def _sample_object(rng, options: SceneOptions, origin, axes, material: str, sens
             low, high = options.lidar_backscatter
             optics = (rng.uniform(1.45, 1.6), np.exp(rng.uniform(np.log(low), np.log(high))), rng.uniform(0.5, 20))
         haze = rng.uniform(0.0, 0.6) * rng.uniform()  # mostly clear; frosted and plastic in the tail
+        if options.glass_light_rims_prob > 0 and rng.random() < options.glass_light_rims_prob:
+            rim_light = rng.uniform(0.3, 0.8)
     else:
         metals = np.array([[0.92, 0.92, 0.95], [1.0, 0.8, 0.45], [0.95, 0.62, 0.48]], F32)
         colour = metals[rng.integers(3)] * rng.uniform(0.75, 1.0)
@@ -370,7 +378,7 @@ def _sample_object(rng, options: SceneOptions, origin, axes, material: str, sens
     return TabletopObject(shape, tuple(float(s) for s in size), origin.astype(F32), axes.astype(F32),
                           material, colour.astype(F32), float(shininess), float(distortion), float(missing),
                           float(read_through), profile, *(float(value) for value in optics), float(haze),
-                          read_behind_m=float(read_behind), lying=lying)
+                          read_behind_m=float(read_behind), lying=lying, rim_light=float(rim_light))
 
 
 def _place_objects(rng, options: SceneOptions, image_size, intrinsics, origin, up, forward, right, extent, sensor):
@@ -521,6 +529,7 @@ class ObjectTable(NamedTuple):
     read_through: np.ndarray
     haze: np.ndarray
     read_behind: np.ndarray
+    rim_light: np.ndarray
 
 
 def object_table(objects: Sequence[TabletopObject]) -> ObjectTable:
@@ -535,6 +544,7 @@ def object_table(objects: Sequence[TabletopObject]) -> ObjectTable:
         read_through=np.ones(pad + len(objects), F32),
         haze=np.zeros(pad + len(objects), F32),
         read_behind=np.zeros(pad + len(objects), F32),
+        rim_light=np.zeros(pad + len(objects), F32),
     )
     for k, obj in enumerate(objects):
         table.colour[:, pad + k] = obj.colour
@@ -545,6 +555,7 @@ def object_table(objects: Sequence[TabletopObject]) -> ObjectTable:
         table.read_through[pad + k] = obj.read_through
         table.haze[pad + k] = obj.haze
         table.read_behind[pad + k] = obj.read_behind_m
+        table.rim_light[pad + k] = obj.rim_light
     return table
 
 

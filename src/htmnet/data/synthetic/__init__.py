@@ -34,12 +34,13 @@ cannot be downloaded. Every sample is generated on the fly, deterministically fr
   reading wherever there is one off the transparent / specular objects.
 * **Colour.** Lambert + ambient shading with a random directional light and cast shadows on
   procedural textures (wood, checker, noise, solid). Transparent objects show the scene behind
-  them refracted (a normal-dependent displacement, ``glass_distortion``: about none for thin-walled
-  labware), tinted and veiled by a per-object haze, with dark outlines and rims or, for a share of
-  them (``glass_light_rims_prob``), light ones (clear labware under a bright ceiling), and mirror a room whose lamps and windows are brighter than the surfaces they light (Fresnel
-  reflectance of three glass faces, highest at the rims), with specular highlights: as on real
-  frames, glass reads lighter and greyer than what surrounds it. Specular objects mirror the
-  same room. Some scenes (``glare_prob``) add a patch of light on the table, wall or floor
+  them refracted (a normal-dependent displacement, ``glass_distortion``: about none for
+  thin-walled labware), tinted and veiled by a per-object haze, with dark outlines and rims or,
+  for a share of them (``glass_light_rims_prob``), light ones (clear labware under a bright
+  ceiling), and mirror a room whose lamps and windows are brighter than the surfaces they light
+  (Fresnel reflectance of three glass faces, highest at the rims), with specular highlights: as
+  on real frames, glass reads lighter and greyer than what surrounds it. Specular objects mirror
+  the same room. Some scenes (``glare_prob``) add a patch of light on the table, wall or floor
   behind the objects, from a soft sheen to a saturated blaze (a lamp's pool of light, a lit
   wall): on real frames that is the other thing that is light and grey; with ``glare_washout``
   a stereo pair loses readings in patches where the glare outshines its pattern. A camera

@@ -228,15 +228,14 @@ def _shade_see_through(scene: TabletopScene, image, front, ids_front, normals_fr
     lit = (scene.ambient + (1 - scene.ambient) * np.clip(scene.light_direction @ normal, 0, 1)) * scene.light_colour[
         :, None
     ]
-    seen_through = (1 - reflectance) * (1 - haze) * tint * behind * rim_dark
-    glass = (seen_through + haze * lit + reflectance * environment) * (1 - 0.4 * crease) + 1.2 * highlight
+    clear = (1 - reflectance) * (1 - haze) * tint * behind
+    glass = (clear * rim_dark + haze * lit + reflectance * environment) * (1 - 0.4 * crease) + 1.2 * highlight
     rim_light = table.rim_light[ids]
     if rim_light.any():  # light outlines instead of dark ones (TabletopObject.rim_light)
-        lit_rims = rim_light > 0
         edge = np.maximum(crease, np.clip(grazing / 0.7, 0, 1) ** 3)
-        undarkened = (seen_through / rim_dark + haze * lit + reflectance * environment) + 1.2 * highlight
+        undarkened = clear + haze * lit + reflectance * environment + 1.2 * highlight
         lightened = undarkened + rim_light * edge * (scene.light_colour[:, None] - undarkened)
-        glass = np.where(lit_rims, lightened, glass)
+        glass = np.where(rim_light > 0, lightened, glass)
     metal = tint * (0.35 * behind + 0.65 * environment) + 1.5 * highlight
     image[(slice(None), *box)][:, inside] = np.where(transparent[None], glass, metal)
 

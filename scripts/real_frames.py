@@ -1,12 +1,15 @@
 """A checkpoint on every shared real frame, at native resolution: the README's real-frame table.
 
     PYTHONPATH=src python scripts/real_frames.py CKPT [--shared ../shared/data] [--merge blend|select]
-                                                 [--image-size H W]
+                                                 [--image-size H W] [--split]
 
 Scores the ClearGrasp real-val D435 frames (through the ClearGrasp loader, as
 ``eval.py data=cleargrasp ... native=true`` does) and the ClearPose L515 frame (read without the
 ``metadata.mat`` the sample lacks) with :mod:`htmnet.app.real_eval`: raw / inpaint / model rows per
-frame and their means, with the kept-reading figures (the valid readings off the objects: RMSE
+frame and their means (with ``--split``, for a network with a trust, also the ``completion`` alone
+and ``best select``, per pixel the reading or the completion, whichever is nearer the ground truth:
+the output of a perfect trust, which tells whether a frame's error comes from the trust or the
+completion), with the kept-reading figures (the valid readings off the objects: RMSE
 against the ground truth, RMSE against the reading, share within 1 cm of it). For a network
 that blends the reading back by a trust (the default
 ``model=sensor_merge``) it prints the mean trust ``t`` at native resolution on each frame's object
@@ -72,10 +75,12 @@ def main(argv=None) -> int:
     parser.add_argument("--merge", choices=["blend", "select"], help="instead of the checkpoint's model.merge")
     parser.add_argument("--image-size", type=int, nargs=2, metavar=("H", "W"),
                         help="the working size to run at instead of the checkpoint's")
+    parser.add_argument("--split", action="store_true",
+                        help="add the rows of the completion alone and of a perfect trust (best select)")
     args = parser.parse_args(argv)
     completer = DepthCompleter.from_checkpoint(args.ckpt, merge=args.merge, image_size=args.image_size)
     frames = shared_frames(args.shared)
-    print(format_table(evaluate_frames(completer, frames)))
+    print(format_table(evaluate_frames(completer, frames, split=args.split)))
     tolerance = DepthCompletionLoss().trust_tolerance
     for name, rgb, raw, gt, mask in frames:
         for line in (trust_line(completer, tolerance, name, rgb, raw, gt, mask.astype(bool)),

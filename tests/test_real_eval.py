@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import htmnet
-from htmnet.app.real_eval import frame_figures
+from htmnet.app.real_eval import best_select_output, frame_figures
 from htmnet.data.io import read_exr_depth, read_mask, read_rgb
 from tests.test_training import run
 
@@ -33,6 +33,15 @@ def test_frame_figures_by_hand():
     assert frame_figures(np.where(mask, pred, raw + np.float32(0.011)), gt, mask, raw)["kept_1cm"] == 0.0
     empty = frame_figures(pred, gt, np.zeros_like(mask), raw)
     assert np.isnan(empty["rmse"]) and not np.isnan(empty["kept_rmse"])
+
+
+def test_best_select_output_takes_the_nearer_of_reading_and_completion():
+    # per pixel: the reading nearer (0.98 vs 0.5 at gt 1), the completion nearer (1.2 vs 0.5 at gt 0.6),
+    # a tie (the reading), a hole (the completion), no ground truth (the reading, unjudged)
+    gt = np.array([1.0, 0.6, 1.0, 1.0, 0.0], np.float32)
+    raw = np.array([0.98, 1.2, 1.25, 0.0, 2.0], np.float32)
+    completion = np.array([0.5, 0.5, 0.75, 0.9, 0.5], np.float32)
+    assert best_select_output(completion, raw, gt).tolist() == pytest.approx([0.98, 0.5, 1.25, 0.9, 2.0])
 
 
 @pytest.mark.slow

@@ -6,6 +6,7 @@ import pytest
 import torch
 from torch import nn
 
+from htmnet.app.real_eval import evaluate_frames
 from htmnet.core.errors import ArgumentError, UserInputError
 from htmnet.data.preprocess import valid_depth, working_size
 from htmnet.infer.completer import DepthCompleter, blend_reading, select_reading
@@ -316,6 +317,7 @@ def test_completer_output_is_the_networks_merge_at_native_resolution_bit_for_bit
     passed = (depth > 0) & ~valid_depth(depth, 0.1, 6.0)
     expected, trust = np.where(passed, depth, expected), np.where(passed, np.float32(1), trust)
     assert done.depth.tobytes() == expected.tobytes() and done.trust.tobytes() == trust.tobytes()
+    assert done.completion.tobytes() == np.where(passed, depth, completion).tobytes()  # before the merge
     assert (done.depth[: size_hw[0] // 6] == 8.0).all() and (done.trust[: size_hw[0] // 6] == 1.0).all()
 
 
@@ -376,6 +378,33 @@ def test_real_frames_script_reports_the_trust_on_wrong_and_right_object_readings
                     "off the objects 0.881 (2862 px)")
     plain = DepthCompleter(Constant(1.0), (48, 64), 0.1, 6.0, aspect="keep")
     assert trust_line(plain, 0.01, "frame", np.zeros((48, 64, 3), np.uint8), raw, gt, mask) is None
+
+
+def test_split_rows_are_the_completion_alone_and_a_perfect_trusts_output():
+    # a completion of 0.9 x the (filled) reading, a trust of 0.881 everywhere; catches a "completion" row
+    # that is the merged output, a best select that keeps a reading farther from the truth than the completion
+    completer = DepthCompleter(merge_net(0.9), (48, 64), 0.1, 6.0, aspect="keep")
+    with torch.no_grad():
+        completer.net.confidence.weight.zero_()
+        completer.net.confidence.bias.fill_(2.0)
+    gt = np.full((48, 64), 1.0, dtype=np.float32)
+    mask = np.zeros((48, 64), dtype=bool)
+    mask[10:20, 10:30] = True  # 200 object pixels: 100 read 3 cm behind, 50 read 20 cm behind, 50 right
+    raw = gt.copy()
+    raw[10:20, 10:20] += 0.03
+    raw[10:20, 20:25] += 0.2
+    frame = ("frame", np.zeros((48, 64, 3), np.uint8), raw, gt, mask)
+    figures = evaluate_frames(completer, [frame], split=True)[0]["figures"]
+    assert list(figures) == ["raw", "inpaint", "model", "completion", "best select"]
+    # the completion alone: 0.9 x 1.03, 0.9 x 1.2 and 0.9 x 1 (errors -0.073, +0.08, -0.1)
+    expected = np.sqrt((100 * 0.073**2 + 50 * 0.08**2 + 50 * 0.1**2) / 200)
+    assert figures["completion"]["rmse"] == pytest.approx(expected, rel=1e-4)
+    assert figures["completion"]["kept_change"] == pytest.approx(0.1, rel=1e-4)
+    # best select: the 3 cm readings (nearer than -0.073), the completion on the 20 cm ones, the right readings
+    assert figures["best select"]["rmse"] == pytest.approx(np.sqrt((100 * 0.03**2 + 50 * 0.08**2) / 200), rel=1e-4)
+    assert figures["best select"]["kept_change"] == 0.0 and figures["best select"]["kept_1cm"] == 1.0
+    plain = DepthCompleter(Constant(1.0), (48, 64), 0.1, 6.0, aspect="keep")
+    assert list(evaluate_frames(plain, [frame], split=True)[0]["figures"]) == ["raw", "inpaint", "model"]
 
 
 def test_real_frames_script_reports_the_object_probability_on_and_off_the_objects():

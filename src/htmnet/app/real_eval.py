@@ -11,6 +11,14 @@ every real frame has:
   ground-truth object mask (:class:`htmnet.models.InpaintBaseline`), given both;
 * ``model``: the checkpoint's completion, given the RGB and the raw reading only.
 
+For a network that merges the readings back by a trust (``model=sensor_merge``),
+``evaluate_frames(..., split=True)`` adds two rows that tell the completion's share of the
+``model`` error from the trust's: ``completion``, the network's completion alone (a trust of 0
+everywhere), and ``best select``, per pixel the reading or the completion, whichever the ground
+truth says is nearer (:func:`best_select_output`): the output of a perfect trust under the
+``select`` merge. Where ``best select`` misses a bar, no trust reaches it with this completion and
+that merge.
+
 The figures (:func:`frame_figures`) are RMSE, MAE and REL over the object-mask pixels with valid
 ground truth, and three of the kept readings, the sensor's valid readings off the objects (what
 a completion should leave as they are): ``kept_rmse``, their RMSE against the ground truth (the
@@ -106,9 +114,19 @@ def shared_frames(shared: str | Path) -> list[tuple[str, np.ndarray, np.ndarray,
     return frames
 
 
-def evaluate_frames(completer, frames, inpaint: InpaintBaseline | None = None) -> list[dict]:
+def best_select_output(completion: np.ndarray, raw: np.ndarray, gt: np.ndarray) -> np.ndarray:
+    """Per pixel the reading (``raw > 0``) or the ``completion``, whichever lies nearer ``gt``
+    (the reading on a tie, and where there is no ground truth to judge it, ``gt <= 0``); the
+    completion in the holes. Metres, float32."""
+    read = raw > 0
+    nearer = np.abs(raw - gt) <= np.abs(completion - gt)
+    return np.where(read & (nearer | ~(gt > 0)), raw, completion).astype(np.float32)
+
+
+def evaluate_frames(completer, frames, inpaint: InpaintBaseline | None = None, split: bool = False) -> list[dict]:
     """One record per ``(name, rgb, raw, gt, mask)`` frame: name, size and the figures of each
-    method (``model`` only with a ``completer``)."""
+    method (``model`` only with a ``completer``; with ``split`` and a completer whose network has a
+    trust, also ``completion`` and ``best select``, see the module docstring)."""
     inpaint = inpaint or InpaintBaseline("telea", 5)
     records = []
     for name, rgb, raw, gt, mask in frames:
@@ -116,7 +134,11 @@ def evaluate_frames(completer, frames, inpaint: InpaintBaseline | None = None) -
         mask_t = torch.from_numpy(mask)[None, None]
         outputs = {"raw": raw, "inpaint": inpaint(torch.zeros(1, 3, *raw.shape), depth_t, mask_t)[0, 0].numpy()}
         if completer is not None:
-            outputs["model"] = completer.complete(rgb, raw)
+            completed = completer.complete(rgb, raw, return_trust=True)
+            outputs["model"] = completed.depth
+            if split and completed.completion is not None:
+                outputs["completion"] = completed.completion
+                outputs["best select"] = best_select_output(completed.completion, raw, gt)
         records.append(
             {
                 "name": name,

@@ -75,10 +75,15 @@ class Completion:
             weight the output gives it; 0 where there is no reading; 1 where a reading outside
             the trained range is returned as it is (not judged). ``None`` for a network without
             a trust (``model=htmnet``).
+        completion: ``(H, W)`` float32, metres: the network's completion alone, before the
+            readings are merged back by the trust (a reading outside the trained range is passed
+            through, as in ``depth``); what the output would be with a trust of 0 everywhere.
+            ``None`` for a network without a trust, whose ``depth`` is its completion.
     """
 
     depth: np.ndarray
     trust: np.ndarray | None
+    completion: np.ndarray | None = None
 
 
 class DepthCompleter:
@@ -325,7 +330,11 @@ class DepthCompleter:
             # the frame's readings compared with the range once
             valid = valid_depth(depth, self.depth_min, self.depth_max)
             passed = (depth > 0) & ~valid  # out_of_range_readings of a finite depth: never seen, never changed
+            completion = None
             if trust is not None:
+                if return_trust:
+                    completion = pred.copy()
+                    np.copyto(completion, depth, where=passed)
                 # the completion and the trust in the reading, resized back, blended with the frame's
                 # own readings at its native resolution
                 np.copyto(trust, np.float32(0), where=~valid)  # no trust where there is no reading in the range
@@ -334,7 +343,7 @@ class DepthCompleter:
             np.copyto(pred, depth, where=passed)
             if keep_valid:
                 pred = keep_valid_readings(depth, pred, mask)
-            results.append(Completion(pred, trust) if return_trust else pred)
+            results.append(Completion(pred, trust, completion) if return_trust else pred)
         return results
 
     @staticmethod

@@ -6,7 +6,8 @@ Baselines need no checkpoint: ``python eval.py model=inpaint`` or ``model=raw_de
 ``native=true`` scores real frames the way ``predict.py`` completes them, at each frame's native
 resolution, with raw / inpaint / model rows per frame (:mod:`htmnet.app.real_eval`), e.g.
 ``python eval.py data=cleargrasp data.root=../shared/data/cleargrasp-sample data.split=real-val
-ckpt_path=CKPT native=true``; it writes real_frames.json.
+ckpt_path=CKPT native=true``; it writes real_frames.json. ``split=true`` adds, for a network with a
+trust, the rows of its completion alone and of a perfect trust (``best select``).
 """
 import hydra
 from omegaconf import DictConfig

@@ -21,3 +21,6 @@ native: false
 device: cpu
 # native=true: blend | select, how reading and completion merge (null: the checkpoint's model.merge)
 merge: null
+# native=true, a network with a trust: also the rows of its completion alone and of a perfect trust
+# (best select: per pixel the reading or the completion, whichever is nearer the ground truth)
+split: false

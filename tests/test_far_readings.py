@@ -99,16 +99,18 @@ def test_predict_writes_far_readings_and_the_trust(smoke_checkpoint, far_root, t
 @pytest.mark.slow
 def test_native_eval_keeps_far_readings(smoke_checkpoint, far_root, tmp_path):
     run("eval.py", "data=clearpose", f"data.root={far_root}", "data.split=new-background",
-        f"ckpt_path={smoke_checkpoint}", "native=true", f"hydra.run.dir={tmp_path}")
+        f"ckpt_path={smoke_checkpoint}", "native=true", "split=true", f"hydra.run.dir={tmp_path}")
     frames = json.loads((tmp_path / "real_frames.json").read_text())["frames"]
     (frame,) = [frame for frame in frames if frame["name"] == SCENE]
     _, depth, background = _frame(far_root)
     upper = np.arange(depth.shape[0])[:, None] < depth.shape[0] // 2
     near_count, far_count = (background & upper).sum(), (background & ~upper).sum()
     # the kept readings are the background: returned as read, they are 5 cm and 10 cm off the
-    # ground truth; a 15 m reading dropped by the loader or the model would change every figure
+    # ground truth; a 15 m reading dropped by the loader or the model would change every figure; the
+    # completion alone passes them through too (split=true)
     expected_rmse = np.sqrt((near_count * 0.05**2 + far_count * 0.1**2) / (near_count + far_count))
-    for method in ("raw", "inpaint", "model"):
+    assert list(frame["figures"]) == ["raw", "inpaint", "model", "completion", "best select"]
+    for method in frame["figures"]:
         figures = frame["figures"][method]
         assert figures["kept_rmse"] == pytest.approx(expected_rmse, abs=1e-6), method
         assert figures["kept_change"] == 0.0 and figures["kept_1cm"] == 1.0, method

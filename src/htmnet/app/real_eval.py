@@ -177,7 +177,8 @@ def format_table(records: list[dict]) -> str:
 
 
 def evaluate_native(cfg: DictConfig) -> dict[str, float]:
-    """``eval.py native=true``: the rows above for ``data``'s test split; writes ``real_frames.json``.
+    """``eval.py native=true``: the rows above for ``data``'s test split (with ``split=true`` also
+    ``completion`` and ``best select``); writes ``real_frames.json``.
 
     File datasets are read at each frame's native size (``data.image_size`` is ignored); the
     built-in scenes at their rendered size. Without ``ckpt_path`` only raw and inpaint are scored.
@@ -196,7 +197,7 @@ def evaluate_native(cfg: DictConfig) -> dict[str, float]:
     if cfg.ckpt_path is not None:
         completer = DepthCompleter.from_checkpoint(cfg.ckpt_path, device=cfg.get("device", "cpu"),
                                                    merge=cfg.get("merge"))
-    records = evaluate_frames(completer, dataset_frames(dataset))
+    records = evaluate_frames(completer, dataset_frames(dataset), split=bool(cfg.get("split", False)))
     print(format_table(records))
     means = mean_figures(records)
     record = {

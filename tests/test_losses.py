@@ -7,7 +7,13 @@ import pytest
 import torch
 
 from htmnet.core.errors import ArgumentError, UserInputError
-from htmnet.train.losses import DepthCompletionLoss, away_from_holes, surface_normals, trust_target
+from htmnet.train.losses import (
+    DepthCompletionLoss,
+    away_from_holes,
+    nearer_than_completion,
+    surface_normals,
+    trust_target,
+)
 
 NAN = float("nan")
 FX, FY, CX, CY = 50.0, 40.0, 4.5, 3.5
@@ -231,6 +237,30 @@ def test_trust_term_is_the_weighted_cross_entropy_over_the_judged_readings():
     ].backward()
     assert logit.grad[0, 0, 0, 0] < 0 < logit.grad[0, 0, 0, 1]
     assert logit.grad[0, 0, 0, 2:].abs().max() == 0
+
+
+def test_nearer_rule_also_trusts_wrong_readings_the_completion_does_worse_than():
+    # gt 1 m everywhere; readings 0 (right), 2 cm behind (wrong by the 1 cm tolerance), 2 cm behind, 20 cm
+    # behind, none; completions 0.95 (5 cm short), 0.95, 1.01, 1.05, 1.0
+    gt = torch.ones(1, 1, 1, 5, dtype=torch.float64)
+    reading = torch.tensor([1.0, 1.02, 1.02, 1.2, 0.0], dtype=torch.float64).view(1, 1, 1, 5)
+    completion = torch.tensor([0.95, 0.95, 1.01, 1.05, 1.0], dtype=torch.float64).view(1, 1, 1, 5)
+    logit = torch.zeros(1, 1, 1, 5, dtype=torch.float64)  # BCE log 2 whatever the target
+    logit[0, 0, 0, 1] = 3.0  # ... but here: log(1 + e^-3) against a target of 1, log(1 + e^3) against 0
+    mask = torch.zeros_like(gt, dtype=torch.bool)
+    assert nearer_than_completion(reading, completion, gt).flatten().tolist() == [True, True, False, False, False]
+    terms = {rule: float(DepthCompletionLoss(alpha=0.0, outside_weight=0.0, trust_weight=1.0, trust_rule=rule)(
+        gt, gt, mask, intrinsics(), trust_logit=logit, reading=reading, completion=completion)["trust"])
+        for rule in ("tolerance", "nearer")}
+    # judged: the four readings; the nearer rule calls the second good (2 cm off, the completion 5 cm)
+    assert terms["tolerance"] == pytest.approx((3 * np.log(2) + np.log1p(np.exp(3.0))) / 4, rel=1e-9)
+    assert terms["nearer"] == pytest.approx((3 * np.log(2) + np.log1p(np.exp(-3.0))) / 4, rel=1e-9)
+    with pytest.raises(UserInputError, match="trust_rule='nearer' needs the completion"):
+        DepthCompletionLoss(trust_weight=1.0, trust_rule="nearer")(gt, gt, mask, intrinsics(), trust_logit=logit,
+                                                                   reading=reading)
+    with pytest.raises(ArgumentError, match=r"^DepthCompletionLoss: trust_rule must be one of tolerance, nearer, "
+                                            r"got 'closer'"):
+        DepthCompletionLoss(trust_rule="closer")
 
 
 def test_trust_term_refuses_a_trust_without_its_reading():

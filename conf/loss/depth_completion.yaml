@@ -8,6 +8,9 @@ outside_weight: 0.01
 # of the ground truth, 0 where it is wrong (htmnet.train.losses.trust_target); model=htmnet has none.
 trust_weight: 0.05
 trust_tolerance: 0.01 # metres at 1 m, grows with depth squared (about 2 sigma of a D4xx's noise)
+# tolerance: t* as above; nearer: also 1 where a wrong reading lies nearer the ground truth than the
+# completion (the readings a select merge should keep; htmnet.train.losses.nearer_than_completion)
+trust_rule: tolerance
 # ... and its completion before the blend is scored on the object pixels with a reading, where the
 # blend shows it only in proportion to 1 - t (so it learns to correct glass read behind its surface)
 completion_weight: 1.0

@@ -17,7 +17,9 @@ A network that blends the sensor's reading back by a learned trust (the default 
 :class:`htmnet.models.SensorMergeNet`) adds its trust logits; ``trust_weight`` x a binary
 cross-entropy then supervises the trust directly (:func:`trust_target`): 1 where the reading
 lies within the sensor's noise of the ground truth, 0 where it is wrong (glass read through,
-flying pixels). Its completion before the blend adds ``completion_weight`` x its squared error
+flying pixels); with ``trust_rule="nearer"`` also 1 where a wrong reading still lies nearer the
+ground truth than the completion (:func:`nearer_than_completion`), which is what the ``select``
+merge should keep. Its completion before the blend adds ``completion_weight`` x its squared error
 over the object pixels that have a reading: there the blend shows the completion only in
 proportion to ``1 - t``, and a completion never taught to correct the glass readings gives the
 trust no reason to leave them. A network whose trust is gated by where the objects are
@@ -39,6 +41,8 @@ HOLE_DILATION = 3
 """Side of the square kernel the holes are dilated by for the normal term (``DILATION_KERNEL``)."""
 DEPTH_UNIT = 0.001
 """Metres; the finest step a RealSense depth map resolves (D4xx: 1 mm units), the trust tolerance's floor."""
+TRUST_RULES = ("tolerance", "nearer")
+"""``DepthCompletionLoss(trust_rule=...)``: which readings the trust term calls good."""
 
 
 def surface_normals(depth: torch.Tensor, intrinsics: torch.Tensor) -> torch.Tensor:
@@ -86,6 +90,10 @@ class DepthCompletionLoss(nn.Module):
             least :data:`DEPTH_UNIT`) of the ground truth ``z`` is a good one. Stereo and
             time-of-flight noise grow with depth squared; 0.01 is about 2 sigma of the
             noisiest D4xx (5 mm at 1 m).
+        trust_rule: which readings the trust term calls good: ``"tolerance"``, those within
+            the tolerance (:func:`trust_target`); ``"nearer"``, also those farther off that still
+            lie nearer the ground truth than the network's completion (detached), the readings a
+            ``select`` merge should keep (:func:`nearer_than_completion`; needs the completion).
         completion_weight: weight of the completion's own squared error over the object
             pixels with a reading (a network that blends readings back; 0 leaves it out).
         object_weight: weight of the object gate's term (binary cross-entropy of the network's
@@ -119,8 +127,12 @@ class DepthCompletionLoss(nn.Module):
         trust_tolerance: float = 0.01,
         completion_weight: float = 0.0,
         object_weight: float = 0.0,
+        trust_rule: str = "tolerance",
     ) -> None:
         super().__init__()
+        if trust_rule not in TRUST_RULES:
+            raise ArgumentError(f"DepthCompletionLoss: {{trust_rule}} must be one of {', '.join(TRUST_RULES)}, "
+                                f"got {trust_rule!r}", "trust_rule")
         if min(alpha, outside_weight, trust_weight, trust_tolerance, completion_weight, object_weight) < 0:
             raise ArgumentError(
                 f"DepthCompletionLoss: {{alpha}}, {{outside_weight}}, {{trust_weight}}, {{trust_tolerance}}, "
@@ -134,6 +146,7 @@ class DepthCompletionLoss(nn.Module):
         self.trust_tolerance = float(trust_tolerance)
         self.completion_weight = float(completion_weight)
         self.object_weight = float(object_weight)
+        self.trust_rule = trust_rule
 
     def forward(
         self,
@@ -229,6 +242,10 @@ class DepthCompletionLoss(nn.Module):
                     f"shape of pred {tuple(pred.shape)}"
                 )
             target, judged = trust_target(reading, gt, valid, self.trust_tolerance)
+            if self.trust_rule == "nearer":
+                if completion is None:
+                    raise UserInputError("DepthCompletionLoss: trust_rule='nearer' needs the completion")
+                target = target | (judged & nearer_than_completion(reading, completion, gt))
             bce = F.binary_cross_entropy_with_logits(trust_logit, target.to(trust_logit.dtype), reduction="none")
             trust = _masked_mean(bce, judged)
             loss = loss + self.trust_weight * trust
@@ -263,6 +280,13 @@ def trust_target(
     allowed = (tolerance * gt.square()).clamp(min=DEPTH_UNIT)
     target = judged & ((torch.where(has_reading, reading, 0.0) - gt).abs() <= allowed)
     return target, judged
+
+
+def nearer_than_completion(reading: torch.Tensor, completion: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
+    """Bool ``(B, 1, H, W)``: where the reading lies strictly nearer ``gt`` than the ``completion``
+    (detached: the completion is a fixed reference for the trust, not pulled away from the truth).
+    Where there is no reading the comparison means nothing; callers keep it to the judged pixels."""
+    return (reading - gt).abs() < (completion.detach() - gt).abs()
 
 
 def away_from_holes(valid: torch.Tensor) -> torch.Tensor:

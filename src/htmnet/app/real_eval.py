@@ -47,7 +47,6 @@ from htmnet.models.baselines import InpaintBaseline
 log = logging.getLogger("htmnet")
 
 FIGURES = ("rmse", "mae", "rel", "kept_rmse", "kept_change", "kept_1cm")
-METHODS = ("raw", "inpaint", "model")
 KEPT_TOLERANCE_M = 0.01
 """``kept_1cm``'s tolerance: a kept reading returned within this many metres of itself counts as kept."""
 

@@ -515,6 +515,25 @@ def test_light_rims_lighten_the_glass_outlines_only():
         assert np.abs(light[:, ~near] - shaded[:, ~near]).max(initial=0) < 0.05  # the rest as it was
 
 
+def test_a_glaze_changes_the_colour_of_diffuse_objects_only_never_their_readings():
+    options = dict(transparent_prob=0.0, specular_prob=0.0)  # all diffuse: every object can be glazed
+    assert all(o.glaze == 0 for i in range(6) for o in SyntheticTabletopDataset(6, SIZE, split="test", **options)
+               .scene(i).objects)
+    glazed = SyntheticTabletopDataset(6, SIZE, split="test", glazed_prob=1.0, **options)
+    for index in range(len(glazed)):
+        scene = glazed.scene(index)
+        assert scene.objects and all(0.5 <= o.glaze <= 1 and 200 <= o.shininess <= 2000 for o in scene.objects)
+        matte = dataclasses.replace(scene, objects=tuple(dataclasses.replace(o, glaze=0.0) for o in scene.objects))
+        (rgb, gt, raw, mask), (matte_rgb, matte_gt, matte_raw, _) = (
+            render_sample(s, np.random.default_rng(index), 0.1, 6.0) for s in (scene, matte))
+        # a depth camera reads a glazed mug as it reads a matte one, and it is not a mask object
+        assert np.array_equal(gt, matte_gt) and np.array_equal(raw, matte_raw) and not mask.any()
+        objects = cast_scene(scene, camera_rays(scene.intrinsics, *SIZE)).ids_opaque >= FIRST_OBJECT_ID
+        near = cv2.dilate(objects.astype(np.uint8), np.ones((17, 17), np.uint8)) > 0  # the lens blur and JPEG reach
+        assert np.abs(rgb[:, ~near] - matte_rgb[:, ~near]).max(initial=0) < 0.05  # the rest as it was
+        assert np.abs(rgb - matte_rgb).mean(axis=0)[objects].mean() > 0.005  # highlight and mirrored room: 0.01-0.1
+
+
 def test_a_stereo_pair_loses_its_readings_where_a_glare_outshines_its_pattern():
     dataset = SyntheticTabletopDataset(8, (120, 160), split="test", glare_prob=1.0, glare_washout=[0.2, 0.8])
     checked = 0
@@ -857,6 +876,7 @@ def test_worker_processes_produce_the_same_samples():
         (dict(glare_washout=[0.5, 1.5]), "glare_washout must be a range"),
         (dict(glass_distortion=[0.05, 0.3]), "glass_distortion must be a range"),
         (dict(glass_light_rims_prob=-0.5), "glass_light_rims_prob must lie in"),
+        (dict(glazed_prob=1.5), "glazed_prob must lie in"),
         (dict(max_object=3), "unknown scene options"),
         (dict(depth_min=2.0, depth_max=1.0), "depth_min < depth_max"),
     ],

@@ -50,3 +50,4 @@ glare_washout: [0.0, 0.0]      #   share of a stereo pair's readings lost in pat
 # uniform per object: about 0 for thin-walled labware (beakers, dishes), 0.08 for a thick lens-like body
 glass_distortion: [0.03, 0.08]
 glass_light_rims_prob: 0.0     # share of transparent objects with light outlines and rims (clear labware under a bright ceiling) instead of dark ones
+glazed_prob: 0.0               # share of diffuse objects with a clear coat (glazed mugs, fruit, glossy plastic): a sharp highlight and the room mirrored, read as opaque

@@ -40,13 +40,15 @@ cannot be downloaded. Every sample is generated on the fly, deterministically fr
   ceiling), and mirror a room whose lamps and windows are brighter than the surfaces they light
   (Fresnel reflectance of three glass faces, highest at the rims), with specular highlights: as
   on real frames, glass reads lighter and greyer than what surrounds it. Specular objects mirror
-  the same room. Some scenes (``glare_prob``) add a patch of light on the table, wall or floor
-  behind the objects, from a soft sheen to a saturated blaze (a lamp's pool of light, a lit
-  wall): on real frames that is the other thing that is light and grey; with ``glare_washout``
-  a stereo pair loses readings in patches where the glare outshines its pattern. A camera
-  response follows (lens blur, exposure, white balance, noise, gamma, JPEG for half of the
-  frames). The colour image therefore carries a real cue of where the objects are and of their
-  shape.
+  the same room. A share of the diffuse objects (``glazed_prob``) wears a clear coat (glazed
+  ceramics, fruit, glossy plastic): a sharp highlight and the room mirrored off their surface,
+  while the depth camera reads them as opaque. Some scenes (``glare_prob``) add a patch of light
+  on the table, wall or floor behind the objects, from a soft sheen to a saturated blaze (a
+  lamp's pool of light, a lit wall): on real frames that is the other thing that is light and
+  grey; with ``glare_washout`` a stereo pair loses readings in patches where the glare outshines
+  its pattern. A camera response follows (lens blur, exposure, white balance, noise, gamma, JPEG
+  for half of the frames). The colour image therefore carries a real cue of where the objects
+  are and of their shape.
 
 The sample follows :mod:`htmnet.data.sample`; ``mask`` marks the visible transparent and
 specular pixels.

@@ -118,6 +118,10 @@ class TabletopObject:
             (:meth:`LatheProfile.resting_line`: 0 for a tube, which rests on its barrel; a funnel
             rests on its rim and its stem's end), ``origin`` is the centre of its bottom disc, raised
             so that the resting line lies on the table; its footprint is centred on the table spot.
+        glaze: a diffuse object's clear coat (0: none; up to 1): glazed ceramics, fruit skin,
+            lacquered wood and glossy plastic mirror the room off their surface (one face's Fresnel
+            reflectance, 4% head-on) with a sharp highlight of shininess ``shininess``, over their
+            colour; a depth camera reads them as it reads any opaque surface (they are not in the mask).
     """
 
     shape: str
@@ -138,6 +142,7 @@ class TabletopObject:
     read_behind_m: float = 0.0
     lying: bool = False
     rim_light: float = 0.0
+    glaze: float = 0.0
 
     @property
     def footprint_radius(self) -> float:
@@ -195,6 +200,7 @@ class SceneOptions:
     glare_washout: tuple[float, float] = (0.0, 0.0)
     glass_distortion: tuple[float, float] = (0.03, 0.08)
     glass_light_rims_prob: float = 0.0
+    glazed_prob: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0 <= self.min_objects <= self.max_objects:
@@ -220,7 +226,7 @@ class SceneOptions:
                 f"(not all 0), got {weights}", "shape_weights", "shapes"
             )
         for key in ("lidar_prob", "mild_transparent_prob", "lying_prob", "side_wall_prob", "range_limit_prob",
-                    "glare_prob", "glass_light_rims_prob"):
+                    "glare_prob", "glass_light_rims_prob", "glazed_prob"):
             if not 0 <= getattr(self, key) <= 1:
                 raise ArgumentError(f"SceneOptions: {{{key}}} must lie in [0, 1], got {getattr(self, key)}", key)
         for key in ("camera_distance", "camera_tilt_deg", "depth_noise_mm", "range_limit_m"):
@@ -351,10 +357,12 @@ def _sample_object(rng, options: SceneOptions, origin, axes, material: str, sens
     read_through = rng.uniform(0.1, 0.9)
     read_behind = 0.0
     optics = (1.5, 0.0, 0.0)  # refractive index, back-scatter, absorption: transparent objects only
-    haze = rim_light = 0.0
+    haze = rim_light = glaze = 0.0
     if material == "diffuse":
         colour = _random_colour(rng, (0.3, 0.9), (0.3, 0.95))
         shininess, distortion, missing = rng.uniform(5, 40), 0.0, 0.0
+        if options.glazed_prob > 0 and rng.random() < options.glazed_prob:
+            glaze, shininess = rng.uniform(0.5, 1.0), rng.uniform(200, 2000)
     elif material == "transparent":
         colour = (1.0 - rng.uniform(0.0, 0.25, 3) * rng.uniform()).astype(F32)
         # thin-walled labware barely displaces the view behind it; a thick lens-like body does
@@ -378,7 +386,8 @@ def _sample_object(rng, options: SceneOptions, origin, axes, material: str, sens
     return TabletopObject(shape, tuple(float(s) for s in size), origin.astype(F32), axes.astype(F32),
                           material, colour.astype(F32), float(shininess), float(distortion), float(missing),
                           float(read_through), profile, *(float(value) for value in optics), float(haze),
-                          read_behind_m=float(read_behind), lying=lying, rim_light=float(rim_light))
+                          read_behind_m=float(read_behind), lying=lying, rim_light=float(rim_light),
+                          glaze=float(glaze))
 
 
 def _place_objects(rng, options: SceneOptions, image_size, intrinsics, origin, up, forward, right, extent, sensor):

@@ -1,7 +1,8 @@
 """Colour of a synthetic scene: table textures, light and shadows, glass and metal, camera response.
 
 Lambert + ambient shading with a Blinn-Phong highlight, a directional light and cast shadows,
-on procedural table textures (wood, checker, noise, solid). Transparent objects show the scene
+on procedural table textures (wood, checker, noise, solid); glazed objects add a sharp highlight
+and mirror the room off their clear coat. Transparent objects show the scene
 behind them refracted (a normal-dependent displacement), tinted and veiled by their haze, and
 mirror the room with its lamps and windows (Fresnel, brighter at grazing rims) with specular
 highlights; specular objects mirror the same room.
@@ -141,12 +142,14 @@ def shade(scene: TabletopScene, rays, geometry: SceneGeometry, rng: np.random.Ge
         albedo[:, floor] = _mix(scene.floor_colour * 0.7, scene.floor_colour, wall_noise)[:, floor]
         albedo[:, ids_opaque == EMPTY] = 0
         gloss[wall | floor] = 0
+    glaze = np.zeros((height, width), F32)
     for k, obj in enumerate(scene.objects):
         if obj.material == "diffuse":
             on_object = ids_opaque == FIRST_OBJECT_ID + k
             albedo[:, on_object] = obj.colour[:, None]
-            gloss[on_object] = 0.25
+            gloss[on_object] = 0.25 + 0.75 * obj.glaze
             shininess[on_object] = obj.shininess
+            glaze[on_object] = obj.glaze
 
     valid = np.isfinite(depth_opaque)
     visibility = _shadow_factor(scene, rays, np.where(valid, depth_opaque, 0), valid)
@@ -161,6 +164,13 @@ def shade(scene: TabletopScene, rays, geometry: SceneGeometry, rng: np.random.Ge
     image *= shading[None]
     image += spec[None]
     image *= scene.light_colour[:, None, None]
+    glazed = glaze > 0
+    if glazed.any():  # a clear coat mirrors the room off its one face (Schlick, 4% head-on)
+        normal, to_camera = normals_opaque[:, glazed], view[:, glazed]
+        cos_view = np.clip((normal * to_camera).sum(axis=0), 0, 1)
+        reflectance = glaze[glazed] * (0.04 + 0.96 * (1 - cos_view) ** 5)
+        mirrored = _environment(scene, 2 * cos_view * normal - to_camera)
+        image[:, glazed] = (1 - reflectance) * image[:, glazed] + reflectance * mirrored
     if scene.glare is not None:
         behind_objects = ids_opaque < FIRST_OBJECT_ID
         image += (scene.glare.radiance(height, width) * behind_objects)[None] * scene.light_colour[:, None, None]

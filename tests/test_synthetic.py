@@ -592,6 +592,34 @@ def test_stereo_loses_readings_on_surfaces_seen_edge_on_at_the_configured_share(
     assert face_on_lost == 0
 
 
+def test_a_coarser_oblique_dropout_grain_loses_the_same_share_in_clumps():
+    options = dict(min_objects=0, max_objects=0, lidar_prob=0.0, oblique_dropout=[0.5, 0.5],
+                   camera_tilt_deg=[10.0, 15.0], side_wall_prob=1.0, hole_blobs=0.0)
+    figures = {}
+    for grain in (1, 4):
+        dataset = SyntheticTabletopDataset(4, (120, 160), split="test", oblique_dropout_grain=grain, **options)
+        lost, expected, paired, lost_left = 0, 0.0, 0, 0
+        for index in range(len(dataset)):
+            scene = dataset.scene(index)
+            assert scene.oblique_dropout_grain == grain
+            rays = camera_rays(scene.intrinsics, 120, 160)
+            geometry = cast_scene(scene, rays)
+            before, after = (sensor_depth(dataclasses.replace(scene, oblique_dropout=dropout), rays, geometry, 0.1,
+                                          6.0, np.random.default_rng(index))[1] for dropout in (0.0, 0.5))
+            cosine = np.abs((geometry.normals_opaque * rays).sum(axis=0)) / np.linalg.norm(rays, axis=0)
+            chance = 0.5 * np.clip((0.7 - cosine) / 0.5, 0, 1)
+            lost += (after[before > 0] == 0).sum()
+            expected += chance[before > 0].sum()
+            hole = (after == 0) & (before > 0)
+            lost_left += (hole[:, 1:] & (before[:, :-1] > 0)).sum()
+            paired += (hole[:, 1:] & hole[:, :-1]).sum()  # lost next to a lost reading
+        assert expected > 300
+        figures[grain] = lost / expected, paired / lost_left
+    assert all(abs(share - 1) < 0.1 for share, _ in figures.values())  # the configured share either way
+    # pixel by pixel a lost reading's left neighbour is lost about as often as the share; in clumps, mostly
+    assert figures[1][1] < 0.55 and figures[4][1] > 0.75, figures
+
+
 def test_sphere_depth_matches_the_closed_form_ray_intersection():
     dataset = SyntheticTabletopDataset(5, SIZE, split="train", min_objects=1, max_objects=1, shapes=["sphere"])
     for index in range(5):
@@ -872,6 +900,7 @@ def test_worker_processes_produce_the_same_samples():
         (dict(side_wall_prob=2.0), "side_wall_prob must lie in"),
         (dict(range_limit_m=[2.0, 1.0]), "range_limit_m must be a range"),
         (dict(oblique_dropout=[0.6, 0.2]), "oblique_dropout must be a range"),
+        (dict(oblique_dropout_grain=0), "oblique_dropout_grain must be a whole number"),
         (dict(glare_prob=1.1), "glare_prob must lie in"),
         (dict(glare_washout=[0.5, 1.5]), "glare_washout must be a range"),
         (dict(glass_distortion=[0.05, 0.3]), "glass_distortion must be a range"),

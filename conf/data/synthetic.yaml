@@ -44,6 +44,7 @@ side_wall_prob: 0.0            # share of scenes with a wall beside the table (t
 range_limit_prob: 0.0          # share of scenes whose camera reads nothing beyond a far limit (the shared ClearGrasp D435 frames: 0.95-1.05 m)
 range_limit_m: [0.8, 2.5]      #   that limit, metres, uniform
 oblique_dropout: [0.0, 0.0]    # a stereo pair's speckled holes on surfaces seen edge-on: share lost there, uniform per scene
+oblique_dropout_grain: 1       #   the size in pixels of the clumps they come in (1: pixel by pixel; a block matcher's fail in clumps)
 glare_prob: 0.0                # share of scenes with a bright patch of light on the table, wall or floor: a lamp's pool, a lit wall
 glare_washout: [0.0, 0.0]      #   share of a stereo pair's readings lost in patches where it outshines the projector, uniform per scene
 # how far a transparent object displaces the view behind it (refraction), a fraction of the image width,

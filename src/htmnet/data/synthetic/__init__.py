@@ -18,20 +18,20 @@ cannot be downloaded. Every sample is generated on the fly, deterministically fr
 * **Sensor.** A scene is seen by a stereo pair (D4xx) or, with ``lidar_prob``, a lidar (L515).
   Raw depth is the ground truth with depth-dependent noise (sigma ~ k z^2), 1 mm quantisation,
   stereo-occlusion shadows beside foreground edges (stereo only), dropped pixels on depth
-  discontinuities and a few hole blobs; a stereo pair loses readings pixel by pixel on surfaces
-  seen edge-on (``oblique_dropout``: the speckled holes of a plain wall), and some cameras read
-  nothing beyond a far limit (``range_limit_prob``, ``range_limit_m``). On transparent and
-  specular objects the reading fails in the two ways of the paper's Fig. 1, at per-object
-  rates: it is missing (0; most of the glass for stereo, little for a lidar) or it reads
-  behind the surface: a stereo pair a
-  per-object fraction of the way to the surface behind it along the same ray (table, wall or
-  an opaque object), varied smoothly across the object; a lidar on glass the amplitude-weighted
-  mix of its returns from the front and back walls and the surface behind (Fresnel
-  reflectance and transmission at each pixel's incidence angle, wall thickness, back-scatter,
-  albedo, distance). The rates follow the real frames'
-  statistics (``scripts/sensor_statistics.py``). With ``gt_from_readings`` the ground truth
-  is built as real datasets build it (ClearPose: the objects rendered over the raw depth): the
-  reading wherever there is one off the transparent / specular objects.
+  discontinuities and a few hole blobs; a stereo pair loses readings on surfaces seen edge-on
+  (``oblique_dropout``: the speckled holes of a plain wall), pixel by pixel or in clumps
+  (``oblique_dropout_grain``), and some cameras read nothing beyond a far limit
+  (``range_limit_prob``, ``range_limit_m``). On transparent and specular objects the reading
+  fails in the two ways of the paper's Fig. 1, at per-object rates: it is missing (0; most of
+  the glass for stereo, little for a lidar) or it reads behind the surface: a stereo pair a
+  per-object fraction of the way to the surface behind it along the same ray (table, wall or an
+  opaque object), varied smoothly across the object; a lidar on glass the amplitude-weighted mix
+  of its returns from the front and back walls and the surface behind (Fresnel reflectance and
+  transmission at each pixel's incidence angle, wall thickness, back-scatter, albedo, distance).
+  The rates follow the real frames' statistics (``scripts/sensor_statistics.py``). With
+  ``gt_from_readings`` the ground truth is built as real datasets build it (ClearPose: the
+  objects rendered over the raw depth): the reading wherever there is one off the transparent /
+  specular objects.
 * **Colour.** Lambert + ambient shading with a random directional light and cast shadows on
   procedural textures (wood, checker, noise, solid). Transparent objects show the scene behind
   them refracted (a normal-dependent displacement, ``glass_distortion``: about none for

@@ -196,6 +196,7 @@ class SceneOptions:
     range_limit_prob: float = 0.0
     range_limit_m: tuple[float, float] = (0.8, 2.5)
     oblique_dropout: tuple[float, float] = (0.0, 0.0)
+    oblique_dropout_grain: int = 1
     glare_prob: float = 0.0
     glare_washout: tuple[float, float] = (0.0, 0.0)
     glass_distortion: tuple[float, float] = (0.03, 0.08)
@@ -253,6 +254,11 @@ class SceneOptions:
                 f"SceneOptions: {{lidar_backscatter}} must be a range [low, high] with 0 < low <= high <= 1 (the "
                 f"glass's diffuse back-scatter, drawn log-uniform), got {self.lidar_backscatter}", "lidar_backscatter"
             )
+        if not (isinstance(self.oblique_dropout_grain, int) and self.oblique_dropout_grain >= 1):
+            raise ArgumentError(
+                f"SceneOptions: {{oblique_dropout_grain}} must be a whole number of pixels >= 1 (1: pixel by pixel), "
+                f"got {self.oblique_dropout_grain}", "oblique_dropout_grain"
+            )
         if self.hole_blobs < 0:
             raise ArgumentError(f"SceneOptions: {{hole_blobs}} must be >= 0, got {self.hole_blobs}", "hole_blobs")
 
@@ -308,9 +314,12 @@ class TabletopScene:
     """The depth camera reads nothing beyond this depth (a driver's threshold filter, or a
     dataset's range: ClearGrasp's real D435 frames read nothing beyond about 1 m)."""
     oblique_dropout: float = 0.0
-    """Share of a stereo pair's readings lost, pixel by pixel, on an opaque surface seen edge-on
-    (the projector's pattern spreads and the matcher fails: the speckled holes of a plain wall
-    beside the table), falling to none at incidence angles below 45 degrees."""
+    """Share of a stereo pair's readings lost on an opaque surface seen edge-on (the projector's
+    pattern spreads and the matcher fails: the speckled holes of a plain wall beside the table),
+    falling to none at incidence angles below 45 degrees."""
+    oblique_dropout_grain: int = 1
+    """Size in pixels of the clumps in which :attr:`oblique_dropout` loses readings: 1 pixel by
+    pixel; larger, in clumps about that wide, as a block matcher's failures spread over its window."""
     glare: Glare | None = None
     """A bright patch of light on the table, wall or floor (colour only: the readings there are
     as without it); ``None``: none. Real frames have them (a lamp's pool, a lit wall, a window)
@@ -502,6 +511,7 @@ def sample_scene(rng: np.random.Generator, image_size: tuple[int, int], options:
         oblique_dropout=(float(rng.uniform(*options.oblique_dropout))
                          if sensor == "stereo" and options.oblique_dropout[1] > 0 else 0.0),
         glare=_glare(rng, options.glare_prob, options.glare_washout),
+        oblique_dropout_grain=options.oblique_dropout_grain,
     )
 
 

@@ -94,7 +94,8 @@ def sensor_depth(scene: TabletopScene, rays: np.ndarray, geometry: SceneGeometry
                          (width, height), interpolation=cv2.INTER_LINEAR)
     holes |= blobs.astype(bool) | (speckle < 0.35 * np.clip((sensed - 1.0) / 0.6, 0, 1))
     if scene.oblique_dropout > 0:
-        holes |= ~mask & (rng.random((height, width), dtype=F32) < _edge_on_dropout(scene, rays, normals_opaque))
+        holes |= ~mask & (_grained_uniform(rng, height, width, scene.oblique_dropout_grain)
+                          < _edge_on_dropout(scene, rays, normals_opaque))
     if scene.glare is not None and scene.glare.washout > 0 and scene.sensor == "stereo":
         holes |= ~mask & _glare_washout(scene, rng)
     holes |= sensed > scene.range_limit_m
@@ -114,6 +115,19 @@ def _glare_washout(scene: TabletopScene, rng: np.random.Generator) -> np.ndarray
     field = cv2.resize(rng.random((max(2, height // 8), max(2, width // 8)), dtype=F32), (width, height),
                        interpolation=cv2.INTER_LINEAR)  # stays in [0, 1): a share of 1 loses every reading
     return field < share
+
+
+def _grained_uniform(rng: np.random.Generator, height: int, width: int, grain: int) -> np.ndarray:
+    """(H, W) values uniform in [0, 1): independent per pixel for ``grain`` 1; else a random field
+    smooth over about ``grain`` pixels, ranked back to uniform (so that ``field < chance`` still
+    loses the share ``chance``, in clumps)."""
+    if grain == 1:
+        return rng.random((height, width), dtype=F32)
+    coarse = rng.random((max(2, -(-height // grain)), max(2, -(-width // grain))), dtype=F32)
+    field = cv2.resize(coarse, (width, height), interpolation=cv2.INTER_CUBIC).ravel()
+    ranks = np.empty(field.size, F32)
+    ranks[field.argsort(kind="stable")] = np.arange(field.size, dtype=F32) / F32(field.size)
+    return ranks.reshape(height, width)
 
 
 def _edge_on_dropout(scene: TabletopScene, rays: np.ndarray, normals: np.ndarray) -> np.ndarray:

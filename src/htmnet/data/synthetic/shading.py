@@ -2,10 +2,10 @@
 
 Lambert + ambient shading with a Blinn-Phong highlight, a directional light and cast shadows,
 on procedural table textures (wood, checker, noise, solid); glazed objects add a sharp highlight
-and mirror the room off their clear coat. Transparent objects show the scene
-behind them refracted (a normal-dependent displacement), tinted and veiled by their haze, and
-mirror the room with its lamps and windows (Fresnel, brighter at grazing rims) with specular
-highlights; specular objects mirror the same room.
+and mirror the room off their clear coat. Transparent objects show the scene behind them
+refracted (a normal-dependent displacement), tinted and veiled by their haze, and mirror the room
+with its lamps and windows (Fresnel, brighter at grazing rims) with specular highlights; specular
+objects mirror the same room.
 A camera response (lens blur, exposure, white balance, noise, gamma, JPEG) ends the image.
 """
 from __future__ import annotations
@@ -17,6 +17,7 @@ import numpy as np
 
 from htmnet.data.synthetic.casting import SceneGeometry, pixel_grid
 from htmnet.data.synthetic.geometry import F32, cross, unit
+from htmnet.data.synthetic.multipath import fresnel_reflectance
 from htmnet.data.synthetic.scene import (
     EMPTY,
     FIRST_OBJECT_ID,
@@ -30,6 +31,8 @@ from htmnet.data.synthetic.scene import (
 )
 
 _SHADOW_OFFSET_M = 2e-3
+GLASS_INDEX = 1.5
+"""Refractive index of the glass faces and clear coats the colour image mirrors the room in (4% head-on)."""
 
 
 def _noise(grid: np.ndarray, x: np.ndarray, y: np.ndarray, smooth: bool = True) -> np.ndarray:
@@ -168,7 +171,7 @@ def shade(scene: TabletopScene, rays, geometry: SceneGeometry, rng: np.random.Ge
     if glazed.any():  # a clear coat mirrors the room off its one face (Schlick, 4% head-on)
         normal, to_camera = normals_opaque[:, glazed], view[:, glazed]
         cos_view = np.clip((normal * to_camera).sum(axis=0), 0, 1)
-        reflectance = glaze[glazed] * (0.04 + 0.96 * (1 - cos_view) ** 5)
+        reflectance = glaze[glazed] * fresnel_reflectance(cos_view, GLASS_INDEX)
         mirrored = _environment(scene, 2 * cos_view * normal - to_camera)
         image[:, glazed] = (1 - reflectance) * image[:, glazed] + reflectance * mirrored
     if scene.glare is not None:
@@ -231,7 +234,7 @@ def _shade_see_through(scene: TabletopScene, image, front, ids_front, normals_fr
     grazing = 1 - cos_view
     # Schlick's reflectance of one glass face (4% head-on), over the three faces a ray crosses
     # on its way through a thin wall and back out of the far one: ~11% of the room head-on.
-    reflectance = 1 - (1 - (0.04 + 0.96 * grazing ** 5)) ** 3
+    reflectance = 1 - (1 - fresnel_reflectance(cos_view, GLASS_INDEX)) ** 3
     rim_dark = 1 - 0.6 * np.clip(grazing / 0.7, 0, 1) ** 3
     crease = _creases(ids_front[box], normals_front[(slice(None), *box)])[inside]
     haze = table.haze[ids]

@@ -534,6 +534,36 @@ def test_a_glaze_changes_the_colour_of_diffuse_objects_only_never_their_readings
         assert np.abs(rgb - matte_rgb).mean(axis=0)[objects].mean() > 0.005  # highlight and mirrored room: 0.01-0.1
 
 
+def test_a_glaze_mirrors_the_room_brighter_at_grazing_angles(monkeypatch):
+    import htmnet.data.synthetic.shading as shading
+
+    options = dict(transparent_prob=0.0, specular_prob=0.0)  # all diffuse: the room is mirrored by glazes only
+    glazed = SyntheticTabletopDataset(6, SIZE, split="test", glazed_prob=1.0, **options)
+    brighter = {"grazing": [], "head-on": []}
+    for index in range(len(glazed)):
+        scene = glazed.scene(index)
+        matte = dataclasses.replace(scene, objects=tuple(dataclasses.replace(o, glaze=0.0) for o in scene.objects))
+        rays = camera_rays(scene.intrinsics, *SIZE)
+        geometry = cast_scene(scene, rays)
+        images = {}
+        for room in (0.0, 1.0):  # a black room and a white one
+            with monkeypatch.context() as patch:
+                patch.setattr(shading, "_environment", lambda _, reflected, room=room: np.full_like(reflected, room))
+                images[room] = [shade(s, rays, geometry, np.random.default_rng(index)) for s in (scene, matte)]
+        np.testing.assert_array_equal(images[0.0][1], images[1.0][1])  # matte objects mirror nothing
+        objects = cv2.erode((geometry.ids_opaque >= FIRST_OBJECT_ID).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        cosine = np.abs((geometry.normals_opaque * rays).sum(axis=0)) / np.linalg.norm(rays, axis=0)
+        change = (images[1.0][0] - images[0.0][0]).mean(axis=0)
+        brighter["grazing"].append(change[objects & (cosine < 0.5)])
+        brighter["head-on"].append(change[objects & (cosine > 0.8)])
+    grazing, head_on = (np.concatenate(brighter[key]) for key in ("grazing", "head-on"))
+    assert grazing.size > 30 and head_on.size > 300
+    # the mirrored room counts (a glaze that only sharpened the highlight would change nothing here),
+    # by Schlick's reflectance: more at grazing angles than head-on (4%)
+    assert head_on.mean() > 0.005
+    assert grazing.mean() > 2 * head_on.mean(), (grazing.mean(), head_on.mean())
+
+
 def test_a_stereo_pair_loses_its_readings_where_a_glare_outshines_its_pattern():
     dataset = SyntheticTabletopDataset(8, (120, 160), split="test", glare_prob=1.0, glare_washout=[0.2, 0.8])
     checked = 0

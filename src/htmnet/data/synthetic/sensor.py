@@ -42,8 +42,7 @@ def sensor_depth(scene: TabletopScene, rays: np.ndarray, geometry: SceneGeometry
     # What the sensor reads through glass and mirrors: a point between the surface and the one
     # behind it, at the object's read-through fraction, varied smoothly across the object
     # (nothing where nothing lies behind).
-    through = cv2.resize(rng.random((max(2, height // 16), max(2, width // 16)), dtype=F32),
-                         (width, height), interpolation=cv2.INTER_CUBIC)
+    through = _random_field(rng, height, width, 16)
     fraction = np.clip(table.read_through[ids_front] * (0.6 + 0.8 * through), 0, 1)
     behind = np.where(np.isfinite(depth_opaque), depth_opaque, np.inf)
     offset = np.where(table.read_behind[ids_front] > 0,  # a mildly transparent object: a fixed distance
@@ -60,8 +59,7 @@ def sensor_depth(scene: TabletopScene, rays: np.ndarray, geometry: SceneGeometry
     holes = np.zeros((height, width), bool)
 
     # Missing patches on transparent / specular objects (smooth field against the object's share).
-    patch_field = cv2.resize(rng.random((max(2, height // 12), max(2, width // 12)), dtype=F32),
-                             (width, height), interpolation=cv2.INTER_CUBIC)
+    patch_field = _random_field(rng, height, width, 12)
     holes |= mask & (patch_field < table.missing[ids_front])
 
     # Stereo occlusion (stereo sensors only): pixel x is hidden from the second view when a
@@ -90,8 +88,7 @@ def sensor_depth(scene: TabletopScene, rays: np.ndarray, geometry: SceneGeometry
         centre = (int(rng.integers(width)), int(rng.integers(height)))
         axes = (max(1, int(rng.uniform(0.005, 0.03) * width)), max(1, int(rng.uniform(0.005, 0.03) * width)))
         cv2.ellipse(blobs, centre, axes, rng.uniform(0, 180), 0, 360, 1, -1)
-    speckle = cv2.resize(rng.random((max(2, height // 4), max(2, width // 4)), dtype=F32),
-                         (width, height), interpolation=cv2.INTER_LINEAR)
+    speckle = _random_field(rng, height, width, 4, cv2.INTER_LINEAR)
     holes |= blobs.astype(bool) | (speckle < 0.35 * np.clip((sensed - 1.0) / 0.6, 0, 1))
     if scene.oblique_dropout > 0:
         holes |= ~mask & (_grained_uniform(rng, height, width, scene.oblique_dropout_grain)
@@ -112,9 +109,16 @@ def _glare_washout(scene: TabletopScene, rng: np.random.Generator) -> np.ndarray
     radiance of 3 or more (the camera long saturated), falling linearly to none at 1."""
     height, width = scene.image_size
     share = scene.glare.washout * np.clip((scene.glare.radiance(height, width) - 1) / 2, 0, 1)
-    field = cv2.resize(rng.random((max(2, height // 8), max(2, width // 8)), dtype=F32), (width, height),
-                       interpolation=cv2.INTER_LINEAR)  # stays in [0, 1): a share of 1 loses every reading
+    field = _random_field(rng, height, width, 8, cv2.INTER_LINEAR)  # stays in [0, 1): a share of 1 loses every reading
     return field < share
+
+
+def _random_field(rng: np.random.Generator, height: int, width: int, cell: int,
+                  interpolation: int = cv2.INTER_CUBIC) -> np.ndarray:
+    """(H, W) float32 random field smooth over about ``cell`` pixels: uniform values on a grid of
+    ``cell``-pixel cells (at least 2 x 2), resized up with ``interpolation``."""
+    coarse = rng.random((max(2, height // cell), max(2, width // cell)), dtype=F32)
+    return cv2.resize(coarse, (width, height), interpolation=interpolation)
 
 
 def _grained_uniform(rng: np.random.Generator, height: int, width: int, grain: int) -> np.ndarray:
@@ -123,8 +127,7 @@ def _grained_uniform(rng: np.random.Generator, height: int, width: int, grain: i
     loses the share ``chance``, in clumps)."""
     if grain == 1:
         return rng.random((height, width), dtype=F32)
-    coarse = rng.random((max(2, -(-height // grain)), max(2, -(-width // grain))), dtype=F32)
-    field = cv2.resize(coarse, (width, height), interpolation=cv2.INTER_CUBIC).ravel()
+    field = _random_field(rng, height, width, grain).ravel()
     ranks = np.empty(field.size, F32)
     ranks[field.argsort(kind="stable")] = np.arange(field.size, dtype=F32) / F32(field.size)
     return ranks.reshape(height, width)

@@ -548,7 +548,7 @@ def test_a_glaze_mirrors_the_room_brighter_at_grazing_angles(monkeypatch):
         images = {}
         for room in (0.0, 1.0):  # a black room and a white one
             with monkeypatch.context() as patch:
-                patch.setattr(shading, "_environment", lambda _, reflected, room=room: np.full_like(reflected, room))
+                patch.setattr(shading, "room_radiance", lambda _, reflected, room=room: np.full_like(reflected, room))
                 images[room] = [shade(s, rays, geometry, np.random.default_rng(index)) for s in (scene, matte)]
         np.testing.assert_array_equal(images[0.0][1], images[1.0][1])  # matte objects mirror nothing
         objects = cv2.erode((geometry.ids_opaque >= FIRST_OBJECT_ID).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0

@@ -52,7 +52,8 @@ def _mix(c0: np.ndarray, c1: np.ndarray, weight: np.ndarray) -> np.ndarray:
     return c0[:, None, None] + (c1 - c0)[:, None, None] * weight[None]
 
 
-def _table_albedo(scene: TabletopScene, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def table_albedo(scene: TabletopScene, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(3, ...) linear albedo of the table's procedural texture at table coordinates ``(a, b)`` (metres)."""
     s = scene.texture_scale
     c0, c1 = scene.table_colours
     grids = scene.noise_grids
@@ -99,7 +100,7 @@ def _shadow_factor(scene: TabletopScene, rays: np.ndarray, depth: np.ndarray, va
     return cv2.GaussianBlur(visibility, (3, 3), 0.8)
 
 
-def _environment(scene: TabletopScene, reflected: np.ndarray) -> np.ndarray:
+def room_radiance(scene: TabletopScene, reflected: np.ndarray) -> np.ndarray:
     """(3, M) radiance of the room seen along reflected directions (3, M).
 
     A ceiling with bands of lamps and windows above (``scene.lamp_radiance``, brighter than any
@@ -129,13 +130,25 @@ def _remap(plane: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def shade(scene: TabletopScene, rays, geometry: SceneGeometry, rng: np.random.Generator) -> np.ndarray:
-    """(3, H, W) colour image in [0, 1]."""
-    height, width = scene.image_size
-    depth_opaque, ids_opaque, normals_opaque = geometry.depth_opaque, geometry.ids_opaque, geometry.normals_opaque
-    depth_front, ids_front, normals_front = geometry.depth_front, geometry.ids_front, geometry.normals_front
-    a, b = geometry.table_a, geometry.table_b
+    """(3, H, W) colour image in [0, 1]: :func:`shade_radiance` through :func:`camera_response`."""
+    return camera_response(shade_radiance(scene, rays, geometry), scene.image_noise, rng)
 
-    albedo = _table_albedo(scene, a, b)
+
+def glare_radiance(scene: TabletopScene, geometry: SceneGeometry) -> np.ndarray:
+    """(3, H, W) radiance the scene's glare adds on the surfaces behind the objects (0 without one)."""
+    height, width = scene.image_size
+    if scene.glare is None:
+        return np.zeros((3, height, width), F32)
+    behind_objects = geometry.ids_opaque < FIRST_OBJECT_ID
+    return (scene.glare.radiance(height, width) * behind_objects)[None] * scene.light_colour[:, None, None]
+
+
+def surface_materials(scene: TabletopScene, geometry: SceneGeometry):
+    """Per pixel of the opaque scene (background and diffuse objects): albedo (3, H, W), gloss,
+    Phong shininess and clear-coat glaze (H, W)."""
+    height, width = scene.image_size
+    ids_opaque, a, b = geometry.ids_opaque, geometry.table_a, geometry.table_b
+    albedo = table_albedo(scene, a, b)
     gloss = np.full((height, width), scene.table_gloss, F32)
     shininess = np.full((height, width), 30.0, F32)
     if (ids_opaque != TABLE).any():
@@ -153,6 +166,15 @@ def shade(scene: TabletopScene, rays, geometry: SceneGeometry, rng: np.random.Ge
             gloss[on_object] = 0.25 + 0.75 * obj.glaze
             shininess[on_object] = obj.shininess
             glaze[on_object] = obj.glaze
+    return albedo, gloss, shininess, glaze
+
+
+def shade_radiance(scene: TabletopScene, rays, geometry: SceneGeometry, glare: bool = True) -> np.ndarray:
+    """(3, H, W) linear radiance of the raster shading (``glare``: with the scene's glare)."""
+    height, width = scene.image_size
+    depth_opaque, normals_opaque = geometry.depth_opaque, geometry.normals_opaque
+    depth_front, ids_front, normals_front = geometry.depth_front, geometry.ids_front, geometry.normals_front
+    albedo, gloss, shininess, glaze = surface_materials(scene, geometry)
 
     valid = np.isfinite(depth_opaque)
     visibility = _shadow_factor(scene, rays, np.where(valid, depth_opaque, 0), valid)
@@ -172,19 +194,18 @@ def shade(scene: TabletopScene, rays, geometry: SceneGeometry, rng: np.random.Ge
         normal, to_camera = normals_opaque[:, glazed], view[:, glazed]
         cos_view = np.clip((normal * to_camera).sum(axis=0), 0, 1)
         reflectance = glaze[glazed] * fresnel_reflectance(cos_view, GLASS_INDEX)
-        mirrored = _environment(scene, 2 * cos_view * normal - to_camera)
+        mirrored = room_radiance(scene, 2 * cos_view * normal - to_camera)
         image[:, glazed] = (1 - reflectance) * image[:, glazed] + reflectance * mirrored
-    if scene.glare is not None:
-        behind_objects = ids_opaque < FIRST_OBJECT_ID
-        image += (scene.glare.radiance(height, width) * behind_objects)[None] * scene.light_colour[:, None, None]
+    if glare and scene.glare is not None:
+        image += glare_radiance(scene, geometry)
 
     front = depth_front < depth_opaque
     if front.any():
         _shade_see_through(scene, image, front, ids_front, normals_front, view)
-    return _camera_response(image, scene.image_noise, rng)
+    return image
 
 
-def _camera_response(image: np.ndarray, image_noise: float, rng: np.random.Generator) -> np.ndarray:
+def camera_response(image: np.ndarray, image_noise: float, rng: np.random.Generator) -> np.ndarray:
     """What a colour camera makes of linear radiance (3, H, W): lens blur, exposure and white
     balance, sensor noise, a gamma curve (sRGB-like, the real frames' brightness) and, for half
     of the frames, JPEG compression."""
@@ -228,7 +249,7 @@ def _shade_see_through(scene: TabletopScene, image, front, ids_front, normals_fr
     map_v[inside] += shift * normal[1]
     behind = np.stack([_remap(channel, map_u, map_v)[inside] for channel in image])
 
-    environment = _environment(scene, reflected)
+    environment = room_radiance(scene, reflected)
     highlight = _highlight(scene, reflected, table.shininess[ids])
     tint = table.colour[:, ids]
     grazing = 1 - cos_view

@@ -16,6 +16,13 @@ depth_max: 6.0
 batch_size: 8
 num_workers: ${htmnet.generator_workers:}  # 2 with a CUDA GPU, 0 on a CPU (htmnet.core.workers.generator_workers)
 pin_memory: false
+# the colour image: raster (the built-in shading) or pathtraced (Mitsuba 3's path tracer on the CPU,
+# pip install "htmnet[pathtracing]"; depth and masks stay the ray caster's). A path-traced image takes
+# about 1 s at 96x128 and 32 samples per pixel, so each is cached on disk; fill the cache first with
+#   python scripts/prerender_pathtraced.py <the run's overrides> --processes 2
+colour_renderer: raster
+samples_per_pixel: 16
+colour_cache: ~/.cache/htmnet/pathtraced
 # Scene options (htmnet.data.synthetic.SceneOptions)
 min_objects: 1            # objects resting on the table per scene
 max_objects: 10

@@ -9,6 +9,7 @@ from htmnet.core.errors import ArgumentError, UserInputError
 from htmnet.data.datamodule import DepthDataModule, Stage
 from htmnet.data.sample import build_sample
 from htmnet.data.synthetic.casting import camera_rays, cast_scene
+from htmnet.data.synthetic.pathtracing import PathTracedColour
 from htmnet.data.synthetic.scene import SceneOptions, TabletopScene, sample_scene
 from htmnet.data.synthetic.sensor import sensor_depth
 from htmnet.data.synthetic.shading import shade
@@ -16,12 +17,24 @@ from htmnet.data.synthetic.shading import shade
 SPLIT_IDS = {"train": 0, "val": 1, "test": 2}
 
 
-def render_sample(scene: TabletopScene, rng: np.random.Generator, depth_min: float, depth_max: float):
-    """Render one scene: rgb (3, H, W), ground truth (H, W), raw depth (H, W), mask (H, W)."""
+COLOUR_RENDERERS = ("raster", "pathtraced")
+"""How :class:`SyntheticTabletopDataset` draws the colour image (``data.colour_renderer``): ``raster``,
+the built-in shading (:mod:`~htmnet.data.synthetic.shading`), or ``pathtraced``, Mitsuba 3's path
+tracer (:mod:`~htmnet.data.synthetic.pathtracing`); depth and masks are the ray caster's either way."""
+
+
+def render_sample(scene: TabletopScene, rng: np.random.Generator, depth_min: float, depth_max: float,
+                  colour=shade):
+    """Render one scene: rgb (3, H, W), ground truth (H, W), raw depth (H, W), mask (H, W).
+
+    ``colour(scene, rays, geometry, rng)`` draws the colour image (:func:`shade`, or a
+    :class:`~htmnet.data.synthetic.pathtracing.PathTracedColour`); it draws from ``rng`` before
+    the sensor model does, the same draws whichever it is, so the depth maps do not depend on it.
+    """
     height, width = scene.image_size
     rays = camera_rays(scene.intrinsics, height, width)
     geometry = cast_scene(scene, rays)
-    rgb = shade(scene, rays, geometry, rng)
+    rgb = colour(scene, rays, geometry, rng)
     gt, raw, mask = sensor_depth(scene, rays, geometry, depth_min, depth_max, rng)
     return rgb, gt, raw, mask
 
@@ -38,6 +51,9 @@ class SyntheticTabletopDataset(Dataset):
         split: ``"train"``, ``"val"`` or ``"test"``.
         seed: base seed of the dataset.
         depth_min, depth_max: valid depth range in metres; readings outside become 0.
+        colour_renderer: one of :data:`COLOUR_RENDERERS`.
+        samples_per_pixel, colour_cache: the path tracer's samples per pixel and the folder its
+            images are cached in (``None``: not cached); used with ``colour_renderer="pathtraced"``.
         **scene_options: fields of :class:`SceneOptions` (object count, material shares,
             shapes, camera ranges, depth noise, hole blobs).
     """
@@ -50,8 +66,17 @@ class SyntheticTabletopDataset(Dataset):
         seed: int = 0,
         depth_min: float = 0.3,
         depth_max: float = 1.5,
+        colour_renderer: str = "raster",
+        samples_per_pixel: int = 16,
+        colour_cache: str | None = None,
         **scene_options,
     ) -> None:
+        if colour_renderer not in COLOUR_RENDERERS:
+            raise ArgumentError(
+                f"SyntheticTabletopDataset: {{colour_renderer}} must be one of {COLOUR_RENDERERS}, "
+                f"got {colour_renderer!r}",
+                "colour_renderer",
+            )
         if split not in SPLIT_IDS:
             raise UserInputError(f"SyntheticTabletopDataset: split must be one of {tuple(SPLIT_IDS)}, got {split!r}")
         if int(num_samples) < 1:
@@ -81,6 +106,8 @@ class SyntheticTabletopDataset(Dataset):
         self.seed = int(seed)
         self.depth_min = float(depth_min)
         self.depth_max = float(depth_max)
+        self.colour_renderer = colour_renderer
+        self.colour = shade if colour_renderer == "raster" else PathTracedColour(samples_per_pixel, colour_cache)
 
     def __len__(self) -> int:
         return self.num_samples
@@ -97,7 +124,7 @@ class SyntheticTabletopDataset(Dataset):
     def __getitem__(self, index: int) -> dict:
         rng = self._rng(index)
         scene = sample_scene(rng, self.image_size, self.options)
-        rgb, gt, raw, mask = render_sample(scene, rng, self.depth_min, self.depth_max)
+        rgb, gt, raw, mask = render_sample(scene, rng, self.depth_min, self.depth_max, self.colour)
         name = f"synthetic-{self.split}-{index:06d}"
         return build_sample(torch.from_numpy(rgb), raw, gt, mask, mask & (gt > 0), scene.intrinsics, name)
 
@@ -110,6 +137,8 @@ class SyntheticDataModule(DepthDataModule):
         seed: base seed; the split is part of every sample's seed, so splits are disjoint.
         image_size, depth_min, depth_max, batch_size, num_workers, pin_memory: see
             :class:`~htmnet.data.datamodule.DepthDataModule`.
+        colour_renderer, samples_per_pixel, colour_cache: how the colour images are drawn (see
+            :class:`SyntheticTabletopDataset`).
         aspect: how inference brings a camera frame of another aspect ratio to ``image_size``
             (stored in checkpoints; see :func:`htmnet.data.preprocess.working_size`): ``keep``, as
             the scenes are rendered unstretched, or ``stretch``.
@@ -129,6 +158,9 @@ class SyntheticDataModule(DepthDataModule):
         num_workers: int = 2,
         pin_memory: bool = False,
         aspect: str = "keep",
+        colour_renderer: str = "raster",
+        samples_per_pixel: int = 16,
+        colour_cache: str | None = None,
         **scene_options,
     ) -> None:
         super().__init__(image_size, depth_min, depth_max, batch_size, num_workers, pin_memory)
@@ -141,6 +173,8 @@ class SyntheticDataModule(DepthDataModule):
                 raise ArgumentError(f"SyntheticDataModule: {{num_{split}}} must be >= 1, got {count}", f"num_{split}")
         self.seed = int(seed)
         self.scene_options = dict(scene_options)
+        self.colour_options = {"colour_renderer": colour_renderer, "samples_per_pixel": samples_per_pixel,
+                               "colour_cache": colour_cache}
         self.build_dataset("train")  # validates the options now rather than at the first batch
 
     def build_dataset(self, stage: Stage) -> SyntheticTabletopDataset:
@@ -151,5 +185,6 @@ class SyntheticDataModule(DepthDataModule):
             seed=self.seed,
             depth_min=self.depth_min,
             depth_max=self.depth_max,
+            **self.colour_options,
             **self.scene_options,
         )

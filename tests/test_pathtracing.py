@@ -165,3 +165,20 @@ def test_bad_renderer_settings_name_the_key(monkeypatch):
     scene, geometry = _scene_and_geometry(0, (16, 16))
     with pytest.raises(UserInputError, match=r"htmnet\[pathtracing\]"):
         pathtracing.path_traced_radiance(scene, geometry, 1)
+
+
+def test_pathtraced_share_mixes_the_two_renderers_sample_by_sample(tmp_path: Path):
+    from htmnet.data.synthetic.shading import shade
+
+    kwargs = {"image_size": (16, 24), "split": "train", "seed": 2, **OPTIONS}
+    half = SyntheticTabletopDataset(400, colour_renderer="pathtraced", pathtraced_share=0.5, colour_cache=tmp_path,
+                                    **kwargs)
+    traced = [index for index in range(400) if half.colour_of(index) is not shade]
+    assert 170 < len(traced) < 230
+    assert traced == [index for index in range(400) if half.colour_of(index) is not shade]  # fixed per index
+    raster_index = next(index for index in range(400) if index not in traced)
+    raster = SyntheticTabletopDataset(400, **kwargs)[raster_index]
+    assert np.array_equal(np.asarray(half[raster_index]["rgb"]), np.asarray(raster["rgb"]))
+    assert not list(tmp_path.glob("*.npy"))  # a raster sample traces nothing
+    with pytest.raises(ArgumentError, match="pathtraced_share"):
+        SyntheticTabletopDataset(2, colour_renderer="pathtraced", pathtraced_share=1.5)

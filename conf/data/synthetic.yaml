@@ -23,6 +23,7 @@ pin_memory: false
 colour_renderer: raster
 samples_per_pixel: 16
 colour_cache: ~/.cache/htmnet/pathtraced
+pathtraced_share: 1.0          # with pathtraced: the share of the samples path-traced, the rest raster-shaded (the same scenes)
 # Scene options (htmnet.data.synthetic.SceneOptions)
 min_objects: 1            # objects resting on the table per scene
 max_objects: 10

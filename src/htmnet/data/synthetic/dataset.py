@@ -54,6 +54,9 @@ class SyntheticTabletopDataset(Dataset):
         colour_renderer: one of :data:`COLOUR_RENDERERS`.
         samples_per_pixel, colour_cache: the path tracer's samples per pixel and the folder its
             images are cached in (``None``: not cached); used with ``colour_renderer="pathtraced"``.
+        pathtraced_share: with ``colour_renderer="pathtraced"``, the share of the samples that are
+            path-traced (the rest raster-shaded, the same scenes): sample ``index`` is path-traced when
+            ``default_rng([seed, split, index, 1]).random() < pathtraced_share``, a stream of its own.
         **scene_options: fields of :class:`SceneOptions` (object count, material shares,
             shapes, camera ranges, depth noise, hole blobs).
     """
@@ -69,8 +72,12 @@ class SyntheticTabletopDataset(Dataset):
         colour_renderer: str = "raster",
         samples_per_pixel: int = 16,
         colour_cache: str | None = None,
+        pathtraced_share: float = 1.0,
         **scene_options,
     ) -> None:
+        if not 0 <= pathtraced_share <= 1:
+            raise ArgumentError(f"SyntheticTabletopDataset: {{pathtraced_share}} must lie in [0, 1], got "
+                                f"{pathtraced_share}", "pathtraced_share")
         if colour_renderer not in COLOUR_RENDERERS:
             raise ArgumentError(
                 f"SyntheticTabletopDataset: {{colour_renderer}} must be one of {COLOUR_RENDERERS}, "
@@ -108,6 +115,7 @@ class SyntheticTabletopDataset(Dataset):
         self.depth_max = float(depth_max)
         self.colour_renderer = colour_renderer
         self.colour = shade if colour_renderer == "raster" else PathTracedColour(samples_per_pixel, colour_cache)
+        self.pathtraced_share = float(pathtraced_share)
 
     def __len__(self) -> int:
         return self.num_samples
@@ -121,10 +129,17 @@ class SyntheticTabletopDataset(Dataset):
         """The scene behind sample ``index`` (camera, table, objects), as ``__getitem__`` draws it."""
         return sample_scene(self._rng(index), self.image_size, self.options)
 
+    def colour_of(self, index: int):
+        """What draws sample ``index``'s colour image (see ``pathtraced_share``)."""
+        if self.colour is shade or self.pathtraced_share >= 1:
+            return self.colour
+        choice = np.random.default_rng([self.seed, SPLIT_IDS[self.split], index, 1]).random()
+        return self.colour if choice < self.pathtraced_share else shade
+
     def __getitem__(self, index: int) -> dict:
         rng = self._rng(index)
         scene = sample_scene(rng, self.image_size, self.options)
-        rgb, gt, raw, mask = render_sample(scene, rng, self.depth_min, self.depth_max, self.colour)
+        rgb, gt, raw, mask = render_sample(scene, rng, self.depth_min, self.depth_max, self.colour_of(index))
         name = f"synthetic-{self.split}-{index:06d}"
         return build_sample(torch.from_numpy(rgb), raw, gt, mask, mask & (gt > 0), scene.intrinsics, name)
 
@@ -137,7 +152,7 @@ class SyntheticDataModule(DepthDataModule):
         seed: base seed; the split is part of every sample's seed, so splits are disjoint.
         image_size, depth_min, depth_max, batch_size, num_workers, pin_memory: see
             :class:`~htmnet.data.datamodule.DepthDataModule`.
-        colour_renderer, samples_per_pixel, colour_cache: how the colour images are drawn (see
+        colour_renderer, samples_per_pixel, colour_cache, pathtraced_share: how the colour images are drawn (see
             :class:`SyntheticTabletopDataset`).
         aspect: how inference brings a camera frame of another aspect ratio to ``image_size``
             (stored in checkpoints; see :func:`htmnet.data.preprocess.working_size`): ``keep``, as
@@ -161,6 +176,7 @@ class SyntheticDataModule(DepthDataModule):
         colour_renderer: str = "raster",
         samples_per_pixel: int = 16,
         colour_cache: str | None = None,
+        pathtraced_share: float = 1.0,
         **scene_options,
     ) -> None:
         super().__init__(image_size, depth_min, depth_max, batch_size, num_workers, pin_memory)
@@ -174,7 +190,7 @@ class SyntheticDataModule(DepthDataModule):
         self.seed = int(seed)
         self.scene_options = dict(scene_options)
         self.colour_options = {"colour_renderer": colour_renderer, "samples_per_pixel": samples_per_pixel,
-                               "colour_cache": colour_cache}
+                               "colour_cache": colour_cache, "pathtraced_share": pathtraced_share}
         self.build_dataset("train")  # validates the options now rather than at the first batch
 
     def build_dataset(self, stage: Stage) -> SyntheticTabletopDataset:

@@ -10,9 +10,9 @@ scene's colours (the table's procedural texture as a bitmap), boxes and spheres 
 shapes, cylinders, cones and lathe profiles as closed meshes of revolution (a hollow open vessel
 is a glass solid bounded by its outer wall, rim, inner wall and inner bottom), each with a
 physical material: diffuse or glazed plastic, smooth or frosted glass of the object's refractive
-index and tint, rough metal. The scene's directional light and an environment map of its room
-(lamps and windows in bands on the ceiling, :func:`~htmnet.data.synthetic.shading.room_radiance`)
-light it.
+index and tint, rough metal. The scene's light (a far disc, :func:`sun_direction`) and an
+environment map of its room (lamps and windows in bands on the ceiling,
+:func:`~htmnet.data.synthetic.shading.room_radiance`) light it.
 
 Only the colour image changes: depth, raw readings and masks stay the ray caster's, and the
 camera response (blur, exposure, noise, gamma, JPEG) is the raster path's, drawn from the same
@@ -55,6 +55,7 @@ RENDERER_VERSION = 2
 SUN_RADIUS_DEG = 10.0
 """Angular radius of the scene's light (a ceiling lamp's, seen from the table)."""
 SUN_DISTANCE_M = 60.0
+"""Distance of that disc's centre from the camera (beyond the room's walls, inside their extent)."""
 AZIMUTH_STEPS = 48
 """Segments around a surface of revolution's axis."""
 ENVIRONMENT_SIZE = (64, 128)

@@ -40,7 +40,7 @@ import numpy as np
 from htmnet.core.errors import UserInputError
 from htmnet.data.synthetic.casting import SceneGeometry
 from htmnet.data.synthetic.geometry import F32, LatheProfile
-from htmnet.data.synthetic.scene import TabletopObject, TabletopScene
+from htmnet.data.synthetic.scene import TABLE, TabletopObject, TabletopScene
 from htmnet.data.synthetic.shading import (
     camera_response,
     glare_radiance,
@@ -50,7 +50,7 @@ from htmnet.data.synthetic.shading import (
     table_albedo,
 )
 
-RENDERER_VERSION = 2
+RENDERER_VERSION = 3
 """Part of the cache key: bump it when the scene conversion changes what an image looks like."""
 SUN_RADIUS_DEG = 10.0
 """Angular radius of the scene's light (a ceiling lamp's, seen from the table)."""
@@ -224,7 +224,7 @@ def _table_texture(scene: TabletopScene, geometry: SceneGeometry, texels: int):
     """The table's albedo on a grid over the part of the table the camera sees (plus a margin for
     what glass and mirrors show), and that part's extent ``(a0, a1, b0, b1)``."""
     a_lo, a_hi, b_lo, b_hi = scene.table_extent
-    seen = geometry.ids_opaque == 0
+    seen = geometry.ids_opaque == TABLE
     if seen.any():
         a, b = geometry.table_a[seen], geometry.table_b[seen]
         margin_a, margin_b = 0.25 * (a.max() - a.min()) + 0.05, 0.25 * (b.max() - b.min()) + 0.05
@@ -416,8 +416,10 @@ class PathTracedColour:
         self.samples_per_pixel = int(samples_per_pixel)
         self.cache_dir = None if cache_dir is None else Path(cache_dir).expanduser()
 
-    def radiance(self, scene: TabletopScene, geometry: SceneGeometry) -> np.ndarray:
-        """(3, H, W) path-traced radiance at the raster image's mean brightness, from the cache when there."""
+    def radiance(self, scene: TabletopScene, rays: np.ndarray, geometry: SceneGeometry) -> np.ndarray:
+        """(3, H, W) path-traced radiance at the mean brightness of the raster shading without glare,
+        from the cache when there (the brightness is matched before caching, so a cached scene is
+        not shaded again)."""
         key = scene_key(scene, self.samples_per_pixel)
         path = None if self.cache_dir is None else self.cache_dir / f"{key}.npy"
         if path is not None and path.is_file():
@@ -427,6 +429,8 @@ class PathTracedColour:
                 pass  # a torn or foreign file: render it again and replace it
         seed = int(key[:8], 16)
         image = path_traced_radiance(scene, geometry, self.samples_per_pixel, seed)
+        raster = shade_radiance(scene, rays, geometry, glare=False)
+        image *= F32(float(raster.mean()) / max(float(image.mean()), 1e-6))
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
             with tempfile.NamedTemporaryFile(dir=path.parent, suffix=".tmp", delete=False) as handle:
@@ -438,9 +442,7 @@ class PathTracedColour:
                  rng: np.random.Generator) -> np.ndarray:
         """(3, H, W) colour image in [0, 1]: path-traced radiance, the raster image's mean
         brightness, the scene's glare, then the camera response drawn from ``rng``."""
-        image = self.radiance(scene, geometry)
-        raster = shade_radiance(scene, rays, geometry)
-        image *= F32(float(raster.mean()) / max(float(image.mean()), 1e-6))
+        image = self.radiance(scene, rays, geometry)
         if scene.glare is not None:
             image += glare_radiance(scene, geometry)
         return camera_response(image, scene.image_noise, rng)

@@ -291,3 +291,22 @@ def test_completion_term_scores_the_completion_where_the_blend_returns_a_reading
         loss(gt, gt, mask, intrinsics(1), **parts, completion=completion[..., :2])
     with pytest.raises(ArgumentError, match=r"^DepthCompletionLoss: .*\bcompletion_weight\b"):
         DepthCompletionLoss(completion_weight=-1.0)  # train.py names loss.completion_weight (test_config.py)
+
+
+def test_completion_outside_term_scores_the_completion_off_the_objects_where_there_is_a_reading():
+    # pixels: object + reading, off + reading (twice), off + no reading, off + reading but no ground truth
+    gt = torch.tensor([1.0, 1.0, 2.0, 1.0, 0.0], dtype=torch.float64).view(1, 1, 1, 5)
+    reading = torch.tensor([1.1, 1.0, 2.0, 0.0, 2.0], dtype=torch.float64).view(1, 1, 1, 5)
+    completion = torch.tensor([0.9, 1.3, 1.5, 7.0, 7.0], dtype=torch.float64).view(1, 1, 1, 5)
+    mask = torch.tensor([True, False, False, False, False]).view(1, 1, 1, 5)
+    parts = dict(trust_logit=torch.zeros_like(gt), reading=reading, completion=completion)
+    weights = dict(alpha=0.0, outside_weight=0.0, trust_weight=0.0, completion_weight=1.0)
+    base = DepthCompletionLoss(**weights)(gt, gt, mask, intrinsics(1), **parts)
+    out = DepthCompletionLoss(**weights, completion_outside_weight=0.5)(gt, gt, mask, intrinsics(1), **parts)
+    # pixels 1 and 2 only: (0.3^2 + 0.5^2) / 2; the object pixel is the completion term's
+    assert float(out["completion_outside"]) == pytest.approx(0.17, rel=1e-9)
+    assert float(out["loss"]) == pytest.approx(float(base["loss"]) + 0.5 * 0.17, rel=1e-9)
+    assert float(out["completion"]) == pytest.approx(0.01, rel=1e-9)
+    assert "completion_outside" not in base
+    with pytest.raises(ArgumentError, match=r"^DepthCompletionLoss: .*\bcompletion_outside_weight\b"):
+        DepthCompletionLoss(completion_outside_weight=-1.0)

@@ -14,5 +14,8 @@ trust_rule: tolerance
 # ... and its completion before the blend is scored on the object pixels with a reading, where the
 # blend shows it only in proportion to 1 - t (so it learns to correct glass read behind its surface)
 completion_weight: 1.0
+# ... and off the objects where there is a reading: the blend returns the reading there, so nothing
+# else trains the completion (htmnet.train.losses.DepthCompletionLoss)
+completion_outside_weight: 0.0
 # ... and its object gate (model=sensor_merge's object_gate) a binary cross-entropy against the object mask
 object_weight: 0.05

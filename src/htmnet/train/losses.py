@@ -96,6 +96,14 @@ class DepthCompletionLoss(nn.Module):
             ``select`` merge should keep (:func:`nearer_than_completion`; needs the completion).
         completion_weight: weight of the completion's own squared error over the object
             pixels with a reading (a network that blends readings back; 0 leaves it out).
+        completion_outside_weight: weight of the completion's squared error over the pixels
+            off the objects that have a reading and valid ground truth (with
+            ``completion_weight``'s network). There the blend returns the reading, so without
+            this term nothing trains the completion and it drifts (decimetres from the table and
+            walls on real frames); with it the completion agrees with the scene's good readings:
+            where a select merge falls back to it off the objects it keeps them, and the low glass
+            it corrects is not pulled by an untrained surround. The residual design makes the
+            term cheap to meet: the correction ``g = 1`` returns the reading.
         object_weight: weight of the object gate's term (binary cross-entropy of the network's
             object probability against the object mask, over all pixels); 0, or a network
             without an object gate, leaves it out.
@@ -128,17 +136,21 @@ class DepthCompletionLoss(nn.Module):
         completion_weight: float = 0.0,
         object_weight: float = 0.0,
         trust_rule: str = "tolerance",
+        completion_outside_weight: float = 0.0,
     ) -> None:
         super().__init__()
         if trust_rule not in TRUST_RULES:
             raise ArgumentError(f"DepthCompletionLoss: {{trust_rule}} must be one of {', '.join(TRUST_RULES)}, "
                                 f"got {trust_rule!r}", "trust_rule")
-        if min(alpha, outside_weight, trust_weight, trust_tolerance, completion_weight, object_weight) < 0:
+        weights = {"alpha": alpha, "outside_weight": outside_weight, "trust_weight": trust_weight,
+                   "trust_tolerance": trust_tolerance, "completion_weight": completion_weight,
+                   "object_weight": object_weight, "completion_outside_weight": completion_outside_weight}
+        if min(weights.values()) < 0:
+            names = [f"{{{name}}}" for name in weights]
             raise ArgumentError(
-                f"DepthCompletionLoss: {{alpha}}, {{outside_weight}}, {{trust_weight}}, {{trust_tolerance}}, "
-                f"{{completion_weight}} and {{object_weight}} must be >= 0, got {alpha}, {outside_weight}, "
-                f"{trust_weight}, {trust_tolerance}, {completion_weight} and {object_weight}",
-                "alpha", "outside_weight", "trust_weight", "trust_tolerance", "completion_weight", "object_weight",
+                f"DepthCompletionLoss: {', '.join(names[:-1])} and {names[-1]} must be >= 0, got "
+                f"{', '.join(str(value) for value in list(weights.values())[:-1])} and {completion_outside_weight}",
+                *weights,
             )
         self.alpha = float(alpha)
         self.outside_weight = float(outside_weight)
@@ -147,6 +159,7 @@ class DepthCompletionLoss(nn.Module):
         self.completion_weight = float(completion_weight)
         self.object_weight = float(object_weight)
         self.trust_rule = trust_rule
+        self.completion_outside_weight = float(completion_outside_weight)
 
     def forward(
         self,
@@ -258,6 +271,11 @@ class DepthCompletionLoss(nn.Module):
                 completion_mse = _masked_mean((completion - gt).square(), hidden)
                 loss = loss + self.completion_weight * completion_mse
                 parts["completion"] = completion_mse.detach()
+                if self.completion_outside_weight > 0:
+                    read_off_objects = valid & ~loss_mask & torch.isfinite(reading) & (reading > 0)
+                    completion_outside = _masked_mean((completion - gt).square(), read_off_objects)
+                    loss = loss + self.completion_outside_weight * completion_outside
+                    parts["completion_outside"] = completion_outside.detach()
         if object_logit is not None:
             objects = F.binary_cross_entropy_with_logits(object_logit, object_mask.to(object_logit.dtype))
             loss = loss + self.object_weight * objects

@@ -146,10 +146,10 @@ class DepthCompletionLoss(nn.Module):
                    "trust_tolerance": trust_tolerance, "completion_weight": completion_weight,
                    "object_weight": object_weight, "completion_outside_weight": completion_outside_weight}
         if min(weights.values()) < 0:
-            names = [f"{{{name}}}" for name in weights]
+            names, values = [f"{{{name}}}" for name in weights], [str(value) for value in weights.values()]
             raise ArgumentError(
                 f"DepthCompletionLoss: {', '.join(names[:-1])} and {names[-1]} must be >= 0, got "
-                f"{', '.join(str(value) for value in list(weights.values())[:-1])} and {completion_outside_weight}",
+                f"{', '.join(values[:-1])} and {values[-1]}",
                 *weights,
             )
         self.alpha = float(alpha)
@@ -267,12 +267,13 @@ class DepthCompletionLoss(nn.Module):
                 if completion.shape != pred.shape:
                     raise UserInputError(f"DepthCompletionLoss: completion {tuple(completion.shape)} must have the "
                                          f"shape of pred {tuple(pred.shape)}")
-                hidden = object_pixels & torch.isfinite(reading) & (reading > 0)
+                has_reading = torch.isfinite(reading) & (reading > 0)
+                hidden = object_pixels & has_reading
                 completion_mse = _masked_mean((completion - gt).square(), hidden)
                 loss = loss + self.completion_weight * completion_mse
                 parts["completion"] = completion_mse.detach()
                 if self.completion_outside_weight > 0:
-                    read_off_objects = valid & ~loss_mask & torch.isfinite(reading) & (reading > 0)
+                    read_off_objects = valid & ~loss_mask & has_reading
                     completion_outside = _masked_mean((completion - gt).square(), read_off_objects)
                     loss = loss + self.completion_outside_weight * completion_outside
                     parts["completion_outside"] = completion_outside.detach()

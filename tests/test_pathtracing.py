@@ -71,6 +71,62 @@ def test_an_open_vessel_is_its_wall_only():
     assert _volume(vertices, faces) == pytest.approx(wall, rel=2e-3)
 
 
+def _crossings(obj: TabletopObject, height: float) -> list[tuple[float, float]]:
+    """``(x, n_x)`` of each surface of ``obj``'s Mitsuba shapes that a ray along x through its axis
+    at ``height`` crosses, in order: where, and which way the surface faces."""
+    mi = pathtracing._mitsuba()
+    scene = mi.load_dict({"type": "scene", **pathtracing._object_shapes(mi, obj, "object", np.eye(4))})
+    ray, hits = mi.Ray3f(mi.Point3f(-1.0, 0.0, height), mi.Vector3f(1.0, 0.0, 0.0)), []
+    for _ in range(8):
+        hit = scene.ray_intersect(ray)
+        if not hit.is_valid():
+            break
+        hits.append((float(hit.p[0]), float(hit.n[0])))
+        ray = hit.spawn_ray(ray.d)
+    return hits
+
+
+CAPPED_BOTTLE = LatheProfile((0.0, 0.1, 0.11, 0.12), (0.04, 0.04, 0.033, 0.033), wall=0.003)
+
+
+@pytest.mark.parametrize("obj, outer, inner", [
+    (_object("sphere", (0.04,)), 0.04, 0.04 - pathtracing.PRIMITIVE_WALL_M),
+    (_object("box", (0.03, 0.02, 0.1)), 0.03, 0.03 - pathtracing.PRIMITIVE_WALL_M),
+    (_object("cylinder", (0.04, 0.1)), 0.04, 0.04 - pathtracing.PRIMITIVE_WALL_M),
+    (_object("lathe", (0.04, 0.12), CAPPED_BOTTLE), 0.04, 0.037),
+])
+def test_clear_objects_are_shells_round_their_air(obj, outer, inner):
+    """A clear capped bottle, box, cylinder or sphere is glass only in its wall: a ray through it
+    enters the glass, leaves it into the cavity (whose surface faces the air inside), enters it
+    again and leaves it, so Mitsuba's dielectric has glass on the wall's side of each surface."""
+    height = 0.04 if obj.shape == "sphere" else 0.03
+    hits = _crossings(obj, height)
+    np.testing.assert_allclose([x for x, _ in hits], [-outer, -inner, inner, outer], atol=2e-4)
+    # the outline faces out of the object, the cavity's surface into the cavity (towards the axis)
+    np.testing.assert_allclose([n for _, n in hits], [-1, 1, -1, 1], atol=0.01)  # a 48-sided mesh's facets
+    opaque = TabletopObject(**{**obj.__dict__, "material": "diffuse"})
+    assert [round(x, 3) for x, _ in _crossings(opaque, height)] == [round(-outer, 3), round(outer, 3)]
+
+
+def test_shell_meshes_hold_the_glass_of_their_wall():
+    """Volumes: a capped bottle's glass is its outline less its cavity (the outline's radius less
+    the wall, a wall above its bottom and below its cap); a box's its outside less its inside."""
+    profile = CAPPED_BOTTLE
+    vertices, _, faces = pathtracing.revolve(pathtracing.glass_profile(_object("lathe", (0.04, 0.12), profile)), 256)
+    outline = pathtracing.solid_profile(_object("lathe", (0.04, 0.12), profile))
+    cavity_z = np.array([0.003, 0.1, 0.11, 0.117])
+    cavity = np.array([(0.0, 0.003), *zip(np.interp(cavity_z, profile.z, profile.r) - 0.003, cavity_z), (0.0, 0.117)])
+    polygon = 256 * math.sin(2 * math.pi / 256) / (2 * math.pi)
+    assert _volume(vertices, faces) == pytest.approx((_pappus(outline) - _pappus(cavity)) * polygon, rel=1e-6)
+    vertices, normals, faces = pathtracing.box_mesh((0.03, 0.02, 0.05), 0.002)
+    assert _volume(vertices, faces) == pytest.approx(8 * (0.03 * 0.02 * 0.05 - 0.028 * 0.018 * 0.048), rel=1e-9)
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    assert (np.einsum("ij,ij->i", np.cross(b - a, c - a), normals[faces[:, 0]]) > 0).all()
+    open_vessel = _object("lathe", (0.04, 0.1), LatheProfile((0.0, 0.1), (0.04, 0.04), open=True, wall=0.002,
+                                                             base=0.004))
+    np.testing.assert_array_equal(pathtracing.glass_profile(open_vessel), pathtracing.solid_profile(open_vessel))
+
+
 def _scene_and_geometry(index: int, size=(48, 64)):
     dataset = SyntheticTabletopDataset(8, image_size=size, split="train", seed=3, **OPTIONS)
     scene = dataset.scene(index)

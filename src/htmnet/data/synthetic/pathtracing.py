@@ -6,13 +6,14 @@ what light does through two thin faces: refraction at every face, total internal
 the walls seen edge-on, caustics and the room mirrored with its true geometry. This module hands
 the same :class:`~htmnet.data.synthetic.scene.TabletopScene` to Mitsuba 3's path tracer
 (``scalar_rgb``, on the CPU): the table, back wall, floor and side wall as rectangles with the
-scene's colours (the table's procedural texture as a bitmap), boxes and spheres as Mitsuba's own
-shapes, cylinders, cones and lathe profiles as closed meshes of revolution (a hollow open vessel
-is a glass solid bounded by its outer wall, rim, inner wall and inner bottom), each with a
-physical material: diffuse or glazed plastic, smooth or frosted glass of the object's refractive
-index and tint, rough metal. The scene's light (a far disc, :func:`sun_direction`) and an
-environment map of its room (lamps and windows in bands on the ceiling,
-:func:`~htmnet.data.synthetic.shading.room_radiance`) light it.
+scene's colours (the table's procedural texture as a bitmap), spheres as Mitsuba's own, boxes as
+meshes, cylinders, cones and lathe profiles as closed meshes of revolution (a hollow open vessel
+is a glass solid bounded by its outer wall, rim, inner wall and inner bottom; every other clear
+object, a capped bottle, a lidded dish, a box, is a shell of glass round a cavity of air, as real
+containers are: :func:`glass_profile`), each with a physical material: diffuse or glazed plastic,
+smooth or frosted glass of the object's refractive index and tint, rough metal. The scene's light
+(a far disc, :func:`sun_direction`) and an environment map of its room (lamps and windows in bands
+on the ceiling, :func:`~htmnet.data.synthetic.shading.room_radiance`) light it.
 
 Only the colour image changes: depth, raw readings and masks stay the ray caster's, and the
 camera response (blur, exposure, noise, gamma, JPEG) is the raster path's, drawn from the same
@@ -50,7 +51,7 @@ from htmnet.data.synthetic.shading import (
     table_albedo,
 )
 
-RENDERER_VERSION = 3
+RENDERER_VERSION = 4
 """Part of the cache key: bump it when the scene conversion changes what an image looks like."""
 SUN_RADIUS_DEG = 10.0
 """Angular radius of the scene's light (a ceiling lamp's, seen from the table)."""
@@ -58,6 +59,9 @@ SUN_DISTANCE_M = 60.0
 """Distance of that disc's centre from the camera (beyond the room's walls, inside their extent)."""
 AZIMUTH_STEPS = 48
 """Segments around a surface of revolution's axis."""
+PRIMITIVE_WALL_M = 0.002
+"""Wall of a clear box, cylinder, cone or sphere (a plastic container's, 1-3 mm): the scene gives
+only a lathe profile a wall of its own."""
 ENVIRONMENT_SIZE = (64, 128)
 """(rows, columns) of the room's latitude-longitude environment map."""
 _FAR = 40.0  # half-size of the back wall, floor and side wall rectangles, metres
@@ -154,6 +158,35 @@ def solid_profile(obj: TabletopObject) -> np.ndarray:
     return np.array(points, float)
 
 
+def glass_profile(obj: TabletopObject) -> np.ndarray:
+    """(K, 2) closed ``(r, z)`` profile of the glass of a transparent cylinder, cone or lathe object.
+
+    An open lathe's is :func:`solid_profile`'s, already a wall. Any other is hollow: a solid lump
+    of glass is a thick lens that inverts and darkens the view through it (total internal
+    reflection at its sides), where a capped bottle, a lidded Petri dish or a plastic container
+    shows the table behind it nearly as it is, through two thin walls. The profile runs round the
+    outline, then back round the cavity, ``wall`` inside it (the outline's radius less the wall,
+    from ``wall`` above the bottom to ``wall`` below the top), so that :func:`revolve` winds the
+    cavity's faces towards its air: Mitsuba's dielectric then has glass on the wall's side of
+    both surfaces and air inside.
+    """
+    points = solid_profile(obj)
+    if obj.shape == "lathe" and obj.profile.open:
+        return points
+    if obj.shape == "lathe":
+        z, r, wall = np.asarray(obj.profile.z, float), np.asarray(obj.profile.r, float), obj.profile.wall
+    else:
+        radius, height = obj.size
+        z, r, wall = np.array([0.0, height]), np.array([radius, radius if obj.shape == "cylinder" else 0.0]), \
+            PRIMITIVE_WALL_M
+    top = float(z[-1])
+    wall = min(float(wall), 0.25 * top)
+    inner_z = np.concatenate([[wall], z[(z > wall) & (z < top - wall)], [top - wall]])
+    inner_r = np.maximum(np.interp(inner_z, z, r) - wall, 1e-3)
+    cavity = [(0.0, top - wall), *zip(inner_r[::-1], inner_z[::-1]), (0.0, wall)]
+    return np.concatenate([points, np.array(cavity, float)])
+
+
 def _mesh(mi, name: str, vertices: np.ndarray, normals: np.ndarray, faces: np.ndarray, to_world: np.ndarray,
           bsdf: dict):
     """A Mitsuba mesh of ``bsdf`` in the world frame (positions by ``to_world``, normals by its inverse transpose)."""
@@ -200,18 +233,53 @@ def material(obj: TabletopObject) -> dict:
             "specular_reflectance": _rgb(obj.colour)}
 
 
-def _object_shape(mi, obj: TabletopObject, name: str, world: np.ndarray):
+def box_mesh(half: tuple[float, float, float], cavity: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A box of half-sizes ``half`` about the origin as :func:`revolve` returns a mesh (vertices
+    (V, 3), outward normals, triangles wound counter-clockwise seen from outside), four vertices a
+    face so that its edges stay sharp; with ``cavity`` > 0 also the box that much smaller inside
+    it, wound and facing the other way (into its air): the glass between the two."""
+    vertices, normals, faces = [], [], []
+    for size, facing in ((np.asarray(half, float), 1.0), (np.asarray(half, float) - cavity, -1.0)):
+        if facing < 0 and not cavity > 0:
+            break
+        for axis in range(3):
+            u, v = (axis + 1) % 3, (axis + 2) % 3
+            for sign in (1.0, -1.0):
+                normal = np.zeros(3)
+                normal[axis] = sign
+                corners = np.zeros((4, 3))
+                corners[:, axis] = sign * size[axis]
+                corners[:, u] = np.array([-1, 1, 1, -1]) * size[u]
+                corners[:, v] = np.array([-1, -1, 1, 1]) * size[v] * sign  # counter-clockwise about the normal
+                base = 4 * len(normals)
+                vertices.append(corners)
+                normals.append(np.tile(facing * normal, (4, 1)))
+                quad = np.array([[0, 1, 2], [0, 2, 3]]) + base
+                faces.append(quad if facing > 0 else quad[:, ::-1])
+    return np.concatenate(vertices), np.concatenate(normals), np.concatenate(faces)
+
+
+def _object_shapes(mi, obj: TabletopObject, name: str, world: np.ndarray) -> dict:
+    """The Mitsuba shapes of an object by name. A clear one is hollow (:func:`glass_profile`; a box
+    or a sphere :data:`PRIMITIVE_WALL_M` thick round its cavity, whose surface faces its air)."""
     pose = world @ _frame(obj.axes[:, 0], obj.axes[:, 1], obj.axes[:, 2], obj.origin)
     bsdf = material(obj)
+    hollow = obj.material == "transparent"
     if obj.shape == "box":
         half_x, half_y, height = obj.size
-        to_world = pose @ _shifted(0, 0, height / 2) @ _scaled(half_x, half_y, height / 2)
-        return {"type": "cube", "to_world": mi.ScalarTransform4f(to_world.tolist()), "bsdf": bsdf}
+        half = (half_x, half_y, height / 2)
+        cavity = min(PRIMITIVE_WALL_M, 0.25 * min(half)) if hollow else 0.0
+        return {name: _mesh(mi, name, *box_mesh(half, cavity), pose @ _shifted(0, 0, height / 2), bsdf)}
     if obj.shape == "sphere":  # Mitsuba's spheres stay round: the world's y stretch (<= 2%) is left out
         radius = obj.size[0]
-        centre = (pose @ np.array([0.0, 0.0, radius, 1.0]))[:3]
-        return {"type": "sphere", "center": centre.tolist(), "radius": radius, "bsdf": bsdf}
-    return _mesh(mi, name, *revolve(solid_profile(obj)), pose, bsdf)
+        centre = (pose @ np.array([0.0, 0.0, radius, 1.0]))[:3].tolist()
+        shapes = {name: {"type": "sphere", "center": centre, "radius": radius, "bsdf": bsdf}}
+        if hollow:  # a second sphere, not merged with the first (Mitsuba merges meshes only)
+            shapes[f"{name}_cavity"] = {"type": "sphere", "center": centre, "flip_normals": True, "bsdf": bsdf,
+                                        "radius": radius - min(PRIMITIVE_WALL_M, 0.25 * radius)}
+        return shapes
+    profile = glass_profile(obj) if hollow else solid_profile(obj)
+    return {name: _mesh(mi, name, *revolve(profile), pose, bsdf)}
 
 
 def _texture(mi, image: np.ndarray) -> dict:
@@ -330,7 +398,7 @@ def mitsuba_scene(scene: TabletopScene, geometry: SceneGeometry, samples_per_pix
             "bsdf": {"type": "twosided", "bsdf": {"type": "diffuse", "reflectance": _rgb(scene.wall_colour)}},
         }
     for k, obj in enumerate(scene.objects):
-        shapes[f"object_{k}"] = _object_shape(mi, obj, f"object_{k}", world)
+        shapes.update(_object_shapes(mi, obj, f"object_{k}", world))
     light = world[:3, :3] @ sun_direction(scene)
     return mi.load_dict({
         "type": "scene",

@@ -127,6 +127,41 @@ def test_shell_meshes_hold_the_glass_of_their_wall():
     np.testing.assert_array_equal(pathtracing.glass_profile(open_vessel), pathtracing.solid_profile(open_vessel))
 
 
+def test_haze_is_the_share_of_the_light_its_walls_scatter():
+    """The path tracer scatters a clear object's haze as the raster path does, once through the
+    object: each of the four surfaces a ray crosses scatters ``w`` with ``1 - (1 - w)^4 = haze``
+    (its tint, too, a fourth root a surface). A box of haze 0.4 before a black background, in a
+    room of uniform light, shows that light scattered where a clear one shows only its reflections."""
+    import dataclasses
+
+    clear = dataclasses.replace(_object("box", (0.05, 0.05, 0.1)), colour=np.full(3, 0.81, np.float32))
+    hazy = dataclasses.replace(clear, haze=0.4)
+    assert pathtracing.material(clear)["type"] == "dielectric"
+    np.testing.assert_allclose(pathtracing.material(clear)["specular_transmittance"]["value"], [0.81 ** 0.25] * 3)
+    weight = pathtracing.material(hazy)["weight"]
+    assert 1 - (1 - weight) ** 4 == pytest.approx(0.4)
+    mi = pathtracing._mitsuba()
+
+    def radiance(obj) -> float:
+        scene = mi.load_dict({
+            "type": "scene", "integrator": {"type": "path", "max_depth": 12},
+            "sensor": {"type": "perspective", "fov": 10.0,
+                       "to_world": mi.ScalarTransform4f().look_at(origin=[0, -1, 0.05], target=[0, 0, 0.05],
+                                                                  up=[0, 0, 1]),
+                       "film": {"type": "hdrfilm", "width": 8, "height": 8}, "sampler": {"type": "independent",
+                                                                                        "sample_count": 64}},
+            "room": {"type": "constant", "radiance": {"type": "rgb", "value": 1.0}},
+            "backdrop": {"type": "rectangle", "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.0}},
+                         "to_world": mi.ScalarTransform4f().translate([0, 0.5, 0]).rotate([1, 0, 0], 90).scale(2)},
+            **pathtracing._object_shapes(mi, obj, "object", np.eye(4)),
+        })
+        return float(np.array(mi.render(scene))[2:6, 2:6].mean())  # the middle of the box's face
+
+    seen_clear, seen_hazy = radiance(clear), radiance(hazy)
+    assert seen_clear < 0.2  # the room mirrored by its faces (about 0.12)
+    assert seen_hazy > 2 * seen_clear  # and the room's light its walls scatter (about 0.28)
+
+
 def _scene_and_geometry(index: int, size=(48, 64)):
     dataset = SyntheticTabletopDataset(8, image_size=size, split="train", seed=3, **OPTIONS)
     scene = dataset.scene(index)

@@ -11,9 +11,10 @@ meshes, cylinders, cones and lathe profiles as closed meshes of revolution (a ho
 is a glass solid bounded by its outer wall, rim, inner wall and inner bottom; every other clear
 object, a capped bottle, a lidded dish, a box, is a shell of glass round a cavity of air, as real
 containers are: :func:`glass_profile`), each with a physical material: diffuse or glazed plastic,
-smooth or frosted glass of the object's refractive index and tint, rough metal. The scene's light
-(a far disc, :func:`sun_direction`) and an environment map of its room (lamps and windows in bands
-on the ceiling, :func:`~htmnet.data.synthetic.shading.room_radiance`) light it.
+glass of the object's refractive index and tint that scatters its haze (:func:`material`), rough
+metal. The scene's light (a far disc, :func:`sun_direction`) and an environment map of its room
+(lamps and windows in bands on the ceiling, :func:`~htmnet.data.synthetic.shading.room_radiance`)
+light it.
 
 Only the colour image changes: depth, raw readings and masks stay the ray caster's, and the
 camera response (blur, exposure, noise, gamma, JPEG) is the raster path's, drawn from the same
@@ -51,7 +52,7 @@ from htmnet.data.synthetic.shading import (
     table_albedo,
 )
 
-RENDERER_VERSION = 4
+RENDERER_VERSION = 5
 """Part of the cache key: bump it when the scene conversion changes what an image looks like."""
 SUN_RADIUS_DEG = 10.0
 """Angular radius of the scene's light (a ceiling lamp's, seen from the table)."""
@@ -213,22 +214,31 @@ def _alpha(shininess: float) -> float:
     return float(np.clip(math.sqrt(2.0 / (shininess + 2.0)), 0.01, 0.6))
 
 
+SCATTER_ALBEDO = 0.9
+"""Reflectance of the share of a clear object's light its walls scatter (its haze): a white
+diffuse surface, as the raster path's ``haze * lit``, less the light it absorbs."""
+
+
 def material(obj: TabletopObject) -> dict:
     """The Mitsuba BSDF of an object: diffuse and glazed objects a rough plastic (the glaze raises
-    the clear coat's reflectance), transparent ones a dielectric of their refractive index and tint
-    (rough, i.e. frosted, in proportion to their haze), specular ones a rough mirror of their tint."""
+    the clear coat's reflectance), specular ones a rough mirror of their tint, transparent ones a
+    dielectric of their refractive index and tint whose walls scatter their haze diffusely (a
+    blend with a white diffuse surface: the milky look of translucent plastic and frosted or
+    dusty glass, lit by the room as the raster path's ``haze * lit`` is)."""
     if obj.material == "diffuse":
         return {"type": "roughplastic", "diffuse_reflectance": _rgb(obj.colour), "alpha": _alpha(obj.shininess),
                 "specular_reflectance": {"type": "rgb", "value": [0.3 + 0.7 * obj.glaze] * 3}}
     if obj.material == "transparent":
-        # the raster path tints the view through an object once; a ray crosses a solid's surface
-        # twice and a hollow vessel's four times
-        crossings = 4 if obj.shape == "lathe" and obj.profile.open else 2
-        glass = {"int_ior": float(obj.refractive_index), "ext_ior": 1.0,
+        # the raster path tints the view through an object and scatters its haze once; a ray
+        # crosses four surfaces of a hollow object (glass_profile), so each takes a fourth root
+        crossings = 4
+        glass = {"type": "dielectric", "int_ior": float(obj.refractive_index), "ext_ior": 1.0,
                  "specular_transmittance": _rgb(obj.colour ** (1 / crossings))}
         if obj.haze < 0.02:
-            return {"type": "dielectric", **glass}
-        return {"type": "roughdielectric", "alpha": float(min(0.6, obj.haze)), **glass}
+            return glass
+        scattered = {"type": "twosided", "bsdf": {"type": "diffuse", "reflectance": _rgb([SCATTER_ALBEDO] * 3)}}
+        return {"type": "blendbsdf", "weight": float(1 - (1 - obj.haze) ** (1 / crossings)), "clear": glass,
+                "scattered": scattered}
     return {"type": "roughconductor", "material": "none", "alpha": _alpha(obj.shininess),
             "specular_reflectance": _rgb(obj.colour)}
 

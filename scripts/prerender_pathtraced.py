@@ -1,7 +1,9 @@
 """Fill the path tracer's image cache for a training run before it starts.
 
-    PYTHONPATH=src python scripts/prerender_pathtraced.py [--processes 2] [--splits train val test] \
+    PYTHONPATH=src python scripts/prerender_pathtraced.py [--processes 2] [--splits train val test] -- \
         experiment=synthetic_long data.colour_renderer=pathtraced [train.py overrides ...]
+
+(the ``--`` ends ``--splits``' list, which would otherwise take the overrides for splits).
 
 Composes the config ``train.py`` would with the same overrides, builds its synthetic data module
 and renders every sample of the chosen splits in ``--processes`` processes: each path-traced

@@ -249,9 +249,8 @@ def box_mesh(half: tuple[float, float, float], cavity: float = 0.0) -> tuple[np.
     face so that its edges stay sharp; with ``cavity`` > 0 also the box that much smaller inside
     it, wound and facing the other way (into its air): the glass between the two."""
     vertices, normals, faces = [], [], []
-    for size, facing in ((np.asarray(half, float), 1.0), (np.asarray(half, float) - cavity, -1.0)):
-        if facing < 0 and not cavity > 0:
-            break
+    half = np.asarray(half, float)
+    for size, facing in [(half, 1.0)] + ([(half - cavity, -1.0)] if cavity > 0 else []):
         for axis in range(3):
             u, v = (axis + 1) % 3, (axis + 2) % 3
             for sign in (1.0, -1.0):
@@ -269,6 +268,11 @@ def box_mesh(half: tuple[float, float, float], cavity: float = 0.0) -> tuple[np.
     return np.concatenate(vertices), np.concatenate(normals), np.concatenate(faces)
 
 
+def _primitive_wall(smallest_half_size: float) -> float:
+    """A clear box's or sphere's wall: :data:`PRIMITIVE_WALL_M`, at most a quarter of its smallest half-size."""
+    return min(PRIMITIVE_WALL_M, 0.25 * smallest_half_size)
+
+
 def _object_shapes(mi, obj: TabletopObject, name: str, world: np.ndarray) -> dict:
     """The Mitsuba shapes of an object by name. A clear one is hollow (:func:`glass_profile`; a box
     or a sphere :data:`PRIMITIVE_WALL_M` thick round its cavity, whose surface faces its air)."""
@@ -278,7 +282,7 @@ def _object_shapes(mi, obj: TabletopObject, name: str, world: np.ndarray) -> dic
     if obj.shape == "box":
         half_x, half_y, height = obj.size
         half = (half_x, half_y, height / 2)
-        cavity = min(PRIMITIVE_WALL_M, 0.25 * min(half)) if hollow else 0.0
+        cavity = _primitive_wall(min(half)) if hollow else 0.0
         return {name: _mesh(mi, name, *box_mesh(half, cavity), pose @ _shifted(0, 0, height / 2), bsdf)}
     if obj.shape == "sphere":  # Mitsuba's spheres stay round: the world's y stretch (<= 2%) is left out
         radius = obj.size[0]
@@ -286,7 +290,7 @@ def _object_shapes(mi, obj: TabletopObject, name: str, world: np.ndarray) -> dic
         shapes = {name: {"type": "sphere", "center": centre, "radius": radius, "bsdf": bsdf}}
         if hollow:  # a second sphere, not merged with the first (Mitsuba merges meshes only)
             shapes[f"{name}_cavity"] = {"type": "sphere", "center": centre, "flip_normals": True, "bsdf": bsdf,
-                                        "radius": radius - min(PRIMITIVE_WALL_M, 0.25 * radius)}
+                                        "radius": radius - _primitive_wall(radius)}
         return shapes
     profile = glass_profile(obj) if hollow else solid_profile(obj)
     return {name: _mesh(mi, name, *revolve(profile), pose, bsdf)}

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import pickle
 
 import cv2
 import numpy as np
@@ -564,6 +565,24 @@ def test_a_glaze_mirrors_the_room_brighter_at_grazing_angles(monkeypatch):
     assert grazing.mean() > 2 * head_on.mean(), (grazing.mean(), head_on.mean())
 
 
+def test_darker_tables_scale_the_table_colours_only_drawn_last():
+    default = SyntheticTabletopDataset(6, SIZE, split="test")
+    darker = SyntheticTabletopDataset(6, SIZE, split="test", table_albedo_scale=[0.1, 1.0])
+    factors = []
+    for index in range(len(default)):
+        before, after = default.scene(index), darker.scene(index)
+        factor = after.table_colours / before.table_colours
+        np.testing.assert_allclose(factor, factor.flat[0], rtol=1e-5)  # one factor for both colours
+        factors.append(float(factor.flat[0]))
+        # drawn after everything else: the rest of the scene is the default's, draw for draw
+        assert pickle.dumps(dataclasses.replace(after, table_colours=before.table_colours)) == pickle.dumps(before)
+    assert all(0.1 <= f <= 1.0 for f in factors) and min(factors) < 0.5 and len(set(factors)) == len(factors)
+    sample, dark_sample = default[0], darker[0]
+    for key in ("depth_gt", "mask"):  # the same scene (the readings' noise comes later in the stream)
+        assert torch.equal(sample[key], dark_sample[key])
+    assert sample["rgb"].mean() != dark_sample["rgb"].mean()
+
+
 def test_a_stereo_pair_loses_its_readings_where_a_glare_outshines_its_pattern():
     dataset = SyntheticTabletopDataset(8, (120, 160), split="test", glare_prob=1.0, glare_washout=[0.2, 0.8])
     checked = 0
@@ -936,6 +955,8 @@ def test_worker_processes_produce_the_same_samples():
         (dict(glass_distortion=[0.05, 0.3]), "glass_distortion must be a range"),
         (dict(glass_light_rims_prob=-0.5), "glass_light_rims_prob must lie in"),
         (dict(glazed_prob=1.5), "glazed_prob must lie in"),
+        (dict(table_albedo_scale=[0.0, 1.0]), "table_albedo_scale must be a range"),
+        (dict(table_albedo_scale=[0.5, 2.0]), "table_albedo_scale must be a range"),
         (dict(max_object=3), "unknown scene options"),
         (dict(depth_min=2.0, depth_max=1.0), "depth_min < depth_max"),
     ],

@@ -46,7 +46,9 @@ cannot be downloaded. Every sample is generated on the fly, deterministically fr
   on the table, wall or floor behind the objects, from a soft sheen to a saturated blaze (a
   lamp's pool of light, a lit wall): on real frames that is the other thing that is light and
   grey; with ``glare_washout`` a stereo pair loses readings in patches where the glare outshines
-  its pattern. A camera response follows (lens blur, exposure, white balance, noise, gamma, JPEG
+  its pattern. With ``table_albedo_scale`` the table's colours are darkened by a factor drawn
+  per scene (dark wood, black plastic, dark cloth under a lit room: glass on them reads lighter than
+  the table, as on the real frames). A camera response follows (lens blur, exposure, white balance, noise, gamma, JPEG
   for half of the frames). The colour image therefore carries a real cue of where the objects
   are and of their shape.
 

@@ -103,7 +103,7 @@ class SyntheticTabletopDataset(Dataset):
             )
         for key in ("shapes", "shape_weights", "camera_distance", "camera_tilt_deg", "depth_noise_mm",
                     "lidar_backscatter", "lathe_kinds", "range_limit_m", "oblique_dropout", "glare_washout",
-                    "glass_distortion"):
+                    "glass_distortion", "table_albedo_scale"):
             if scene_options.get(key) is not None:
                 scene_options[key] = tuple(scene_options[key])
         self.options = SceneOptions(**scene_options)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import colorsys
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -202,6 +202,7 @@ class SceneOptions:
     glass_distortion: tuple[float, float] = (0.03, 0.08)
     glass_light_rims_prob: float = 0.0
     glazed_prob: float = 0.0
+    table_albedo_scale: tuple[float, float] = (1.0, 1.0)
 
     def __post_init__(self) -> None:
         if not 0 <= self.min_objects <= self.max_objects:
@@ -248,12 +249,14 @@ class SceneOptions:
                 f"far glass displaces the view behind it, a fraction of the image width), got {self.glass_distortion}",
                 "glass_distortion"
             )
-        low, high = self.lidar_backscatter
-        if not 0 < low <= high <= 1:
-            raise ArgumentError(
-                f"SceneOptions: {{lidar_backscatter}} must be a range [low, high] with 0 < low <= high <= 1 (the "
-                f"glass's diffuse back-scatter, drawn log-uniform), got {self.lidar_backscatter}", "lidar_backscatter"
-            )
+        for key, what in (("lidar_backscatter", "the glass's diffuse back-scatter"),
+                          ("table_albedo_scale", "a factor on the table's colours")):
+            low, high = getattr(self, key)
+            if not 0 < low <= high <= 1:
+                raise ArgumentError(
+                    f"SceneOptions: {{{key}}} must be a range [low, high] with 0 < low <= high <= 1 ({what}, drawn "
+                    f"log-uniform), got {getattr(self, key)}", key
+                )
         if not (isinstance(self.oblique_dropout_grain, int) and self.oblique_dropout_grain >= 1):
             raise ArgumentError(
                 f"SceneOptions: {{oblique_dropout_grain}} must be a whole number of pixels >= 1 (1: pixel by pixel), "
@@ -471,7 +474,7 @@ def sample_scene(rng: np.random.Generator, image_size: tuple[int, int], options:
 
     sensor = "lidar" if rng.random() < options.lidar_prob else "stereo"
     objects = _place_objects(rng, options, image_size, intrinsics, origin, up, forward, right, extent, sensor)
-    return TabletopScene(
+    scene = TabletopScene(
         image_size=(int(height), int(width)),
         intrinsics=intrinsics,
         table_origin=origin,
@@ -513,6 +516,21 @@ def sample_scene(rng: np.random.Generator, image_size: tuple[int, int], options:
         glare=_glare(rng, options.glare_prob, options.glare_washout),
         oblique_dropout_grain=options.oblique_dropout_grain,
     )
+    return _scale_table_albedo(rng, scene, options.table_albedo_scale)
+
+
+def _scale_table_albedo(rng: np.random.Generator, scene: TabletopScene, scale: tuple[float, float]) -> TabletopScene:
+    """``scene`` with its table's colours times a factor drawn log-uniform from ``scale`` (drawn
+    last, and no draw at the default [1, 1], so scenes without it are drawn as before). Real
+    tables are often much darker than the room around them (dark wood, black plastic, dark cloth
+    under white walls and ceiling lamps): on them clear glass, which shows the room it mirrors
+    and the light its walls scatter, is lighter than its surroundings, as on the real frames
+    (docs/real-frames-round3.md, section 19)."""
+    low, high = scale
+    if low == high == 1.0:
+        return scene
+    factor = float(np.exp(rng.uniform(math.log(low), math.log(high))))
+    return replace(scene, table_colours=(scene.table_colours * factor).astype(F32))
 
 
 def _glare(rng: np.random.Generator, prob: float, washout: tuple[float, float]) -> Glare | None:

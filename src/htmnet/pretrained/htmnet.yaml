@@ -1,9 +1,9 @@
 format: 1
 dtype: float16
 source:
-  checkpoint: epoch003-rmse0.0634.ckpt
-  global_step: 2560
-  epoch: 3
+  checkpoint: epoch000-rmse0.0692.ckpt
+  global_step: 160
+  epoch: 0
 hyper_parameters:
   metrics_protocol: tdcnet
   depth_min: 0.1
@@ -66,7 +66,7 @@ config:
     - 96
     - 128
     aspect: keep
-    num_train: 5120
+    num_train: 1280
     num_val: 64
     num_test: 128
     seed: 0
@@ -75,6 +75,10 @@ config:
     batch_size: 8
     num_workers: 0
     pin_memory: false
+    colour_renderer: pathtraced
+    samples_per_pixel: 16
+    colour_cache: ~/.cache/htmnet/pathtraced
+    pathtraced_share: 0.5
     min_objects: 1
     max_objects: 10
     transparent_prob: 0.5
@@ -125,6 +129,19 @@ config:
     oblique_dropout:
     - 0.0
     - 0.5
+    oblique_dropout_grain: 1
+    glare_prob: 0.0
+    glare_washout:
+    - 0.0
+    - 0.0
+    glass_distortion:
+    - 0.03
+    - 0.08
+    glass_light_rims_prob: 0.0
+    glazed_prob: 0.5
+    table_albedo_scale:
+    - 0.1
+    - 1.0
   model:
     _target_: htmnet.models.SensorMergeNet
     net:
@@ -253,12 +270,14 @@ config:
     outside_weight: 0.2
     trust_weight: 0.05
     trust_tolerance: 0.01
+    trust_rule: tolerance
     completion_weight: 1.0
+    completion_outside_weight: 10
     object_weight: 0.05
   optimizer:
     _target_: torch.optim.AdamW
     _partial_: true
-    lr: 0.001
+    lr: 0.00015
     weight_decay: 0.01
   scheduler:
     _target_: torch.optim.lr_scheduler.MultiStepLR
@@ -271,7 +290,7 @@ config:
     _target_: lightning.pytorch.Trainer
     accelerator: auto
     devices: 1
-    precision: 32-true
+    precision: bf16-mixed
     max_epochs: 4
     log_every_n_steps: 10
     check_val_every_n_epoch: 1

@@ -155,8 +155,8 @@ def test_bfm_overrides_that_change_nothing_are_refused():
     (["model.feature_layer=decoder.nope"], "model", "error: SensorMergeNet: model.feature_layer='decoder.nope' is "
      "not a layer of HTMNet (FusionDecoder has no attribute `nope`)"),
     (["loss.alpha=-1"], "loss", "error: DepthCompletionLoss: loss.alpha, loss.outside_weight, loss.trust_weight, "
-     "loss.trust_tolerance, loss.completion_weight, loss.object_weight and loss.completion_outside_weight must be "
-     ">= 0, got -1, 0.2, 0.05, 0.01, 1.0, 0.05 and 0.0"),
+     "loss.trust_tolerance, loss.completion_weight, loss.object_weight, loss.completion_outside_weight and "
+     "loss.completion_outline_weight must be >= 0, got -1, 0.2, 0.05, 0.01, 1.0, 0.05, 0.0 and 0.0"),
     (["data.min_objects=11"], "data", "error: SceneOptions: need 0 <= data.min_objects <= data.max_objects, "
      "got 11 and 10"),
     (["data.lathe_kinds=[vase]"], "data", "error: SceneOptions: data.lathe_kinds must be a non-empty subset of "

@@ -310,3 +310,30 @@ def test_completion_outside_term_scores_the_completion_off_the_objects_where_the
     assert "completion_outside" not in base
     with pytest.raises(ArgumentError, match=r"^DepthCompletionLoss: .*\bcompletion_outside_weight\b"):
         DepthCompletionLoss(completion_outside_weight=-1.0)
+
+
+def test_completion_outline_term_scores_the_read_pixels_within_the_band_round_the_objects():
+    # pixel 0 is an object; with outline_px=3 the band is pixels 1-3, and pixel 3 has no reading
+    gt = torch.tensor([1.0, 1.0, 1.0, 1.0, 1.0, 1.0], dtype=torch.float64).view(1, 1, 1, 6)
+    reading = torch.tensor([1.1, 1.0, 1.0, 0.0, 1.0, 1.0], dtype=torch.float64).view(1, 1, 1, 6)
+    completion = torch.tensor([0.9, 1.3, 1.1, 7.0, 1.5, 1.2], dtype=torch.float64).view(1, 1, 1, 6)
+    mask = torch.tensor([True, False, False, False, False, False]).view(1, 1, 1, 6)
+    parts = dict(trust_logit=torch.zeros_like(gt), reading=reading, completion=completion)
+    weights = dict(alpha=0.0, outside_weight=0.0, trust_weight=0.0, completion_weight=1.0,
+                   completion_outside_weight=0.5)
+    base = DepthCompletionLoss(**weights)(gt, gt, mask, intrinsics(1), **parts)
+    band = dict(weights, completion_outline_weight=2.0)
+    out = DepthCompletionLoss(**band, outline_px=3)(gt, gt, mask, intrinsics(1), **parts)
+    # pixels 1 and 2 only: (0.3^2 + 0.1^2) / 2; pixel 4 (0.5 off) lies beyond the band
+    assert float(out["completion_outline"]) == pytest.approx(0.05, rel=1e-9)
+    assert float(out["loss"]) == pytest.approx(float(base["loss"]) + 2.0 * 0.05, rel=1e-9)
+    # the term over all pixels off the objects is unchanged: pixels 1, 2, 4, 5
+    assert float(out["completion_outside"]) == pytest.approx((0.09 + 0.01 + 0.25 + 0.04) / 4, rel=1e-9)
+    assert "completion_outline" not in base
+    narrow = DepthCompletionLoss(**band, outline_px=1)(gt, gt, mask, intrinsics(1), **parts)
+    assert float(narrow["completion_outline"]) == pytest.approx(0.09, rel=1e-9)
+    with pytest.raises(ArgumentError, match=r"^DepthCompletionLoss: .*\bcompletion_outline_weight\b"):
+        DepthCompletionLoss(completion_outline_weight=-1.0)
+    with pytest.raises(ArgumentError, match=r"^DepthCompletionLoss: outline_px must be a whole number of pixels >= 1, "
+                                            r"got 0$"):
+        DepthCompletionLoss(outline_px=0)

@@ -17,5 +17,9 @@ completion_weight: 1.0
 # ... and off the objects where there is a reading: the blend returns the reading there, so nothing
 # else trains the completion (htmnet.train.losses.DepthCompletionLoss)
 completion_outside_weight: 0.0
+# ... and, a mean of its own, within outline_px (at the working size) of an object: where a completion
+# blurred across the outline lies at the object's depth and a gate firing past the outline hands it good readings
+completion_outline_weight: 0.0
+outline_px: 4
 # ... and its object gate (model=sensor_merge's object_gate) a binary cross-entropy against the object mask
 object_weight: 0.05

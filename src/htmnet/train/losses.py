@@ -104,6 +104,14 @@ class DepthCompletionLoss(nn.Module):
             where a select merge falls back to it off the objects it keeps them, and the low glass
             it corrects is not pulled by an untrained surround. The residual design makes the
             term cheap to meet: the correction ``g = 1`` returns the reading.
+        completion_outline_weight: weight of the same squared error over the read pixels off the
+            objects within ``outline_px`` of one (the outline band), a mean of its own: those pixels
+            are a few percent of the pixels off the objects, so the term above hardly sees them, and
+            there a completion blurred across the outline lies at the object's depth instead of the
+            surface's behind it. A select merge whose object gate fires a few pixels beyond the
+            outline then hands good readings to it (docs/real-frames-round3.md, section 21).
+        outline_px: the outline band's width in pixels at the working size (the object mask
+            dilated by it, the mask itself left out), ``>= 1``.
         object_weight: weight of the object gate's term (binary cross-entropy of the network's
             object probability against the object mask, over all pixels); 0, or a network
             without an object gate, leaves it out.
@@ -137,6 +145,8 @@ class DepthCompletionLoss(nn.Module):
         object_weight: float = 0.0,
         trust_rule: str = "tolerance",
         completion_outside_weight: float = 0.0,
+        completion_outline_weight: float = 0.0,
+        outline_px: int = 4,
     ) -> None:
         super().__init__()
         if trust_rule not in TRUST_RULES:
@@ -144,7 +154,8 @@ class DepthCompletionLoss(nn.Module):
                                 f"got {trust_rule!r}", "trust_rule")
         weights = {"alpha": alpha, "outside_weight": outside_weight, "trust_weight": trust_weight,
                    "trust_tolerance": trust_tolerance, "completion_weight": completion_weight,
-                   "object_weight": object_weight, "completion_outside_weight": completion_outside_weight}
+                   "object_weight": object_weight, "completion_outside_weight": completion_outside_weight,
+                   "completion_outline_weight": completion_outline_weight}
         if min(weights.values()) < 0:
             names, values = [f"{{{name}}}" for name in weights], [str(value) for value in weights.values()]
             raise ArgumentError(
@@ -160,6 +171,11 @@ class DepthCompletionLoss(nn.Module):
         self.object_weight = float(object_weight)
         self.trust_rule = trust_rule
         self.completion_outside_weight = float(completion_outside_weight)
+        if int(outline_px) != outline_px or outline_px < 1:
+            raise ArgumentError(f"DepthCompletionLoss: {{outline_px}} must be a whole number of pixels >= 1, "
+                                f"got {outline_px!r}", "outline_px")
+        self.completion_outline_weight = float(completion_outline_weight)
+        self.outline_px = int(outline_px)
 
     def forward(
         self,
@@ -277,6 +293,13 @@ class DepthCompletionLoss(nn.Module):
                     completion_outside = _masked_mean((completion - gt).square(), read_off_objects)
                     loss = loss + self.completion_outside_weight * completion_outside
                     parts["completion_outside"] = completion_outside.detach()
+                if self.completion_outline_weight > 0:
+                    width = self.outline_px
+                    near_objects = F.max_pool2d(loss_mask.to(gt.dtype), 2 * width + 1, stride=1, padding=width) > 0
+                    outline = valid & ~loss_mask & has_reading & near_objects
+                    completion_outline = _masked_mean((completion - gt).square(), outline)
+                    loss = loss + self.completion_outline_weight * completion_outline
+                    parts["completion_outline"] = completion_outline.detach()
         if object_logit is not None:
             objects = F.binary_cross_entropy_with_logits(object_logit, object_mask.to(object_logit.dtype))
             loss = loss + self.object_weight * objects

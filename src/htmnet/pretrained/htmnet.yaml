@@ -1,7 +1,7 @@
 format: 1
 dtype: float16
 source:
-  checkpoint: epoch000-rmse0.0692.ckpt
+  checkpoint: epoch000-rmse0.0711.ckpt
   global_step: 160
   epoch: 0
 hyper_parameters:
@@ -109,7 +109,7 @@ config:
     gt_from_readings: true
     mild_transparent_prob: 0.0
     lidar_backscatter:
-    - 0.003
+    - 0.0001
     - 0.3
     lathe_kinds:
     - bottle
@@ -273,11 +273,13 @@ config:
     trust_rule: tolerance
     completion_weight: 1.0
     completion_outside_weight: 10
+    completion_outline_weight: 2
+    outline_px: 4
     object_weight: 0.05
   optimizer:
     _target_: torch.optim.AdamW
     _partial_: true
-    lr: 0.00015
+    lr: 5.0e-05
     weight_decay: 0.01
   scheduler:
     _target_: torch.optim.lr_scheduler.MultiStepLR

@@ -294,9 +294,7 @@ class DepthCompletionLoss(nn.Module):
                     loss = loss + self.completion_outside_weight * completion_outside
                     parts["completion_outside"] = completion_outside.detach()
                 if self.completion_outline_weight > 0:
-                    width = self.outline_px
-                    near_objects = F.max_pool2d(loss_mask.to(gt.dtype), 2 * width + 1, stride=1, padding=width) > 0
-                    outline = valid & ~loss_mask & has_reading & near_objects
+                    outline = valid & ~loss_mask & has_reading & dilate(loss_mask, self.outline_px)
                     completion_outline = _masked_mean((completion - gt).square(), outline)
                     loss = loss + self.completion_outline_weight * completion_outline
                     parts["completion_outline"] = completion_outline.detach()
@@ -338,9 +336,13 @@ def away_from_holes(valid: torch.Tensor) -> torch.Tensor:
     counts as no hole (OpenCV's dilation border), which max-pooling's implicit ``-inf`` padding
     reproduces.
     """
-    holes = (~valid).to(torch.float32)
-    dilated = F.max_pool2d(holes, HOLE_DILATION, stride=1, padding=HOLE_DILATION // 2)
-    return dilated == 0
+    return ~dilate(~valid, HOLE_DILATION // 2)
+
+
+def dilate(mask: torch.Tensor, width: int) -> torch.Tensor:
+    """``mask`` (bool ``(B, 1, H, W)``) grown by ``width`` pixels: every pixel with a ``True`` one in
+    its ``(2 width + 1)``-square neighbourhood (max-pooling; outside the image counts as ``False``)."""
+    return F.max_pool2d(mask.to(torch.float32), 2 * width + 1, stride=1, padding=width) > 0
 
 
 def _masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:

@@ -1,7 +1,7 @@
 """A checkpoint on every shared real frame, at native resolution: the README's real-frame table.
 
     PYTHONPATH=src python scripts/real_frames.py CKPT [--shared ../shared/data] [--merge blend|select]
-                                                 [--image-size H W] [--split]
+                                                 [--image-size H W] [--split] [--plastic]
 
 Scores the ClearGrasp real-val D435 frames (through the ClearGrasp loader, as
 ``eval.py data=cleargrasp ... native=true`` does) and the ClearPose L515 frame (read without the
@@ -17,7 +17,11 @@ readings that are wrong and right (beyond / within the default ``loss.trust_tole
 :func:`htmnet.train.losses.trust_target`) and on its readings off the objects; for one with an object gate
 (``model.object_gate``) the mean object probability ``p`` on and off each frame's object mask and the share
 of those pixels where ``p > 0.5``. For the camera
-frames without ground truth it prints how much the completion changes the valid readings.
+frames without ground truth it prints how much the completion changes the valid readings. With
+``--plastic``, a second table scores the D435 frames with their object readings redrawn as a
+stereo camera reads mildly transparent plastic (:func:`htmnet.app.real_eval.plastic_frames`: 0.5-3 cm
+behind the surface, with holes on up to 12-60% of each object), a stand-in for frames no shared sample has, with
+a ``holes filled`` row: the readings kept as they are and only their holes inpainted.
 """
 from __future__ import annotations
 
@@ -29,7 +33,7 @@ import cv2
 import numpy as np
 import torch
 
-from htmnet.app.real_eval import KEPT_TOLERANCE_M, evaluate_frames, format_table, shared_frames
+from htmnet.app.real_eval import KEPT_TOLERANCE_M, evaluate_frames, format_table, plastic_frames, shared_frames
 from htmnet.app.trust_calibration import frame_trust
 from htmnet.data.io import read_depth_png, read_rgb
 from htmnet.infer.completer import DepthCompleter
@@ -77,10 +81,15 @@ def main(argv=None) -> int:
                         help="the working size to run at instead of the checkpoint's")
     parser.add_argument("--split", action="store_true",
                         help="add the rows of the completion alone and of a perfect trust (best select)")
+    parser.add_argument("--plastic", action="store_true",
+                        help="also score the D435 frames, their object readings redrawn as mildly transparent plastic")
     args = parser.parse_args(argv)
     completer = DepthCompleter.from_checkpoint(args.ckpt, merge=args.merge, image_size=args.image_size)
     frames = shared_frames(args.shared)
     print(format_table(evaluate_frames(completer, frames, split=args.split)))
+    if args.plastic:
+        print("\nThe D435 frames, their object readings redrawn as a stereo camera reads mildly transparent plastic:")
+        print(format_table(evaluate_frames(completer, plastic_frames(frames), split=args.split, holes_filled=True)))
     tolerance = DepthCompletionLoss().trust_tolerance
     for name, rgb, raw, gt, mask in frames:
         for line in (trust_line(completer, tolerance, name, rgb, raw, gt, mask.astype(bool)),

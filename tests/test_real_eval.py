@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 
 import htmnet
-from htmnet.app.real_eval import best_select_output, frame_figures
+from htmnet.app.real_eval import (
+    PLASTIC_READ_BEHIND_M,
+    best_select_output,
+    evaluate_frames,
+    frame_figures,
+    plastic_frames,
+    read_as_plastic,
+)
 from htmnet.data.io import read_exr_depth, read_mask, read_rgb
 from tests.test_training import run
 
@@ -42,6 +49,56 @@ def test_best_select_output_takes_the_nearer_of_reading_and_completion():
     raw = np.array([0.98, 1.2, 1.25, 0.0, 2.0], np.float32)
     completion = np.array([0.5, 0.5, 0.75, 0.9, 0.5], np.float32)
     assert best_select_output(completion, raw, gt).tolist() == pytest.approx([0.98, 0.5, 1.25, 0.9, 2.0])
+
+
+def _two_object_frame():
+    """A 96x128 frame: a table at 1 m read everywhere, two objects at 0.8 and 0.9 m whose readings
+    are the table behind them, one pixel of the first without ground truth."""
+    gt = np.ones((96, 128), np.float32)
+    mask = np.zeros_like(gt, bool)
+    mask[10:40, 10:50], mask[50:90, 70:120] = True, True
+    gt[10:40, 10:50], gt[50:90, 70:120] = 0.8, 0.9
+    gt[12, 12] = 0.0
+    return np.ones_like(gt), gt, mask
+
+
+def test_read_as_plastic_reads_each_object_a_few_centimetres_behind_with_holes():
+    raw, gt, mask = _two_object_frame()
+    plastic = read_as_plastic(raw, gt, mask, np.random.default_rng(0))
+    assert plastic.dtype == np.float32 and plastic.shape == raw.shape
+    assert np.array_equal(plastic[~mask], raw[~mask])  # off the objects: the frame's readings
+    assert plastic[12, 12] == 0.0  # no ground truth, no reading
+    low, high = PLASTIC_READ_BEHIND_M
+    for piece in (np.s_[10:40, 10:50], np.s_[50:90, 70:120]):
+        read = plastic[piece] > 0
+        assert 0 < read.mean() < 1  # holes and readings on each piece
+        behind = plastic[piece][read] - gt[piece][read]
+        # 0.6-1.4 x a distance drawn in 0.5-3 cm, noise of at most 5 mm x 0.9^2 at 4 sigma and the millimetre
+        assert behind.min() >= 0.6 * low - 0.02 and behind.max() <= 1.4 * high + 0.02
+        assert 0.6 * low <= np.median(behind) <= 1.4 * high
+        assert np.allclose(plastic[piece][read] * 1000, np.round(plastic[piece][read] * 1000), atol=1e-3)
+    assert np.array_equal(plastic, read_as_plastic(raw, gt, mask, np.random.default_rng(0)))
+    # one object over the whole frame: the share of holes follows the share drawn (12-60%), which
+    # a smooth field's values, clustered round one half, undershoot
+    whole = np.ones_like(mask)
+    holes = [np.mean(read_as_plastic(raw, gt, whole, np.random.default_rng(seed)) == 0) for seed in range(20)]
+    assert 0 < min(holes) and max(holes) < 0.65 and 0.1 < np.mean(holes) < 0.4
+    assert not np.array_equal(plastic, read_as_plastic(raw, gt, mask, np.random.default_rng(1)))
+
+
+def test_plastic_frames_redraw_the_stereo_frames_only_and_score_holes_filled():
+    raw, gt, mask = _two_object_frame()
+    rgb = np.zeros((*raw.shape, 3), np.uint8)
+    frames = [("cleargrasp/a", rgb, raw, gt, mask), ("clearpose/b", rgb, raw, gt, mask)]
+    plastic = plastic_frames(frames, seed=3)
+    assert [frame[0] for frame in plastic] == ["cleargrasp/a+plastic"]
+    assert np.array_equal(plastic[0][2], plastic_frames(frames, seed=3)[0][2])
+    record = evaluate_frames(None, plastic, holes_filled=True)[0]["figures"]
+    # the holes filled from readings 0.3-4.2 cm behind: far better than inpainting the table
+    # into the whole mask (10-20 cm off), no better than the readings' own offset allows
+    assert record["holes filled"]["mae"] < 0.05 < 0.1 < record["inpaint"]["mae"]
+    assert record["holes filled"]["mae"] >= 0.6 * PLASTIC_READ_BEHIND_M[0] - 0.002
+    assert record["holes filled"]["kept_1cm"] == 1.0
 
 
 @pytest.mark.slow

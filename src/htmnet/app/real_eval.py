@@ -26,6 +26,13 @@ a completion should leave as they are): ``kept_rmse``, their RMSE against the gr
 itself, and ``kept_1cm``, the share of them the output returns within 1 cm of the reading. Each
 is computed per frame at native resolution; the ``mean`` row averages the frames. The readings
 are read as the sensor gave them, at any depth: the loader's depth range is opened for this.
+
+No shared frame shows mildly transparent objects (plastic containers, thick glass), which a stereo
+camera reads on most of their pixels a few centimetres behind the surface instead of losing them.
+:func:`plastic_frames` makes a stand-in from the D435 frames: their object readings redrawn by the
+built-in scenes' model of such an object (:func:`read_as_plastic`), the colour image and the rest
+of the frame as they are. It checks that a model corrects readings that exist on an object
+without lifting it off them; it does not show a model plastic's look.
 """
 from __future__ import annotations
 
@@ -34,6 +41,7 @@ import math
 from collections.abc import Iterator
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
 from hydra.utils import instantiate
@@ -42,6 +50,7 @@ from omegaconf import DictConfig, open_dict
 from htmnet.core.errors import UserInputError
 from htmnet.core.files import write_new_json
 from htmnet.data.io import read_depth_png, read_label_map, read_rgb
+from htmnet.data.synthetic.sensor import random_field
 from htmnet.models.baselines import InpaintBaseline
 
 log = logging.getLogger("htmnet")
@@ -113,6 +122,47 @@ def shared_frames(shared: str | Path) -> list[tuple[str, np.ndarray, np.ndarray,
     return frames
 
 
+PLASTIC_READ_BEHIND_M = (0.005, 0.03)
+"""How far behind its surface a stereo pair reads a mildly transparent object (uniform per object), as
+the built-in scenes draw it (``data.mild_transparent_prob``; ``shared/spec/sim-to-real.md``)."""
+PLASTIC_MISSING = (0.12, 0.6)
+"""The share of such an object's pixels with no reading (uniform per object), as the built-in scenes draw it."""
+PLASTIC_NOISE_AT_1M = (0.0015, 0.005)
+"""The reading's noise sigma at 1 m, metres, growing with depth squared (the built-in scenes' ``depth_noise_mm``)."""
+
+
+def read_as_plastic(raw: np.ndarray, gt: np.ndarray, mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """``raw`` (H, W) metres with its readings on ``mask`` redrawn as a stereo pair reads a mildly
+    transparent object there, by the built-in scenes' model (:mod:`htmnet.data.synthetic.sensor`):
+    per connected piece of the mask, a distance ``b`` (:data:`PLASTIC_READ_BEHIND_M`) and a share
+    of holes (:data:`PLASTIC_MISSING`); each pixel reads ``gt + b * (0.6 + 0.8 f)``, ``f`` a field
+    smooth over an eighth of the width, plus noise ``sigma z^2`` (one sigma per frame,
+    :data:`PLASTIC_NOISE_AT_1M`) rounded to the millimetre, except where a second smooth field
+    lies under the piece's share of holes, and where ``gt`` has no depth. Off the mask the
+    frame's readings are returned as they are. Float32."""
+    height, width = raw.shape
+    pieces, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    behind = rng.uniform(*PLASTIC_READ_BEHIND_M, pieces).astype(np.float32)
+    missing = rng.uniform(*PLASTIC_MISSING, pieces).astype(np.float32)
+    through = random_field(rng, height, width, max(2, width // 8))
+    holes = random_field(rng, height, width, max(2, width * 12 // 128)) < missing[labels]
+    sigma = rng.uniform(*PLASTIC_NOISE_AT_1M)
+    sensed = gt + behind[labels] * (0.6 + 0.8 * through)
+    sensed = np.round((sensed + sigma * sensed ** 2 * rng.standard_normal(sensed.shape)) * 1000.0) / 1000.0
+    on_object = mask.astype(bool)
+    read = on_object & ~holes & (gt > 0)
+    return np.where(on_object, np.where(read, sensed, 0.0), raw).astype(np.float32)
+
+
+def plastic_frames(frames, seed: int = 0) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """The stereo (D435, ``cleargrasp/...``) frames of ``frames`` with their object readings as
+    :func:`read_as_plastic` draws them, named ``<name>+plastic``; the same draws for the same
+    ``seed`` and frame order."""
+    stereo = [frame for frame in frames if frame[0].startswith("cleargrasp/")]
+    return [(f"{name}+plastic", rgb, read_as_plastic(raw, gt, mask, np.random.default_rng([seed, index])), gt, mask)
+            for index, (name, rgb, raw, gt, mask) in enumerate(stereo)]
+
+
 def best_select_output(completion: np.ndarray, raw: np.ndarray, gt: np.ndarray) -> np.ndarray:
     """Per pixel the reading (``raw > 0``) or the ``completion``, whichever lies nearer ``gt``
     (the reading on a tie, and where there is no ground truth to judge it, ``gt <= 0``); the
@@ -122,16 +172,22 @@ def best_select_output(completion: np.ndarray, raw: np.ndarray, gt: np.ndarray) 
     return np.where(read & (nearer | ~(gt > 0)), raw, completion).astype(np.float32)
 
 
-def evaluate_frames(completer, frames, inpaint: InpaintBaseline | None = None, split: bool = False) -> list[dict]:
+def evaluate_frames(completer, frames, inpaint: InpaintBaseline | None = None, split: bool = False,
+                    holes_filled: bool = False) -> list[dict]:
     """One record per ``(name, rgb, raw, gt, mask)`` frame: name, size and the figures of each
     method (``model`` only with a ``completer``; with ``split`` and a completer whose network has a
-    trust, also ``completion`` and ``best select``, see the module docstring)."""
+    trust, also ``completion`` and ``best select``, see the module docstring; with ``holes_filled``,
+    also ``holes filled``: the inpainting of the reading's holes alone, every reading kept, the
+    reference of frames whose object readings are close to right, such as :func:`plastic_frames`)."""
     inpaint = inpaint or InpaintBaseline("telea", 5)
     records = []
     for name, rgb, raw, gt, mask in frames:
         depth_t = torch.from_numpy(raw)[None, None]
         mask_t = torch.from_numpy(mask)[None, None]
-        outputs = {"raw": raw, "inpaint": inpaint(torch.zeros(1, 3, *raw.shape), depth_t, mask_t)[0, 0].numpy()}
+        no_rgb = torch.zeros(1, 3, *raw.shape)
+        outputs = {"raw": raw, "inpaint": inpaint(no_rgb, depth_t, mask_t)[0, 0].numpy()}
+        if holes_filled:
+            outputs["holes filled"] = inpaint(no_rgb, depth_t)[0, 0].numpy()
         if completer is not None:
             completed = completer.complete(rgb, raw, return_trust=True)
             outputs["model"] = completed.depth

@@ -42,7 +42,7 @@ def sensor_depth(scene: TabletopScene, rays: np.ndarray, geometry: SceneGeometry
     # What the sensor reads through glass and mirrors: a point between the surface and the one
     # behind it, at the object's read-through fraction, varied smoothly across the object
     # (nothing where nothing lies behind).
-    through = _random_field(rng, height, width, 16)
+    through = random_field(rng, height, width, 16)
     fraction = np.clip(table.read_through[ids_front] * (0.6 + 0.8 * through), 0, 1)
     behind = np.where(np.isfinite(depth_opaque), depth_opaque, np.inf)
     offset = np.where(table.read_behind[ids_front] > 0,  # a mildly transparent object: a fixed distance
@@ -59,7 +59,7 @@ def sensor_depth(scene: TabletopScene, rays: np.ndarray, geometry: SceneGeometry
     holes = np.zeros((height, width), bool)
 
     # Missing patches on transparent / specular objects (smooth field against the object's share).
-    patch_field = _random_field(rng, height, width, 12)
+    patch_field = random_field(rng, height, width, 12)
     holes |= mask & (patch_field < table.missing[ids_front])
 
     # Stereo occlusion (stereo sensors only): pixel x is hidden from the second view when a
@@ -88,7 +88,7 @@ def sensor_depth(scene: TabletopScene, rays: np.ndarray, geometry: SceneGeometry
         centre = (int(rng.integers(width)), int(rng.integers(height)))
         axes = (max(1, int(rng.uniform(0.005, 0.03) * width)), max(1, int(rng.uniform(0.005, 0.03) * width)))
         cv2.ellipse(blobs, centre, axes, rng.uniform(0, 180), 0, 360, 1, -1)
-    speckle = _random_field(rng, height, width, 4, cv2.INTER_LINEAR)
+    speckle = random_field(rng, height, width, 4, cv2.INTER_LINEAR)
     holes |= blobs.astype(bool) | (speckle < 0.35 * np.clip((sensed - 1.0) / 0.6, 0, 1))
     if scene.oblique_dropout > 0:
         holes |= ~mask & (_grained_uniform(rng, height, width, scene.oblique_dropout_grain)
@@ -109,11 +109,11 @@ def _glare_washout(scene: TabletopScene, rng: np.random.Generator) -> np.ndarray
     radiance of 3 or more (the camera long saturated), falling linearly to none at 1."""
     height, width = scene.image_size
     share = scene.glare.washout * np.clip((scene.glare.radiance(height, width) - 1) / 2, 0, 1)
-    field = _random_field(rng, height, width, 8, cv2.INTER_LINEAR)  # stays in [0, 1): a share of 1 loses every reading
+    field = random_field(rng, height, width, 8, cv2.INTER_LINEAR)  # stays in [0, 1): a share of 1 loses every reading
     return field < share
 
 
-def _random_field(rng: np.random.Generator, height: int, width: int, cell: int,
+def random_field(rng: np.random.Generator, height: int, width: int, cell: int,
                   interpolation: int = cv2.INTER_CUBIC) -> np.ndarray:
     """(H, W) float32 random field smooth over about ``cell`` pixels: uniform values on a grid of
     ``cell``-pixel cells (at least 2 x 2), resized up with ``interpolation``."""
@@ -127,7 +127,7 @@ def _grained_uniform(rng: np.random.Generator, height: int, width: int, grain: i
     loses the share ``chance``, in clumps)."""
     if grain == 1:
         return rng.random((height, width), dtype=F32)
-    field = _random_field(rng, height, width, grain).ravel()
+    field = random_field(rng, height, width, grain).ravel()
     ranks = np.empty(field.size, F32)
     ranks[field.argsort(kind="stable")] = np.arange(field.size, dtype=F32) / F32(field.size)
     return ranks.reshape(height, width)

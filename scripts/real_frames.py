@@ -2,6 +2,7 @@
 
     PYTHONPATH=src python scripts/real_frames.py CKPT [--shared ../shared/data] [--merge blend|select]
                                                  [--image-size H W] [--split] [--plastic]
+                                                 [--far-wall D [D ...]]
 
 Scores the ClearGrasp real-val D435 frames (through the ClearGrasp loader, as
 ``eval.py data=cleargrasp ... native=true`` does) and the ClearPose L515 frame (read without the
@@ -21,7 +22,9 @@ frames without ground truth it prints how much the completion changes the valid 
 ``--plastic``, a second table scores the D435 frames with their object readings redrawn as a
 stereo camera reads mildly transparent plastic (:func:`htmnet.app.real_eval.plastic_frames`: 0.5-3 cm
 behind the surface, with holes on up to 12-60% of each object), a stand-in for frames no shared sample has, with
-a ``holes filled`` row: the readings kept as they are and only their holes inpainted.
+a ``holes filled`` row: the readings kept as they are and only their holes inpainted. With
+``--far-wall D``, a table per distance scores every frame with a wall ``D`` metres away in place of
+what lies above its objects (:func:`htmnet.app.real_eval.far_wall_frames`).
 """
 from __future__ import annotations
 
@@ -33,7 +36,14 @@ import cv2
 import numpy as np
 import torch
 
-from htmnet.app.real_eval import KEPT_TOLERANCE_M, evaluate_frames, format_table, plastic_frames, shared_frames
+from htmnet.app.real_eval import (
+    KEPT_TOLERANCE_M,
+    evaluate_frames,
+    far_wall_frames,
+    format_table,
+    plastic_frames,
+    shared_frames,
+)
 from htmnet.app.trust_calibration import frame_trust
 from htmnet.data.io import read_depth_png, read_rgb
 from htmnet.infer.completer import DepthCompleter
@@ -83,6 +93,8 @@ def main(argv=None) -> int:
                         help="add the rows of the completion alone and of a perfect trust (best select)")
     parser.add_argument("--plastic", action="store_true",
                         help="also score the D435 frames, their object readings redrawn as mildly transparent plastic")
+    parser.add_argument("--far-wall", type=float, nargs="+", metavar="D", default=[],
+                        help="also score every frame with a wall D metres away above its objects")
     args = parser.parse_args(argv)
     completer = DepthCompleter.from_checkpoint(args.ckpt, merge=args.merge, image_size=args.image_size)
     frames = shared_frames(args.shared)
@@ -90,6 +102,9 @@ def main(argv=None) -> int:
     if args.plastic:
         print("\nThe D435 frames, their object readings redrawn as a stereo camera reads mildly transparent plastic:")
         print(format_table(evaluate_frames(completer, plastic_frames(frames), split=args.split, holes_filled=True)))
+    for distance in args.far_wall:
+        print(f"\nEvery frame with a wall {distance:g} m away in place of what lies above its objects:")
+        print(format_table(evaluate_frames(completer, far_wall_frames(frames, distance), split=args.split)))
     tolerance = DepthCompletionLoss().trust_tolerance
     for name, rgb, raw, gt, mask in frames:
         for line in (trust_line(completer, tolerance, name, rgb, raw, gt, mask.astype(bool)),

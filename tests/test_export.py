@@ -134,22 +134,24 @@ def test_onnx_graph_matches_pytorch_on_real_frame(exported, lifted_checkpoint, f
 @pytest.mark.slow
 def test_onnx_graph_returns_readings_outside_the_trained_range_as_they_are(exported, lifted_checkpoint):
     # the working-size depth as the sensor gives it: a table at 1 m, a background at 8 m and
-    # 15 m (beyond the trained 0.1-6 m), and NaN / Inf / 0 / negative pixels (no reading)
+    # 15 m (beyond the trained 0.1-6 m), a wall at 4.5 m (inside the range, beyond 4 x the table:
+    # model.far_ratio), and NaN / Inf / 0 / negative pixels (no reading)
     path, _ = exported
     rng = np.random.default_rng(0)
     depth = np.full((2, 1, 64, 80), 1.0, np.float32) + rng.uniform(0, 0.2, (2, 1, 64, 80)).astype(np.float32)
-    depth[:, :, :10], depth[:, :, 10:20] = 8.0, 15.0
+    depth[:, :, :10], depth[:, :, 10:20], depth[:, :, 20:24] = 8.0, 15.0, 4.5
     depth[:, :, 30, :20], depth[:, :, 31, :20], depth[:, :, 32, :20], depth[:, :, 33, :20] = np.nan, np.inf, 0, -1
     rgb = rng.random((2, 3, 64, 80), dtype=np.float32)
     (onnx_pred,) = _session(path).run(None, {"rgb": rgb, "depth": depth})
-    np.testing.assert_array_equal(onnx_pred[:, :, :20], depth[:, :, :20])
+    np.testing.assert_array_equal(onnx_pred[:, :, :24], depth[:, :, :24])
     assert np.isfinite(onnx_pred).all()
-    # elsewhere the network's output on the range-clipped input, as PyTorch gives it
+    # elsewhere the network's output on the input without them, as PyTorch gives it
     completer = load(lifted_checkpoint)
-    clipped = np.where((depth > 0) & (depth <= completer.depth_max), depth, 0).astype(np.float32)
+    assert completer.far_ratio == 4.0
+    clipped = np.where((depth > 0) & (depth <= 4.0), depth, 0).astype(np.float32)
     with torch.inference_mode():
         torch_pred = output_depth(completer.net(torch.from_numpy(rgb), torch.from_numpy(clipped))).numpy()
-    assert np.abs(onnx_pred[:, :, 20:] - torch_pred[:, :, 20:]).max() < 1e-3
+    assert np.abs(onnx_pred[:, :, 24:] - torch_pred[:, :, 24:]).max() < 1e-3
 
 
 @pytest.mark.slow

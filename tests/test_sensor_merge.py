@@ -13,10 +13,13 @@ from htmnet.infer.completer import DepthCompleter, blend_reading, select_reading
 from htmnet.models.sensor_merge import (
     MergedDepth,
     SensorMergeNet,
+    far_readings,
+    far_readings_of_frame,
     fill_holes,
     gated_trust_logit,
     median_valid_depth,
     output_depth,
+    valid_depth_quantile,
 )
 from htmnet.train.losses import DepthCompletionLoss
 from htmnet.train.module import DepthCompletionModule
@@ -41,8 +44,9 @@ class Constant(nn.Module):
         return torch.full_like(depth, self.value)
 
 
-def merge_net(value: float = 1.0, object_gate: bool = False) -> SensorMergeNet:
-    return SensorMergeNet(Constant(value), feature_layer="head", feature_channels=2, object_gate=object_gate)
+def merge_net(value: float = 1.0, object_gate: bool = False, **settings) -> SensorMergeNet:
+    return SensorMergeNet(Constant(value), feature_layer="head", feature_channels=2, object_gate=object_gate,
+                          **settings)
 
 
 def gated_net(reading_logit: float, object_weights: tuple[float, float], object_bias: float) -> SensorMergeNet:
@@ -477,3 +481,84 @@ def test_the_object_term_needs_the_object_mask():
     x = torch.ones(1, 1, 4, 4)
     with pytest.raises(UserInputError, match="object_logit .* and object_mask None must both be given"):
         loss(x, x, x.bool(), torch.eye(3)[None], trust_logit=x, reading=x, object_logit=x)
+
+
+def test_quantile_and_far_readings_of_the_valid_readings_by_hand():
+    # map 1: readings 1, 2, 3, 4 (and holes): lower quartile rank floor(3 / 4) = 0 -> 1, median rank 1 -> 2;
+    # map 2: readings 2 .. 9: quartile rank floor(7 / 4) = 1 -> 3; map 3: no reading -> 1
+    depth = torch.tensor([[1.0, 0.0, 4.0, 2.0, 0.0, 3.0, 0.0, 0.0],
+                          [9.0, 8.0, 7.0, 6.0, 5.0, 4.0, 3.0, 2.0],
+                          [0.0] * 8]).view(3, 1, 2, 4)
+    assert valid_depth_quantile(depth, 0.25).flatten().tolist() == [1.0, 3.0, 1.0]
+    assert valid_depth_quantile(depth, 0.5).flatten().tolist() == median_valid_depth(depth).flatten().tolist()
+    far = far_readings(depth, 2.5)  # beyond 2.5 and 7.5
+    assert far.view(3, 8).tolist() == [[False, False, True, False, False, True, False, False],
+                                       [True, True, False, False, False, False, False, False], [False] * 8]
+    rng = np.random.default_rng(0)
+    for _ in range(5):  # the completer's numpy rule is the network's
+        frame = np.where(rng.random((37, 53)) < 0.3, 0, rng.uniform(0.2, 9.0, (37, 53))).astype(np.float32)
+        expected = far_readings(torch.from_numpy(frame)[None, None], 3.0)[0, 0].numpy()
+        assert np.array_equal(far_readings_of_frame(frame, 3.0), expected) and expected.any()
+    assert not far_readings_of_frame(np.zeros((4, 4), np.float32), 3.0).any()
+
+
+def _table_and_wall(wall_m: float) -> torch.Tensor:
+    """(1, 1, 12, 16): a table at 0.6-0.7 m with two holes, its top quarter a wall at ``wall_m``."""
+    depth = torch.linspace(0.6, 0.7, 12).view(1, 1, 12, 1).repeat(1, 1, 1, 16)
+    depth[..., :3, :] = wall_m
+    depth[..., 8, 4:6] = 0.0
+    return depth
+
+
+@pytest.mark.parametrize("merge", ["blend", "select"])
+def test_far_readings_are_returned_as_they_are_and_never_reach_the_network_outside_training(merge):
+    # catches the wall reaching the network (its scale and input), the wall's output not exactly its
+    # reading, the cut applied in training, or far_ratio=None still cutting
+    net = merge_net(0.9, far_ratio=4.0, merge=merge).eval()  # the cut: 4 x 0.6 m = 2.4 m
+    rgb = torch.zeros(1, 3, 12, 16)
+    depth = _table_and_wall(5.0)
+    wall = depth > 1.0
+    with torch.no_grad():
+        out = net(rgb, depth)
+        seen = net.net.seen.clone()
+        hidden = net(rgb, torch.where(wall, torch.zeros_like(depth), depth))
+    assert (seen[wall] == 0).all()  # a hole to the network
+    table = (depth > 0) & ~wall
+    assert seen[table].median().item() == pytest.approx(1.0, abs=0.05)  # the scale is the table's
+    assert torch.equal(out.depth[wall], depth[wall])
+    assert torch.equal(out.depth[~wall], hidden.depth[~wall])  # the rest as if the wall were a hole
+    assert not torch.equal(out.depth[wall], hidden.depth[wall])
+    net.train()
+    net(rgb, depth)
+    assert torch.equal(net.net.seen[wall] > 0, torch.ones_like(seen[wall], dtype=torch.bool))  # training: every reading
+    open_net = merge_net(0.9, far_ratio=None).eval()
+    with torch.no_grad():
+        open_net(rgb, depth)
+    assert (open_net.net.seen[wall] > 0).all()
+    near = merge_net(0.9, far_ratio=4.0).eval()
+    with torch.no_grad():
+        near(rgb, _table_and_wall(2.0))  # within 4 x the table's depth: seen
+    assert (near.net.seen[_table_and_wall(2.0) > 1.0] > 0).all()
+
+
+@pytest.mark.parametrize("far_ratio", [1.0, 0.5, -3, True, "4"])
+def test_a_far_ratio_that_is_not_a_number_above_one_is_refused_by_name(far_ratio):
+    with pytest.raises(ArgumentError, match="far_ratio"):
+        merge_net(far_ratio=far_ratio)
+
+
+def test_completer_passes_far_readings_through_at_native_resolution():
+    # a 48x64 frame at a 12x16 working size: the wall's pixels come back exactly (bilinear trust at
+    # the wall's edge would blend them), the rest exactly as for the frame with the wall as a hole
+    completer = DepthCompleter(merge_net(0.9, far_ratio=4.0), image_size=(12, 16), depth_min=0.1, depth_max=6.0)
+    assert completer.far_ratio == 4.0
+    depth = torch.nn.functional.interpolate(_table_and_wall(5.0), size=(48, 64), mode="nearest")[0, 0].numpy()
+    rgb = np.zeros((48, 64, 3), np.uint8)
+    wall = depth > 1.0
+    done = completer.complete(rgb, depth, return_trust=True)
+    hidden = completer.complete(rgb, np.where(wall, np.float32(0), depth), return_trust=True)
+    np.testing.assert_array_equal(done.depth[wall], depth[wall])
+    assert (done.trust[wall] == 1.0).all() and np.array_equal(done.completion[wall], depth[wall])
+    np.testing.assert_array_equal(done.depth[~wall], hidden.depth[~wall])
+    assert DepthCompleter(merge_net(0.9, far_ratio=None), image_size=(12, 16), depth_min=0.1,
+                          depth_max=6.0).far_ratio is None

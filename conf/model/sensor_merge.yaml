@@ -16,3 +16,8 @@ object_gate: true
 # the expected depth (t * reading + (1 - t) * completion), or select, the reading where t > 0.5 and
 # the completion elsewhere (predict.py / eval.py native=true merge= override it for any checkpoint)
 merge: blend
+# outside training, the readings farther than far_ratio times the frame's lower quartile reading are
+# returned as they are and the network does not see them (SensorMergeNet's point 6): the built-in
+# scenes hold 99.9% of their readings within 4.1 times it (scripts/scene_depth_ratios.py), so a room
+# at 3-6 m behind a table at 0.6 m is beyond anything they trained; null feeds every reading
+far_ratio: 4.0

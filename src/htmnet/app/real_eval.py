@@ -32,7 +32,9 @@ camera reads on most of their pixels a few centimetres behind the surface instea
 :func:`plastic_frames` makes a stand-in from the D435 frames: their object readings redrawn by the
 built-in scenes' model of such an object (:func:`read_as_plastic`), the colour image and the rest
 of the frame as they are. It checks that a model corrects readings that exist on an object
-without lifting it off them; it does not show a model plastic's look.
+without lifting it off them; it does not show a model plastic's look. Nor does any show a room
+metres behind the table: :func:`far_wall_frames` puts a wall there in place of what lies above
+the objects.
 """
 from __future__ import annotations
 
@@ -161,6 +163,23 @@ def plastic_frames(frames, seed: int = 0) -> list[tuple[str, np.ndarray, np.ndar
     stereo = [frame for frame in frames if frame[0].startswith("cleargrasp/")]
     return [(f"{name}+plastic", rgb, read_as_plastic(raw, gt, mask, np.random.default_rng([seed, index])), gt, mask)
             for index, (name, rgb, raw, gt, mask) in enumerate(stereo)]
+
+
+def far_wall_frames(frames, distance_m: float, margin: float = 0.02):
+    """``frames`` with a wall ``distance_m`` away in place of what lies above their objects: the
+    readings and the ground truth off the object mask, in the rows above its top row less
+    ``margin`` of the height, set to ``distance_m`` (holes stay holes); named ``<name>+wall<D>m``.
+    A stand-in for a frame whose room lies metres behind the table, which no shared frame has."""
+    walled = []
+    for name, rgb, raw, gt, mask in frames:
+        rows = np.flatnonzero(mask.any(axis=1))
+        top = max(0, int(rows[0] - margin * mask.shape[0])) if rows.size else mask.shape[0]
+        wall = np.zeros(mask.shape, bool)
+        wall[:top] = ~mask[:top].astype(bool)
+        depth = np.float32(distance_m)
+        walled.append((f"{name}+wall{distance_m:g}m", rgb, np.where(wall & (raw > 0), depth, raw).astype(np.float32),
+                       np.where(wall & (gt > 0), depth, gt).astype(np.float32), mask))
+    return walled
 
 
 def best_select_output(completion: np.ndarray, raw: np.ndarray, gt: np.ndarray) -> np.ndarray:

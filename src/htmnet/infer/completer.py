@@ -15,7 +15,9 @@ sees its input prepared as in training (:func:`htmnet.data.preprocess.prepare_fr
 bilinearly, depth and mask by nearest neighbour, and depth that is NaN, Inf, <= 0 or outside the
 training range ``[data.depth_min, data.depth_max]`` set to 0, "no reading". No reading is
 dropped for its range: a valid reading outside the training range is returned as it is, for
-every network (:func:`htmnet.data.preprocess.out_of_range_readings`). How a frame of
+every network (:func:`htmnet.data.preprocess.out_of_range_readings`), and so is a reading the
+network leaves out as far beyond the frame's table (``model.far_ratio``,
+:class:`htmnet.models.SensorMergeNet`, point 6), compared at the native resolution. How a frame of
 another aspect ratio reaches the working size follows the checkpoint's ``data.aspect``:
 
 * ``stretch`` (the file datasets, whose loaders stretch every frame to ``image_size`` in
@@ -59,7 +61,7 @@ from htmnet.data.preprocess import (
 from htmnet.infer.domain import DomainWatch, TrainingDomain
 from htmnet.infer.frames import CameraFrame, CompletedFrame
 from htmnet.models.checkpoint import load_network
-from htmnet.models.sensor_merge import MERGE_RULES, check_merge_rule
+from htmnet.models.sensor_merge import MERGE_RULES, check_merge_rule, far_readings_of_frame
 from htmnet.pretrained import PRETRAINED
 
 
@@ -73,7 +75,8 @@ class Completion:
             range, the network's probability that the reading is right (within the sensor's
             noise of the true surface, :func:`htmnet.train.losses.trust_target`), which is the
             weight the output gives it; 0 where there is no reading; 1 where a reading outside
-            the trained range is returned as it is (not judged). ``None`` for a network without
+            the trained range, or one the network leaves out as far (:class:`htmnet.models.SensorMergeNet`,
+            point 6), is returned as it is (not judged). ``None`` for a network without
             a trust (``model=htmnet``).
         completion: ``(H, W)`` float32, metres: the network's completion alone, before the
             readings are merged back by the trust (a reading outside the trained range is passed
@@ -117,6 +120,7 @@ class DepthCompleter:
         merge: str | None = None,
     ) -> None:
         self.merge = check_merge_rule(getattr(net, "merge", MERGE_RULES[0]) if merge is None else merge)
+        self.far_ratio = getattr(net, "far_ratio", None)
         if aspect not in ASPECTS:
             raise UserInputError(f"aspect must be one of {ASPECTS}, got {aspect!r}")
         if len(image_size) != 2 or min(int(s) for s in image_size) < 1:
@@ -329,7 +333,9 @@ class DepthCompleter:
             # each map is a new array at the native size (or the network's own output): changed in place,
             # the frame's readings compared with the range once
             valid = valid_depth(depth, self.depth_min, self.depth_max)
-            passed = (depth > 0) & ~valid  # out_of_range_readings of a finite depth: never seen, never changed
+            if self.far_ratio is not None:  # the network's far readings, at the native resolution (SensorMergeNet, 6)
+                valid &= ~far_readings_of_frame(np.where(valid, depth, np.float32(0)), self.far_ratio)
+            passed = (depth > 0) & ~valid  # out of the range (finite) or far: never seen, never changed
             completion = None
             if trust is not None:
                 if return_trust:

@@ -117,9 +117,15 @@ class OnnxRuntimeTrustNet(OnnxRuntimeNet):
         """The network's merge rule (:data:`htmnet.models.sensor_merge.MERGE_RULES`)."""
         return self.net.merge
 
+    @property
+    def far_ratio(self) -> float | None:
+        """The network's cut of far readings (:class:`htmnet.models.SensorMergeNet`, point 6)."""
+        return getattr(self.net, "far_ratio", None)
+
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
         completion, trust = self.run(rgb, depth)
-        return self.net.merged(completion, trust, sensor_readings(depth))
+        readings = sensor_readings(depth)
+        return self.net.keep_far(self.net.merged(completion, trust, readings), readings)
 
 
 def onnxruntime_network(net: nn.Module) -> OnnxRuntimeNet:

@@ -49,11 +49,26 @@ the default of ``train.py``) and changes three things around it:
    through it); the rule applies to validation, testing and inference, and
    :class:`htmnet.infer.completer.DepthCompleter` can override it for any checkpoint
    (docs/real-frames-round3.md, section 8, measures both).
+6. **Far readings** (``far_ratio``). The built-in scenes hold a table seen from 0.4-1.4 m and a
+   room a few metres beyond: 99.9% of their readings lie within 4.1 times the scene's lower
+   quartile reading (:func:`valid_depth_quantile`; ``scripts/scene_depth_ratios.py``: 4.08 in the
+   default job's scenes, 4.07 in the long recipe's), so a network trained on them has never seen
+   a reading at 6 or 10 times the table's depth, and a real frame with a wall or a room at 3-6 m
+   behind a table at 0.6 m makes it fail on the whole frame (docs/real-frames-round3.md,
+   section 22: object RMSE up to 0.57 m, a third of the table's readings moved). Outside
+   training, the readings farther than ``far_ratio`` times the frame's lower quartile
+   (:func:`far_readings`) are taken out of the network's input, before its scale is taken, and
+   returned as they are, as a reading outside the trained depth range is
+   (:func:`htmnet.data.preprocess.out_of_range_readings`; the completer passes them through at the
+   frame's resolution, with trust 1); ``None`` feeds every reading.
+   Training sees the scenes as they are (the cut would drop 0.1% of their readings), so the
+   setting only chooses how a trained network is used.
 """
 from __future__ import annotations
 
 from typing import NamedTuple
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -63,9 +78,10 @@ from htmnet.core.errors import ArgumentError, UserInputError
 MERGE_RULES = ("blend", "select")
 """How :class:`SensorMergeNet` merges the reading and the completion outside training (point 5)."""
 
-INFERENCE_ONLY_MODEL_KEYS = ("merge",)
+INFERENCE_ONLY_MODEL_KEYS = ("merge", "far_ratio")
 """:class:`SensorMergeNet` arguments (``model.*`` config keys) that choose how a trained network's
-output is used, never its training (training always blends): a resumed run may change them."""
+output is used, never its training (training always blends and feeds every reading): a resumed run may
+change them."""
 
 
 def check_merge_rule(merge: str) -> str:
@@ -114,19 +130,50 @@ def sensor_readings(depth: torch.Tensor) -> torch.Tensor:
     return torch.nan_to_num(depth, nan=0.0, posinf=0.0, neginf=0.0).clamp(min=0)
 
 
-def median_valid_depth(depth: torch.Tensor) -> torch.Tensor:
-    """(B, 1, 1, 1) median of each map's readings > 0 (the lower median); 1 where a map has none.
+def valid_depth_quantile(depth: torch.Tensor, quantile: float) -> torch.Tensor:
+    """(B, 1, 1, 1) lower ``quantile`` of each map's readings > 0: the reading of rank
+    ``floor((count - 1) * quantile)`` in ascending order; 1 where a map has none.
 
-    Sort-and-gather rather than ``nanmedian``, so the graph exports to ONNX.
+    Sort-and-gather rather than ``nanquantile``, so the graph exports to ONNX.
     """
     flat = depth.flatten(1)
     valid = flat > 0
     count = valid.sum(dim=1, keepdim=True)
     ordered = torch.sort(torch.where(valid, flat, torch.full_like(flat, float("inf"))), dim=1).values
-    middle = ((count - 1).clamp(min=0) // 2).long()
-    median = ordered.gather(1, middle)
-    median = torch.where(count > 0, median, torch.ones_like(median))
-    return median.view(-1, 1, 1, 1)
+    rank = torch.floor((count - 1).clamp(min=0) * quantile).long()
+    value = ordered.gather(1, rank)
+    value = torch.where(count > 0, value, torch.ones_like(value))
+    return value.view(-1, 1, 1, 1)
+
+
+def median_valid_depth(depth: torch.Tensor) -> torch.Tensor:
+    """(B, 1, 1, 1) median of each map's readings > 0 (the lower median); 1 where a map has none."""
+    return valid_depth_quantile(depth, 0.5)
+
+
+FAR_RATIO = 4.0
+""":class:`SensorMergeNet`'s default ``far_ratio`` (point 6): the built-in scenes hold 99.9% of their readings
+within about 4.1 times their lower quartile reading (``scripts/scene_depth_ratios.py``)."""
+
+FAR_REFERENCE_QUANTILE = 0.25
+"""The quantile of a frame's readings that :func:`far_readings` measures "far" against: the lower
+quartile, the table's depth while up to three quarters of the frame lie beyond it."""
+
+
+def far_readings(depth: torch.Tensor, far_ratio: float) -> torch.Tensor:
+    """(B, 1, H, W) bool: the readings (> 0) of ``depth`` farther than ``far_ratio`` times their
+    map's lower quartile (:data:`FAR_REFERENCE_QUANTILE`, :func:`valid_depth_quantile`)."""
+    return depth > far_ratio * valid_depth_quantile(depth, FAR_REFERENCE_QUANTILE)
+
+
+def far_readings_of_frame(depth: np.ndarray, far_ratio: float) -> np.ndarray:
+    """:func:`far_readings` of one ``(H, W)`` numpy map (readings > 0, no NaN), by a partial sort:
+    what the completer passes through at a frame's native resolution."""
+    readings = depth[depth > 0]
+    if readings.size == 0:
+        return np.zeros(depth.shape, bool)
+    rank = int((readings.size - 1) * FAR_REFERENCE_QUANTILE)
+    return depth > far_ratio * np.partition(readings, rank)[rank]
 
 
 def fill_holes(depth: torch.Tensor) -> torch.Tensor:
@@ -165,6 +212,10 @@ class SensorMergeNet(nn.Module):
             (the networks trained before it) keeps the reading head's trust alone.
         merge: ``"blend"`` or ``"select"``, how the output merges reading and completion outside
             training (point 5 above).
+        far_ratio: outside training, the readings farther than this many times the frame's lower
+            quartile reading are returned as they are and the network does not see them (point
+            6 above; :data:`FAR_RATIO`, also for the checkpoints written before the setting);
+            ``None``: none is.
 
     Forward: rgb (B, 3, H, W) in [0, 1], depth (B, 1, H, W) metres (0 = no reading), ``mask``
     ignored (passed on to ``net``). Returns a :class:`MergedDepth` (the output depth, (B, 1, H, W)
@@ -173,10 +224,15 @@ class SensorMergeNet(nn.Module):
 
     def __init__(
         self, net: nn.Module, feature_layer: str = "decoder.head.3", feature_channels: int = 64,
-        object_gate: bool = False, merge: str = "blend",
+        object_gate: bool = False, merge: str = "blend", far_ratio: float | None = FAR_RATIO,
     ) -> None:
         super().__init__()
         self.merge = check_merge_rule(merge)
+        if far_ratio is not None and not (isinstance(far_ratio, (int, float)) and not isinstance(far_ratio, bool)
+                                          and far_ratio > 1):
+            raise ArgumentError(f"SensorMergeNet: {{far_ratio}} must be a number > 1 (times the frame's lower "
+                                f"quartile reading) or null, got {far_ratio!r}", "far_ratio")
+        self.far_ratio = None if far_ratio is None else float(far_ratio)
         self.net = net
         try:
             layer = net.get_submodule(feature_layer)
@@ -198,6 +254,9 @@ class SensorMergeNet(nn.Module):
         if depth.dim() != 4 or depth.shape[1] != 1:
             raise UserInputError(f"SensorMergeNet expects depth (B, 1, H, W), got {tuple(depth.shape)}")
         depth = sensor_readings(depth)
+        far = self.far(depth)
+        if far is not None:
+            depth = torch.where(far, torch.zeros_like(depth), depth)
         scale = median_valid_depth(depth)
         normalised = depth / scale
         factor = self.net(rgb, normalised, mask)
@@ -210,6 +269,20 @@ class SensorMergeNet(nn.Module):
             trust_logit = gated_trust_logit(trust_logit, object_logit)
         completed = fill_holes(normalised) * factor * scale
         return MergedDepth(completed, completed, trust_logit, object_logit)
+
+    def far(self, depth: torch.Tensor) -> torch.Tensor | None:
+        """The readings of ``depth`` (no NaN / Inf / < 0) the network does not see and returns as
+        they are (point 6 above): :func:`far_readings`, outside training; ``None`` when none is."""
+        if self.far_ratio is None or self.training:
+            return None
+        return far_readings(depth, self.far_ratio)
+
+    def keep_far(self, merged: torch.Tensor, readings: torch.Tensor) -> torch.Tensor:
+        """``merged`` with the far ``readings`` (:meth:`far`) in place: what :meth:`forward` returns.
+        (:meth:`completion_and_trust` leaves them to its caller, which knows them at its own resolution:
+        :class:`htmnet.infer.completer.DepthCompleter` at the frame's.)"""
+        far = self.far(readings)
+        return merged if far is None else torch.where(far, readings, merged)
 
     def completion_and_trust(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None):
         """The completion (B, 1, H, W) metres and the trust in the reading (B, 1, H, W) in [0, 1]."""
@@ -234,5 +307,6 @@ class SensorMergeNet(nn.Module):
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None) -> MergedDepth:
         output = self.heads(rgb, depth, mask)
-        merged = self.merged(output.completion, torch.sigmoid(output.trust_logit), sensor_readings(depth))
-        return output._replace(depth=merged)
+        readings = sensor_readings(depth)
+        merged = self.merged(output.completion, torch.sigmoid(output.trust_logit), readings)
+        return output._replace(depth=self.keep_far(merged, readings))

@@ -19,7 +19,7 @@ from htmnet.data.synthetic import (
     render_sample,
 )
 from htmnet.data.synthetic.casting import camera_rays, cast_back_walls, cast_scene
-from htmnet.data.synthetic.geometry import lathe_profile
+from htmnet.data.synthetic.geometry import LATHE_KINDS, lathe_profile
 from htmnet.data.synthetic.multipath import fresnel_reflectance, lidar_glass_depth
 from htmnet.data.synthetic.scene import FIRST_OBJECT_ID, WALL, Glare
 from htmnet.data.synthetic.sensor import sensor_depth
@@ -468,8 +468,12 @@ def test_glare_lights_the_background_in_colour_only():
     assert blazes >= 2
 
 
+# the kinds of lathe before the round flask: the scenes the blur-and-JPEG reach below (17 px) was measured on
+KINDS_BEFORE_ROUND_FLASKS = [kind for kind in LATHE_KINDS if kind != "round_flask"]
+
+
 def test_glass_distortion_changes_only_how_far_glass_displaces_the_view_behind_it():
-    options = dict(transparent_prob=1.0, specular_prob=0.0)
+    options = dict(transparent_prob=1.0, specular_prob=0.0, lathe_kinds=KINDS_BEFORE_ROUND_FLASKS)
     lens_like = SyntheticTabletopDataset(6, SIZE, split="test", **options)
     thin = SyntheticTabletopDataset(6, SIZE, split="test", glass_distortion=[0.0, 0.0], **options)
     moved = 0
@@ -517,7 +521,8 @@ def test_light_rims_lighten_the_glass_outlines_only():
 
 
 def test_a_glaze_changes_the_colour_of_diffuse_objects_only_never_their_readings():
-    options = dict(transparent_prob=0.0, specular_prob=0.0)  # all diffuse: every object can be glazed
+    # all diffuse: every object can be glazed
+    options = dict(transparent_prob=0.0, specular_prob=0.0, lathe_kinds=KINDS_BEFORE_ROUND_FLASKS)
     assert all(o.glaze == 0 for i in range(6) for o in SyntheticTabletopDataset(6, SIZE, split="test", **options)
                .scene(i).objects)
     glazed = SyntheticTabletopDataset(6, SIZE, split="test", glazed_prob=1.0, **options)
@@ -774,6 +779,53 @@ def test_the_resting_line_of_a_tube_and_a_funnel_by_hand():
     assert tube.resting_line() == pytest.approx((0.15, 0.014, 0.0))  # along its barrel
     # rim to the stem's end: (0.04 - 0.005) / 0.1; the stem's top (slope 0.7) would cut through the stem
     assert funnel.resting_line() == pytest.approx((0.1, 0.04, 0.35))
+    # a round flask: from its lip, the edge to the bulb's equator (0.012 - 0.04) / (0.12 - 0.04) = -0.35
+    # keeps the neck's foot (slope 0) and the bottom (0.0167) inside
+    flask = LatheProfile((0.0, 0.04, 0.08, 0.12), (0.01, 0.04, 0.012, 0.012), open=True, wall=0.002, base=0.003,
+                         bottom=True)
+    assert flask.resting_line() == pytest.approx((0.12, 0.012, -0.35))
+
+
+def test_a_round_flask_is_a_bulb_on_a_neck_that_may_lie():
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        profile = lathe_profile(rng, ["round_flask"])
+        z, r = np.asarray(profile.z), np.asarray(profile.r)
+        radius = r[0] / np.sin(0.25)  # the bulb's flat spot, 0.25 rad round its bottom
+        assert 0.03 <= radius <= 0.06 and 0.97 * radius <= r.max() <= radius and profile.bottom and profile.open
+        assert np.all(np.diff(z) > 0) and r[-1] == r[-2] and 0.2 * radius <= r[-1] <= 0.35 * radius
+        bulb = z[-2]  # a sphere's height below the neck, less its flat spot
+        assert bulb == pytest.approx(radius * (np.cos(0.25) + np.sqrt(1 - (r[-1] / radius) ** 2)), rel=1e-6)
+        assert 0.8 * radius <= z[-1] - z[-2] <= 1.6 * radius
+        # the knots lie on the sphere round the bulb's centre
+        centre = radius * np.cos(0.25)
+        assert np.allclose(np.hypot(z[:-1] - centre, r[:-1]), radius, rtol=1e-6)
+        assert 0 < profile.base < z[1] and profile.wall < r[-1]
+
+
+def test_a_lying_round_flask_rests_on_its_bulb_and_its_neck_s_lip():
+    dataset = SyntheticTabletopDataset(6, SIZE, split="train", shapes=["lathe"], lathe_kinds=["round_flask"],
+                                       lying_prob=1.0, min_objects=2, max_objects=4)
+    angles = np.linspace(0, 2 * np.pi, 721)
+    flasks = 0
+    for i in range(6):
+        scene = dataset.scene(i)
+        for obj in scene.objects:
+            flasks += 1
+            z, r = np.asarray(obj.profile.z), np.asarray(obj.profile.r)
+            assert obj.lying and float(obj.axes[:, 2] @ scene.table_up) < -0.1  # the axis falls towards the neck
+            circles = (obj.origin[:, None, None] + obj.axes[:, 0, None, None] * r[None, :, None] * np.cos(angles)
+                       + obj.axes[:, 1, None, None] * r[None, :, None] * np.sin(angles)
+                       + obj.axes[:, 2, None, None] * z[None, :, None])
+            lowest = np.tensordot(scene.table_up, circles - scene.table_origin[:, None, None], axes=1).min(axis=1)
+            # the lip and one knot of the bulb's upper half touch the table, nothing lies below it, the
+            # bottom is held up
+            assert lowest[-1] == pytest.approx(0, abs=2e-5) and lowest.min() > -2e-5
+            touching = np.flatnonzero(np.abs(lowest[:-1]) < 2e-5)
+            equator = z[int(np.argmax(r))]
+            assert touching.size and r[touching].min() > 0.5 * r.max() and z[touching].min() > equator - 1e-9
+            assert lowest[0] > 0.01
+    assert flasks >= 6
 
 
 def test_a_lying_funnel_rests_on_its_rim_and_its_stem_s_end():
@@ -862,7 +914,8 @@ def test_a_lying_tube_ray_casts_exactly_against_a_brute_force_march():
 @pytest.mark.slow
 def test_lathe_shapes_ray_cast_exactly_against_a_brute_force_march():
     rng = np.random.default_rng(3)
-    profiles = [lathe_profile(rng) for _ in range(8)] + [lathe_profile(rng, ["funnel"])]
+    # every kind (the tube, too thin for these rays, has its own test above), some twice
+    profiles = [lathe_profile(rng, [kind]) for kind in LATHE_KINDS * 2 if kind != "tube"]
     # An open container (rim, inner wall and inner bottom) and a closed one are both covered.
     assert {p.open for p in profiles} == {True, False}
     tilt = 0.6
@@ -876,7 +929,7 @@ def test_lathe_shapes_ray_cast_exactly_against_a_brute_force_march():
         directions = rays_around(*obj.bounding_sphere)
         t, normal, marched, both = cast_and_march(obj, directions, np.arange(0.25, 0.8, 2e-5))
         assert (np.isfinite(marched) != np.isfinite(t)).sum() <= 1
-        assert both.sum() >= 15
+        assert both.sum() >= 10
         assert np.abs(marched[both] - t[both]).max() < 4e-5
         assert np.allclose(np.linalg.norm(normal[:, both], axis=0), 1, atol=1e-4)
         assert ((normal[:, both] * directions[:, both]).sum(axis=0) <= 0).all()

@@ -42,10 +42,10 @@ mild_transparent_prob: 0.0     # share of a stereo pair's transparent objects th
 # [0.0001, 0.01] reads the table through the glass as the shared L515 frame does (docs/real-frames-round3.md, 7)
 lidar_backscatter: [0.003, 0.3]
 # profiles of shape lathe (htmnet.data.synthetic.LATHE_KINDS): glassware and bottles, and small labware
-# (dish: Petri dishes 1-2 cm tall; tube: test tubes, pipettes, syringe barrels; funnel: lab funnels, off
-# in the default job), as on ClearPose's tables
+# (dish: Petri dishes 1-2 cm tall; tube: test tubes, pipettes, syringe barrels; funnel: lab funnels, and
+# round_flask: round-bottom flasks, both off in the default job), as on ClearPose's tables
 lathe_kinds: [bottle, wine_glass, tumbler, flask, bowl, jar, dish, tube]
-lying_prob: 0.7                # share of the tubes and funnels lying on their side on the table (the rest stand)
+lying_prob: 0.7                # share of the tubes, funnels and round flasks lying on their side on the table (the rest stand)
 # the room around the table, and what a stereo pair does not read there (off in the default job;
 # docs/real-frames-round3.md, section 8, measures 0.5 / 0.3 / [0.0, 0.5])
 side_wall_prob: 0.0            # share of scenes with a wall beside the table (the table against it or short of it)

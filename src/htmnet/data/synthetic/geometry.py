@@ -181,15 +181,16 @@ class LatheProfile:
         return self.z[-1]
 
     def resting_line(self) -> tuple[float, float, float]:
-        """How the profile lies on its side: on the line along its outside through its widest knot
-        (the last of the widest) and the knot below it that keeps every knot inside, the edge of the
-        profile's convex hull a lying object rests on. Returns the widest knot's ``z`` and ``r`` and
-        the line's slope ``dr / dz`` (0 for a tube, which lies along its barrel; a funnel rests on
-        its rim and its stem's end, its axis tilted by ``atan(slope)``)."""
+        """How the profile lies on its side: on the edge of its convex hull through its top knot (a
+        tube's or a funnel's rim, a round flask's lip) that keeps every knot inside. Returns the top
+        knot's ``z`` and ``r`` and the edge's slope ``dr / dz``: 0 for a tube, which lies along its
+        barrel; positive for a funnel, on its rim and its stem's end, its axis rising by
+        ``atan(slope)`` towards the mouth; negative for a round flask, on its lip and its bulb, its
+        axis falling towards the mouth."""
         z, r = np.asarray(self.z, float), np.asarray(self.r, float)
-        widest = len(r) - 1 - int(np.argmax(r[::-1]))
-        slope = float(np.min((r[widest] - r[:widest]) / (z[widest] - z[:widest]))) if widest else 0.0
-        return float(z[widest]), float(r[widest]), slope
+        top = len(r) - 1
+        slope = float(np.min((r[top] - r[:top]) / (z[top] - z[:top]))) if top else 0.0
+        return float(z[top]), float(r[top]), slope
 
     def inner(self) -> tuple[np.ndarray, np.ndarray]:
         """Knots of the inner wall, from ``base`` to the rim."""
@@ -245,10 +246,11 @@ def _intersect_lathe(o: np.ndarray, d: np.ndarray, profile: LatheProfile):
     return t.astype(F32), normal.astype(F32)
 
 
-LATHE_KINDS = ("bottle", "wine_glass", "tumbler", "flask", "bowl", "jar", "dish", "tube", "funnel")
+LATHE_KINDS = ("bottle", "wine_glass", "tumbler", "flask", "bowl", "jar", "dish", "tube", "funnel", "round_flask")
 """Profiles :func:`lathe_profile` draws; ``dish`` (a Petri dish, open or with its lid), ``tube`` (a test
-tube, pipette or syringe barrel) and ``funnel`` (a lab funnel: a cone on a narrow stem) are the labware;
-tubes and funnels have a closed bottom, so they can lie on their side."""
+tube, pipette or syringe barrel), ``funnel`` (a lab funnel: a cone on a narrow stem) and ``round_flask`` (a
+round-bottom flask: a bulb on a neck) are the labware; tubes, funnels and round flasks have a closed bottom, so
+they can lie on their side."""
 
 
 def lathe_profile(rng: np.random.Generator, kinds: Sequence[str] = LATHE_KINDS) -> LatheProfile:
@@ -306,6 +308,16 @@ def lathe_profile(rng: np.random.Generator, kinds: Sequence[str] = LATHE_KINDS) 
         z = (0.0, stem_length, stem_length + cone)
         return LatheProfile(z, (stem, stem, mouth), open=True, wall=min(wall, 0.5 * stem), base=stem_length,
                             bottom=True)
+    if kind == "round_flask":  # a bulb of radius 3-6 cm, flattened below, on a neck 0.8-1.6 radii long
+        radius = rng.uniform(0.03, 0.06)
+        neck = rng.uniform(0.2, 0.35) * radius
+        # the bulb's profile from a flat spot at 0.25 rad to where it meets the neck, in 8 frusta
+        angles = np.linspace(0.25, np.pi - np.arcsin(neck / radius), 9)
+        bulb_z = radius * (np.cos(angles[0]) - np.cos(angles))
+        z = (*bulb_z, bulb_z[-1] + rng.uniform(0.8, 1.6) * radius)
+        r = (*(radius * np.sin(angles[:-1])), neck, neck)
+        return LatheProfile(tuple(float(v) for v in z), tuple(float(v) for v in r), open=True,
+                            wall=min(wall, 0.5 * neck), base=float(bulb_z[1]) * 0.5, bottom=True)
     height = rng.uniform(0.08, 0.18)
     z = (0.0, 0.85 * height, 0.9 * height, height)
     r = (radius, radius, 0.82 * radius, 0.82 * radius)

@@ -350,10 +350,10 @@ def _sample_object(rng, options: SceneOptions, origin, axes, material: str, sens
         if profile.bottom and options.lying_prob > 0 and rng.random() < options.lying_prob:
             lying = True  # along the table (axes[:, 0], the object's yawed x), on its resting line
             along, up = axes[:, 0], axes[:, 2]
-            widest_z, widest_r, slope = profile.resting_line()
+            rest_z, rest_r, slope = profile.resting_line()
             cos, sin = math.cos(math.atan(slope)), math.sin(math.atan(slope))
             axes = np.stack([cos * up - sin * along, cross(along, up), cos * along + sin * up], axis=1)
-            origin = origin + up * (widest_r * cos - widest_z * sin) - along * (size[1] / 2 * cos)
+            origin = origin + up * (rest_r * cos - rest_z * sin) - along * (size[1] / 2 * cos)
     elif shape == "box":
         size = (rng.uniform(0.02, 0.07), rng.uniform(0.02, 0.07), rng.uniform(0.04, 0.15))
     elif shape == "cylinder":

@@ -803,60 +803,59 @@ def test_a_round_flask_is_a_bulb_on_a_neck_that_may_lie():
         assert 0 < profile.base < z[1] and profile.wall < r[-1]
 
 
-def test_a_lying_round_flask_rests_on_its_bulb_and_its_neck_s_lip():
-    dataset = SyntheticTabletopDataset(6, SIZE, split="train", shapes=["lathe"], lathe_kinds=["round_flask"],
+def _lying(kind: str):
+    """(scene, object) of six scenes of 2-4 lying lathes of ``kind``."""
+    dataset = SyntheticTabletopDataset(6, SIZE, split="train", shapes=["lathe"], lathe_kinds=[kind],
                                        lying_prob=1.0, min_objects=2, max_objects=4)
+    return [(dataset.scene(i), obj) for i in range(6) for obj in dataset.scene(i).objects]
+
+
+def _knot_circles(scene, obj) -> tuple[np.ndarray, np.ndarray]:
+    """Points round every knot's circle of a lathe (3, K+1, 721) and each circle's lowest height above the table."""
     angles = np.linspace(0, 2 * np.pi, 721)
-    flasks = 0
-    for i in range(6):
-        scene = dataset.scene(i)
-        for obj in scene.objects:
-            flasks += 1
-            z, r = np.asarray(obj.profile.z), np.asarray(obj.profile.r)
-            assert obj.lying and float(obj.axes[:, 2] @ scene.table_up) < -0.1  # the axis falls towards the neck
-            circles = (obj.origin[:, None, None] + obj.axes[:, 0, None, None] * r[None, :, None] * np.cos(angles)
-                       + obj.axes[:, 1, None, None] * r[None, :, None] * np.sin(angles)
-                       + obj.axes[:, 2, None, None] * z[None, :, None])
-            lowest = np.tensordot(scene.table_up, circles - scene.table_origin[:, None, None], axes=1).min(axis=1)
-            # the lip and one knot of the bulb's upper half touch the table, nothing lies below it, the
-            # bottom is held up
-            assert lowest[-1] == pytest.approx(0, abs=2e-5) and lowest.min() > -2e-5
-            touching = np.flatnonzero(np.abs(lowest[:-1]) < 2e-5)
-            equator = z[int(np.argmax(r))]
-            assert touching.size and r[touching].min() > 0.5 * r.max() and z[touching].min() > equator - 1e-9
-            assert lowest[0] > 0.01
-    assert flasks >= 6
+    z, r = np.asarray(obj.profile.z), np.asarray(obj.profile.r)
+    circles = (obj.origin[:, None, None] + obj.axes[:, 0, None, None] * r[None, :, None] * np.cos(angles)
+               + obj.axes[:, 1, None, None] * r[None, :, None] * np.sin(angles)
+               + obj.axes[:, 2, None, None] * z[None, :, None])
+    return circles, np.tensordot(scene.table_up, circles - scene.table_origin[:, None, None], axes=1).min(axis=1)
+
+
+def test_a_lying_round_flask_rests_on_its_bulb_and_its_neck_s_lip():
+    flasks = _lying("round_flask")
+    for scene, obj in flasks:
+        z, r = np.asarray(obj.profile.z), np.asarray(obj.profile.r)
+        assert obj.lying and float(obj.axes[:, 2] @ scene.table_up) < -0.1  # the axis falls towards the neck
+        _, lowest = _knot_circles(scene, obj)
+        # the lip and one knot of the bulb's upper half touch the table, nothing lies below it, the
+        # bottom is held up
+        assert lowest[-1] == pytest.approx(0, abs=2e-5) and lowest.min() > -2e-5
+        touching = np.flatnonzero(np.abs(lowest[:-1]) < 2e-5)
+        equator = z[int(np.argmax(r))]
+        assert touching.size and r[touching].min() > 0.5 * r.max() and z[touching].min() > equator - 1e-9
+        assert lowest[0] > 0.01
+    assert len(flasks) >= 6
 
 
 def test_a_lying_funnel_rests_on_its_rim_and_its_stem_s_end():
-    dataset = SyntheticTabletopDataset(6, SIZE, split="train", shapes=["lathe"], lathe_kinds=["funnel"],
-                                       lying_prob=1.0, min_objects=2, max_objects=4)
-    angles = np.linspace(0, 2 * np.pi, 721)
-    funnels = 0
-    for i in range(6):
-        scene = dataset.scene(i)
-        for obj in scene.objects:
-            funnels += 1
-            profile = obj.profile
-            z, r = np.asarray(profile.z), np.asarray(profile.r)
-            mouth, stem = r[-1], r[0]
-            assert obj.lying and 0.03 <= mouth <= 0.06 and 0.003 <= stem <= 0.007 and r[1] == stem
-            # the axis rises towards the mouth by the cone of rim and stem end: atan((mouth - stem) / height)
-            assert float(obj.axes[:, 2] @ scene.table_up) == pytest.approx(np.sin(np.arctan((mouth - stem) / z[-1])),
-                                                                          abs=1e-5)
-            # every knot's circle, lifted above the table: the rim and the stem's end touch it, nothing is below
-            circles = (obj.origin[:, None, None] + obj.axes[:, 0, None, None] * r[None, :, None] * np.cos(angles)
-                       + obj.axes[:, 1, None, None] * r[None, :, None] * np.sin(angles)
-                       + obj.axes[:, 2, None, None] * z[None, :, None])
-            lowest = np.tensordot(scene.table_up, circles - scene.table_origin[:, None, None], axes=1).min(axis=1)
-            assert lowest[0] == pytest.approx(0, abs=2e-5) and lowest[-1] == pytest.approx(0, abs=2e-5)
-            assert lowest[1] > 0.1 * (mouth - stem) * z[1] / z[-1]  # the stem's top is held up by the slope
-            # seen from above, it lies within footprint_radius of its centre (what placement keeps apart)
-            centre = obj.origin + obj.axes[:, 2] * profile.height / 2
-            offsets = circles - centre[:, None, None]
-            flat = offsets - scene.table_up[:, None, None] * np.tensordot(scene.table_up, offsets, axes=1)[None]
-            assert np.linalg.norm(flat, axis=0).max() <= obj.footprint_radius + 1e-6
-    assert funnels >= 6
+    funnels = _lying("funnel")
+    for scene, obj in funnels:
+        profile = obj.profile
+        z, r = np.asarray(profile.z), np.asarray(profile.r)
+        mouth, stem = r[-1], r[0]
+        assert obj.lying and 0.03 <= mouth <= 0.06 and 0.003 <= stem <= 0.007 and r[1] == stem
+        # the axis rises towards the mouth by the cone of rim and stem end: atan((mouth - stem) / height)
+        assert float(obj.axes[:, 2] @ scene.table_up) == pytest.approx(np.sin(np.arctan((mouth - stem) / z[-1])),
+                                                                      abs=1e-5)
+        # every knot's circle, lifted above the table: the rim and the stem's end touch it, nothing is below
+        circles, lowest = _knot_circles(scene, obj)
+        assert lowest[0] == pytest.approx(0, abs=2e-5) and lowest[-1] == pytest.approx(0, abs=2e-5)
+        assert lowest[1] > 0.1 * (mouth - stem) * z[1] / z[-1]  # the stem's top is held up by the slope
+        # seen from above, it lies within footprint_radius of its centre (what placement keeps apart)
+        centre = obj.origin + obj.axes[:, 2] * profile.height / 2
+        offsets = circles - centre[:, None, None]
+        flat = offsets - scene.table_up[:, None, None] * np.tensordot(scene.table_up, offsets, axes=1)[None]
+        assert np.linalg.norm(flat, axis=0).max() <= obj.footprint_radius + 1e-6
+    assert len(funnels) >= 6
 
 
 def test_lidar_glass_backscatter_is_drawn_from_its_range():

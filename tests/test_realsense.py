@@ -430,6 +430,15 @@ def test_training_domain_differences_by_hand():
     assert keep.differences(np.ones((720, 1280), np.float32)) == {}
     assert keep.differences(np.ones((40, 200), np.float32))["size"] == (
         "the 200x40 frame is upsampled 1.6x to the trained 80x64")
+    # with the network's cut of far readings (4 x the lower quartile, 0.6 m here): a wall at 3 m over a
+    # quarter of the frame is in the range but beyond the cut
+    walled = np.full((64, 80), 0.6, np.float32)
+    walled[:16] = 3.0
+    cut = TrainingDomain(image_size=(64, 80), depth_min=0.1, depth_max=6.0, far_ratio=4.0)
+    assert TrainingDomain(image_size=(64, 80), depth_min=0.1, depth_max=6.0).differences(walled) == {}
+    assert cut.differences(walled)["range"].startswith(
+        "25% of the depth readings lie outside the trained range [0.1, 6] m or beyond 4 times the frame's "
+        "lower-quartile reading")
 
 
 def test_domain_watch_warns_once_per_kind(caplog):

@@ -134,7 +134,8 @@ class DepthCompleter:
         self.depth_max = float(depth_max)
         self.aspect = aspect
         self.trained_data = trained_data
-        self.domain = TrainingDomain(self.image_size, self.depth_min, self.depth_max, aspect=aspect)
+        self.domain = TrainingDomain(self.image_size, self.depth_min, self.depth_max, aspect=aspect,
+                                     far_ratio=self.far_ratio)
 
     @classmethod
     def from_checkpoint(

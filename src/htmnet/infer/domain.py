@@ -15,6 +15,7 @@ import logging
 import numpy as np
 
 from htmnet.data.preprocess import valid_depth
+from htmnet.models.sensor_merge import far_readings_of_frame
 
 log = logging.getLogger("htmnet")
 
@@ -34,6 +35,9 @@ class TrainingDomain:
         aspect: how frames reach the working size (:func:`htmnet.data.preprocess.working_size`):
             ``stretch`` to ``image_size`` (another aspect ratio is distorted), or ``keep`` (scaled
             by the short side: any aspect ratio is fine).
+        far_ratio: the network's cut of far readings (:class:`htmnet.models.SensorMergeNet`,
+            point 6): readings beyond it count as outside the range, which they are to the
+            network; ``None``: no cut.
     """
 
     image_size: tuple[int, int]
@@ -44,6 +48,7 @@ class TrainingDomain:
     max_aspect_change: float = 0.1
     max_upsampling: float = 1.5
     aspect: str = "stretch"
+    far_ratio: float | None = None
 
     def differences(self, depth: np.ndarray) -> dict[str, str]:
         """Kind (``range``, ``missing``, ``aspect``, ``size``) -> what is different, for one
@@ -51,12 +56,16 @@ class TrainingDomain:
         found = {}
         readings = np.isfinite(depth) & (depth > 0)
         usable = valid_depth(depth, self.depth_min, self.depth_max)
+        beyond = ""
+        if self.far_ratio is not None:
+            usable &= ~far_readings_of_frame(np.where(usable, depth, np.float32(0)), self.far_ratio)
+            beyond = f" or beyond {self.far_ratio:g} times the frame's lower-quartile reading"
         count = np.count_nonzero(readings)
         outside = count - np.count_nonzero(usable)
         if count and outside / count > self.max_out_of_range:
             found["range"] = (
                 f"{outside / count:.0%} of the depth readings lie outside the trained range "
-                f"[{self.depth_min:g}, {self.depth_max:g}] m (median {np.median(depth[readings]):.3g} m) "
+                f"[{self.depth_min:g}, {self.depth_max:g}] m{beyond} (median {np.median(depth[readings]):.3g} m) "
                 "and reach the network as holes (the output returns them as they are)"
             )
         missing = 1.0 - (count - outside) / usable.size

@@ -1,7 +1,9 @@
 """No reading is dropped for its range: readings beyond the trained depth range come back as they are.
 
 A ClearPose-layout frame (written in tmp) whose background is at 8 m and 15 m, beyond the
-default job's 0.1-6 m (and the ClearPose loader's 0-10 m), with the objects at 0.4-1.6 m; the
+default job's 0.1-6 m (and the ClearPose loader's 0-10 m), and at 4.5 m, inside the range but
+beyond 4 times the frame's lower-quartile reading (``model.far_ratio``: a room behind the
+table, which the built-in scenes never show), with the objects at 0.4-1.6 m; the
 smoke checkpoint completes it through ``htmnet.load(...).complete``, ``predict.py`` and
 ``eval.py native=true``; the ONNX graph is checked in ``tests/test_export.py``. The API is also
 checked for a network without a trust (``model=htmnet``'s interface) and for NaN / Inf / <= 0
@@ -27,27 +29,35 @@ from tests.test_sensor_merge import merge_net
 from tests.test_training import run
 
 NEAR_M, FAR_M = 8.0, 15.0
+ROOM_M = 4.5  # inside the trained range, beyond model.far_ratio (4) x the objects' readings
 SCENE = "set1/scene5/000000"  # new-background
 
 
 @pytest.fixture(scope="module")
 def far_root(tmp_path_factory) -> Path:
     """A ClearPose root whose frame :data:`SCENE` has objects (label > 0) at 0.4-1.6 m, the background's upper
-    half at 8 m and lower half at 15 m, its ground truth 5 cm and 10 cm nearer (so that a
-    dropped reading changes the figures)."""
+    half at 8 m, its third quarter at 4.5 m and its last at 15 m, its ground truth 5, 5 and 10 cm nearer
+    (so that a dropped reading changes the figures)."""
     root = tmp_path_factory.mktemp("far") / "clearpose"
     write_clearpose(root, {(1, 5): ["000000"], **{(n, 6): ["000000"] for n in (4, 5, 6, 7)}})  # the split's scenes
     stem = root / SCENE
     labels = cv2.imread(f"{stem}-label.png", cv2.IMREAD_UNCHANGED)
     depth = cv2.imread(f"{stem}-depth.png", cv2.IMREAD_UNCHANGED)
     gt = cv2.imread(f"{stem}-depth_true.png", cv2.IMREAD_UNCHANGED)
-    upper = np.arange(labels.shape[0])[:, None] < labels.shape[0] // 2
+    upper, room, lower = _bands(labels.shape[0])
     background = labels == 0
-    depth[background & upper], depth[background & ~upper] = NEAR_M * 1000, FAR_M * 1000
-    gt[background & upper], gt[background & ~upper] = (NEAR_M - 0.05) * 1000, (FAR_M - 0.1) * 1000
+    for band, reading, truth in ((upper, NEAR_M, NEAR_M - 0.05), (room, ROOM_M, ROOM_M - 0.05),
+                                 (lower, FAR_M, FAR_M - 0.1)):
+        depth[background & band], gt[background & band] = reading * 1000, truth * 1000
     cv2.imwrite(f"{stem}-depth.png", depth)
     cv2.imwrite(f"{stem}-depth_true.png", gt)
     return root
+
+
+def _bands(height: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(H, 1) rows of the background's 8 m, 4.5 m and 15 m bands."""
+    rows = np.arange(height)[:, None]
+    return rows < height // 2, (rows >= height // 2) & (rows < 3 * height // 4), rows >= 3 * height // 4
 
 
 def _frame(root: Path):
@@ -59,15 +69,17 @@ def _frame(root: Path):
 def test_far_frame_is_beyond_the_trained_range(smoke_checkpoint, far_root):
     completer = htmnet.load(smoke_checkpoint)
     _, depth, background = _frame(far_root)
-    assert completer.depth_max < NEAR_M and set(np.unique(depth[background])) == {NEAR_M, FAR_M}
+    assert completer.depth_max < NEAR_M and set(np.unique(depth[background])) == {ROOM_M, NEAR_M, FAR_M}
     assert depth[~background].max() < 2.0 and (depth[~background] > 0).any()
+    in_range = depth[(depth > 0) & (depth <= completer.depth_max)]
+    assert ROOM_M < completer.depth_max and ROOM_M > completer.far_ratio * np.quantile(in_range, 0.25)
 
 
 def test_api_returns_far_readings_as_they_are_with_full_trust(smoke_checkpoint, far_root):
     rgb, depth, background = _frame(far_root)
     completion = htmnet.load(smoke_checkpoint).complete(rgb, depth, return_trust=True)
     assert isinstance(completion, Completion)
-    far = depth > 6.0
+    far = depth > 4.0
     assert far.sum() == background.sum() > 0
     np.testing.assert_array_equal(completion.depth[far], depth[far])
     assert (completion.trust[far] == 1.0).all()
@@ -81,10 +93,10 @@ def test_predict_writes_far_readings_and_the_trust(smoke_checkpoint, far_root, t
                                   f"depth={stem}-depth.png", f"out_dir={tmp_path}")
     assert status == 0, stderr
     rgb, depth, _ = _frame(far_root)
-    far = depth > 6.0
+    far = depth > 4.0
     pred = np.load(tmp_path / "000000-color_depth.npy")
     np.testing.assert_array_equal(pred[far], depth[far])
-    assert set(np.unique(read_depth_png(tmp_path / "000000-color_depth.png", 1000.0)[far])) == {NEAR_M, FAR_M}
+    assert set(np.unique(read_depth_png(tmp_path / "000000-color_depth.png", 1000.0)[far])) == {ROOM_M, NEAR_M, FAR_M}
     trust = np.load(tmp_path / "000000-color_trust.npy")
     expected = htmnet.load(smoke_checkpoint).complete(rgb, depth, return_trust=True)
     np.testing.assert_allclose(trust, expected.trust, atol=1e-6)
@@ -103,12 +115,12 @@ def test_native_eval_keeps_far_readings(smoke_checkpoint, far_root, tmp_path):
     frames = json.loads((tmp_path / "real_frames.json").read_text())["frames"]
     (frame,) = [frame for frame in frames if frame["name"] == SCENE]
     _, depth, background = _frame(far_root)
-    upper = np.arange(depth.shape[0])[:, None] < depth.shape[0] // 2
-    near_count, far_count = (background & upper).sum(), (background & ~upper).sum()
-    # the kept readings are the background: returned as read, they are 5 cm and 10 cm off the
-    # ground truth; a 15 m reading dropped by the loader or the model would change every figure; the
-    # completion alone passes them through too (split=true)
-    expected_rmse = np.sqrt((near_count * 0.05**2 + far_count * 0.1**2) / (near_count + far_count))
+    upper, room, lower = _bands(depth.shape[0])
+    counts = [(background & band).sum() for band in (upper, room, lower)]
+    # the kept readings are the background: returned as read, they are 5, 5 and 10 cm off the
+    # ground truth; a 15 m reading dropped by the loader or the model, or the 4.5 m room changed by
+    # the network, would change every figure; the completion alone passes them through too (split=true)
+    expected_rmse = np.sqrt((counts[0] * 0.05**2 + counts[1] * 0.05**2 + counts[2] * 0.1**2) / sum(counts))
     assert list(frame["figures"]) == ["raw", "inpaint", "model", "completion", "best select"]
     for method in frame["figures"]:
         figures = frame["figures"][method]

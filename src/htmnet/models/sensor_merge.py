@@ -55,7 +55,7 @@ the default of ``train.py``) and changes three things around it:
    default job's scenes, 4.07 in the long recipe's), so a network trained on them has never seen
    a reading at 6 or 10 times the table's depth, and a real frame with a wall or a room at 3-6 m
    behind a table at 0.6 m makes it fail on the whole frame (docs/real-frames-round3.md,
-   section 22: object RMSE up to 0.57 m, a third of the table's readings moved). Outside
+   section 22: object RMSE up to 0.6 m, up to half of the table's readings moved). Outside
    training, the readings farther than ``far_ratio`` times the frame's lower quartile
    (:func:`far_readings`) are taken out of the network's input, before its scale is taken, and
    returned as they are, as a reading outside the trained depth range is

@@ -160,7 +160,8 @@ def test_bfm_overrides_that_change_nothing_are_refused():
     (["data.min_objects=11"], "data", "error: SceneOptions: need 0 <= data.min_objects <= data.max_objects, "
      "got 11 and 10"),
     (["data.lathe_kinds=[vase]"], "data", "error: SceneOptions: data.lathe_kinds must be a non-empty subset of "
-     "('bottle', 'wine_glass', 'tumbler', 'flask', 'bowl', 'jar', 'dish', 'tube', 'funnel'), got ('vase',)"),
+     "('bottle', 'wine_glass', 'tumbler', 'flask', 'bowl', 'jar', 'dish', 'tube', 'funnel', 'round_flask'), "
+     "got ('vase',)"),
     (["data=clearpose", "data.root=/data/not-read", "data.split=nope"], "data", "error: data.split: ClearPose splits "
      "are ('train', 'heavy-occlusion', 'new-background', 'opaque-objects', 'translucent-cover', 'non-planar', "
      "'filled-liquid', 'test'), got 'nope'"),

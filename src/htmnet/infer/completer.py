@@ -79,8 +79,8 @@ class Completion:
             point 6), is returned as it is (not judged). ``None`` for a network without
             a trust (``model=htmnet``).
         completion: ``(H, W)`` float32, metres: the network's completion alone, before the
-            readings are merged back by the trust (a reading outside the trained range is passed
-            through, as in ``depth``); what the output would be with a trust of 0 everywhere.
+            readings are merged back by the trust (a reading outside the trained range, or a far
+            one, is passed through, as in ``depth``); what the output would be with a trust of 0 everywhere.
             ``None`` for a network without a trust, whose ``depth`` is its completion.
     """
 

@@ -21,7 +21,7 @@ from htmnet.data.synthetic import (
 from htmnet.data.synthetic.casting import camera_rays, cast_back_walls, cast_scene
 from htmnet.data.synthetic.geometry import LATHE_KINDS, lathe_profile
 from htmnet.data.synthetic.multipath import fresnel_reflectance, lidar_glass_depth
-from htmnet.data.synthetic.scene import FIRST_OBJECT_ID, WALL, Glare
+from htmnet.data.synthetic.scene import FIRST_OBJECT_ID, FROSTED_HAZE, WALL, Glare
 from htmnet.data.synthetic.sensor import sensor_depth
 from htmnet.data.synthetic.shading import shade
 
@@ -538,6 +538,27 @@ def test_a_glaze_changes_the_colour_of_diffuse_objects_only_never_their_readings
         near = cv2.dilate(objects.astype(np.uint8), np.ones((17, 17), np.uint8)) > 0  # the lens blur and JPEG reach
         assert np.abs(rgb[:, ~near] - matte_rgb[:, ~near]).max(initial=0) < 0.05  # the rest as it was
         assert np.abs(rgb - matte_rgb).mean(axis=0)[objects].mean() > 0.005  # highlight and mirrored room: 0.01-0.1
+
+
+def test_frosted_glass_is_hazy_in_the_colour_image_only():
+    options = dict(transparent_prob=1.0, specular_prob=0.0)
+    clear = SyntheticTabletopDataset(6, SIZE, split="test", **options)
+    frosted = SyntheticTabletopDataset(6, SIZE, split="test", frosted_prob=1.0, **options)
+    low, high = FROSTED_HAZE
+    for index in range(len(frosted)):
+        scene = frosted.scene(index)
+        assert scene.objects and all(low <= o.haze <= high for o in scene.objects)
+        assert all(o.haze <= 0.6 for o in clear.scene(index).objects)  # the default: mostly clear
+        limpid = dataclasses.replace(scene, objects=tuple(dataclasses.replace(o, haze=0.0) for o in scene.objects))
+        (rgb, gt, raw, mask), (clear_rgb, clear_gt, clear_raw, _) = (
+            render_sample(s, np.random.default_rng(index), 0.1, 6.0) for s in (scene, limpid))
+        # the haze is the colour image's: the readings and the mask are those of the clear scene
+        assert np.array_equal(gt, clear_gt) and np.array_equal(raw, clear_raw) and mask.any()
+        # frosted glass veils what lies behind it: its pixels are greyer (less saturated) than clear glass's
+        saturation = [cv2.cvtColor(np.ascontiguousarray((image.transpose(1, 2, 0) * 255).astype(np.uint8)),
+                                   cv2.COLOR_RGB2HSV)[..., 1][mask] for image in (rgb, clear_rgb)]
+        assert np.abs(rgb - clear_rgb).mean(axis=0)[mask].mean() > 0.02
+        assert saturation[0].mean() < saturation[1].mean()
 
 
 def test_a_glaze_mirrors_the_room_brighter_at_grazing_angles(monkeypatch):

@@ -60,6 +60,7 @@ glare_washout: [0.0, 0.0]      #   share of a stereo pair's readings lost in pat
 glass_distortion: [0.03, 0.08]
 glass_light_rims_prob: 0.0     # share of transparent objects with light outlines and rims (clear labware under a bright ceiling) instead of dark ones
 glazed_prob: 0.0               # share of diffuse objects with a clear coat (glazed mugs, fruit, glossy plastic): a sharp highlight and the room mirrored, read as opaque
+frosted_prob: 0.0              # share of transparent objects frosted (frosted glass, translucent plastic labware): haze 0.4-0.8 instead of mostly clear
 # a factor on the table's colours, log-uniform per scene (1 = the default tables, 0.2-0.9 in value): real
 # tables are often far darker than the room they stand in (dark wood, black plastic, dark cloth), where
 # clear glass shows lighter than its surroundings (docs/real-frames-round3.md, section 19)

@@ -202,6 +202,7 @@ class SceneOptions:
     glass_distortion: tuple[float, float] = (0.03, 0.08)
     glass_light_rims_prob: float = 0.0
     glazed_prob: float = 0.0
+    frosted_prob: float = 0.0
     table_albedo_scale: tuple[float, float] = (1.0, 1.0)
 
     def __post_init__(self) -> None:
@@ -228,7 +229,7 @@ class SceneOptions:
                 f"(not all 0), got {weights}", "shape_weights", "shapes"
             )
         for key in ("lidar_prob", "mild_transparent_prob", "lying_prob", "side_wall_prob", "range_limit_prob",
-                    "glare_prob", "glass_light_rims_prob", "glazed_prob"):
+                    "glare_prob", "glass_light_rims_prob", "glazed_prob", "frosted_prob"):
             if not 0 <= getattr(self, key) <= 1:
                 raise ArgumentError(f"SceneOptions: {{{key}}} must lie in [0, 1], got {getattr(self, key)}", key)
         for key in ("camera_distance", "camera_tilt_deg", "depth_noise_mm", "range_limit_m"):
@@ -334,6 +335,10 @@ class TabletopScene:
         return float(-self.table_up @ self.table_origin)
 
 
+FROSTED_HAZE = (0.4, 0.8)
+"""The haze of a frosted transparent object (``SceneOptions.frosted_prob``), uniform: translucent, milky."""
+
+
 def _random_colour(rng: np.random.Generator, saturation: tuple[float, float], value: tuple[float, float]):
     rgb = colorsys.hsv_to_rgb(rng.uniform(), rng.uniform(*saturation), rng.uniform(*value))
     return np.array(rgb, F32)
@@ -388,6 +393,8 @@ def _sample_object(rng, options: SceneOptions, origin, axes, material: str, sens
             low, high = options.lidar_backscatter
             optics = (rng.uniform(1.45, 1.6), np.exp(rng.uniform(np.log(low), np.log(high))), rng.uniform(0.5, 20))
         haze = rng.uniform(0.0, 0.6) * rng.uniform()  # mostly clear; frosted and plastic in the tail
+        if options.frosted_prob > 0 and rng.random() < options.frosted_prob:
+            haze = rng.uniform(*FROSTED_HAZE)  # frosted glass, translucent plastic labware (a funnel, a beaker)
         if options.glass_light_rims_prob > 0 and rng.random() < options.glass_light_rims_prob:
             rim_light = rng.uniform(0.3, 0.8)
     else:

@@ -1,6 +1,6 @@
 """A checkpoint on every shared real frame, at native resolution: the README's real-frame table.
 
-    PYTHONPATH=src python scripts/real_frames.py CKPT [--shared ../shared/data] [--merge blend|select]
+    PYTHONPATH=src python scripts/real_frames.py CKPT [CKPT ...] [--shared ../shared/data] [--merge blend|select]
                                                  [--image-size H W] [--split] [--plastic]
                                                  [--far-wall D [D ...]]
 
@@ -25,6 +25,12 @@ behind the surface, with holes on up to 12-60% of each object), a stand-in for f
 a ``holes filled`` row: the readings kept as they are and only their holes inpainted. With
 ``--far-wall D``, a table per distance scores every frame with a wall ``D`` metres away in place of
 what lies above its objects (:func:`htmnet.app.real_eval.far_wall_frames`).
+
+With several checkpoints (the seeds of one recipe, or the runs of two, seed by seed) it prints one table
+comparing them instead (:func:`htmnet.app.real_eval.format_runs_table`): per checkpoint the mean and
+per-frame object figures, the least share of readings kept and whether every frame meets the kept bar,
+then their mean and range. The seed of a 160-step fine-tune moves the L515 frame's MAE by up to 4 mm
+(docs/real-frames-round3.md, section 23), so a change of recipe is judged over seeds.
 """
 from __future__ import annotations
 
@@ -40,6 +46,7 @@ from htmnet.app.real_eval import (
     KEPT_TOLERANCE_M,
     evaluate_frames,
     far_wall_frames,
+    format_runs_table,
     format_table,
     plastic_frames,
     shared_frames,
@@ -84,7 +91,8 @@ def object_line(completer: DepthCompleter, name: str, rgb, raw, mask) -> str | N
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("ckpt", help="a .ckpt, a packed model's .safetensors, or pretrained")
+    parser.add_argument("ckpt", nargs="+",
+                        help="a .ckpt, a packed model's .safetensors, or pretrained; several: one table comparing them")
     parser.add_argument("--shared", type=Path, default=REPO.parent / "shared" / "data")
     parser.add_argument("--merge", choices=["blend", "select"], help="instead of the checkpoint's model.merge")
     parser.add_argument("--image-size", type=int, nargs=2, metavar=("H", "W"),
@@ -96,8 +104,14 @@ def main(argv=None) -> int:
     parser.add_argument("--far-wall", type=float, nargs="+", metavar="D", default=[],
                         help="also score every frame with a wall D metres away above its objects")
     args = parser.parse_args(argv)
-    completer = DepthCompleter.from_checkpoint(args.ckpt, merge=args.merge, image_size=args.image_size)
     frames = shared_frames(args.shared)
+    if len(args.ckpt) > 1:
+        records = {ckpt: evaluate_frames(DepthCompleter.from_checkpoint(ckpt, merge=args.merge,
+                                                                        image_size=args.image_size), frames)
+                   for ckpt in args.ckpt}
+        print(format_runs_table(records))
+        return 0
+    completer = DepthCompleter.from_checkpoint(args.ckpt[0], merge=args.merge, image_size=args.image_size)
     print(format_table(evaluate_frames(completer, frames, split=args.split)))
     if args.plastic:
         print("\nThe D435 frames, their object readings redrawn as a stereo camera reads mildly transparent plastic:")

@@ -13,10 +13,13 @@ from htmnet.app.real_eval import (
     PLASTIC_READ_BEHIND_M,
     best_select_output,
     evaluate_frames,
+    format_runs_table,
     frame_figures,
+    kept_bar_met,
     plastic_frames,
     read_as_plastic,
 )
+from htmnet.core.errors import UserInputError
 from htmnet.data.io import read_exr_depth, read_mask, read_rgb
 from tests.test_training import run
 
@@ -145,3 +148,43 @@ def test_native_eval_on_the_real_cleargrasp_frames(smoke_checkpoint: Path, clear
     assert means["raw"]["rmse"] == pytest.approx(np.mean([f["figures"]["raw"]["rmse"] for f in record["frames"]]))
     # ClearGrasp's raw depth on glass is mostly holes: inpainting beats it by far
     assert means["inpaint"]["rmse"] < 0.5 * means["raw"]["rmse"]
+
+
+def _run_records(frames: dict[str, tuple[float, float, float, float]], raw_kept_rmse: float = 0.002) -> list[dict]:
+    """Records as evaluate_frames writes them: per frame the model's (rmse, mae, kept_rmse, kept_1cm)."""
+    return [
+        {"name": name, "size": [4, 4], "figures": {
+            "raw": {"rmse": 0.3, "mae": 0.2, "rel": 0.3, "kept_rmse": raw_kept_rmse, "kept_change": 0.0,
+                    "kept_1cm": 1.0},
+            "model": {"rmse": rmse, "mae": mae, "rel": 0.1, "kept_rmse": kept_rmse, "kept_change": 0.0,
+                      "kept_1cm": kept},
+        }}
+        for name, (rmse, mae, kept_rmse, kept) in frames.items()
+    ]
+
+
+def test_kept_bar_needs_95_percent_kept_and_a_kept_rmse_within_1_cm_of_the_readings_on_every_frame():
+    good = {"a": (0.05, 0.04, 0.011, 0.95), "b": (0.02, 0.01, 0.003, 0.99)}
+    assert kept_bar_met(_run_records(good))  # 11 mm against the reading's 2 mm: 1 cm above it at most
+    assert not kept_bar_met(_run_records({**good, "b": (0.02, 0.01, 0.003, 0.949)}))
+    assert not kept_bar_met(_run_records({**good, "a": (0.05, 0.04, 0.0121, 0.99)}))
+    assert kept_bar_met(_run_records({**good, "a": (0.05, 0.04, 0.0121, 0.99)}, raw_kept_rmse=0.003))
+
+
+def test_runs_table_gives_each_run_its_means_and_the_mean_and_range_over_runs():
+    runs = {
+        "seed42": _run_records({"a": (0.050, 0.040, 0.005, 0.96), "b": (0.030, 0.020, 0.004, 0.99)}),
+        "seed43": _run_records({"a": (0.060, 0.050, 0.005, 0.94), "b": (0.020, 0.010, 0.004, 0.98)}),
+    }
+    lines = format_runs_table(runs).splitlines()
+    assert lines[0] == "| run | mean RMSE / MAE (mm) | a | b | least kept within 1 cm | kept bar |"
+    assert lines[2] == "| seed42 | 40.0 / 30.0 | 0.0500 / 0.0400 | 0.0300 / 0.0200 | 96.0% | met |"
+    assert lines[3] == "| seed43 | 40.0 / 30.0 | 0.0600 / 0.0500 | 0.0200 / 0.0100 | 94.0% | missed |"
+    assert lines[4] == "| mean of 2 | 40.0 / 30.0 | 0.0550 / 0.0450 | 0.0250 / 0.0150 | 95.0% | |"
+    assert lines[5] == "| least | 40.0 / 30.0 | 0.0500 / 0.0400 | 0.0200 / 0.0100 | 94.0% | |"
+    assert lines[6] == "| largest | 40.0 / 30.0 | 0.0600 / 0.0500 | 0.0300 / 0.0200 | 96.0% | |"
+    assert len(lines) == 7
+    single = format_runs_table({"seed42": runs["seed42"]}).splitlines()
+    assert single[-1].startswith("| mean of 1 | 40.0 / 30.0 |") and len(single) == 4
+    with pytest.raises(UserInputError, match="seed44 was scored on other frames"):
+        format_runs_table({**runs, "seed44": runs["seed42"][:1]})

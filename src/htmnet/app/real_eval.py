@@ -60,6 +60,8 @@ log = logging.getLogger("htmnet")
 FIGURES = ("rmse", "mae", "rel", "kept_rmse", "kept_change", "kept_1cm")
 KEPT_TOLERANCE_M = 0.01
 """``kept_1cm``'s tolerance: a kept reading returned within this many metres of itself counts as kept."""
+KEPT_SHARE_BAR = 0.95
+"""Issue 22's bar on ``kept_1cm``: the least share of a frame's readings off the objects kept within the tolerance."""
 
 
 def frame_figures(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray, raw: np.ndarray) -> dict[str, float]:
@@ -248,6 +250,52 @@ def format_table(records: list[dict]) -> str:
             cells = " | ".join(f"{values[f]:.1%}" if f == "kept_1cm" else f"{values[f]:.4f}" for f in FIGURES)
             lines.append(f"| {name} | {method} | {cells} |")
     return "\n".join(lines)
+
+
+def kept_bar_met(records: list[dict], method: str = "model") -> bool:
+    """Whether ``method`` keeps the readings off the objects on every frame as issue 22 asks: at least
+    95% of them within :data:`KEPT_TOLERANCE_M` of the reading, and their RMSE against the ground truth
+    no more than :data:`KEPT_TOLERANCE_M` above the raw reading's (frames without such readings pass)."""
+    for record in records:
+        figures, raw = record["figures"][method], record["figures"]["raw"]
+        if figures["kept_1cm"] < KEPT_SHARE_BAR or figures["kept_rmse"] > raw["kept_rmse"] + KEPT_TOLERANCE_M:
+            return False
+    return True
+
+
+def format_runs_table(records_by_run: dict[str, list[dict]], method: str = "model") -> str:
+    """Markdown table comparing several checkpoints (seeds of one recipe, or recipes) on the same frames:
+    per run the mean object RMSE / MAE in mm, each frame's object RMSE / MAE in m, the least share of
+    readings kept within 1 cm and whether every frame meets the kept bar (:func:`kept_bar_met`); then
+    the mean over the runs and, with two or more, the range (the least and the largest value of each)."""
+    names = [record["name"] for record in next(iter(records_by_run.values()))]
+    lines = ["| run | mean RMSE / MAE (mm) | " + " | ".join(names) + " | least kept within 1 cm | kept bar |",
+             "|---|---|" + "---|" * len(names) + "---|---|"]
+    table = {}
+    for run, records in records_by_run.items():
+        if [record["name"] for record in records] != names:
+            raise UserInputError(f"format_runs_table: {run} was scored on other frames than the first run")
+        means = mean_figures(records)[method]
+        table[run] = (
+            [1000 * means["rmse"], 1000 * means["mae"]]
+            + [record["figures"][method][f] for record in records for f in ("rmse", "mae")]
+            + [min(record["figures"][method]["kept_1cm"] for record in records)]
+        )
+        bar = "met" if kept_bar_met(records, method) else "missed"
+        lines.append(f"| {run} | " + _runs_cells(table[run]) + f" | {bar} |")
+    values = np.array(list(table.values()))
+    summaries = {f"mean of {len(table)}": values.mean(axis=0)}
+    if len(table) > 1:
+        summaries["least"], summaries["largest"] = values.min(axis=0), values.max(axis=0)
+    for label, row in summaries.items():
+        lines.append(f"| {label} | " + _runs_cells(row) + " | |")
+    return "\n".join(lines)
+
+
+def _runs_cells(row) -> str:
+    """The cells of one row of :func:`format_runs_table` from its flat list of values."""
+    frames = [f"{row[i]:.4f} / {row[i + 1]:.4f}" for i in range(2, len(row) - 1, 2)]
+    return " | ".join([f"{row[0]:.1f} / {row[1]:.1f}", *frames, f"{row[-1]:.1%}"])
 
 
 def evaluate_native(cfg: DictConfig) -> dict[str, float]:

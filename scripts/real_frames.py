@@ -104,6 +104,9 @@ def main(argv=None) -> int:
     parser.add_argument("--far-wall", type=float, nargs="+", metavar="D", default=[],
                         help="also score every frame with a wall D metres away above its objects")
     args = parser.parse_args(argv)
+    if len(args.ckpt) > 1 and (args.split or args.plastic or args.far_wall):
+        parser.error("--split, --plastic and --far-wall score one checkpoint; give one, or leave them out "
+                     "to compare several")
     frames = shared_frames(args.shared)
     if len(args.ckpt) > 1:
         records = {ckpt: evaluate_frames(DepthCompleter.from_checkpoint(ckpt, merge=args.merge,

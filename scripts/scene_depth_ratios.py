@@ -18,16 +18,10 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
 from htmnet.app.resolvers import register_resolvers
-from htmnet.models.sensor_merge import FAR_REFERENCE_QUANTILE
+from htmnet.models.sensor_merge import FAR_REFERENCE_QUANTILE, lower_quantile
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 QUANTILES = (0.99, 0.999, 0.9999)
-
-
-def lower_quantile(values: np.ndarray, quantile: float) -> float:
-    """The value of rank ``floor((n - 1) * quantile)`` in ascending order (the network's rule)."""
-    rank = int((values.size - 1) * quantile)
-    return float(np.partition(values, rank)[rank])
 
 
 def main() -> None:

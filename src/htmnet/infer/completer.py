@@ -58,10 +58,10 @@ from htmnet.data.preprocess import (
     prepare_frame,
     valid_depth,
 )
-from htmnet.infer.domain import DomainWatch, TrainingDomain
+from htmnet.infer.domain import DomainWatch, TrainingDomain, network_readings
 from htmnet.infer.frames import CameraFrame, CompletedFrame
 from htmnet.models.checkpoint import load_network
-from htmnet.models.sensor_merge import MERGE_RULES, check_merge_rule, far_readings_of_frame
+from htmnet.models.sensor_merge import MERGE_RULES, check_merge_rule
 from htmnet.pretrained import PRETRAINED
 
 
@@ -333,9 +333,8 @@ class DepthCompleter:
         for (_, depth, mask), pred, trust in zip(checked, completed, trusts):
             # each map is a new array at the native size (or the network's own output): changed in place,
             # the frame's readings compared with the range once
-            valid = valid_depth(depth, self.depth_min, self.depth_max)
-            if self.far_ratio is not None:  # the network's far readings, at the native resolution (SensorMergeNet, 6)
-                valid &= ~far_readings_of_frame(np.where(valid, depth, np.float32(0)), self.far_ratio)
+            # in the range and not far (SensorMergeNet, point 6), judged at the native resolution
+            valid = network_readings(depth, self.depth_min, self.depth_max, self.far_ratio)
             passed = (depth > 0) & ~valid  # out of the range (finite) or far: never seen, never changed
             completion = None
             if trust is not None:

@@ -20,6 +20,16 @@ from htmnet.models.sensor_merge import far_readings_of_frame
 log = logging.getLogger("htmnet")
 
 
+def network_readings(depth: np.ndarray, depth_min: float, depth_max: float, far_ratio: float | None) -> np.ndarray:
+    """(H, W) bool: the readings of a frame the network sees, those inside the trained range
+    (:func:`htmnet.data.preprocess.valid_depth`) less, with a ``far_ratio``, the far ones
+    (:func:`htmnet.models.sensor_merge.far_readings_of_frame`, judged among the readings in the range)."""
+    usable = valid_depth(depth, depth_min, depth_max)
+    if far_ratio is not None:
+        usable &= ~far_readings_of_frame(np.where(usable, depth, np.float32(0)), far_ratio)
+    return usable
+
+
 @dataclasses.dataclass(frozen=True)
 class TrainingDomain:
     """What a checkpoint was trained on (its ``data.*``) and how far a frame may stray from it.
@@ -55,11 +65,9 @@ class TrainingDomain:
         ``(H, W)`` depth map in metres (0 / NaN = no reading); empty when the frame fits."""
         found = {}
         readings = np.isfinite(depth) & (depth > 0)
-        usable = valid_depth(depth, self.depth_min, self.depth_max)
-        beyond = ""
-        if self.far_ratio is not None:
-            usable &= ~far_readings_of_frame(np.where(usable, depth, np.float32(0)), self.far_ratio)
-            beyond = f" or beyond {self.far_ratio:g} times the frame's lower-quartile reading"
+        usable = network_readings(depth, self.depth_min, self.depth_max, self.far_ratio)
+        beyond = ("" if self.far_ratio is None
+                  else f" or beyond {self.far_ratio:g} times the frame's lower-quartile reading")
         count = np.count_nonzero(readings)
         outside = count - np.count_nonzero(usable)
         if count and outside / count > self.max_out_of_range:

@@ -166,14 +166,20 @@ def far_readings(depth: torch.Tensor, far_ratio: float) -> torch.Tensor:
     return depth > far_ratio * valid_depth_quantile(depth, FAR_REFERENCE_QUANTILE)
 
 
+def lower_quantile(values: np.ndarray, quantile: float) -> float:
+    """The lower ``quantile`` of a non-empty 1-D numpy array by a partial sort: the value of rank
+    ``floor((n - 1) * quantile)`` in ascending order, :func:`valid_depth_quantile`'s rule."""
+    rank = int((values.size - 1) * quantile)
+    return float(np.partition(values, rank)[rank])
+
+
 def far_readings_of_frame(depth: np.ndarray, far_ratio: float) -> np.ndarray:
     """:func:`far_readings` of one ``(H, W)`` numpy map (readings > 0, no NaN), by a partial sort:
     what the completer passes through at a frame's native resolution."""
     readings = depth[depth > 0]
     if readings.size == 0:
         return np.zeros(depth.shape, bool)
-    rank = int((readings.size - 1) * FAR_REFERENCE_QUANTILE)
-    return depth > far_ratio * np.partition(readings, rank)[rank]
+    return depth > far_ratio * np.float32(lower_quantile(readings, FAR_REFERENCE_QUANTILE))
 
 
 def fill_holes(depth: torch.Tensor) -> torch.Tensor:
